@@ -1,0 +1,230 @@
+//! Dense optical flow with a validity mask.
+//!
+//! Flow is forward flow from frame t to frame t+1 in pixels: the point seen at pixel (x, y)
+//! in frame t is seen at (x + u, y + v) in frame t+1. Invalid vectors (out of view,
+//! occluded, or not estimated) are marked in the mask; their stored (u, v) is zero.
+
+/// A dense flow field: u and v as f32 with a per-pixel validity flag.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FlowField {
+    width: usize,
+    height: usize,
+    u: Vec<f32>,
+    v: Vec<f32>,
+    valid: Vec<bool>,
+}
+
+impl FlowField {
+    /// A field of the given size with every vector invalid.
+    #[must_use]
+    pub fn new(width: usize, height: usize) -> Self {
+        let n = width * height;
+        Self {
+            width,
+            height,
+            u: vec![0.0; n],
+            v: vec![0.0; n],
+            valid: vec![false; n],
+        }
+    }
+
+    /// A field where every vector is valid and equal to (u, v).
+    #[must_use]
+    pub fn uniform(width: usize, height: usize, u: f32, v: f32) -> Self {
+        let n = width * height;
+        Self {
+            width,
+            height,
+            u: vec![u; n],
+            v: vec![v; n],
+            valid: vec![true; n],
+        }
+    }
+
+    /// Builds a field from `f(x, y)`, `None` meaning invalid.
+    #[must_use]
+    pub fn from_fn(
+        width: usize,
+        height: usize,
+        mut f: impl FnMut(usize, usize) -> Option<(f32, f32)>,
+    ) -> Self {
+        let mut field = Self::new(width, height);
+        for y in 0..height {
+            for x in 0..width {
+                if let Some((u, v)) = f(x, y) {
+                    field.set(x, y, u, v);
+                }
+            }
+        }
+        field
+    }
+
+    /// Builds a field from u and v planes; non-finite or |component| >= 1e9 vectors are
+    /// invalid (the Middlebury convention for unknown flow).
+    ///
+    /// # Panics
+    /// When the planes do not both hold `width * height` values.
+    #[must_use]
+    pub fn from_planes(width: usize, height: usize, u: Vec<f32>, v: Vec<f32>) -> Self {
+        assert_eq!(u.len(), width * height, "u plane size");
+        assert_eq!(v.len(), width * height, "v plane size");
+        let mut field = Self {
+            width,
+            height,
+            valid: vec![false; u.len()],
+            u,
+            v,
+        };
+        for i in 0..field.u.len() {
+            let ok = is_known(field.u[i]) && is_known(field.v[i]);
+            field.valid[i] = ok;
+            if !ok {
+                field.u[i] = 0.0;
+                field.v[i] = 0.0;
+            }
+        }
+        field
+    }
+
+    /// Width in pixels.
+    #[must_use]
+    pub fn width(&self) -> usize {
+        self.width
+    }
+    /// Height in pixels.
+    #[must_use]
+    pub fn height(&self) -> usize {
+        self.height
+    }
+    /// (width, height).
+    #[must_use]
+    pub fn dimensions(&self) -> (usize, usize) {
+        (self.width, self.height)
+    }
+
+    /// The vector at (x, y), `None` when invalid or outside the field.
+    #[must_use]
+    #[inline]
+    pub fn get(&self, x: usize, y: usize) -> Option<(f32, f32)> {
+        if x >= self.width || y >= self.height {
+            return None;
+        }
+        let i = y * self.width + x;
+        self.valid[i].then(|| (self.u[i], self.v[i]))
+    }
+
+    /// Sets a valid vector; non-finite values mark the pixel invalid instead.
+    ///
+    /// # Panics
+    /// When (x, y) is outside the field.
+    #[inline]
+    pub fn set(&mut self, x: usize, y: usize, u: f32, v: f32) {
+        assert!(x < self.width && y < self.height, "({x}, {y}) outside flow field");
+        let i = y * self.width + x;
+        if u.is_finite() && v.is_finite() {
+            self.u[i] = u;
+            self.v[i] = v;
+            self.valid[i] = true;
+        } else {
+            self.set_invalid(x, y);
+        }
+    }
+
+    /// Marks (x, y) invalid.
+    ///
+    /// # Panics
+    /// When (x, y) is outside the field.
+    #[inline]
+    pub fn set_invalid(&mut self, x: usize, y: usize) {
+        assert!(x < self.width && y < self.height, "({x}, {y}) outside flow field");
+        let i = y * self.width + x;
+        self.u[i] = 0.0;
+        self.v[i] = 0.0;
+        self.valid[i] = false;
+    }
+
+    /// Whether (x, y) holds a valid vector.
+    #[must_use]
+    pub fn is_valid(&self, x: usize, y: usize) -> bool {
+        x < self.width && y < self.height && self.valid[y * self.width + x]
+    }
+
+    /// The u plane (zero where invalid).
+    #[must_use]
+    pub fn u(&self) -> &[f32] {
+        &self.u
+    }
+    /// The v plane (zero where invalid).
+    #[must_use]
+    pub fn v(&self) -> &[f32] {
+        &self.v
+    }
+    /// The validity mask.
+    #[must_use]
+    pub fn valid(&self) -> &[bool] {
+        &self.valid
+    }
+
+    /// Mutable access to the three planes at once, for methods that fill rows in parallel.
+    /// Callers keep invalid vectors at zero.
+    pub fn planes_mut(&mut self) -> (&mut [f32], &mut [f32], &mut [bool]) {
+        (&mut self.u, &mut self.v, &mut self.valid)
+    }
+
+    /// Number of valid vectors.
+    #[must_use]
+    pub fn valid_count(&self) -> usize {
+        self.valid.iter().filter(|&&b| b).count()
+    }
+
+    /// Share of valid vectors, 0..=1 (0 for an empty field).
+    #[must_use]
+    pub fn density(&self) -> f64 {
+        if self.valid.is_empty() {
+            0.0
+        } else {
+            self.valid_count() as f64 / self.valid.len() as f64
+        }
+    }
+
+    /// Iterates over valid vectors as (x, y, u, v).
+    pub fn iter_valid(&self) -> impl Iterator<Item = (usize, usize, f32, f32)> + '_ {
+        let w = self.width.max(1);
+        self.valid
+            .iter()
+            .enumerate()
+            .filter(|(_, ok)| **ok)
+            .map(move |(i, _)| (i % w, i / w, self.u[i], self.v[i]))
+    }
+}
+
+/// Whether a stored component is a known value (Middlebury stores unknown as >= 1e9).
+#[inline]
+fn is_known(c: f32) -> bool {
+    c.is_finite() && c.abs() < 1e9
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unknown_components_become_invalid() {
+        let f = FlowField::from_planes(3, 1, vec![1.0, 1e10, f32::NAN], vec![2.0, 0.0, 0.0]);
+        assert_eq!(f.get(0, 0), Some((1.0, 2.0)));
+        assert_eq!(f.get(1, 0), None);
+        assert_eq!(f.get(2, 0), None);
+        assert_eq!(f.valid_count(), 1);
+        assert_eq!(f.get(3, 0), None);
+    }
+
+    #[test]
+    fn set_rejects_non_finite() {
+        let mut f = FlowField::uniform(2, 2, 1.0, 1.0);
+        f.set(1, 1, f32::INFINITY, 0.0);
+        assert!(!f.is_valid(1, 1));
+        assert_eq!(f.density(), 0.75);
+        let listed: Vec<_> = f.iter_valid().map(|(x, y, _, _)| (x, y)).collect();
+        assert_eq!(listed, vec![(0, 0), (1, 0), (0, 1)]);
+    }
+}

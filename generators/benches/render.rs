@@ -1,0 +1,2 @@
+//! Rendering benchmarks (filled in with the ground-plane renderer).
+fn main() {}

@@ -1,0 +1,1 @@
+//! Tables, plots, the HTML index and the regression gate.

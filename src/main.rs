@@ -1,0 +1,51 @@
+//! The `uavflow` command line: render scenes with truth, run flow methods and pipelines,
+//! run suites, build reports and gate regressions.
+//!
+//! Exit codes: 0 success, 1 regression found, 2 bad input or a failed run. Errors go to
+//! stderr and name the file, field or parameter at fault.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod cli;
+
+/// Evaluation and benchmarking harness for optical-flow perception on small UAVs.
+#[derive(Parser)]
+#[command(name = "uavflow", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Render a scene to frames, truth flow and truth.json.
+    Render(Box<cli::render::RenderArgs>),
+    /// List scenes, methods, pipelines or suites.
+    List(cli::list::ListArgs),
+}
+
+/// What a subcommand reports besides an error.
+pub enum Outcome {
+    /// Success (exit 0).
+    Success,
+    /// A regression was found (exit 1).
+    Regression,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Render(args) => cli::render::run(&args),
+        Command::List(args) => cli::list::run(&args),
+    };
+    match result {
+        Ok(Outcome::Success) => ExitCode::SUCCESS,
+        Ok(Outcome::Regression) => ExitCode::from(1),
+        Err(e) => {
+            eprintln!("uavflow: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
