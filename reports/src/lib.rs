@@ -1,1 +1,2 @@
 //! Tables, plots, the HTML index and the regression gate.
+pub use polars;

@@ -1,0 +1,2 @@
+//! Feature detectors and descriptors: corners for the trackers, SURF-like keypoints for the
+//! scale-expansion detector.
