@@ -38,6 +38,7 @@ pub mod png_io;
 pub mod scenario;
 pub mod seqdir;
 pub mod sequence;
+pub mod suite;
 pub mod truth;
 
 pub use camera::Intrinsics;

@@ -4,10 +4,15 @@
 //! pose and computes dense truth between two poses from the geometry alone. A
 //! [`SceneSequence`] combines a scene with a [`Motion`], a [`CameraMount`] and a frame rate
 //! and yields [`Frame`]s one at a time, so a long flight never sits in memory.
+//!
+//! Degradations ([`crate::degrade`]) are applied here, for every scene: motion blur renders
+//! the frame at sub-frame times over an exposure centred on the frame time and averages them
+//! (temporal supersampling); the others run on the rendered image in their listed order. The
+//! truth is computed from the geometry at the frame time and never sees them.
 
 use datasets::{
-    DatasetError, Frame, FrameTruth, GrayImage, ImageF32, Intrinsics, PairTruth, Scenario, Sequence,
-    SequenceInfo,
+    DatasetError, Degradation, Frame, FrameTruth, GrayImage, ImageF32, Intrinsics, PairTruth, Scenario,
+    Sequence, SequenceInfo,
 };
 
 use crate::error::GenError;
@@ -52,6 +57,8 @@ pub struct SceneSequence {
     mount: CameraMount,
     samples: usize,
     next_index: usize,
+    /// The previous frame's output image, kept by the stream for frozen FPV frames.
+    previous_image: Option<GrayImage>,
 }
 
 impl SceneSequence {
@@ -71,7 +78,89 @@ impl SceneSequence {
             mount,
             samples,
             next_index: 0,
+            previous_image: None,
         }
+    }
+
+    /// Replaces the degradations (recorded in the sequence info) after checking them.
+    pub fn set_degradations(&mut self, degradations: Vec<Degradation>) -> Result<(), GenError> {
+        crate::degrade::validate_all(&degradations)?;
+        self.info.degradations = degradations;
+        Ok(())
+    }
+
+    /// The sequence's description.
+    #[must_use]
+    pub fn sequence_info(&self) -> &SequenceInfo {
+        &self.info
+    }
+
+    /// The intensity image of frame `k` before the image degradations: one render at the
+    /// frame time, or the average of the motion blur's sub-frame renders.
+    #[must_use]
+    pub fn render_exposure(&self, k: usize) -> ImageF32 {
+        let cam = self.info.intrinsics;
+        let t = k as f64 / self.info.fps;
+        let mut out = ImageF32::new(cam.width, cam.height);
+        match crate::degrade::motion_blur_of(&self.info.degradations) {
+            Some((exposure_s, n)) if exposure_s > 0.0 && n > 1 => {
+                let mut sub = ImageF32::new(cam.width, cam.height);
+                for i in 0..n {
+                    let ts = t + exposure_s * ((i as f64 + 0.5) / n as f64 - 0.5);
+                    let state = self.motion.state_at(ts);
+                    let pose = CameraPose::from_body(&state, &self.mount);
+                    self.scene.render(&cam, &pose, self.samples, &mut sub);
+                    for (a, b) in out.as_mut_slice().iter_mut().zip(sub.as_slice()) {
+                        *a += *b;
+                    }
+                }
+                let inv = 1.0 / n as f32;
+                for a in out.as_mut_slice() {
+                    *a *= inv;
+                }
+            }
+            _ => {
+                let (_, pose) = self.pose_of_frame(k);
+                self.scene.render(&cam, &pose, self.samples, &mut out);
+            }
+        }
+        out
+    }
+
+    /// The degraded image of frame `k`, with its events; `previous` is frame k-1's image
+    /// when the caller has it (a frozen frame needs it; otherwise it is rendered again).
+    fn degraded_image(
+        &self,
+        k: usize,
+        previous: Option<&GrayImage>,
+        events: &mut Vec<String>,
+    ) -> Result<GrayImage, DatasetError> {
+        let intensity = self.render_exposure(k);
+        let degradations = &self.info.degradations;
+        if degradations.is_empty() {
+            return Ok(intensity.to_gray());
+        }
+        let size = intensity.dimensions();
+        let rendered_previous;
+        let previous = if k > 0 && crate::degrade::needs_previous(degradations, self.info.seed, k, size) {
+            match previous {
+                Some(p) => Some(p),
+                None => {
+                    rendered_previous = self.degraded_image(k - 1, None, &mut Vec::new())?;
+                    Some(&rendered_previous)
+                }
+            }
+        } else {
+            None
+        };
+        Ok(crate::degrade::apply_degradations(
+            degradations,
+            self.info.seed,
+            k,
+            intensity,
+            previous,
+            events,
+        )?)
     }
 
     /// The scene.
@@ -101,15 +190,19 @@ impl SceneSequence {
 
     /// Renders frame `k` with its truth (random access; the stream calls this in order).
     pub fn render_frame(&self, k: usize) -> Result<Frame, DatasetError> {
+        self.render_frame_after(k, None)
+    }
+
+    fn render_frame_after(&self, k: usize, previous: Option<&GrayImage>) -> Result<Frame, DatasetError> {
         let cam = self.info.intrinsics;
         let (state, pose) = self.pose_of_frame(k);
-        let mut intensity = ImageF32::new(cam.width, cam.height);
-        self.scene.render(&cam, &pose, self.samples, &mut intensity);
-        let image: GrayImage = intensity.to_gray();
+        let mut events = Vec::new();
+        let image = self.degraded_image(k, previous, &mut events)?;
         let mut truth = frame_truth(k, k as f64 / self.info.fps, &state, &self.mount, &cam);
         let next = (k + 1 < self.info.frames).then(|| self.pose_of_frame(k + 1).1);
         self.scene
             .annotate(&cam, &pose, next.as_ref(), &state, &mut truth);
+        truth.events = events;
         let pair = next.map(|to| self.scene.pair_truth(&cam, &pose, &to, &state));
         Ok(Frame { image, truth, pair })
     }
@@ -126,18 +219,24 @@ impl Sequence for SceneSequence {
         }
         let k = self.next_index;
         self.next_index += 1;
-        Some(self.render_frame(k))
+        let frame = self.render_frame_after(k, self.previous_image.as_ref());
+        if let Ok(f) = &frame {
+            self.previous_image = Some(f.image.clone());
+        }
+        Some(frame)
     }
 }
 
 /// Builds the sequence a scenario describes, after validating it.
 pub fn build_sequence(scenario: &Scenario) -> Result<SceneSequence, GenError> {
     scenario.validate()?;
-    if scenario.scene.is_ground() {
-        crate::ground::build(scenario)
+    let mut sequence = if scenario.scene.is_ground() {
+        crate::ground::build(scenario)?
     } else {
-        crate::frontal::build(scenario)
-    }
+        crate::frontal::build(scenario)?
+    };
+    sequence.set_degradations(scenario.degradations.clone())?;
+    Ok(sequence)
 }
 
 /// A one-line description of a scene kind, for `uavflow list scenes`.

@@ -6,6 +6,13 @@
 //! stream over consecutive frames, reusing work from the previous frame (pyramids, polynomial
 //! expansions); a stream must give exactly the output of computing each pair afresh.
 
+pub mod block_matching;
+pub mod horn_schunck;
+pub mod registry;
+
+pub mod dis;
+pub mod lucas_kanade;
+
 use datasets::{FlowField, GrayImage};
 
 use crate::error::MethodError;

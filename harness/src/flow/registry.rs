@@ -75,10 +75,6 @@ struct Entry {
 fn entries() -> Vec<Entry> {
     vec![
         Entry {
-            spec: super::farneback::spec,
-            build: super::farneback::build,
-        },
-        Entry {
             spec: super::horn_schunck::spec,
             build: super::horn_schunck::build,
         },
@@ -91,7 +87,10 @@ fn entries() -> Vec<Entry> {
             build: super::block_matching::build,
         },
         // Lucas-Kanade and DIS (owned by their engineer) are registered here, one `Entry` each:
-        // Entry { spec: super::lucas_kanade::spec, build: super::lucas_kanade::build },
+        Entry {
+            spec: super::lucas_kanade::spec,
+            build: super::lucas_kanade::build,
+        },
         // Entry { spec: super::dis::spec, build: super::dis::build },
     ]
 }

@@ -1,0 +1,287 @@
+//! Seeded 2-D gradient noise and band-limited fractal sums, in world units.
+//!
+//! # Algorithm
+//! [`gradient`] is Perlin's improved gradient noise (Perlin, "Improving Noise", SIGGRAPH 2002):
+//! each lattice point gets a pseudo-random unit gradient from a hash of `(seed, ix, iy)`, the
+//! value at a point is the quintic-faded blend of the four corner dot products. It is zero at
+//! every lattice point, has zero mean, lies within about [-1, 1] and has most of its energy
+//! at wavelengths near one lattice period. [`value`] is the matching value noise (random
+//! values at lattice points, same fade), for when a non-zero value at the lattice helps.
+//! There is no global state: every function is a pure function of its arguments, so a texture
+//! is reproducible from its seed on any thread.
+//!
+//! # Band limiting
+//! A pixel that sees `footprint` metres of ground cannot show detail finer than about two
+//! footprints (Nyquist). [`Fbm::sample`] sums octaves of wavelength `base_wavelength / 2^k`
+//! and weights each octave by [`band_weight`]: 1 for wavelengths of at least 4 footprints, 0
+//! below 2 footprints, and a smooth ramp in between. Dropped octaves are replaced by their mean,
+//! which is zero, so distant ground turns smoothly to the local average instead of aliasing.
+//! This is the "clamping" antialiasing of procedural textures (Ebert et al., *Texturing and
+//! Modeling*, ch. 2, "Antialiasing procedural textures").
+//!
+//! # Conventions
+//! Coordinates are in world metres (or any unit, as long as wavelengths and footprints use the
+//! same one). Outputs are `f32`; inputs are `f64` so that positions kilometres from the origin
+//! keep centimetre precision.
+
+/// Mixes a seed and a lattice point into 64 well-distributed bits (SplitMix64 finaliser over a
+/// combination with odd multipliers).
+#[must_use]
+#[inline]
+pub fn hash2(seed: u64, ix: i64, iy: i64) -> u64 {
+    let mut z = seed
+        ^ (ix as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ (iy as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F).rotate_left(31);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Derives an independent seed for a named sub-texture (so layers of one texture differ).
+#[must_use]
+#[inline]
+pub fn sub_seed(seed: u64, salt: u64) -> u64 {
+    hash2(seed, salt as i64, 0x5EED)
+}
+
+/// A uniform value in [0, 1) from a hash.
+#[must_use]
+#[inline]
+pub fn unit_from_hash(h: u64) -> f64 {
+    (h >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+}
+
+/// Quintic fade 6t^5 - 15t^4 + 10t^3 (zero first and second derivative at 0 and 1).
+#[inline]
+fn fade(t: f64) -> f64 {
+    t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
+}
+
+/// The gradient of a lattice point: one of 8 unit directions 45 degrees apart (Perlin 2002
+/// uses a small fixed set too; it avoids trigonometry in the inner loop).
+#[inline]
+fn lattice_gradient(seed: u64, ix: i64, iy: i64) -> (f64, f64) {
+    const D: f64 = std::f64::consts::FRAC_1_SQRT_2;
+    const DIRS: [(f64, f64); 8] = [
+        (1.0, 0.0),
+        (D, D),
+        (0.0, 1.0),
+        (-D, D),
+        (-1.0, 0.0),
+        (-D, -D),
+        (0.0, -1.0),
+        (D, -D),
+    ];
+    DIRS[(hash2(seed, ix, iy) >> 61) as usize]
+}
+
+/// Single-octave gradient noise with a lattice period of 1 unit; about [-1, 1], mean 0.
+#[must_use]
+pub fn gradient(seed: u64, x: f64, y: f64) -> f32 {
+    let (fx, fy) = (x.floor(), y.floor());
+    let (ix, iy) = (fx as i64, fy as i64);
+    let (dx, dy) = (x - fx, y - fy);
+    let corner = |cx: i64, cy: i64, ox: f64, oy: f64| {
+        let (gx, gy) = lattice_gradient(seed, cx, cy);
+        gx * ox + gy * oy
+    };
+    let n00 = corner(ix, iy, dx, dy);
+    let n10 = corner(ix + 1, iy, dx - 1.0, dy);
+    let n01 = corner(ix, iy + 1, dx, dy - 1.0);
+    let n11 = corner(ix + 1, iy + 1, dx - 1.0, dy - 1.0);
+    let (sx, sy) = (fade(dx), fade(dy));
+    let a = n00 + (n10 - n00) * sx;
+    let b = n01 + (n11 - n01) * sx;
+    // Perlin 2-D noise peaks at sqrt(1/2); scale to about [-1, 1].
+    ((a + (b - a) * sy) * std::f64::consts::SQRT_2) as f32
+}
+
+/// Single-octave value noise with a lattice period of 1 unit; in [-1, 1].
+#[must_use]
+pub fn value(seed: u64, x: f64, y: f64) -> f32 {
+    let (fx, fy) = (x.floor(), y.floor());
+    let (ix, iy) = (fx as i64, fy as i64);
+    let v = |cx: i64, cy: i64| unit_from_hash(hash2(seed, cx, cy)) * 2.0 - 1.0;
+    let (sx, sy) = (fade(x - fx), fade(y - fy));
+    let a = v(ix, iy) + (v(ix + 1, iy) - v(ix, iy)) * sx;
+    let b = v(ix, iy + 1) + (v(ix + 1, iy + 1) - v(ix, iy + 1)) * sx;
+    (a + (b - a) * sy) as f32
+}
+
+/// Weight of a detail of `wavelength` seen through a pixel footprint of `footprint` (same
+/// units): 1 at >= 4 footprints, 0 at <= 2 footprints, smooth in between.
+#[must_use]
+#[inline]
+pub fn band_weight(wavelength: f64, footprint: f64) -> f32 {
+    if footprint <= 0.0 {
+        return 1.0;
+    }
+    let t = ((wavelength / footprint - 2.0) / 2.0).clamp(0.0, 1.0);
+    (t * t * (3.0 - 2.0 * t)) as f32
+}
+
+/// Coverage of a hard edge at signed distance `d` (positive inside) under a pixel of
+/// `footprint`: a linear ramp one footprint wide, the box-filtered step.
+#[must_use]
+#[inline]
+pub fn edge_coverage(d: f64, footprint: f64) -> f32 {
+    if footprint <= 0.0 {
+        return if d >= 0.0 { 1.0 } else { 0.0 };
+    }
+    (d / footprint + 0.5).clamp(0.0, 1.0) as f32
+}
+
+/// Fractal Brownian motion: a sum of gradient-noise octaves, band-limited by a footprint.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Fbm {
+    /// Wavelength of the coarsest octave (world units).
+    pub base_wavelength: f64,
+    /// Number of octaves; octave k has wavelength `base_wavelength / lacunarity^k`.
+    pub octaves: u32,
+    /// Ratio of successive wavelengths.
+    pub lacunarity: f64,
+    /// Ratio of successive amplitudes (0.5 gives the classic 1/f spectrum).
+    pub gain: f32,
+}
+
+impl Default for Fbm {
+    /// Musgrave's common choice (Ebert et al., *Texturing and Modeling*, ch. 16): lacunarity 2,
+    /// gain 0.5; five octaves from a 1-unit base wavelength.
+    fn default() -> Self {
+        Self {
+            base_wavelength: 1.0,
+            octaves: 5,
+            lacunarity: 2.0,
+            gain: 0.5,
+        }
+    }
+}
+
+impl Fbm {
+    /// An fBm with the given coarsest wavelength and octave count (lacunarity 2, gain 0.5).
+    #[must_use]
+    pub fn new(base_wavelength: f64, octaves: u32) -> Self {
+        Self {
+            base_wavelength,
+            octaves,
+            ..Self::default()
+        }
+    }
+
+    /// The sum of the octaves at (x, y) as seen through `footprint`, normalised so that the
+    /// unfiltered sum lies in about [-1, 1]. Octaves finer than two footprints contribute
+    /// nothing (see the module docs); a footprint of 0 keeps every octave.
+    #[must_use]
+    pub fn sample(&self, seed: u64, x: f64, y: f64, footprint: f64) -> f32 {
+        let mut sum = 0.0f32;
+        let mut amplitude = 1.0f32;
+        let mut norm = 0.0f32;
+        let mut wavelength = self.base_wavelength;
+        for k in 0..self.octaves {
+            norm += amplitude;
+            let w = band_weight(wavelength, footprint);
+            if w == 0.0 {
+                // Every finer octave is dropped too; keep the normalisation of the full sum.
+                let mut a = amplitude * self.gain;
+                for _ in k + 1..self.octaves {
+                    norm += a;
+                    a *= self.gain;
+                }
+                break;
+            }
+            let octave_seed = sub_seed(seed, u64::from(k));
+            // A per-octave offset keeps lattice points of different octaves from coinciding.
+            let inv = 1.0 / wavelength;
+            sum += w
+                * amplitude
+                * gradient(
+                    octave_seed,
+                    x * inv + 0.31 * f64::from(k),
+                    y * inv - 0.17 * f64::from(k),
+                );
+            amplitude *= self.gain;
+            wavelength /= self.lacunarity;
+        }
+        if norm > 0.0 { sum / norm } else { 0.0 }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gradient_noise_is_zero_on_the_lattice_and_bounded() {
+        for (ix, iy) in [(0, 0), (3, -7), (-100, 42)] {
+            assert!(gradient(5, ix as f64, iy as f64).abs() < 1e-6);
+        }
+        let mut max = 0.0f32;
+        let mut mean = 0.0f64;
+        let n = 200;
+        for i in 0..n {
+            for j in 0..n {
+                let v = gradient(9, i as f64 * 0.137, j as f64 * 0.291);
+                max = max.max(v.abs());
+                mean += f64::from(v);
+            }
+        }
+        mean /= f64::from(n * n);
+        assert!(max <= 1.05 && max > 0.5, "max {max}");
+        assert!(mean.abs() < 0.05, "mean {mean}");
+    }
+
+    #[test]
+    fn noise_depends_on_the_seed_only_through_the_hash() {
+        assert_eq!(gradient(1, 0.3, 0.7), gradient(1, 0.3, 0.7));
+        assert_ne!(gradient(1, 0.3, 0.7), gradient(2, 0.3, 0.7));
+        assert_ne!(value(1, 0.3, 0.7), value(2, 0.3, 0.7));
+    }
+
+    #[test]
+    fn noise_is_continuous() {
+        let a = gradient(3, 10.4999, 2.5);
+        let b = gradient(3, 10.5001, 2.5);
+        assert!((a - b).abs() < 1e-3);
+        let a = value(3, 10.9999, 2.5);
+        let b = value(3, 11.0001, 2.5);
+        assert!((a - b).abs() < 1e-3);
+    }
+
+    #[test]
+    fn band_limit_drops_fine_octaves_and_keeps_coarse_ones() {
+        let fbm = Fbm::new(8.0, 6);
+        // A huge footprint removes every octave: the field becomes its mean, 0.
+        assert_eq!(fbm.sample(4, 12.3, 4.5, 100.0), 0.0);
+        // Footprint 0 keeps all of them; a footprint of 1 (octaves 8,4,2 kept fully or partly)
+        // differs from it only by the fine octaves, whose amplitude is at most 0.125 + ... .
+        let full = fbm.sample(4, 12.3, 4.5, 0.0);
+        let filtered = fbm.sample(4, 12.3, 4.5, 1.0);
+        assert!((full - filtered).abs() < 0.3, "{full} {filtered}");
+        assert_eq!(band_weight(4.0, 1.0), 1.0);
+        assert_eq!(band_weight(2.0, 1.0), 0.0);
+        assert!(band_weight(3.0, 1.0) > 0.0 && band_weight(3.0, 1.0) < 1.0);
+    }
+
+    #[test]
+    fn band_limited_fbm_varies_little_within_a_footprint() {
+        // The filtered field should change by a small fraction of its range across one footprint.
+        let fbm = Fbm::new(16.0, 8);
+        let fp = 0.5;
+        let mut worst = 0.0f32;
+        for i in 0..400 {
+            let x = f64::from(i) * 0.731;
+            let a = fbm.sample(11, x, 3.0, fp);
+            let b = fbm.sample(11, x + fp, 3.0, fp);
+            worst = worst.max((a - b).abs());
+        }
+        assert!(worst < 0.5, "{worst}");
+    }
+
+    #[test]
+    fn edge_coverage_is_a_box_filtered_step() {
+        assert_eq!(edge_coverage(0.0, 1.0), 0.5);
+        assert_eq!(edge_coverage(1.0, 1.0), 1.0);
+        assert_eq!(edge_coverage(-1.0, 1.0), 0.0);
+        assert_eq!(edge_coverage(-0.1, 0.0), 0.0);
+    }
+}

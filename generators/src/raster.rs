@@ -1,0 +1,317 @@
+//! Rasterisation helpers: the supersampling pattern and a tiled, mip-mapped cache of a ground
+//! texture.
+//!
+//! # The texture cache
+//! A [`GroundTexture`] is an analytic albedo in world metres that can be evaluated at any
+//! point through a given pixel footprint (band-limited, see [`crate::noise`]). Evaluating it per
+//! sample is slow, so [`MipTextureCache`] stores it as a mip pyramid: level `L` holds texels
+//! spaced `s_L = BASE_TEXEL_M * 2^L` metres apart, texel (i, j) being the texture at world
+//! (i s_L, j s_L) through a footprint of `s_L` (so each level is band-limited at its own
+//! Nyquist rate, as a mip map built by prefiltering should be). Levels are cut into tiles of
+//! `TILE` x `TILE` texels plus a one-texel apron, so a bilinear lookup never crosses a tile.
+//! A lookup through footprint `fp` blends bilinear samples of levels floor(l) and floor(l)+1
+//! with l = log2(fp / BASE_TEXEL_M) (trilinear filtering, Williams, "Pyramidal Parametrics",
+//! SIGGRAPH 1983).
+//!
+//! Tiles are built on demand. Tile content is a pure function of (texture, level, tile index),
+//! so the rendered bytes never depend on which thread built a tile first or on what was
+//! evicted. The cache is bounded: at most `capacity_tiles` tiles (default
+//! [`DEFAULT_CAPACITY_TILES`], about 69 MB of `f32`), evicting the least recently used tile of
+//! a shard when a shard is full. It is safe to use from many threads at once (sharded mutexes);
+//! each rendering thread keeps a [`TileMemo`] of the last few tiles so most lookups take no lock.
+//!
+//! # Supersampling
+//! [`sample_offsets`] gives `n` sub-pixel offsets in (-0.5, 0.5)^2: a regular k x k grid when
+//! n = k^2, else the R2 low-discrepancy sequence (Roberts 2018), both box-filtered by averaging.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+
+/// An albedo defined in world metres (north, east), intensities 0..=255.
+pub trait GroundTexture: Send + Sync {
+    /// The albedo at world (north, east) metres as seen through a footprint of `footprint_m`
+    /// metres: detail finer than about two footprints must be filtered out.
+    fn albedo(&self, north: f64, east: f64, footprint_m: f64) -> f32;
+}
+
+/// Texels per tile side (the stored tile has one more texel on each axis, the apron).
+pub const TILE: usize = 64;
+/// Texel spacing of mip level 0, metres (6.25 cm: finer than a 100 m / 60 deg / 1280 px
+/// pixel, which sees about 9 cm).
+pub const BASE_TEXEL_M: f64 = 1.0 / 16.0;
+/// Number of mip levels; the coarsest texel is `BASE_TEXEL_M * 2^(LEVELS-1)` = 2 km.
+pub const LEVELS: usize = 16;
+/// Default bound of the cache in tiles: 4096 tiles x 65 x 65 x 4 bytes = 69 MB.
+pub const DEFAULT_CAPACITY_TILES: usize = 4096;
+const SHARDS: usize = 64;
+const STRIDE: usize = TILE + 1;
+
+/// Identifies a tile: mip level and tile indices along north and east.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct TileKey {
+    pub level: u8,
+    pub tile_north: i64,
+    pub tile_east: i64,
+}
+
+type Tile = Arc<[f32]>;
+
+#[derive(Default)]
+struct Shard {
+    tiles: HashMap<TileKey, (Tile, u64)>,
+    clock: u64,
+}
+
+/// A bounded, thread-safe, tiled mip-map cache of a [`GroundTexture`].
+pub struct MipTextureCache {
+    texture: Box<dyn GroundTexture>,
+    shards: Vec<Mutex<Shard>>,
+    capacity_per_shard: usize,
+}
+
+/// A per-thread memo of the most recently used tiles (lock-free fast path).
+#[derive(Default)]
+pub struct TileMemo {
+    entries: [Option<(TileKey, Tile)>; 8],
+    next: usize,
+}
+
+impl MipTextureCache {
+    /// A cache of `texture` holding at most [`DEFAULT_CAPACITY_TILES`] tiles.
+    #[must_use]
+    pub fn new(texture: Box<dyn GroundTexture>) -> Self {
+        Self::with_capacity(texture, DEFAULT_CAPACITY_TILES)
+    }
+
+    /// A cache holding at most about `capacity_tiles` tiles (rounded up to a multiple of the
+    /// shard count, at least one per shard).
+    #[must_use]
+    pub fn with_capacity(texture: Box<dyn GroundTexture>, capacity_tiles: usize) -> Self {
+        Self {
+            texture,
+            shards: (0..SHARDS).map(|_| Mutex::new(Shard::default())).collect(),
+            capacity_per_shard: capacity_tiles.div_ceil(SHARDS).max(1),
+        }
+    }
+
+    /// The texture behind the cache.
+    #[must_use]
+    pub fn texture(&self) -> &dyn GroundTexture {
+        self.texture.as_ref()
+    }
+
+    /// Number of tiles currently held.
+    #[must_use]
+    pub fn len(&self) -> usize {
+        self.shards.iter().map(|s| lock(s).tiles.len()).sum()
+    }
+
+    /// Whether the cache holds no tile.
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Texel spacing of a level, metres.
+    #[must_use]
+    #[inline]
+    pub fn texel_size(level: usize) -> f64 {
+        BASE_TEXEL_M * (1u64 << level) as f64
+    }
+
+    /// Builds a tile: a pure function of (texture, key).
+    fn build_tile(&self, key: TileKey) -> Tile {
+        let s = Self::texel_size(usize::from(key.level));
+        let i0 = key.tile_north * TILE as i64;
+        let j0 = key.tile_east * TILE as i64;
+        let mut data = Vec::with_capacity(STRIDE * STRIDE);
+        for di in 0..STRIDE as i64 {
+            let north = (i0 + di) as f64 * s;
+            for dj in 0..STRIDE as i64 {
+                data.push(self.texture.albedo(north, (j0 + dj) as f64 * s, s));
+            }
+        }
+        data.into()
+    }
+
+    /// The tile for `key`, from the memo, the shared cache, or built now.
+    fn tile(&self, key: TileKey, memo: &mut TileMemo) -> Tile {
+        if let Some((_, t)) = memo.entries.iter().flatten().find(|(k, _)| *k == key) {
+            return Arc::clone(t);
+        }
+        let shard_index = shard_of(&key);
+        let found = {
+            let mut shard = lock(&self.shards[shard_index]);
+            shard.clock += 1;
+            let now = shard.clock;
+            shard.tiles.get_mut(&key).map(|(t, used)| {
+                *used = now;
+                Arc::clone(t)
+            })
+        };
+        let tile = match found {
+            Some(t) => t,
+            None => {
+                // Built outside the lock; if another thread raced us, both built identical
+                // content, and the first one inserted is kept.
+                let built = self.build_tile(key);
+                let mut shard = lock(&self.shards[shard_index]);
+                shard.clock += 1;
+                let now = shard.clock;
+                if !shard.tiles.contains_key(&key) && shard.tiles.len() >= self.capacity_per_shard {
+                    let oldest = shard
+                        .tiles
+                        .iter()
+                        .min_by_key(|(_, (_, used))| *used)
+                        .map(|(k, _)| *k);
+                    if let Some(oldest) = oldest {
+                        shard.tiles.remove(&oldest);
+                    }
+                }
+                let entry = shard.tiles.entry(key).or_insert((built, now));
+                entry.1 = now;
+                Arc::clone(&entry.0)
+            }
+        };
+        let slot = memo.next % memo.entries.len();
+        memo.entries[slot] = Some((key, Arc::clone(&tile)));
+        memo.next = memo.next.wrapping_add(1);
+        tile
+    }
+
+    /// Bilinear sample of one level at world (north, east).
+    #[inline]
+    fn sample_level(&self, level: usize, north: f64, east: f64, memo: &mut TileMemo) -> f32 {
+        let inv = 1.0 / Self::texel_size(level);
+        let (u, v) = (north * inv, east * inv);
+        let (fu, fv) = (u.floor(), v.floor());
+        let (i, j) = (fu as i64, fv as i64);
+        let (wu, wv) = ((u - fu) as f32, (v - fv) as f32);
+        let key = TileKey {
+            level: level as u8,
+            tile_north: i.div_euclid(TILE as i64),
+            tile_east: j.div_euclid(TILE as i64),
+        };
+        let (li, lj) = (
+            i.rem_euclid(TILE as i64) as usize,
+            j.rem_euclid(TILE as i64) as usize,
+        );
+        let tile = self.tile(key, memo);
+        let at = li * STRIDE + lj;
+        let (a, b) = (tile[at], tile[at + 1]);
+        let (c, d) = (tile[at + STRIDE], tile[at + STRIDE + 1]);
+        let top = a + (b - a) * wv;
+        let bottom = c + (d - c) * wv;
+        top + (bottom - top) * wu
+    }
+
+    /// Trilinear sample at world (north, east) through a footprint of `footprint_m` metres.
+    #[must_use]
+    pub fn sample(&self, north: f64, east: f64, footprint_m: f64, memo: &mut TileMemo) -> f32 {
+        let l = (footprint_m / BASE_TEXEL_M)
+            .max(1.0)
+            .log2()
+            .min((LEVELS - 1) as f64);
+        let l0 = l.floor() as usize;
+        let frac = (l - l0 as f64) as f32;
+        let a = self.sample_level(l0, north, east, memo);
+        if frac <= 1e-4 || l0 + 1 >= LEVELS {
+            return a;
+        }
+        let b = self.sample_level(l0 + 1, north, east, memo);
+        a + (b - a) * frac
+    }
+}
+
+fn lock(m: &Mutex<Shard>) -> std::sync::MutexGuard<'_, Shard> {
+    // A panic while holding the lock cannot leave a shard inconsistent (inserts are atomic
+    // from the map's view), so a poisoned lock is still usable.
+    m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+fn shard_of(key: &TileKey) -> usize {
+    let h = crate::noise::hash2(u64::from(key.level), key.tile_north, key.tile_east);
+    (h % SHARDS as u64) as usize
+}
+
+/// `n` sub-pixel offsets in (-0.5, 0.5)^2 (see the module docs); `n = 0` is treated as 1.
+#[must_use]
+pub fn sample_offsets(n: usize) -> Vec<[f64; 2]> {
+    let n = n.max(1);
+    let k = (n as f64).sqrt().round() as usize;
+    if k * k == n {
+        let step = 1.0 / k as f64;
+        (0..n)
+            .map(|i| {
+                let (a, b) = (i % k, i / k);
+                [(a as f64 + 0.5) * step - 0.5, (b as f64 + 0.5) * step - 0.5]
+            })
+            .collect()
+    } else {
+        // R2: the plastic number's powers (Roberts, "The unreasonable effectiveness of
+        // quasirandom sequences", 2018).
+        let g = 1.324_717_957_244_746;
+        let (a1, a2) = (1.0 / g, 1.0 / (g * g));
+        (0..n)
+            .map(|i| {
+                let i = i as f64 + 0.5;
+                [(i * a1).fract() - 0.5, (i * a2).fract() - 0.5]
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A plane texture: bilinear interpolation reproduces it exactly at every level.
+    struct Ramp;
+    impl GroundTexture for Ramp {
+        fn albedo(&self, north: f64, east: f64, _fp: f64) -> f32 {
+            (2.0 * north + 3.0 * east) as f32
+        }
+    }
+
+    #[test]
+    fn lookups_reproduce_a_linear_texture_across_tiles_and_levels() {
+        let cache = MipTextureCache::new(Box::new(Ramp));
+        let mut memo = TileMemo::default();
+        for &(n, e, fp) in &[
+            (0.01, 0.02, 0.01),
+            (-3.7, 5.93, 0.2),
+            (12.0, -8.1, 3.0),
+            (4.0, 3.99, 0.7),
+        ] {
+            let got = cache.sample(n, e, fp, &mut memo);
+            let want = (2.0 * n + 3.0 * e) as f32;
+            assert!((got - want).abs() < 1e-3, "{got} vs {want} at ({n}, {e}) fp {fp}");
+        }
+    }
+
+    #[test]
+    fn cache_stays_within_its_bound() {
+        let cache = MipTextureCache::with_capacity(Box::new(Ramp), 64);
+        let mut memo = TileMemo::default();
+        for i in 0..400 {
+            let _ = cache.sample(i as f64 * 5.0, 0.0, 0.01, &mut memo);
+        }
+        assert!(cache.len() <= 64, "{}", cache.len());
+        assert!(!cache.is_empty());
+    }
+
+    #[test]
+    fn sample_patterns_are_centred_and_inside_the_pixel() {
+        for n in [1, 2, 3, 4, 5, 9, 16] {
+            let s = sample_offsets(n);
+            assert_eq!(s.len(), n);
+            assert!(
+                s.iter()
+                    .all(|p| p[0] > -0.5 && p[0] < 0.5 && p[1] > -0.5 && p[1] < 0.5)
+            );
+        }
+        assert_eq!(sample_offsets(1), vec![[0.0, 0.0]]);
+        let mean: f64 = sample_offsets(16).iter().map(|p| p[0] + p[1]).sum();
+        assert!(mean.abs() < 1e-12);
+    }
+}

@@ -1,0 +1,488 @@
+//! Procedural ground albedo in world metres: forest, city and water, each seeded.
+//!
+//! Every texture is an analytic function of world (north, east) metres and of the pixel
+//! footprint, band-limited in two ways (see [`crate::noise`]): noise octaves finer than two
+//! footprints are dropped, and hard edges (crown rims, roof edges, cars, lane marks) are
+//! box-filtered over the footprint with [`edge_coverage`]. Objects smaller than about two
+//! footprints fade to their area-weighted mean instead of flickering.
+//!
+//! - [`Forest`] (rich texture): three layers of crowns on jittered grids (10, 5.5 and 3 m
+//!   cells), each crown a sun-lit dome with leafy noise and its cast shadow, over a dark
+//!   understory; low-frequency clearings of grass where crowns are absent.
+//! - [`City`] (moderate texture): a street grid of 100 x 80 m blocks with 14 m streets, lane
+//!   marks and parked or moving cars; blocks split into lots with uniform roofs, parapets,
+//!   roof units and cast shadows; parks and paved plazas give large uniform areas.
+//! - [`Water`] (poor texture): a faint swell; the sun glints are view-dependent and live in
+//!   [`Glints`], applied by the renderer per ray, not in the cached albedo.
+//!
+//! Intensities are in 0..=255. The sun for shadows is at azimuth 135 deg (south-east) and
+//! elevation 65 deg, so shadows fall to the north-west.
+
+use nalgebra::Vector3;
+
+use crate::noise::{Fbm, band_weight, edge_coverage, gradient, hash2, sub_seed, unit_from_hash, value};
+use crate::raster::GroundTexture;
+
+/// Sun azimuth for cast shadows, degrees from north toward east.
+const SUN_AZIMUTH_DEG: f64 = 135.0;
+/// Sun elevation for cast shadows, degrees.
+const SUN_ELEVATION_DEG: f64 = 65.0;
+
+/// Horizontal (north, east) displacement of a shadow per metre of height.
+fn shadow_per_height() -> (f64, f64) {
+    let az = SUN_AZIMUTH_DEG.to_radians();
+    let k = 1.0 / SUN_ELEVATION_DEG.to_radians().tan();
+    (-az.cos() * k, -az.sin() * k)
+}
+
+/// Unit vector toward the sun in NED (up is -down).
+fn sun_direction(azimuth_deg: f64, elevation_deg: f64) -> Vector3<f64> {
+    let (az, el) = (azimuth_deg.to_radians(), elevation_deg.to_radians());
+    Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), -el.sin())
+}
+
+#[inline]
+fn lerp(a: f32, b: f32, t: f32) -> f32 {
+    a + (b - a) * t
+}
+
+#[inline]
+fn smoothstep(e0: f64, e1: f64, x: f64) -> f64 {
+    let t = ((x - e0) / (e1 - e0)).clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
+
+/// Box-filtered coverage of an axis-aligned rectangle [n0, n1] x [e0, e1].
+#[inline]
+fn rect_coverage(n: f64, e: f64, n0: f64, n1: f64, e0: f64, e1: f64, fp: f64) -> f32 {
+    edge_coverage((n - n0).min(n1 - n), fp) * edge_coverage((e - e0).min(e1 - e), fp)
+}
+
+/// One layer of tree crowns on a jittered grid.
+#[derive(Clone, Copy, Debug)]
+struct CrownLayer {
+    cell_m: f64,
+    radius_min: f64,
+    radius_max: f64,
+    presence: f64,
+    salt: u64,
+}
+
+/// Forest canopy (see the module docs).
+#[derive(Clone, Debug)]
+pub struct Forest {
+    seed: u64,
+    layers: [CrownLayer; 3],
+    understory: Fbm,
+    grass: Fbm,
+    leaves: Fbm,
+    shadow: (f64, f64),
+    sun: Vector3<f64>,
+}
+
+impl Forest {
+    /// A forest from a seed.
+    #[must_use]
+    pub fn new(seed: u64) -> Self {
+        let layer = |cell_m, presence, salt| CrownLayer {
+            cell_m,
+            radius_min: 0.32 * cell_m,
+            radius_max: 0.5 * cell_m,
+            presence,
+            salt,
+        };
+        Self {
+            seed,
+            // Drawn small to large: the tall, large crowns cover the small ones.
+            layers: [layer(3.0, 0.7, 11), layer(5.5, 0.75, 12), layer(10.0, 0.6, 13)],
+            understory: Fbm::new(4.0, 6),
+            grass: Fbm::new(12.0, 7),
+            leaves: Fbm::new(1.6, 4),
+            shadow: shadow_per_height(),
+            sun: -sun_direction(SUN_AZIMUTH_DEG, SUN_ELEVATION_DEG),
+        }
+    }
+
+    /// Clearing amount 0 (forest) ..= 1 (open grass), a smooth field with a 150 m scale.
+    fn clearing(&self, n: f64, e: f64) -> f64 {
+        let v = 0.7 * f64::from(value(sub_seed(self.seed, 1), n / 150.0, e / 150.0))
+            + 0.3 * f64::from(value(sub_seed(self.seed, 2), n / 55.0, e / 55.0));
+        smoothstep(0.25, 0.4, v)
+    }
+
+    /// Colour of a layer over `below` at (n, e): crowns, their shadows, or the mean.
+    fn composite_layer(
+        &self,
+        layer: &CrownLayer,
+        n: f64,
+        e: f64,
+        fp: f64,
+        below: f32,
+        clearing_here: f64,
+    ) -> f32 {
+        let seed = sub_seed(self.seed, layer.salt);
+        let c = layer.cell_m;
+        let r_mean = 0.5 * (layer.radius_min + layer.radius_max);
+        let detail = band_weight(2.0 * r_mean, fp);
+        // Area-weighted mean of the layer, what a pixel much larger than a crown sees.
+        let mean = {
+            let cover = (layer.presence * (1.0 - clearing_here) * std::f64::consts::PI * r_mean * r_mean
+                / (c * c))
+                .min(0.95) as f32;
+            lerp(below * (1.0 - 0.45 * cover), 92.0, cover)
+        };
+        if detail == 0.0 {
+            return mean;
+        }
+        let (ci, cj) = ((n / c).floor() as i64, (e / c).floor() as i64);
+        let mut crown_cov = 0.0f32;
+        let mut crown_col = 0.0f32;
+        let mut shadow_cov = 0.0f32;
+        for di in -1..=1 {
+            for dj in -1..=1 {
+                let (i, j) = (ci + di, cj + dj);
+                let h = hash2(seed, i, j);
+                let cn = (i as f64 + 0.1 + 0.8 * unit_from_hash(h)) * c;
+                let ce = (j as f64 + 0.1 + 0.8 * unit_from_hash(h.rotate_left(21))) * c;
+                let presence = layer.presence * (1.0 - self.clearing(cn, ce));
+                if unit_from_hash(h.rotate_left(42)) >= presence {
+                    continue;
+                }
+                let h2 = hash2(seed ^ 0xC0FFEE, i, j);
+                let r = layer.radius_min + (layer.radius_max - layer.radius_min) * unit_from_hash(h2);
+                // Height grows with the crown; its shadow is the crown disc moved along the
+                // sun's horizontal direction.
+                let height = 1.8 * r;
+                let (sn, se) = (cn + self.shadow.0 * height, ce + self.shadow.1 * height);
+                let ds = ((n - sn).powi(2) + (e - se).powi(2)).sqrt();
+                shadow_cov = shadow_cov.max(edge_coverage(r - ds, fp));
+                let (dn, de) = (n - cn, e - ce);
+                let d = (dn * dn + de * de).sqrt();
+                let cov = edge_coverage(r - d, fp);
+                if cov > crown_cov {
+                    // A dome: the normal tilts outward with the distance from the centre.
+                    let (nn, ne) = (0.8 * dn / r, 0.8 * de / r);
+                    let nz = (1.0 - (nn * nn + ne * ne)).max(0.0).sqrt();
+                    let lambert = (nn * self.sun.x + ne * self.sun.y - nz * self.sun.z).max(0.0);
+                    let base = 70.0 + 45.0 * unit_from_hash(h2.rotate_left(17)) as f32;
+                    let leaves = self.leaves.sample(sub_seed(seed, 7), n, e, fp);
+                    crown_col = base * (0.45 + 0.75 * lambert as f32) + 22.0 * leaves;
+                    crown_cov = cov;
+                }
+            }
+        }
+        let shaded = below * (1.0 - 0.55 * shadow_cov);
+        let detailed = lerp(shaded, crown_col, crown_cov);
+        lerp(mean, detailed, detail)
+    }
+}
+
+impl GroundTexture for Forest {
+    fn albedo(&self, n: f64, e: f64, fp: f64) -> f32 {
+        let clearing = self.clearing(n, e);
+        let under = 42.0 + 14.0 * self.understory.sample(sub_seed(self.seed, 3), n, e, fp);
+        let grass = 128.0 + 24.0 * self.grass.sample(sub_seed(self.seed, 4), n, e, fp);
+        let mut colour = lerp(under, grass, clearing as f32);
+        for layer in &self.layers {
+            colour = self.composite_layer(layer, n, e, fp, colour, clearing);
+        }
+        colour
+    }
+}
+
+/// City blocks (see the module docs).
+#[derive(Clone, Debug)]
+pub struct City {
+    seed: u64,
+    block_north_m: f64,
+    block_east_m: f64,
+    street_m: f64,
+    asphalt: Fbm,
+    pavement: Fbm,
+    roof: Fbm,
+    shadow: (f64, f64),
+}
+
+impl City {
+    /// A city from a seed.
+    #[must_use]
+    pub fn new(seed: u64) -> Self {
+        Self {
+            seed,
+            block_north_m: 100.0,
+            block_east_m: 80.0,
+            street_m: 14.0,
+            asphalt: Fbm::new(6.0, 6),
+            pavement: Fbm::new(3.0, 5),
+            roof: Fbm::new(8.0, 4),
+            shadow: shadow_per_height(),
+        }
+    }
+
+    /// A street running along `along` (the other axis is `across`, measured from the
+    /// street's edge, 0..street_m): asphalt, dashed centre line and cars in two lanes.
+    fn street(&self, across: f64, along: f64, fp: f64, salt: i64) -> f32 {
+        let w = self.street_m;
+        let mut c = 72.0 + 6.0 * self.asphalt.sample(sub_seed(self.seed, 20), across, along, fp);
+        // Dashed centre line: 3 m dashes every 9 m, 0.2 m wide.
+        let dash_weight = band_weight(0.8, fp);
+        if dash_weight > 0.0 {
+            let dash = edge_coverage(0.1 - (across - w / 2.0).abs(), fp)
+                * edge_coverage(1.5 - (along.rem_euclid(9.0) - 1.5).abs(), fp);
+            c = lerp(c, 205.0, dash * dash_weight);
+        }
+        let car_weight = band_weight(3.6, fp);
+        if car_weight > 0.0 {
+            let cell = 7.0;
+            for (lane, centre) in [(0i64, w / 2.0 - 3.2), (1, w / 2.0 + 3.2)] {
+                let k = (along / cell).floor() as i64;
+                for kk in k - 1..=k + 1 {
+                    let h = hash2(sub_seed(self.seed, 21) ^ salt as u64, kk, lane);
+                    if unit_from_hash(h) >= 0.35 {
+                        continue;
+                    }
+                    let mid = (kk as f64 + 0.5) * cell + (unit_from_hash(h.rotate_left(13)) - 0.5) * 1.5;
+                    let cov = rect_coverage(
+                        across,
+                        along,
+                        centre - 0.9,
+                        centre + 0.9,
+                        mid - 2.2,
+                        mid + 2.2,
+                        fp,
+                    );
+                    if cov > 0.0 {
+                        let paint = [38.0, 225.0, 120.0, 160.0, 90.0, 195.0][(h >> 58) as usize % 6];
+                        // Windscreen: a dark band across the car's front third.
+                        let glass = rect_coverage(
+                            across,
+                            along,
+                            centre - 0.75,
+                            centre + 0.75,
+                            mid + 0.4,
+                            mid + 1.3,
+                            fp,
+                        );
+                        let body = lerp(paint, 35.0, glass);
+                        c = lerp(c, body, cov * car_weight);
+                    }
+                }
+            }
+        }
+        c
+    }
+
+    /// A block's interior at local (n, e) metres from its corner, size (bn, be).
+    fn block(&self, bi: i64, bj: i64, n: f64, e: f64, bn: f64, be: f64, fp: f64, wn: f64, we: f64) -> f32 {
+        let h = hash2(sub_seed(self.seed, 30), bi, bj);
+        let kind = unit_from_hash(h);
+        if kind < 0.12 {
+            // Park: large, nearly uniform lawn with a faint pattern.
+            return 112.0 + 5.0 * self.pavement.sample(sub_seed(self.seed, 31), wn, we, fp);
+        }
+        if kind < 0.2 {
+            // Paved plaza: a large uniform area.
+            return 165.0 + 3.0 * self.pavement.sample(sub_seed(self.seed, 32), wn, we, fp);
+        }
+        let lots_n = 1 + (h >> 20) % 3;
+        let lots_e = 1 + (h >> 30) % 2;
+        let (ln, le) = (bn / lots_n as f64, be / lots_e as f64);
+        let (li, lj) = (
+            ((n / ln).floor() as i64).clamp(0, lots_n as i64 - 1),
+            ((e / le).floor() as i64).clamp(0, lots_e as i64 - 1),
+        );
+        let (n0, e0) = (li as f64 * ln, lj as f64 * le);
+        let lot = hash2(h, li, lj);
+        let setback = 1.5 + 4.0 * unit_from_hash(lot);
+        let (r0n, r1n, r0e, r1e) = (n0 + setback, n0 + ln - setback, e0 + setback, e0 + le - setback);
+        let ground = 140.0 + 6.0 * self.pavement.sample(sub_seed(self.seed, 33), wn, we, fp);
+        let height = 8.0 + 40.0 * unit_from_hash(lot.rotate_left(11));
+        let (sn, se) = (self.shadow.0 * height, self.shadow.1 * height);
+        let shadow = rect_coverage(n, e, r0n + sn, r1n + sn, r0e + se, r1e + se, fp)
+            * rect_coverage(n, e, n0, n0 + ln, e0, e0 + le, fp);
+        let ground = ground * (1.0 - 0.5 * shadow);
+        let roof_cov = rect_coverage(n, e, r0n, r1n, r0e, r1e, fp);
+        if roof_cov == 0.0 {
+            return ground;
+        }
+        let roof_base = 80.0 + 130.0 * unit_from_hash(lot.rotate_left(23)) as f32;
+        let mut roof = roof_base + 3.0 * self.roof.sample(sub_seed(self.seed, 34), wn, we, fp);
+        // Parapet: a 0.6 m rim of a different shade.
+        let inner = rect_coverage(n, e, r0n + 0.6, r1n - 0.6, r0e + 0.6, r1e - 0.6, fp);
+        roof = lerp(roof_base * 0.8 + 20.0, roof, inner);
+        // A roof unit (plant room, skylight) of 3 x 4 m somewhere on the roof.
+        let unit_weight = band_weight(6.0, fp);
+        if unit_weight > 0.0 && (r1n - r0n) > 8.0 && (r1e - r0e) > 8.0 {
+            let un = r0n + 2.0 + (r1n - r0n - 7.0) * unit_from_hash(lot.rotate_left(37));
+            let ue = r0e + 2.0 + (r1e - r0e - 7.0) * unit_from_hash(lot.rotate_left(49));
+            let cov = rect_coverage(n, e, un, un + 3.0, ue, ue + 4.0, fp);
+            let unit_shadow = rect_coverage(
+                n,
+                e,
+                un + 1.5 * self.shadow.0 * 2.0,
+                un + 3.0 + 2.0 * self.shadow.0,
+                ue + 2.0 * self.shadow.1,
+                ue + 4.0 + 2.0 * self.shadow.1,
+                fp,
+            );
+            roof *= 1.0 - 0.4 * unit_shadow * unit_weight;
+            roof = lerp(roof, (roof_base + 45.0).min(250.0), cov * unit_weight);
+        }
+        lerp(ground, roof, roof_cov)
+    }
+}
+
+impl GroundTexture for City {
+    fn albedo(&self, n: f64, e: f64, fp: f64) -> f32 {
+        let (pn, pe, w) = (self.block_north_m, self.block_east_m, self.street_m);
+        // A seeded offset of the grid, so different seeds do not share street positions.
+        let on = unit_from_hash(hash2(self.seed, 1, 0)) * pn;
+        let oe = unit_from_hash(hash2(self.seed, 0, 1)) * pe;
+        let (gn, ge) = (n - on, e - oe);
+        let (bi, bj) = ((gn / pn).floor() as i64, (ge / pe).floor() as i64);
+        let (ln, le) = (gn - bi as f64 * pn, ge - bj as f64 * pe);
+        // Streets occupy the first `w` metres of each period; block interiors the rest. The
+        // street/block boundary is blended over the footprint like any other edge.
+        let in_ns_street = edge_coverage(w - le, fp).max(edge_coverage(le - pe, fp));
+        let in_ew_street = edge_coverage(w - ln, fp);
+        let block = self.block(bi, bj, ln - w, le - w, pn - w, pe - w, fp, n, e);
+        if in_ns_street == 0.0 && in_ew_street == 0.0 {
+            return block;
+        }
+        let (street, cov) = if in_ew_street >= in_ns_street {
+            // The street along east: across = local north.
+            (self.street(ln, ge, fp, bi * 2), in_ew_street)
+        } else {
+            (self.street(le, gn, fp, bj * 2 + 1), in_ns_street)
+        };
+        lerp(block, street, cov)
+    }
+}
+
+/// Water surface albedo: a faint swell (see [`Glints`] for the view-dependent glints).
+#[derive(Clone, Debug)]
+pub struct Water {
+    seed: u64,
+    swell: Fbm,
+    ripples: Fbm,
+}
+
+impl Water {
+    /// A water surface from a seed.
+    #[must_use]
+    pub fn new(seed: u64) -> Self {
+        Self {
+            seed,
+            swell: Fbm::new(40.0, 3),
+            ripples: Fbm::new(3.0, 4),
+        }
+    }
+}
+
+impl GroundTexture for Water {
+    fn albedo(&self, n: f64, e: f64, fp: f64) -> f32 {
+        52.0 + 4.0 * self.swell.sample(sub_seed(self.seed, 40), n, e, fp)
+            + 1.5 * self.ripples.sample(sub_seed(self.seed, 41), n, e, fp)
+    }
+}
+
+/// Sun glints on water: a function of the world direction of the viewing ray only.
+///
+/// The glitter pattern (Cox and Munk's sun glitter, modelled crudely) is a Gaussian lobe
+/// around the mirror direction of the sun, filled with sparkles from noise over the ray's
+/// slopes (d_north/d_down, d_east/d_down). It depends on where the camera looks, not on the
+/// surface point, so when the camera translates the glints stay put in the image while the
+/// water moves under them: they break brightness constancy as in the flight-speed paper.
+#[derive(Clone, Debug)]
+pub struct Glints {
+    seed: u64,
+    /// Unit vector toward the sun, NED.
+    sun: Vector3<f64>,
+    /// Width of the glitter lobe, radians (10 deg: wave slopes of a light breeze).
+    lobe_rad: f64,
+    /// Sparkles per unit of ray slope (120: about 9 px apart at f = 1109 px).
+    sparkles_per_slope: f64,
+    /// Brightness added at the lobe's centre by a full sparkle.
+    peak: f32,
+}
+
+impl Glints {
+    /// Glints for a sun 12 deg from the zenith toward the south, so the glitter is in a
+    /// downward camera's view.
+    #[must_use]
+    pub fn new(seed: u64) -> Self {
+        Self {
+            seed: sub_seed(seed, 50),
+            sun: sun_direction(180.0, 78.0),
+            lobe_rad: 10f64.to_radians(),
+            sparkles_per_slope: 120.0,
+            peak: 190.0,
+        }
+    }
+
+    /// Brightness added to a ray of world direction `dir` (pointing down, any length) seen
+    /// through an angular footprint of `slope_footprint` (in units of ray slope).
+    #[must_use]
+    pub fn brightness(&self, dir: &Vector3<f64>, slope_footprint: f64) -> f32 {
+        if dir.z <= 0.0 {
+            return 0.0;
+        }
+        let d = dir.normalize();
+        let mirrored = Vector3::new(d.x, d.y, -d.z);
+        let angle = mirrored.dot(&self.sun).clamp(-1.0, 1.0).acos();
+        let lobe = (-(angle / self.lobe_rad).powi(2)).exp() as f32;
+        if lobe < 1e-4 {
+            return 0.0;
+        }
+        let (sx, sy) = (dir.x / dir.z, dir.y / dir.z);
+        let k = self.sparkles_per_slope;
+        let w = band_weight(1.0 / k, slope_footprint);
+        // Thresholded noise gives sparse, sharp sparkles; its mean (about 0.02) replaces it
+        // when the footprint is too coarse to resolve them.
+        let sparkle = if w > 0.0 {
+            let g = gradient(self.seed, sx * k, sy * k);
+            let s = ((g - 0.45) / 0.55).max(0.0);
+            s * s
+        } else {
+            0.0
+        };
+        let s = lerp(0.02, sparkle, w);
+        self.peak * lobe * (0.08 + s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn textures_stay_in_the_intensity_range() {
+        let textures: [Box<dyn GroundTexture>; 3] = [
+            Box::new(Forest::new(3)),
+            Box::new(City::new(3)),
+            Box::new(Water::new(3)),
+        ];
+        for t in &textures {
+            for i in 0..500 {
+                let (n, e) = (f64::from(i) * 1.37 - 300.0, f64::from(i) * 0.91 + 17.0);
+                for fp in [0.0, 0.05, 0.5, 5.0, 50.0] {
+                    let a = t.albedo(n, e, fp);
+                    assert!((0.0..=255.0).contains(&a), "{a} at ({n}, {e}) fp {fp}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn glints_depend_on_direction_not_position() {
+        let g = Glints::new(1);
+        // The mirror direction of the sun gets the lobe; straight down 12 deg away gets less,
+        // and a ray 60 deg away gets nothing.
+        let toward = Vector3::new(g.sun.x, g.sun.y, -g.sun.z);
+        assert!(g.brightness(&toward, 1.0) > g.brightness(&Vector3::new(0.0, 0.0, 1.0), 1.0) * 0.99);
+        assert_eq!(g.brightness(&Vector3::new(1.0, 1.0, 0.3), 1.0), 0.0);
+        // The same direction at any length (any surface point along it) gives the same value.
+        let d = Vector3::new(-0.1, 0.05, 1.0);
+        assert!((g.brightness(&d, 1e-3) - g.brightness(&(d * 7.0), 1e-3)).abs() < 1e-3);
+    }
+}

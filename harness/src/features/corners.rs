@@ -1,0 +1,381 @@
+//! Shi-Tomasi "good features to track" (Shi and Tomasi, CVPR 1994), with the semantics of
+//! OpenCV's `goodFeaturesToTrack` (imgproc/src/featureselect.cpp) and `cornerMinEigenVal`
+//! (imgproc/src/corner.cpp).
+//!
+//! Algorithm, step by step as OpenCV does it:
+//! 1. 3x3 Sobel derivatives with the border reflected without repeating the edge pixel
+//!    (OpenCV's `BORDER_REFLECT_101`), scaled by `1 / (4 * block_size * 255)` so the corner
+//!    response has OpenCV's magnitude.
+//! 2. The structure tensor summed over a `block_size` x `block_size` box (unnormalised, same
+//!    border), and per pixel its smaller eigenvalue `(a + c) / 2 - sqrt(((a - c) / 2)^2 + b^2)`
+//!    (or Harris's `det - k trace^2` when `use_harris`).
+//! 3. Responses at or below `quality_level * max` are dropped; a pixel away from the image edge
+//!    survives when it equals the maximum of its 3x3 neighbourhood (OpenCV's `dilate` test).
+//! 4. Candidates sorted by decreasing response (ties: the later pixel in raster order first, as
+//!    OpenCV's pointer comparison), then accepted greedily unless an accepted corner lies closer
+//!    than `min_distance` (a grid of `min_distance` cells, as OpenCV), up to `max_corners`.
+//!
+//! Conventions: x = column, y = row, corners at integer pixel centres. Rows are processed in
+//! parallel with rayon; every step is order-preserving, so the output does not depend on the
+//! thread count.
+
+use datasets::GrayImage;
+use rayon::prelude::*;
+
+use crate::error::MethodError;
+
+/// Parameters of [`good_features_to_track`], named as OpenCV's.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ShiTomasiParams {
+    /// At most this many corners; 0 means no limit (OpenCV: `maxCorners <= 0`). Default 500
+    /// from OpenCV's `samples/python/lk_track.py` (`feature_params`).
+    pub max_corners: usize,
+    /// Minimal accepted response relative to the best corner's. Default 0.3 from `lk_track.py`.
+    pub quality_level: f32,
+    /// Minimal Euclidean distance between returned corners, pixels. Default 7 from `lk_track.py`.
+    pub min_distance: f32,
+    /// Side of the box over which the structure tensor is summed. Default 7 from `lk_track.py`.
+    pub block_size: usize,
+    /// Use the Harris response instead of the minimal eigenvalue (OpenCV default `false`).
+    pub use_harris: bool,
+    /// Harris's free parameter (OpenCV default 0.04).
+    pub k: f32,
+}
+
+impl Default for ShiTomasiParams {
+    fn default() -> Self {
+        Self {
+            max_corners: 500,
+            quality_level: 0.3,
+            min_distance: 7.0,
+            block_size: 7,
+            use_harris: false,
+            k: 0.04,
+        }
+    }
+}
+
+/// Index reflected about the edge pixel without repeating it (`gfedcb|abcdefgh|gfedcba`).
+#[inline]
+pub(crate) fn reflect101(i: isize, n: usize) -> usize {
+    if n == 1 {
+        return 0;
+    }
+    let n = n as isize;
+    let mut i = i;
+    // Windows here are far smaller than the image, so one reflection suffices; loop for safety.
+    loop {
+        if i < 0 {
+            i = -i;
+        } else if i >= n {
+            i = 2 * n - 2 - i;
+        } else {
+            return i as usize;
+        }
+    }
+}
+
+/// 3x3 Sobel derivatives (unscaled, as `i16` pairs would be) with reflect-101 borders, one row.
+fn sobel_row(image: &GrayImage, y: usize, dx: &mut [f32], dy: &mut [f32], scale: f32) {
+    let w = image.width();
+    let h = image.height();
+    let r0 = image.row(reflect101(y as isize - 1, h));
+    let r1 = image.row(y);
+    let r2 = image.row(reflect101(y as isize + 1, h));
+    for x in 0..w {
+        let xl = reflect101(x as isize - 1, w);
+        let xr = reflect101(x as isize + 1, w);
+        let col = |r: &[u8], i: usize| i32::from(r[i]);
+        let gx = (col(r0, xr) - col(r0, xl)) + 2 * (col(r1, xr) - col(r1, xl)) + (col(r2, xr) - col(r2, xl));
+        let gy = (col(r2, xl) + 2 * col(r2, x) + col(r2, xr)) - (col(r0, xl) + 2 * col(r0, x) + col(r0, xr));
+        dx[x] = gx as f32 * scale;
+        dy[x] = gy as f32 * scale;
+    }
+}
+
+/// The corner response of every pixel (OpenCV's `cornerMinEigenVal`, or `cornerHarris` when
+/// `use_harris`), row-major.
+#[must_use]
+pub fn corner_response(image: &GrayImage, block_size: usize, use_harris: bool, k: f32) -> Vec<f32> {
+    let (w, h) = image.dimensions();
+    if w == 0 || h == 0 {
+        return Vec::new();
+    }
+    let scale = 1.0 / (4.0 * block_size as f32 * 255.0);
+    // Products of derivatives, one plane each, computed row-parallel.
+    let mut xx = vec![0f32; w * h];
+    let mut xy = vec![0f32; w * h];
+    let mut yy = vec![0f32; w * h];
+    xx.par_chunks_mut(w)
+        .zip(xy.par_chunks_mut(w))
+        .zip(yy.par_chunks_mut(w))
+        .enumerate()
+        .for_each_init(
+            || (vec![0f32; w], vec![0f32; w]),
+            |(dx, dy), (y, ((rxx, rxy), ryy))| {
+                sobel_row(image, y, dx, dy, scale);
+                for x in 0..w {
+                    rxx[x] = dx[x] * dx[x];
+                    rxy[x] = dx[x] * dy[x];
+                    ryy[x] = dy[x] * dy[x];
+                }
+            },
+        );
+    let half = (block_size / 2) as isize;
+    let mut out = vec![0f32; w * h];
+    out.par_chunks_mut(w).enumerate().for_each_init(
+        || (vec![0f32; w], vec![0f32; w], vec![0f32; w]),
+        |(sa, sb, sc), (y, row)| {
+            // Vertical box sums, then horizontal ones; OpenCV's anchor is the box centre.
+            sa.fill(0.0);
+            sb.fill(0.0);
+            sc.fill(0.0);
+            for dy in 0..block_size as isize {
+                let yy_ = reflect101(y as isize + dy - half, h);
+                let (pa, pb, pc) = (&xx[yy_ * w..][..w], &xy[yy_ * w..][..w], &yy[yy_ * w..][..w]);
+                for x in 0..w {
+                    sa[x] += pa[x];
+                    sb[x] += pb[x];
+                    sc[x] += pc[x];
+                }
+            }
+            for (x, out) in row.iter_mut().enumerate() {
+                let (mut a, mut b, mut c) = (0f32, 0f32, 0f32);
+                for dx in 0..block_size as isize {
+                    let xi = reflect101(x as isize + dx - half, w);
+                    a += sa[xi];
+                    b += sb[xi];
+                    c += sc[xi];
+                }
+                *out = response(a, b, c, use_harris, k);
+            }
+        },
+    );
+    out
+}
+
+#[inline]
+fn response(a: f32, b: f32, c: f32, use_harris: bool, k: f32) -> f32 {
+    if use_harris {
+        a * c - b * b - k * (a + c) * (a + c)
+    } else {
+        let (a, c) = (a * 0.5, c * 0.5);
+        (a + c) - ((a - c) * (a - c) + b * b).sqrt()
+    }
+}
+
+/// Shi-Tomasi corners of `image`, best first (see the module docs).
+///
+/// Errors name `block_size` when the image is smaller than the box, or smaller than 3x3.
+pub fn good_features_to_track(
+    method: &str,
+    image: &GrayImage,
+    params: &ShiTomasiParams,
+) -> Result<Vec<[f32; 2]>, MethodError> {
+    let (w, h) = image.dimensions();
+    if w < params.block_size.max(3) || h < params.block_size.max(3) {
+        return Err(MethodError::ImageTooSmall {
+            method: method.to_string(),
+            width: w,
+            height: h,
+            reason: format!(
+                "block_size = {} needs at least {0}x{0} and 3x3",
+                params.block_size
+            ),
+        });
+    }
+    let eig = corner_response(image, params.block_size, params.use_harris, params.k);
+    let max = eig.par_iter().copied().reduce(|| f32::MIN, f32::max);
+    let threshold = max * params.quality_level;
+    // THRESH_TOZERO keeps values strictly above the threshold.
+    let kept = |v: f32| if v > threshold { v } else { 0.0 };
+    let mut candidates: Vec<(f32, usize)> = (1..h - 1)
+        .into_par_iter()
+        .flat_map_iter(|y| {
+            let eig = &eig;
+            (1..w - 1).filter_map(move |x| {
+                let v = kept(eig[y * w + x]);
+                if v == 0.0 {
+                    return None;
+                }
+                let mut m = v;
+                for yy in y - 1..=y + 1 {
+                    for xx in x - 1..=x + 1 {
+                        m = m.max(kept(eig[yy * w + xx]));
+                    }
+                }
+                (v == m).then_some((v, y * w + x))
+            })
+        })
+        .collect();
+    // Decreasing response; ties broken by decreasing address as OpenCV's `greaterThanPtr`.
+    candidates.par_sort_unstable_by(|a, b| b.0.total_cmp(&a.0).then(b.1.cmp(&a.1)));
+    Ok(select_spread(
+        &candidates,
+        w,
+        h,
+        params.min_distance,
+        params.max_corners,
+    ))
+}
+
+/// Greedy selection with a minimal distance, on a grid of `min_distance` cells (OpenCV).
+fn select_spread(
+    candidates: &[(f32, usize)],
+    w: usize,
+    h: usize,
+    min_distance: f32,
+    max_corners: usize,
+) -> Vec<[f32; 2]> {
+    let limit = if max_corners == 0 { usize::MAX } else { max_corners };
+    let mut corners = Vec::new();
+    if min_distance >= 1.0 {
+        let cell = min_distance as usize;
+        let gw = w.div_ceil(cell);
+        let gh = h.div_ceil(cell);
+        let mut grid: Vec<Vec<[f32; 2]>> = vec![Vec::new(); gw * gh];
+        let min_sq = min_distance * min_distance;
+        for &(_, ofs) in candidates {
+            let (y, x) = (ofs / w, ofs % w);
+            let (p, cx, cy) = ([x as f32, y as f32], x / cell, y / cell);
+            let mut good = true;
+            'search: for gy in cy.saturating_sub(1)..=(cy + 1).min(gh - 1) {
+                for gx in cx.saturating_sub(1)..=(cx + 1).min(gw - 1) {
+                    for q in &grid[gy * gw + gx] {
+                        let (dx, dy) = (p[0] - q[0], p[1] - q[1]);
+                        if dx * dx + dy * dy < min_sq {
+                            good = false;
+                            break 'search;
+                        }
+                    }
+                }
+            }
+            if good {
+                grid[cy * gw + cx].push(p);
+                corners.push(p);
+                if corners.len() >= limit {
+                    break;
+                }
+            }
+        }
+    } else {
+        corners.extend(
+            candidates
+                .iter()
+                .take(limit)
+                .map(|&(_, ofs)| [(ofs % w) as f32, (ofs / w) as f32]),
+        );
+    }
+    corners
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Plain reference: per pixel, the box sum of the Sobel products with explicit reflection.
+    fn reference_min_eig(image: &GrayImage, block: usize) -> Vec<f32> {
+        let (w, h) = image.dimensions();
+        let px = |x: isize, y: isize| f32::from(image.get(reflect101(x, w), reflect101(y, h)));
+        let scale = 1.0 / (4.0 * block as f32 * 255.0);
+        let grad = |x: isize, y: isize| {
+            let gx =
+                px(x + 1, y - 1) - px(x - 1, y - 1) + 2.0 * (px(x + 1, y) - px(x - 1, y)) + px(x + 1, y + 1)
+                    - px(x - 1, y + 1);
+            let gy = px(x - 1, y + 1) + 2.0 * px(x, y + 1) + px(x + 1, y + 1)
+                - px(x - 1, y - 1)
+                - 2.0 * px(x, y - 1)
+                - px(x + 1, y - 1);
+            (gx * scale, gy * scale)
+        };
+        let half = (block / 2) as isize;
+        let mut out = vec![0.0; w * h];
+        for y in 0..h as isize {
+            for x in 0..w as isize {
+                let (mut a, mut b, mut c) = (0.0, 0.0, 0.0);
+                for dy in -half..block as isize - half {
+                    for dx in -half..block as isize - half {
+                        let xx = reflect101(x + dx, w) as isize;
+                        let yy = reflect101(y + dy, h) as isize;
+                        let (gx, gy) = grad(xx, yy);
+                        a += gx * gx;
+                        b += gx * gy;
+                        c += gy * gy;
+                    }
+                }
+                out[y as usize * w + x as usize] = response(a, b, c, false, 0.0);
+            }
+        }
+        out
+    }
+
+    fn texture(w: usize, h: usize) -> GrayImage {
+        GrayImage::from_fn(w, h, |x, y| {
+            let v = 128.0
+                + 60.0 * ((x as f32 * 0.7).sin() * (y as f32 * 0.45).cos())
+                + ((x * y) % 7) as f32 * 5.0;
+            v as u8
+        })
+    }
+
+    #[test]
+    fn response_matches_the_plain_reference() {
+        let img = texture(23, 17);
+        for block in [3, 5, 7] {
+            let fast = corner_response(&img, block, false, 0.0);
+            let slow = reference_min_eig(&img, block);
+            let scale = slow.iter().fold(0f32, |m, v| m.max(v.abs()));
+            for (a, b) in fast.iter().zip(&slow) {
+                assert!((a - b).abs() <= 1e-5 * scale, "{a} vs {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn finds_the_corners_of_a_square_and_respects_min_distance() {
+        let img = GrayImage::from_fn(40, 40, |x, y| {
+            if (10..30).contains(&x) && (10..30).contains(&y) {
+                200
+            } else {
+                20
+            }
+        });
+        let params = ShiTomasiParams {
+            max_corners: 10,
+            quality_level: 0.1,
+            min_distance: 5.0,
+            block_size: 3,
+            ..Default::default()
+        };
+        let corners = good_features_to_track("test", &img, &params).unwrap();
+        assert_eq!(corners.len(), 4, "{corners:?}");
+        for want in [[10.0, 10.0], [29.0, 10.0], [10.0, 29.0], [29.0, 29.0]] {
+            assert!(
+                corners
+                    .iter()
+                    .any(|c| (c[0] - want[0]).abs() <= 1.0 && (c[1] - want[1]).abs() <= 1.0),
+                "{want:?} not in {corners:?}"
+            );
+        }
+        for (i, a) in corners.iter().enumerate() {
+            for b in &corners[i + 1..] {
+                assert!((a[0] - b[0]).hypot(a[1] - b[1]) >= 5.0);
+            }
+        }
+    }
+
+    #[test]
+    fn uniform_image_has_no_corners_and_tiny_image_is_an_error() {
+        let flat = GrayImage::filled(20, 20, 90);
+        assert!(
+            good_features_to_track("t", &flat, &ShiTomasiParams::default())
+                .unwrap()
+                .is_empty()
+        );
+        let tiny = GrayImage::filled(4, 4, 90);
+        let e = good_features_to_track("t", &tiny, &ShiTomasiParams::default())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("block_size"), "{e}");
+    }
+}

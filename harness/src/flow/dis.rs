@@ -1,0 +1,1 @@
+//! DIS optical flow (placeholder module while being written).

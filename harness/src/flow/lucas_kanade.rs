@@ -1,0 +1,814 @@
+//! Pyramidal Lucas-Kanade point tracking (Lucas and Kanade 1981; the pyramidal scheme of
+//! J.-Y. Bouguet, "Pyramidal implementation of the Lucas Kanade feature tracker", Intel 2000),
+//! faithful to OpenCV's `calcOpticalFlowPyrLK` (video/src/lkpyramid.cpp), with Shi-Tomasi
+//! corners ([`crate::features::corners`]) as its detector and an optional forward-backward check
+//! (Kalal et al., "Forward-backward error", ICPR 2010).
+//!
+//! Algorithm, as OpenCV:
+//! - Pyramid: level 0 is the frame, each next level OpenCV's `pyrDown` (5x5 binomial kernel
+//!   `[1 4 6 4 1]^2 / 256`, reflect-101 border, size `((w + 1) / 2, (h + 1) / 2)`, rounded).
+//!   Levels stop early, as `buildOpticalFlowPyramid`, when the next level would be no larger than
+//!   the window.
+//! - Per level the Scharr derivatives of the first frame (`[3 10 3]` smoothing, central
+//!   difference; `i16`), padded with zeros; images padded by reflection.
+//! - Per point, from the coarsest level: the window of the first frame and its derivatives are
+//!   sampled with 14-bit fixed-point bilinear weights (intensities kept with 5 fractional bits),
+//!   the 2x2 gradient matrix G is formed; if its smallest eigenvalue divided by the window area
+//!   is below `min_eig_threshold` the point is lost. Then Newton steps `d = G^-1 b` on the second
+//!   frame until `|d|^2 <= epsilon^2` or `max_iter` steps, with OpenCV's oscillation test (two
+//!   opposite steps: take half). The result at one level, doubled, starts the next.
+//! - The error is the mean absolute difference over the window at level 0 (OpenCV's `err`).
+//! - Forward-backward: when `fb_threshold > 0`, every tracked point is tracked back from the
+//!   second frame and rejected if it lands farther than `fb_threshold` pixels from its start.
+//!
+//! Integer sums are exact (`i64`), where OpenCV accumulates in `float`; the difference is
+//! below OpenCV's own float rounding. Points run in parallel (rayon, order-preserving), the
+//! pyramid rows too; output is the same for any thread count.
+//!
+//! Conventions: x = column, y = row, pixel centres at integers; a point's window is centred
+//! on it (`(win_size - 1) / 2` either side).
+
+use datasets::GrayImage;
+use rayon::prelude::*;
+
+use crate::error::MethodError;
+use crate::features::corners::{ShiTomasiParams, good_features_to_track, reflect101};
+use crate::flow::registry::{MethodKind, MethodSpec, ParamSpec};
+use crate::flow::{FlowMethod, SparseFlow, Track, TrackStatus};
+use crate::params::{ParamMap, ParamReader, ParamValue};
+
+/// The registry name.
+pub const NAME: &str = "lucas-kanade";
+
+/// Tracker parameters, named as OpenCV's `calcOpticalFlowPyrLK` arguments.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PyrLkParams {
+    /// Side of the square search window (OpenCV default `winSize = Size(21, 21)`).
+    pub win_size: usize,
+    /// Index of the coarsest pyramid level; 0 = no pyramid (OpenCV default `maxLevel = 3`).
+    pub max_level: usize,
+    /// Newton steps per level at most (OpenCV default criteria `COUNT + EPS, 30, 0.01`).
+    pub max_iter: usize,
+    /// Stop when a step is shorter than this, pixels (OpenCV default 0.01).
+    pub epsilon: f32,
+    /// Smallest eigenvalue of G over the window area below which a point is lost (OpenCV
+    /// default `minEigThreshold = 1e-4`).
+    pub min_eig_threshold: f32,
+    /// Forward-backward rejection distance in pixels; 0 disables the check (off by default,
+    /// as OpenCV has none; Kalal et al. use a median threshold, a fixed one is common practice).
+    pub fb_threshold: f32,
+}
+
+impl Default for PyrLkParams {
+    fn default() -> Self {
+        Self {
+            win_size: 21,
+            max_level: 3,
+            max_iter: 30,
+            epsilon: 0.01,
+            min_eig_threshold: 1e-4,
+            fb_threshold: 0.0,
+        }
+    }
+}
+
+/// A pyramid level: the image padded by reflection and (optionally) its Scharr derivatives
+/// padded with zeros, both with `pad` pixels on every side.
+#[derive(Clone, Debug, PartialEq)]
+struct Level {
+    width: usize,
+    height: usize,
+    pad: usize,
+    /// Padded row length.
+    stride: usize,
+    image: Vec<u8>,
+    /// Interleaved (dx, dy) per padded pixel; empty when not computed.
+    deriv: Vec<i16>,
+}
+
+/// The image pyramid of one frame for a given window, with derivatives per level.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LkPyramid {
+    levels: Vec<Level>,
+    win_size: usize,
+}
+
+impl LkPyramid {
+    /// Builds the pyramid of `frame` for `params` (derivatives included).
+    pub fn new(method: &str, frame: &GrayImage, params: &PyrLkParams) -> Result<Self, MethodError> {
+        let (w, h) = frame.dimensions();
+        let win = params.win_size;
+        if w < win || h < win {
+            return Err(MethodError::ImageTooSmall {
+                method: method.to_string(),
+                width: w,
+                height: h,
+                reason: format!("win_size = {win} needs at least {win}x{win}"),
+            });
+        }
+        let pad = win + 1;
+        let mut levels = Vec::with_capacity(params.max_level + 1);
+        let mut current = frame.clone();
+        for level in 0..=params.max_level {
+            if level > 0 {
+                current = pyr_down(&current);
+            }
+            let (cw, ch) = current.dimensions();
+            levels.push(Level::new(&current, pad));
+            // OpenCV's buildOpticalFlowPyramid: stop when the next level is no larger than
+            // the window.
+            if cw.div_ceil(2) <= win || ch.div_ceil(2) <= win {
+                break;
+            }
+        }
+        Ok(Self {
+            levels,
+            win_size: win,
+        })
+    }
+
+    /// The number of levels (coarsest index + 1).
+    #[must_use]
+    pub fn len(&self) -> usize {
+        self.levels.len()
+    }
+
+    /// Always false: a pyramid has level 0.
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.levels.is_empty()
+    }
+
+    /// The unpadded image of `level`, for tests and inspection.
+    #[must_use]
+    pub fn level_image(&self, level: usize) -> GrayImage {
+        let l = &self.levels[level];
+        GrayImage::from_fn(l.width, l.height, |x, y| {
+            l.image[(y + l.pad) * l.stride + x + l.pad]
+        })
+    }
+
+    /// The Scharr derivatives (dx, dy) of `level` at (x, y).
+    #[must_use]
+    pub fn level_deriv(&self, level: usize, x: usize, y: usize) -> (i16, i16) {
+        let l = &self.levels[level];
+        let i = ((y + l.pad) * l.stride + x + l.pad) * 2;
+        (l.deriv[i], l.deriv[i + 1])
+    }
+}
+
+impl Level {
+    fn new(image: &GrayImage, pad: usize) -> Self {
+        let (w, h) = image.dimensions();
+        let stride = w + 2 * pad;
+        let rows = h + 2 * pad;
+        let mut padded = vec![0u8; stride * rows];
+        padded.par_chunks_mut(stride).enumerate().for_each(|(py, row)| {
+            let src = image.row(reflect101(py as isize - pad as isize, h));
+            for (px, v) in row.iter_mut().enumerate() {
+                *v = src[reflect101(px as isize - pad as isize, w)];
+            }
+        });
+        let mut deriv = vec![0i16; stride * rows * 2];
+        deriv[pad * stride * 2..(pad + h) * stride * 2]
+            .par_chunks_mut(stride * 2)
+            .enumerate()
+            .for_each_init(
+                || (vec![0i32; w + 2], vec![0i32; w + 2]),
+                |(t0, t1), (y, row)| scharr_row(image, y, t0, t1, &mut row[pad * 2..(pad + w) * 2]),
+            );
+        Self {
+            width: w,
+            height: h,
+            pad,
+            stride,
+            image: padded,
+            deriv,
+        }
+    }
+}
+
+/// One row of OpenCV's `calcScharrDeriv`: `out` gets interleaved (dx, dy) for row `y`.
+fn scharr_row(image: &GrayImage, y: usize, t0: &mut [i32], t1: &mut [i32], out: &mut [i16]) {
+    let (w, h) = image.dimensions();
+    let r0 = image.row(reflect101(y as isize - 1, h));
+    let r1 = image.row(y);
+    let r2 = image.row(reflect101(y as isize + 1, h));
+    for x in 0..w {
+        let (a, b, c) = (i32::from(r0[x]), i32::from(r1[x]), i32::from(r2[x]));
+        t0[x + 1] = (a + c) * 3 + b * 10;
+        t1[x + 1] = c - a;
+    }
+    // Reflect-101 columns: t[-1] = t[1], t[w] = t[w - 2].
+    if w > 1 {
+        t0[0] = t0[2];
+        t1[0] = t1[2];
+        t0[w + 1] = t0[w - 1];
+        t1[w + 1] = t1[w - 1];
+    } else {
+        t0[0] = t0[1];
+        t1[0] = t1[1];
+        t0[2] = t0[1];
+        t1[2] = t1[1];
+    }
+    for (x, d) in out.chunks_exact_mut(2).enumerate() {
+        d[0] = (t0[x + 2] - t0[x]) as i16;
+        d[1] = ((t1[x + 2] + t1[x]) * 3 + t1[x + 1] * 10) as i16;
+    }
+}
+
+/// OpenCV's `pyrDown`: 5x5 binomial blur and decimation by two, reflect-101 borders.
+#[must_use]
+pub fn pyr_down(src: &GrayImage) -> GrayImage {
+    let (w, h) = src.dimensions();
+    let (dw, dh) = (w.div_ceil(2), h.div_ceil(2));
+    let mut dst = GrayImage::new(dw, dh);
+    // Horizontal taps at the even columns for the five source rows of each output row.
+    let cols: Vec<[usize; 5]> = (0..dw)
+        .map(|x| std::array::from_fn(|k| reflect101(2 * x as isize + k as isize - 2, w)))
+        .collect();
+    dst.as_mut_slice().par_chunks_mut(dw).enumerate().for_each_init(
+        || vec![0u32; dw * 5],
+        |rows, (y, out)| {
+            for k in 0..5 {
+                let s = src.row(reflect101(2 * y as isize + k as isize - 2, h));
+                let r = &mut rows[k * dw..(k + 1) * dw];
+                for (v, c) in r.iter_mut().zip(&cols) {
+                    *v = u32::from(s[c[0]])
+                        + 4 * u32::from(s[c[1]])
+                        + 6 * u32::from(s[c[2]])
+                        + 4 * u32::from(s[c[3]])
+                        + u32::from(s[c[4]]);
+                }
+            }
+            let (r0, rest) = rows.split_at(dw);
+            let (r1, rest) = rest.split_at(dw);
+            let (r2, rest) = rest.split_at(dw);
+            let (r3, r4) = rest.split_at(dw);
+            for x in 0..dw {
+                let v = r0[x] + 4 * r1[x] + 6 * r2[x] + 4 * r3[x] + r4[x];
+                out[x] = ((v + 128) >> 8) as u8;
+            }
+        },
+    );
+    dst
+}
+
+const W_BITS: i32 = 14;
+const FLT_SCALE: f32 = 1.0 / (1 << 20) as f32;
+
+#[inline]
+fn descale(x: i32, n: i32) -> i32 {
+    (x + (1 << (n - 1))) >> n
+}
+
+/// Fixed-point bilinear weights as OpenCV (`cvRound` = round half to even).
+#[inline]
+fn weights(a: f32, b: f32) -> [i32; 4] {
+    let one = (1 << W_BITS) as f32;
+    let w00 = ((1.0 - a) * (1.0 - b) * one).round_ties_even() as i32;
+    let w01 = (a * (1.0 - b) * one).round_ties_even() as i32;
+    let w10 = ((1.0 - a) * b * one).round_ties_even() as i32;
+    [w00, w01, w10, (1 << W_BITS) - w00 - w01 - w10]
+}
+
+/// Per-thread window buffers (no allocation per point).
+struct Scratch {
+    iwin: Vec<i32>,
+    dwin: Vec<i32>,
+}
+
+impl Scratch {
+    fn new(win: usize) -> Self {
+        Self {
+            iwin: vec![0; win * win],
+            dwin: vec![0; win * win * 2],
+        }
+    }
+}
+
+/// Tracks one point through the pyramids; returns (next, status, error).
+fn track_point(
+    prev: &LkPyramid,
+    next: &LkPyramid,
+    levels: usize,
+    point: [f32; 2],
+    params: &PyrLkParams,
+    scratch: &mut Scratch,
+) -> ([f32; 2], TrackStatus, f32) {
+    let win = params.win_size;
+    let half = (win as f32 - 1.0) * 0.5;
+    let eps_sq = params.epsilon * params.epsilon;
+    let area = (win * win) as f32;
+    let mut next_pt = [0f32; 2];
+    let mut status = TrackStatus::Tracked;
+    for level in (0..levels).rev() {
+        let li = &prev.levels[level];
+        let lj = &next.levels[level];
+        let inv = 1.0 / (1u32 << level) as f32;
+        let prev_pt = [point[0] * inv - half, point[1] * inv - half];
+        if level == levels - 1 {
+            next_pt = [point[0] * inv, point[1] * inv];
+        } else {
+            next_pt = [next_pt[0] * 2.0, next_pt[1] * 2.0];
+        }
+        let (ipx, ipy) = (prev_pt[0].floor(), prev_pt[1].floor());
+        let (cols, rows) = (li.width as f32, li.height as f32);
+        let wf = win as f32;
+        if ipx < -wf || ipx >= cols || ipy < -wf || ipy >= rows || !ipx.is_finite() || !ipy.is_finite() {
+            if level == 0 {
+                return (point, TrackStatus::OutOfView, 0.0);
+            }
+            continue;
+        }
+        let w = weights(prev_pt[0] - ipx, prev_pt[1] - ipy);
+        let (ipx, ipy) = (ipx as isize + li.pad as isize, ipy as isize + li.pad as isize);
+        let stride = li.stride;
+        let (mut a11, mut a12, mut a22) = (0i64, 0i64, 0i64);
+        for y in 0..win {
+            let base = (ipy as usize + y) * stride + ipx as usize;
+            let s0 = &li.image[base..base + win + 1];
+            let s1 = &li.image[base + stride..base + stride + win + 1];
+            let d0 = &li.deriv[base * 2..(base + win + 1) * 2];
+            let d1 = &li.deriv[(base + stride) * 2..(base + stride + win + 1) * 2];
+            let iw = &mut scratch.iwin[y * win..(y + 1) * win];
+            let dw = &mut scratch.dwin[y * win * 2..(y + 1) * win * 2];
+            let (mut r11, mut r12, mut r22) = (0i64, 0i64, 0i64);
+            for x in 0..win {
+                iw[x] = descale(
+                    i32::from(s0[x]) * w[0]
+                        + i32::from(s0[x + 1]) * w[1]
+                        + i32::from(s1[x]) * w[2]
+                        + i32::from(s1[x + 1]) * w[3],
+                    W_BITS - 5,
+                );
+                let ix = descale(
+                    i32::from(d0[2 * x]) * w[0]
+                        + i32::from(d0[2 * x + 2]) * w[1]
+                        + i32::from(d1[2 * x]) * w[2]
+                        + i32::from(d1[2 * x + 2]) * w[3],
+                    W_BITS,
+                );
+                let iy = descale(
+                    i32::from(d0[2 * x + 1]) * w[0]
+                        + i32::from(d0[2 * x + 3]) * w[1]
+                        + i32::from(d1[2 * x + 1]) * w[2]
+                        + i32::from(d1[2 * x + 3]) * w[3],
+                    W_BITS,
+                );
+                dw[2 * x] = ix;
+                dw[2 * x + 1] = iy;
+                r11 += i64::from(ix * ix);
+                r12 += i64::from(ix * iy);
+                r22 += i64::from(iy * iy);
+            }
+            a11 += r11;
+            a12 += r12;
+            a22 += r22;
+        }
+        let (a11, a12, a22) = (
+            a11 as f32 * FLT_SCALE,
+            a12 as f32 * FLT_SCALE,
+            a22 as f32 * FLT_SCALE,
+        );
+        let det = a11 * a22 - a12 * a12;
+        let min_eig = (a22 + a11 - ((a11 - a22) * (a11 - a22) + 4.0 * a12 * a12).sqrt()) / (2.0 * area);
+        if !(min_eig >= params.min_eig_threshold) || !(det >= f32::EPSILON) {
+            if level == 0 {
+                return (point, TrackStatus::Lost, 0.0);
+            }
+            continue;
+        }
+        let inv_det = 1.0 / det;
+        let mut pt = [next_pt[0] - half, next_pt[1] - half];
+        let mut prev_delta = [0f32; 2];
+        for j in 0..params.max_iter {
+            let (inx, iny) = (pt[0].floor(), pt[1].floor());
+            if inx < -wf || inx >= cols || iny < -wf || iny >= rows || !inx.is_finite() || !iny.is_finite() {
+                if level == 0 {
+                    status = TrackStatus::OutOfView;
+                }
+                break;
+            }
+            let w = weights(pt[0] - inx, pt[1] - iny);
+            let (b1, b2) = window_mismatch(lj, inx as isize, iny as isize, win, &w, scratch);
+            let (b1, b2) = (b1 as f32 * FLT_SCALE, b2 as f32 * FLT_SCALE);
+            let delta = [(a12 * b2 - a22 * b1) * inv_det, (a12 * b1 - a11 * b2) * inv_det];
+            pt = [pt[0] + delta[0], pt[1] + delta[1]];
+            next_pt = [pt[0] + half, pt[1] + half];
+            if delta[0] * delta[0] + delta[1] * delta[1] <= eps_sq {
+                break;
+            }
+            if j > 0 && (delta[0] + prev_delta[0]).abs() < 0.01 && (delta[1] + prev_delta[1]).abs() < 0.01 {
+                next_pt = [next_pt[0] - delta[0] * 0.5, next_pt[1] - delta[1] * 0.5];
+                break;
+            }
+            prev_delta = delta;
+        }
+        if level == 0 && status == TrackStatus::Tracked {
+            return final_error(lj, next_pt, point, half, win, scratch);
+        }
+    }
+    if status == TrackStatus::Tracked {
+        (next_pt, status, 0.0)
+    } else {
+        (point, status, 0.0)
+    }
+}
+
+/// OpenCV's residual at level 0: mean absolute difference over the window.
+fn final_error(
+    lj: &Level,
+    next_pt: [f32; 2],
+    point: [f32; 2],
+    half: f32,
+    win: usize,
+    scratch: &Scratch,
+) -> ([f32; 2], TrackStatus, f32) {
+    let p = [next_pt[0] - half, next_pt[1] - half];
+    let (inx, iny) = (p[0].floor(), p[1].floor());
+    let wf = win as f32;
+    if inx < -wf || inx >= lj.width as f32 || iny < -wf || iny >= lj.height as f32 || !inx.is_finite() {
+        return (point, TrackStatus::OutOfView, 0.0);
+    }
+    let w = weights(p[0] - inx, p[1] - iny);
+    let (ix, iy) = (inx as usize + lj.pad, iny as usize + lj.pad);
+    let mut err = 0i64;
+    for y in 0..win {
+        let base = (iy + y) * lj.stride + ix;
+        let s0 = &lj.image[base..base + win + 1];
+        let s1 = &lj.image[base + lj.stride..base + lj.stride + win + 1];
+        let iw = &scratch.iwin[y * win..(y + 1) * win];
+        for x in 0..win {
+            let j = descale(
+                i32::from(s0[x]) * w[0]
+                    + i32::from(s0[x + 1]) * w[1]
+                    + i32::from(s1[x]) * w[2]
+                    + i32::from(s1[x + 1]) * w[3],
+                W_BITS - 5,
+            );
+            err += i64::from((j - iw[x]).abs());
+        }
+    }
+    (
+        next_pt,
+        TrackStatus::Tracked,
+        err as f32 / (32 * win * win) as f32,
+    )
+}
+
+/// The right-hand side b = sum (J - I) grad I over the window at (ix, iy) (unpadded coords).
+#[inline]
+fn window_mismatch(
+    lj: &Level,
+    ix: isize,
+    iy: isize,
+    win: usize,
+    w: &[i32; 4],
+    scratch: &Scratch,
+) -> (i64, i64) {
+    let (ix, iy) = ((ix + lj.pad as isize) as usize, (iy + lj.pad as isize) as usize);
+    let (mut b1, mut b2) = (0i64, 0i64);
+    for y in 0..win {
+        let base = (iy + y) * lj.stride + ix;
+        let s0 = &lj.image[base..base + win + 1];
+        let s1 = &lj.image[base + lj.stride..base + lj.stride + win + 1];
+        let iw = &scratch.iwin[y * win..(y + 1) * win];
+        let dw = &scratch.dwin[y * win * 2..(y + 1) * win * 2];
+        // Per-row sums fit in i32: |diff| <= 8160, |grad| <= 4080, win <= 31 (checked in from_params).
+        let (mut r1, mut r2) = (0i32, 0i32);
+        for x in 0..win {
+            let j = descale(
+                i32::from(s0[x]) * w[0]
+                    + i32::from(s0[x + 1]) * w[1]
+                    + i32::from(s1[x]) * w[2]
+                    + i32::from(s1[x + 1]) * w[3],
+                W_BITS - 5,
+            );
+            let diff = j - iw[x];
+            r1 = r1.wrapping_add(diff * dw[2 * x]);
+            r2 = r2.wrapping_add(diff * dw[2 * x + 1]);
+        }
+        b1 += i64::from(r1);
+        b2 += i64::from(r2);
+    }
+    (b1, b2)
+}
+
+/// Tracks `points` from `prev` into `next` (pyramids built for the same parameters).
+#[must_use]
+pub fn track_pyramids(
+    prev: &LkPyramid,
+    next: &LkPyramid,
+    points: &[[f32; 2]],
+    params: &PyrLkParams,
+) -> Vec<Track> {
+    let levels = prev.len().min(next.len());
+    let forward: Vec<Track> = points
+        .par_iter()
+        .map_init(
+            || Scratch::new(params.win_size),
+            |s, &p| {
+                let (n, status, error) = track_point(prev, next, levels, p, params, s);
+                Track {
+                    point: p,
+                    next: n,
+                    status,
+                    error,
+                }
+            },
+        )
+        .collect();
+    if params.fb_threshold <= 0.0 {
+        return forward;
+    }
+    forward
+        .into_par_iter()
+        .map_init(
+            || Scratch::new(params.win_size),
+            |s, mut t| {
+                if t.status == TrackStatus::Tracked {
+                    let (back, status, _) = track_point(next, prev, levels, t.next, params, s);
+                    let d = (back[0] - t.point[0]).hypot(back[1] - t.point[1]);
+                    if status != TrackStatus::Tracked || !(d <= params.fb_threshold) {
+                        t.status = TrackStatus::Rejected;
+                        t.next = t.point;
+                    }
+                }
+                t
+            },
+        )
+        .collect()
+}
+
+/// The registry entry: name, kind and every parameter with its default.
+#[must_use]
+pub fn spec() -> MethodSpec {
+    let d = LucasKanade::default();
+    let (t, c) = (&d.tracker, &d.corners);
+    MethodSpec {
+        name: NAME,
+        kind: MethodKind::Sparse,
+        summary: "pyramidal Lucas-Kanade (Bouguet, as OpenCV calcOpticalFlowPyrLK) on Shi-Tomasi corners",
+        params: vec![
+            ParamSpec::new(
+                "win_size",
+                t.win_size,
+                "search window side, pixels (OpenCV winSize 21)",
+            ),
+            ParamSpec::new(
+                "max_level",
+                t.max_level,
+                "coarsest pyramid level index (OpenCV maxLevel 3)",
+            ),
+            ParamSpec::new(
+                "max_iter",
+                t.max_iter,
+                "Newton steps per level at most (OpenCV criteria 30)",
+            ),
+            ParamSpec::new(
+                "epsilon",
+                t.epsilon,
+                "stop when a step is shorter, pixels (OpenCV 0.01)",
+            ),
+            ParamSpec::new(
+                "min_eig_threshold",
+                t.min_eig_threshold,
+                "lost below this min eigenvalue / area (OpenCV 1e-4)",
+            ),
+            ParamSpec::new(
+                "fb_threshold",
+                t.fb_threshold,
+                "forward-backward rejection distance, pixels; 0 = off",
+            ),
+            ParamSpec::new(
+                "max_corners",
+                c.max_corners,
+                "corners at most; 0 = no limit (lk_track.py 500)",
+            ),
+            ParamSpec::new(
+                "quality_level",
+                c.quality_level,
+                "minimal response relative to the best (lk_track.py 0.3)",
+            ),
+            ParamSpec::new(
+                "min_distance",
+                c.min_distance,
+                "minimal corner spacing, pixels (lk_track.py 7)",
+            ),
+            ParamSpec::new(
+                "block_size",
+                c.block_size,
+                "structure-tensor box side (lk_track.py 7)",
+            ),
+            ParamSpec::new(
+                "use_harris",
+                c.use_harris,
+                "Harris response instead of min eigenvalue (OpenCV false)",
+            ),
+            ParamSpec::new("k", c.k, "Harris free parameter (OpenCV 0.04)"),
+        ],
+        aliases: Vec::new(),
+    }
+}
+
+/// Builds the method from named parameters.
+pub fn build(params: &ParamMap) -> Result<FlowMethod, MethodError> {
+    Ok(FlowMethod::Sparse(Box::new(LucasKanade::from_params(params)?)))
+}
+
+/// Pyramidal Lucas-Kanade with Shi-Tomasi detection: a [`SparseFlow`].
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LucasKanade {
+    pub tracker: PyrLkParams,
+    pub corners: ShiTomasiParams,
+}
+
+impl LucasKanade {
+    /// Builds from named parameters (OpenCV's names); unknown names, wrong types and values out
+    /// of range are errors naming the parameter.
+    pub fn from_params(map: &ParamMap) -> Result<Self, MethodError> {
+        let d = Self::default();
+        let mut r = ParamReader::new(NAME, map);
+        let win_size = r.usize("win_size", d.tracker.win_size, 3..=31)?;
+        let tracker = PyrLkParams {
+            win_size,
+            max_level: r.usize("max_level", d.tracker.max_level, 0..=8)?,
+            max_iter: r.usize("max_iter", d.tracker.max_iter, 1..=1000)?,
+            epsilon: r.float("epsilon", f64::from(d.tracker.epsilon), 0.0..=10.0)? as f32,
+            min_eig_threshold: r.float(
+                "min_eig_threshold",
+                f64::from(d.tracker.min_eig_threshold),
+                0.0..=1e6,
+            )? as f32,
+            fb_threshold: r.float("fb_threshold", f64::from(d.tracker.fb_threshold), 0.0..=1e6)? as f32,
+        };
+        let corners = ShiTomasiParams {
+            max_corners: r.usize("max_corners", d.corners.max_corners, 0..=1_000_000)?,
+            quality_level: r.float("quality_level", f64::from(d.corners.quality_level), 1e-6..=1.0)? as f32,
+            min_distance: r.float("min_distance", f64::from(d.corners.min_distance), 0.0..=1e4)? as f32,
+            block_size: r.usize("block_size", d.corners.block_size, 1..=31)?,
+            use_harris: r.bool("use_harris", d.corners.use_harris)?,
+            k: r.float("k", f64::from(d.corners.k), 0.0..=1.0)? as f32,
+        };
+        r.finish()?;
+        Ok(Self { tracker, corners })
+    }
+
+    /// The pyramid of `frame` for this tracker.
+    pub fn pyramid(&self, frame: &GrayImage) -> Result<LkPyramid, MethodError> {
+        LkPyramid::new(NAME, frame, &self.tracker)
+    }
+
+    /// A stream over consecutive frames that builds each frame's pyramid once.
+    #[must_use]
+    pub fn stream(&self) -> LucasKanadeStream<'_> {
+        LucasKanadeStream {
+            method: self,
+            previous: None,
+        }
+    }
+}
+
+impl SparseFlow for LucasKanade {
+    fn name(&self) -> &str {
+        NAME
+    }
+
+    fn params(&self) -> ParamMap {
+        let t = &self.tracker;
+        let c = &self.corners;
+        let mut m = ParamMap::new();
+        let int = |v: usize| ParamValue::Int(v as i64);
+        let float = |v: f32| ParamValue::Float(f64::from(v));
+        m.insert("win_size".into(), int(t.win_size));
+        m.insert("max_level".into(), int(t.max_level));
+        m.insert("max_iter".into(), int(t.max_iter));
+        m.insert("epsilon".into(), float(t.epsilon));
+        m.insert("min_eig_threshold".into(), float(t.min_eig_threshold));
+        m.insert("fb_threshold".into(), float(t.fb_threshold));
+        m.insert("max_corners".into(), int(c.max_corners));
+        m.insert("quality_level".into(), float(c.quality_level));
+        m.insert("min_distance".into(), float(c.min_distance));
+        m.insert("block_size".into(), int(c.block_size));
+        m.insert("use_harris".into(), ParamValue::Bool(c.use_harris));
+        m.insert("k".into(), float(c.k));
+        m
+    }
+
+    fn detect(&self, frame: &GrayImage) -> Result<Vec<[f32; 2]>, MethodError> {
+        good_features_to_track(NAME, frame, &self.corners)
+    }
+
+    fn track(
+        &self,
+        prev: &GrayImage,
+        next: &GrayImage,
+        points: &[[f32; 2]],
+    ) -> Result<Vec<Track>, MethodError> {
+        MethodError::check_same_size(NAME, prev, next)?;
+        let (pp, pn) = rayon::join(|| self.pyramid(prev), || self.pyramid(next));
+        Ok(track_pyramids(&pp?, &pn?, points, &self.tracker))
+    }
+}
+
+/// [`LucasKanade`] fed one frame at a time: each frame's pyramid is built once and reused as
+/// the first frame of the next pair. Output equals [`SparseFlow::detect_and_track`] per pair.
+pub struct LucasKanadeStream<'a> {
+    method: &'a LucasKanade,
+    previous: Option<(GrayImage, LkPyramid)>,
+}
+
+impl LucasKanadeStream<'_> {
+    /// Adds a frame; returns the tracks of corners detected in the previous frame (`None` for
+    /// the first frame).
+    pub fn push(&mut self, frame: &GrayImage) -> Result<Option<Vec<Track>>, MethodError> {
+        if let Some((prev, _)) = &self.previous {
+            MethodError::check_same_size(NAME, prev, frame)?;
+        }
+        let pyramid = self.method.pyramid(frame)?;
+        let out = match &self.previous {
+            Some((prev, prev_pyramid)) => {
+                let points = self.method.detect(prev)?;
+                Some(track_pyramids(
+                    prev_pyramid,
+                    &pyramid,
+                    &points,
+                    &self.method.tracker,
+                ))
+            }
+            None => None,
+        };
+        self.previous = Some((frame.clone(), pyramid));
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Plain pyrDown: the 5x5 kernel applied directly.
+    fn pyr_down_reference(src: &GrayImage) -> GrayImage {
+        let (w, h) = src.dimensions();
+        let k = [1u32, 4, 6, 4, 1];
+        GrayImage::from_fn(w.div_ceil(2), h.div_ceil(2), |x, y| {
+            let mut s = 0;
+            for (j, kj) in k.iter().enumerate() {
+                for (i, ki) in k.iter().enumerate() {
+                    let xx = reflect101(2 * x as isize + i as isize - 2, w);
+                    let yy = reflect101(2 * y as isize + j as isize - 2, h);
+                    s += kj * ki * u32::from(src.get(xx, yy));
+                }
+            }
+            ((s + 128) >> 8) as u8
+        })
+    }
+
+    fn texture(w: usize, h: usize) -> GrayImage {
+        GrayImage::from_fn(w, h, |x, y| ((x * 37 + y * 91 + x * y * 13) % 251) as u8)
+    }
+
+    #[test]
+    fn pyr_down_matches_the_plain_reference() {
+        for (w, h) in [(31, 20), (32, 17), (5, 5)] {
+            let img = texture(w, h);
+            assert_eq!(pyr_down(&img), pyr_down_reference(&img));
+        }
+    }
+
+    #[test]
+    fn scharr_matches_the_plain_reference_and_padding_is_zero() {
+        let img = texture(19, 13);
+        let params = PyrLkParams {
+            win_size: 5,
+            max_level: 0,
+            ..Default::default()
+        };
+        let pyr = LkPyramid::new("t", &img, &params).unwrap();
+        let (w, h) = img.dimensions();
+        let px = |x: isize, y: isize| i32::from(img.get(reflect101(x, w), reflect101(y, h)));
+        for y in 0..h as isize {
+            for x in 0..w as isize {
+                let dx = 3 * (px(x + 1, y - 1) - px(x - 1, y - 1))
+                    + 10 * (px(x + 1, y) - px(x - 1, y))
+                    + 3 * (px(x + 1, y + 1) - px(x - 1, y + 1));
+                let dy = 3 * (px(x - 1, y + 1) - px(x - 1, y - 1))
+                    + 10 * (px(x, y + 1) - px(x, y - 1))
+                    + 3 * (px(x + 1, y + 1) - px(x + 1, y - 1));
+                assert_eq!(pyr.level_deriv(0, x as usize, y as usize), (dx as i16, dy as i16));
+            }
+        }
+        let l = &pyr.levels[0];
+        assert!(l.deriv[..l.pad * l.stride * 2].iter().all(|&d| d == 0));
+        assert_eq!(pyr.level_image(0), img);
+    }
+
+    #[test]
+    fn pyramid_stops_before_the_window_no_longer_fits() {
+        let img = texture(100, 90);
+        let pyr = LkPyramid::new("t", &img, &PyrLkParams::default()).unwrap();
+        // 100x90 -> 50x45 -> 25x23 (next would be 13x12 <= 21).
+        assert_eq!(pyr.len(), 3);
+    }
+}
