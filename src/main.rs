@@ -24,6 +24,10 @@ enum Command {
     Render(Box<cli::render::RenderArgs>),
     /// List scenes, methods, pipelines or suites.
     List(cli::list::ListArgs),
+    /// Run suites (default: the papers' suites) and write frames, summary, timings, manifest.
+    Run(Box<cli::run::RunArgs>),
+    /// Join the output directories of sharded runs into one.
+    Merge(cli::merge::MergeArgs),
 }
 
 /// What a subcommand reports besides an error.
@@ -39,6 +43,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Render(args) => cli::render::run(&args),
         Command::List(args) => cli::list::run(&args),
+        Command::Run(args) => cli::run::run(&args),
+        Command::Merge(args) => cli::merge::run(&args),
     };
     match result {
         Ok(Outcome::Success) => ExitCode::SUCCESS,

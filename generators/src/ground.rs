@@ -11,8 +11,10 @@
 //! Each pixel averages `samples` rays ([`sample_offsets`]); each ray reads the albedo from a
 //! [`MipTextureCache`] through the ray's ground footprint. The footprint of a pixel is the
 //! larger of |dP/dx| and |dP/dy|, with dP/dx = (t/f)(c0 - d c0_down/d_down) (c0, c1 the camera
-//! x and y axes in world coordinates); a sample's footprint is the pixel's divided by
-//! sqrt(samples), the spacing of the samples. Water adds its view-dependent [`Glints`] per ray.
+//! x and y axes in world coordinates). Every sample of a pixel reads the texture band-limited
+//! by the pixel's footprint, so the supersampling only removes what the prefilter leaves (edges,
+//! the texture's own residual aliasing) and 4 and 16 samples agree closely. Water adds its
+//! view-dependent [`Glints`] per ray.
 //! Rows are rendered in parallel with rayon; every value is a pure function of the pixel, so
 //! the bytes do not depend on the thread count.
 //!
@@ -133,8 +135,7 @@ impl Scene for GroundScene {
         let geo = RayGeometry::new(cam, pose);
         let offsets = sample_offsets(samples);
         let inv_n = 1.0 / offsets.len() as f32;
-        let sample_scale = 1.0 / (offsets.len() as f64).sqrt();
-        let slope_fp = sample_scale / geo.f;
+        let slope_fp = 1.0 / geo.f;
         let width = cam.width;
         out.as_mut_slice()
             .par_chunks_mut(width.max(1))
@@ -147,14 +148,14 @@ impl Scene for GroundScene {
                         *px = 128.0;
                         continue;
                     };
-                    let fp = geo.footprint(&centre, t_centre) * sample_scale;
+                    let lod = MipTextureCache::level_of(geo.footprint(&centre, t_centre));
                     let mut sum = 0.0f32;
                     for o in &offsets {
                         let d = geo.ray(x as f64 + o[0], y as f64 + o[1]);
                         let t = geo.depth(&d).unwrap_or(t_centre);
                         let north = geo.position.x + t * d.x;
                         let east = geo.position.y + t * d.y;
-                        let mut v = self.cache.sample(north, east, fp, memo);
+                        let mut v = self.cache.sample_lod(north, east, lod, memo);
                         if let Some(g) = &self.glints {
                             v += g.brightness(&d, slope_fp);
                         }

@@ -134,11 +134,37 @@ impl MipTextureCache {
         data.into()
     }
 
-    /// The tile for `key`, from the memo, the shared cache, or built now.
-    fn tile(&self, key: TileKey, memo: &mut TileMemo) -> Tile {
-        if let Some((_, t)) = memo.entries.iter().flatten().find(|(k, _)| *k == key) {
-            return Arc::clone(t);
+    /// The tile for `key`, from the memo, the shared cache, or built now. The memo keeps the
+    /// tile alive, so the slice is borrowed from it (no reference-count traffic per lookup).
+    fn tile<'m>(&self, key: TileKey, memo: &'m mut TileMemo) -> &'m [f32] {
+        let slots = memo.entries.len();
+        // Most lookups hit the tile used last; then scan the rest.
+        let last = memo.next.wrapping_add(slots - 1) % slots;
+        let hit = if matches!(&memo.entries[last], Some((k, _)) if *k == key) {
+            Some(last)
+        } else {
+            memo.entries
+                .iter()
+                .position(|e| matches!(e, Some((k, _)) if *k == key))
+        };
+        let slot = match hit {
+            Some(i) => i,
+            None => {
+                let tile = self.shared_tile(key);
+                let i = memo.next % slots;
+                memo.entries[i] = Some((key, tile));
+                memo.next = memo.next.wrapping_add(1);
+                i
+            }
+        };
+        match &memo.entries[slot] {
+            Some((_, t)) => t,
+            None => &[],
         }
+    }
+
+    /// The tile for `key` from the shared cache, built and inserted when absent.
+    fn shared_tile(&self, key: TileKey) -> Tile {
         let shard_index = shard_of(&key);
         let found = {
             let mut shard = lock(&self.shards[shard_index]);
@@ -149,34 +175,28 @@ impl MipTextureCache {
                 Arc::clone(t)
             })
         };
-        let tile = match found {
-            Some(t) => t,
-            None => {
-                // Built outside the lock; if another thread raced us, both built identical
-                // content, and the first one inserted is kept.
-                let built = self.build_tile(key);
-                let mut shard = lock(&self.shards[shard_index]);
-                shard.clock += 1;
-                let now = shard.clock;
-                if !shard.tiles.contains_key(&key) && shard.tiles.len() >= self.capacity_per_shard {
-                    let oldest = shard
-                        .tiles
-                        .iter()
-                        .min_by_key(|(_, (_, used))| *used)
-                        .map(|(k, _)| *k);
-                    if let Some(oldest) = oldest {
-                        shard.tiles.remove(&oldest);
-                    }
-                }
-                let entry = shard.tiles.entry(key).or_insert((built, now));
-                entry.1 = now;
-                Arc::clone(&entry.0)
+        if let Some(t) = found {
+            return t;
+        }
+        // Built outside the lock; if another thread raced us, both built identical content,
+        // and the first one inserted is kept.
+        let built = self.build_tile(key);
+        let mut shard = lock(&self.shards[shard_index]);
+        shard.clock += 1;
+        let now = shard.clock;
+        if !shard.tiles.contains_key(&key) && shard.tiles.len() >= self.capacity_per_shard {
+            let oldest = shard
+                .tiles
+                .iter()
+                .min_by_key(|(_, (_, used))| *used)
+                .map(|(k, _)| *k);
+            if let Some(oldest) = oldest {
+                shard.tiles.remove(&oldest);
             }
-        };
-        let slot = memo.next % memo.entries.len();
-        memo.entries[slot] = Some((key, Arc::clone(&tile)));
-        memo.next = memo.next.wrapping_add(1);
-        tile
+        }
+        let entry = shard.tiles.entry(key).or_insert((built, now));
+        entry.1 = now;
+        Arc::clone(&entry.0)
     }
 
     /// Bilinear sample of one level at world (north, east).
@@ -205,22 +225,45 @@ impl MipTextureCache {
         top + (bottom - top) * wu
     }
 
-    /// Trilinear sample at world (north, east) through a footprint of `footprint_m` metres.
+    /// The mip level (integer part and blend fraction) for a footprint of `footprint_m`.
     #[must_use]
-    pub fn sample(&self, north: f64, east: f64, footprint_m: f64, memo: &mut TileMemo) -> f32 {
+    #[inline]
+    pub fn level_of(footprint_m: f64) -> Lod {
         let l = (footprint_m / BASE_TEXEL_M)
             .max(1.0)
             .log2()
             .min((LEVELS - 1) as f64);
-        let l0 = l.floor() as usize;
-        let frac = (l - l0 as f64) as f32;
-        let a = self.sample_level(l0, north, east, memo);
-        if frac <= 1e-4 || l0 + 1 >= LEVELS {
+        let level = l.floor() as usize;
+        Lod {
+            level,
+            frac: (l - level as f64) as f32,
+        }
+    }
+
+    /// Trilinear sample at world (north, east) at a precomputed level of detail.
+    #[must_use]
+    #[inline]
+    pub fn sample_lod(&self, north: f64, east: f64, lod: Lod, memo: &mut TileMemo) -> f32 {
+        let a = self.sample_level(lod.level, north, east, memo);
+        if lod.frac <= 1e-4 || lod.level + 1 >= LEVELS {
             return a;
         }
-        let b = self.sample_level(l0 + 1, north, east, memo);
-        a + (b - a) * frac
+        let b = self.sample_level(lod.level + 1, north, east, memo);
+        a + (b - a) * lod.frac
     }
+
+    /// Trilinear sample at world (north, east) through a footprint of `footprint_m` metres.
+    #[must_use]
+    pub fn sample(&self, north: f64, east: f64, footprint_m: f64, memo: &mut TileMemo) -> f32 {
+        self.sample_lod(north, east, Self::level_of(footprint_m), memo)
+    }
+}
+
+/// A level of detail: blend `frac` of level `level + 1` into level `level`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Lod {
+    pub level: usize,
+    pub frac: f32,
 }
 
 fn lock(m: &Mutex<Shard>) -> std::sync::MutexGuard<'_, Shard> {

@@ -96,18 +96,19 @@ impl Forest {
             // Drawn small to large: the tall, large crowns cover the small ones.
             layers: [layer(3.0, 0.7, 11), layer(5.5, 0.75, 12), layer(10.0, 0.6, 13)],
             understory: Fbm::new(4.0, 6),
-            grass: Fbm::new(12.0, 7),
+            grass: Fbm::new(5.0, 6),
             leaves: Fbm::new(1.6, 4),
             shadow: shadow_per_height(),
-            sun: -sun_direction(SUN_AZIMUTH_DEG, SUN_ELEVATION_DEG),
+            sun: sun_direction(SUN_AZIMUTH_DEG, SUN_ELEVATION_DEG),
         }
     }
 
-    /// Clearing amount 0 (forest) ..= 1 (open grass), a smooth field with a 150 m scale.
+    /// Clearing amount 0 (forest) ..= 1 (open grass): single-octave value noise with a
+    /// 70 m lattice, so clearings are some tens of metres across and cover about a tenth of
+    /// the ground.
     fn clearing(&self, n: f64, e: f64) -> f64 {
-        let v = 0.7 * f64::from(value(sub_seed(self.seed, 1), n / 150.0, e / 150.0))
-            + 0.3 * f64::from(value(sub_seed(self.seed, 2), n / 55.0, e / 55.0));
-        smoothstep(0.25, 0.4, v)
+        let v = f64::from(value(sub_seed(self.seed, 1), n / 70.0 + 0.5, e / 70.0 + 0.5));
+        smoothstep(0.55, 0.7, v)
     }
 
     /// Colour of a layer over `below` at (n, e): crowns, their shadows, or the mean.
@@ -126,10 +127,11 @@ impl Forest {
         let detail = band_weight(2.0 * r_mean, fp);
         // Area-weighted mean of the layer, what a pixel much larger than a crown sees.
         let mean = {
-            let cover = (layer.presence * (1.0 - clearing_here) * std::f64::consts::PI * r_mean * r_mean
-                / (c * c))
-                .min(0.95) as f32;
-            lerp(below * (1.0 - 0.45 * cover), 92.0, cover)
+            // Poisson-like overlap: the covered share of crowns of density rho and area a is
+            // 1 - exp(-rho a); the crowns' mean shade is about 0.95 of their mean base of 105.
+            let density = layer.presence * (1.0 - clearing_here) / (c * c);
+            let cover = (1.0 - (-density * std::f64::consts::PI * r_mean * r_mean).exp()) as f32;
+            lerp(below * (1.0 - 0.5 * cover), 99.0, cover)
         };
         if detail == 0.0 {
             return mean;
@@ -144,10 +146,6 @@ impl Forest {
                 let h = hash2(seed, i, j);
                 let cn = (i as f64 + 0.1 + 0.8 * unit_from_hash(h)) * c;
                 let ce = (j as f64 + 0.1 + 0.8 * unit_from_hash(h.rotate_left(21))) * c;
-                let presence = layer.presence * (1.0 - self.clearing(cn, ce));
-                if unit_from_hash(h.rotate_left(42)) >= presence {
-                    continue;
-                }
                 let h2 = hash2(seed ^ 0xC0FFEE, i, j);
                 let r = layer.radius_min + (layer.radius_max - layer.radius_min) * unit_from_hash(h2);
                 // Height grows with the crown; its shadow is the crown disc moved along the
@@ -155,21 +153,32 @@ impl Forest {
                 let height = 1.8 * r;
                 let (sn, se) = (cn + self.shadow.0 * height, ce + self.shadow.1 * height);
                 let ds = ((n - sn).powi(2) + (e - se).powi(2)).sqrt();
+                let d = ((n - cn).powi(2) + (e - ce).powi(2)).sqrt();
+                let reach = r + fp;
+                if d > reach && ds > reach {
+                    continue;
+                }
+                // Only a crown that can touch this point pays for its clearing test.
+                let presence = layer.presence * (1.0 - self.clearing(cn, ce));
+                if unit_from_hash(h.rotate_left(42)) >= presence {
+                    continue;
+                }
                 shadow_cov = shadow_cov.max(edge_coverage(r - ds, fp));
                 let (dn, de) = (n - cn, e - ce);
-                let d = (dn * dn + de * de).sqrt();
                 let cov = edge_coverage(r - d, fp);
                 if cov > crown_cov {
                     // A dome: the normal tilts outward with the distance from the centre.
                     let (nn, ne) = (0.8 * dn / r, 0.8 * de / r);
                     let nz = (1.0 - (nn * nn + ne * ne)).max(0.0).sqrt();
                     let lambert = (nn * self.sun.x + ne * self.sun.y - nz * self.sun.z).max(0.0);
-                    let base = 70.0 + 45.0 * unit_from_hash(h2.rotate_left(17)) as f32;
-                    let leaves = self.leaves.sample(sub_seed(seed, 7), n, e, fp);
-                    crown_col = base * (0.45 + 0.75 * lambert as f32) + 22.0 * leaves;
+                    let base = 75.0 + 60.0 * unit_from_hash(h2.rotate_left(17)) as f32;
+                    crown_col = base * (0.3 + 0.85 * lambert as f32);
                     crown_cov = cov;
                 }
             }
+        }
+        if crown_cov > 0.0 {
+            crown_col += 30.0 * self.leaves.sample(sub_seed(seed, 7), n, e, fp);
         }
         let shaded = below * (1.0 - 0.55 * shadow_cov);
         let detailed = lerp(shaded, crown_col, crown_cov);
@@ -180,8 +189,16 @@ impl Forest {
 impl GroundTexture for Forest {
     fn albedo(&self, n: f64, e: f64, fp: f64) -> f32 {
         let clearing = self.clearing(n, e);
-        let under = 42.0 + 14.0 * self.understory.sample(sub_seed(self.seed, 3), n, e, fp);
-        let grass = 128.0 + 24.0 * self.grass.sample(sub_seed(self.seed, 4), n, e, fp);
+        let under = if clearing < 1.0 {
+            38.0 + 16.0 * self.understory.sample(sub_seed(self.seed, 3), n, e, fp)
+        } else {
+            0.0
+        };
+        let grass = if clearing > 0.0 {
+            125.0 + 40.0 * self.grass.sample(sub_seed(self.seed, 4), n, e, fp)
+        } else {
+            0.0
+        };
         let mut colour = lerp(under, grass, clearing as f32);
         for layer in &self.layers {
             colour = self.composite_layer(layer, n, e, fp, colour, clearing);

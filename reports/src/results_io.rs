@@ -347,13 +347,13 @@ impl Cols<'_> {
     fn strings(&self, name: &str) -> Result<Vec<String>, ReportError> {
         let s = self.series(name)?;
         let ca = s.str().map_err(|e| self.bad(name, e))?;
-        Ok(ca.into_iter().map(|v| v.unwrap_or("").to_string()).collect())
+        Ok(ca.iter().map(|v| v.unwrap_or("").to_string()).collect())
     }
 
     fn u64s(&self, name: &str) -> Result<Vec<u64>, ReportError> {
         let s = self.series(name)?.cast(&DataType::UInt64).map_err(|e| self.bad(name, e))?;
         let ca = s.u64().map_err(|e| self.bad(name, e))?;
-        ca.into_iter()
+        ca.iter()
             .enumerate()
             .map(|(i, v)| v.ok_or_else(|| self.bad(name, format!("row {}: empty or not a count", i + 1))))
             .collect()
@@ -362,7 +362,7 @@ impl Cols<'_> {
     fn opt_f64s(&self, name: &str) -> Result<Vec<Option<f64>>, ReportError> {
         let s = self.series(name)?.cast(&DataType::Float64).map_err(|e| self.bad(name, e))?;
         let ca = s.f64().map_err(|e| self.bad(name, e))?;
-        Ok(ca.into_iter().collect())
+        Ok(ca.iter().collect())
     }
 
     fn f64s(&self, name: &str) -> Result<Vec<f64>, ReportError> {

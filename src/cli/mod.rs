@@ -1,4 +1,6 @@
 //! One module per subcommand.
 
 pub mod list;
+pub mod merge;
 pub mod render;
+pub mod run;

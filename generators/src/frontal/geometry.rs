@@ -380,9 +380,15 @@ impl AzimuthIndex {
     #[inline]
     pub fn trace(&self, world: &World, d: &Vector3<f64>) -> Hit {
         let o = &self.origin;
-        let mut best_t = f64::INFINITY;
+        // The ground first: its distance bounds the solids worth testing.
+        let ground_t = if world.ground && d.z > 0.0 && o.z < 0.0 {
+            -o.z / d.z
+        } else {
+            f64::INFINITY
+        };
+        let mut best_t = ground_t;
         let mut best: Option<(u32, SolidHit)> = None;
-        let horizontal = d.x.hypot(d.y);
+        let horizontal = (d.x * d.x + d.y * d.y).sqrt();
         if horizontal > 0.0 {
             let b = azimuth_bin(pseudo_angle(d.x, d.y));
             for &i in &self.items[self.offsets[b] as usize..self.offsets[b + 1] as usize] {
@@ -408,16 +414,6 @@ impl AzimuthIndex {
                 }
             }
         }
-        if world.ground && d.z > 0.0 && o.z < 0.0 {
-            let t = -o.z / d.z;
-            if t < best_t {
-                return Hit {
-                    t,
-                    target: HitTarget::Ground,
-                    cos_incidence: d.z / d.norm(),
-                };
-            }
-        }
         match best {
             Some((index, h)) => Hit {
                 t: h.t,
@@ -426,6 +422,11 @@ impl AzimuthIndex {
                     surface: h.surface,
                 },
                 cos_incidence: h.cos_incidence,
+            },
+            None if ground_t.is_finite() => Hit {
+                t: ground_t,
+                target: HitTarget::Ground,
+                cos_incidence: d.z / d.norm(),
             },
             None => Hit {
                 t: f64::INFINITY,

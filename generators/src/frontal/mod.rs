@@ -2,12 +2,16 @@
 //! ray-traced with exact truth.
 //!
 //! # Rendering
-//! Each pixel averages `samples` rays (a square count is laid out as a grid, others as a
-//! stratified row with golden-ratio offsets), each traced analytically against the scene's
-//! solids, the ground and the sky ([`geometry`]) and shaded with textures defined in metres on
-//! the surfaces and band-limited by the sample's footprint ([`texture`]). Rows are rendered in
-//! parallel and every pixel depends on its own rays only, so the bytes are the same for any
-//! thread count.
+//! Each pixel traces `samples` rays (a square count is laid out as a grid, others as a
+//! stratified row with golden-ratio offsets) analytically against the scene's solids, the
+//! ground and the sky ([`geometry`]), so silhouettes are anti-aliased by coverage. Shading
+//! follows multisample anti-aliasing: each surface under the pixel is shaded once, with the
+//! texture band-limited by the whole pixel's footprint (the prefiltered equivalent of averaging
+//! band-limited supersamples, [`texture`]), at the pixel centre when one surface covers the
+//! pixel and at its first sample otherwise, and weighted by its share of the samples. The
+//! procedural texture is the cost of rendering, so this shades about one sample per pixel.
+//! Rows are rendered in parallel and every pixel depends on its own rays only, so the bytes
+//! are the same for any thread count.
 //!
 //! # Truth (per pair t -> t+1, at pixel centres)
 //! - depth: the ray parameter of the nearest hit, the depth along the optical axis (the ray
@@ -133,6 +137,16 @@ impl FrontalScene {
     }
 }
 
+/// Which surface a ray met, as one number (solids by index, then the ground, then the sky).
+#[inline]
+fn target_key(hit: &Hit) -> u32 {
+    match hit.target {
+        HitTarget::Solid { index, .. } => index,
+        HitTarget::Ground => u32::MAX - 1,
+        HitTarget::Sky => u32::MAX,
+    }
+}
+
 /// Sub-pixel sample offsets in [-0.5, 0.5)^2.
 #[must_use]
 pub fn sample_offsets(samples: usize) -> Vec<(f64, f64)> {
@@ -154,18 +168,40 @@ impl Scene for FrontalScene {
     fn render(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: &mut ImageF32) {
         let index = AzimuthIndex::new(&self.world, &pose.position);
         let offsets = sample_offsets(samples);
-        let footprint_per_t = 1.0 / (cam.fx * (offsets.len() as f64).sqrt());
+        // Textures are band-limited by the whole pixel's footprint (see the module docs).
+        let footprint_per_t = 1.0 / cam.fx;
         let inv = 1.0 / offsets.len() as f32;
         let w = cam.width;
         let origin = pose.position;
         out.as_mut_slice().par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+            let mut groups: Vec<(u32, u32, Vector3<f64>, Hit)> = Vec::with_capacity(offsets.len());
             for (x, px) in row.iter_mut().enumerate() {
-                let mut sum = 0.0f32;
+                groups.clear();
                 for &(ox, oy) in &offsets {
                     let (d, hit) = self.trace_pixel(cam, pose, &index, x as f64 + ox, y as f64 + oy);
-                    sum += self.shade(&origin, &d, &hit, footprint_per_t);
+                    let key = target_key(&hit);
+                    match groups.iter_mut().find(|g| g.0 == key) {
+                        Some(g) => g.1 += 1,
+                        None => groups.push((key, 1, d, hit)),
+                    }
                 }
-                *px = sum * inv;
+                if groups.len() == 1 {
+                    // One surface under the whole pixel: shade it once, at the pixel centre
+                    // when the centre ray sees the same surface.
+                    let (d, hit) = self.trace_pixel(cam, pose, &index, x as f64, y as f64);
+                    let (d, hit) = if target_key(&hit) == groups[0].0 {
+                        (d, hit)
+                    } else {
+                        (groups[0].2, groups[0].3)
+                    };
+                    *px = self.shade(&origin, &d, &hit, footprint_per_t);
+                } else {
+                    let mut sum = 0.0f32;
+                    for (_, count, d, hit) in &groups {
+                        sum += *count as f32 * self.shade(&origin, d, hit, footprint_per_t);
+                    }
+                    *px = sum * inv;
+                }
             }
         });
     }

@@ -14,10 +14,9 @@
 //! - sky: a smooth gradient of elevation only, so it carries no flow of its own.
 //!
 //! # Conventions
-//! Intensities are gray levels in 0..=255 (f32). The footprint of a sample is
-//! `depth / f / sqrt(samples) / max(|cos incidence|, 0.2)` metres (the pixel's size on a
-//! fronto-parallel plane at that depth, divided among the supersamples and stretched on
-//! oblique surfaces).
+//! Intensities are gray levels in 0..=255 (f32). The footprint of a pixel is
+//! `depth / f / max(|cos incidence|, 0.2)` metres (the pixel's size on a fronto-parallel plane
+//! at that depth, stretched on oblique surfaces).
 
 use crate::noise::{Fbm, sub_seed};
 
@@ -36,26 +35,27 @@ pub enum Material {
     Crate,
 }
 
-/// Coarse layer of the wall texture (1 m base wavelength, 7 octaves down to about 1.6 cm).
+/// Wall texture: 1 m base wavelength, 8 octaves down to about 8 mm; a gain of 0.75 keeps the
+/// fine octaves strong, so corners for feature trackers exist at every distance.
 const WALL_FBM: Fbm = Fbm {
     base_wavelength: 1.0,
-    octaves: 7,
+    octaves: 8,
     lacunarity: 2.0,
-    gain: 0.6,
+    gain: 0.75,
 };
-/// Bark: wavelengths 0.5 m down to 1.6 cm.
+/// Bark: wavelengths 0.5 m down to 8 mm.
 const BARK_FBM: Fbm = Fbm {
     base_wavelength: 0.5,
-    octaves: 5,
-    lacunarity: 2.0,
-    gain: 0.6,
-};
-/// Ground: 2 m down to 3 cm.
-const GROUND_FBM: Fbm = Fbm {
-    base_wavelength: 2.0,
     octaves: 6,
     lacunarity: 2.0,
-    gain: 0.55,
+    gain: 0.7,
+};
+/// Ground: 2 m down to 8 mm.
+const GROUND_FBM: Fbm = Fbm {
+    base_wavelength: 2.0,
+    octaves: 8,
+    lacunarity: 2.0,
+    gain: 0.65,
 };
 /// Vertical stretch of the bark furrows.
 const BARK_STRETCH: f64 = 6.0;
@@ -80,16 +80,16 @@ impl Textures {
     pub fn shade_solid(&self, material: Material, solid: u32, a: f64, b: f64, footprint: f64) -> f32 {
         let seed = sub_seed(self.seed, 1000 + u64::from(solid));
         match material {
-            Material::Wall => 128.0 + 150.0 * WALL_FBM.sample(seed, a, b, footprint),
+            Material::Wall => 128.0 + 190.0 * WALL_FBM.sample(seed, a, b, footprint),
             Material::PaintedWall => 150.0 + 4.0 * WALL_FBM.sample(seed, a * 0.25, b * 0.25, footprint),
             Material::Bark => {
                 // Furrows run along the trunk: coordinates across the trunk are scaled up.
                 let furrows = BARK_FBM.sample(seed, a * BARK_STRETCH, b, footprint * BARK_STRETCH);
                 let coarse = BARK_FBM.sample(sub_seed(seed, 7), a * 0.5, b * 0.5, footprint * 0.5);
-                80.0 + 110.0 * furrows + 50.0 * coarse
+                80.0 + 150.0 * furrows + 60.0 * coarse
             }
             Material::PaintedBark => 110.0 + 4.0 * BARK_FBM.sample(seed, a * 0.25, b * 0.25, footprint),
-            Material::Crate => 140.0 + 120.0 * WALL_FBM.sample(seed, a * 2.0, b * 2.0, footprint * 2.0),
+            Material::Crate => 120.0 + 170.0 * WALL_FBM.sample(seed, a * 2.0, b * 2.0, footprint * 2.0),
         }
     }
 

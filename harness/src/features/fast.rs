@@ -173,12 +173,20 @@ mod tests {
 
     #[test]
     fn a_bright_square_corner_is_found_and_flat_images_give_none() {
-        let img = GrayImage::from_fn(32, 32, |x, y| if x >= 16 && y >= 16 { 220 } else { 30 });
+        // A bright quadrant fading away from its corner, so the corner pixel is the strict
+        // maximum of the score (a perfectly flat quadrant ties, and OpenCV keeps no tie).
+        let img = GrayImage::from_fn(32, 32, |x, y| {
+            if x >= 16 && y >= 16 {
+                (220 - 3 * (x + y - 32)) as u8
+            } else {
+                30
+            }
+        });
         let kps = fast_corners(&img, &FastParams::default());
-        assert!(!kps.is_empty());
+        assert!(kps.iter().any(|k| (k.x, k.y) == (16, 16)), "{kps:?}");
         assert!(
             kps.iter()
-                .all(|k| (k.x as i32 - 16).abs() <= 2 && (k.y as i32 - 16).abs() <= 2),
+                .all(|k| (k.x as i32 - 16).abs() <= 3 && (k.y as i32 - 16).abs() <= 3),
             "{kps:?}"
         );
         assert!(fast_corners(&GrayImage::filled(32, 32, 77), &FastParams::default()).is_empty());

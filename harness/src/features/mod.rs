@@ -3,3 +3,4 @@
 
 pub mod corners;
 pub mod fast;
+pub mod surf;

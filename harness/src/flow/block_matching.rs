@@ -115,12 +115,11 @@ impl BlockMatching {
             return None;
         }
         let r = self.params.search_radius as isize;
-        // Displacements keeping the block, and for half pixels one more pixel, inside `next`.
-        let margin = isize::from(self.params.half_pixel);
-        let lo_x = (-r).max(-(bx as isize) + margin);
-        let hi_x = r.min(w as isize - (bx + b) as isize - margin);
-        let lo_y = (-r).max(-(by as isize) + margin);
-        let hi_y = r.min(h as isize - (by + b) as isize - margin);
+        // Displacements keeping the block inside `next`.
+        let lo_x = (-r).max(-(bx as isize));
+        let hi_x = r.min(w as isize - (bx + b) as isize);
+        let lo_y = (-r).max(-(by as isize));
+        let hi_y = r.min(h as isize - (by + b) as isize);
         if lo_x > hi_x || lo_y > hi_y {
             return None;
         }
@@ -160,6 +159,15 @@ impl BlockMatching {
             let mut best4 = best_sad * 4;
             let mut best_half = (0isize, 0isize);
             for (hx, hy) in [(0, -1), (-1, 0), (1, 0), (0, 1), (-1, -1), (1, -1), (-1, 1), (1, 1)] {
+                // The half-pixel taps reach one pixel further, which must stay inside `next`.
+                let (tx, ty) = (best.0 + hx, best.1 + hy);
+                if tx < -(bx as isize)
+                    || ty < -(by as isize)
+                    || tx > w as isize - (bx + b) as isize
+                    || ty > h as isize - (by + b) as isize
+                {
+                    continue;
+                }
                 let mut s = 0u32;
                 for y in 0..b {
                     let p = &prev.row(by + y)[bx..bx + b];

@@ -1,1 +1,928 @@
-//! DIS optical flow (placeholder module while being written).
+//! DIS optical flow: Dense Inverse Search (Kroeger, Timofte, Dai and Van Gool, "Fast Optical
+//! Flow using Dense Inverse Search", ECCV 2016), faithful to OpenCV's `DISOpticalFlow`
+//! (video/src/dis_flow.cpp) and its presets.
+//!
+//! Algorithm, per pyramid scale from the coarsest down to `finest_scale`:
+//! 1. **Patch inverse search** (paper Sec. 2.1, Eq. 1-3): on a grid of `patch_size` patches
+//!    every `patch_stride` pixels, an inverse-compositional Gauss-Newton search of the patch of
+//!    the first frame in the second, with the Hessian of the first frame's patch precomputed
+//!    (sums of Sobel products), optionally on mean-normalised intensities. Each patch starts from
+//!    the coarser scale's dense flow at its centre; with spatial propagation the patch grid is
+//!    swept forward then backward in 8 fixed horizontal stripes (OpenCV's count, so the result
+//!    does not depend on threads), trying the neighbour's vector when its SSD is lower, and
+//!    half of `grad_descent_iterations` per sweep. A step that wanders farther than
+//!    `patch_size` from its start is discarded. The second frame is read with a 16-pixel
+//!    replicated border, positions clamped as OpenCV.
+//! 2. **Densification** (Sec. 2.2, Eq. 4): each pixel's flow is the average of the vectors of
+//!    the patches covering it, weighted by `1 / max(1, |I1(x + u) - I0(x)|)`.
+//! 3. **Variational refinement** (Sec. 2.3): `variational_refinement_iterations` fixed-point
+//!    iterations of a Brox-style energy with a normalised colour-constancy term (`delta`), a
+//!    normalised gradient-constancy term (`gamma`) and a robust smoothness term (`alpha`), each
+//!    solved by 5 red-black SOR sweeps with relaxation 1.6 (OpenCV's `VariationalRefinement`).
+//! The dense flow is bilinearly upsampled (OpenCV `INTER_LINEAR`) and doubled for the next
+//! scale, and finally resized to the frame and multiplied by `2^finest_scale`.
+//!
+//! The pyramid: the frame reduced by `2^finest_scale` with an area mean, then halved with an
+//! area mean per level (OpenCV `INTER_AREA`); the number of levels is OpenCV's
+//! `min(round(log2(max(w, h) / (4 patch_size))), floor(log2(min(w, h) / patch_size)))`.
+//!
+//! Deviations from OpenCV, all small: (a) a level whose size is odd drops its last row or
+//! column when halved (OpenCV's `INTER_AREA` then uses fractional weights); (b) patch sums of the
+//! structure tensor are exact integer sums (OpenCV: running float sums); (c) the refinement's
+//! derivatives and smoothness weights follow OpenCV's equations but its SIMD loop order is not
+//! reproduced, so results differ in the last float bits; (d) an image too small for
+//! `finest_scale` is an error (OpenCV silently picks other parameters).
+//!
+//! Conventions: flow from the first frame to the second, pixels, x right, y down. Every step
+//! runs on rayon over stripes or rows with order-preserving writes, so output is the same for
+//! any thread count. A stream ([`Dis::stream`]) keeps each frame's pyramid, gradients and patch
+//! Hessians for the next pair; its output equals [`DenseFlow::compute`].
+
+use datasets::{FlowField, GrayImage};
+use rayon::prelude::*;
+
+use crate::error::MethodError;
+use crate::features::corners::reflect101;
+use crate::flow::registry::{MethodKind, MethodSpec, ParamSpec};
+use crate::flow::{DenseFlow, DenseFlowStream, FlowMethod};
+use crate::imgproc::resize::resize_linear;
+use crate::params::{ParamMap, ParamReader, ParamValue};
+
+/// The registry name.
+pub const NAME: &str = "dis";
+
+/// OpenCV's border of the second frame for the inverse search.
+const BORDER: usize = 16;
+/// OpenCV's fixed stripe count of the inverse search with spatial propagation.
+const STRIPES: usize = 8;
+const EPS: f32 = 0.001;
+const INF: f32 = 1e10;
+
+/// OpenCV's presets (`DISOpticalFlow::PRESET_*`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DisPreset {
+    UltraFast,
+    Fast,
+    Medium,
+}
+
+impl DisPreset {
+    /// The parameter value naming it.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::UltraFast => "ultrafast",
+            Self::Fast => "fast",
+            Self::Medium => "medium",
+        }
+    }
+}
+
+/// DIS parameters, named as OpenCV's setters (`setFinestScale`, ...).
+#[derive(Clone, Debug, PartialEq)]
+pub struct DisParams {
+    pub preset: DisPreset,
+    /// The finest scale processed (0 = full resolution).
+    pub finest_scale: usize,
+    pub patch_size: usize,
+    pub patch_stride: usize,
+    pub grad_descent_iterations: usize,
+    pub variational_refinement_iterations: usize,
+    /// Smoothness weight of the refinement (OpenCV default 20).
+    pub alpha: f32,
+    /// Colour-constancy weight (OpenCV default 5).
+    pub delta: f32,
+    /// Gradient-constancy weight (OpenCV default 10).
+    pub gamma: f32,
+    /// Mean-normalised patch distance (OpenCV default true).
+    pub use_mean_normalization: bool,
+    /// Spatial propagation between neighbouring patches (OpenCV default true).
+    pub use_spatial_propagation: bool,
+}
+
+impl DisParams {
+    /// The values of OpenCV's `DISOpticalFlow::create(preset)`: patch size 8 always;
+    /// ultrafast: finest scale 2, stride 4, 12 descent steps, no refinement; fast: 2, 4, 16, 5;
+    /// medium: 1, 3, 25, 5. The refinement weights and flags are the constructor's defaults.
+    #[must_use]
+    pub fn preset(preset: DisPreset) -> Self {
+        let (finest_scale, patch_stride, grad, var) = match preset {
+            DisPreset::UltraFast => (2, 4, 12, 0),
+            DisPreset::Fast => (2, 4, 16, 5),
+            DisPreset::Medium => (1, 3, 25, 5),
+        };
+        Self {
+            preset,
+            finest_scale,
+            patch_size: 8,
+            patch_stride,
+            grad_descent_iterations: grad,
+            variational_refinement_iterations: var,
+            alpha: 20.0,
+            delta: 5.0,
+            gamma: 10.0,
+            use_mean_normalization: true,
+            use_spatial_propagation: true,
+        }
+    }
+}
+
+impl Default for DisParams {
+    /// OpenCV's `DISOpticalFlow::create()` default preset, `PRESET_FAST`.
+    fn default() -> Self {
+        Self::preset(DisPreset::Fast)
+    }
+}
+
+/// The registry entry.
+#[must_use]
+pub fn spec() -> MethodSpec {
+    let d = DisParams::default();
+    MethodSpec {
+        name: NAME,
+        kind: MethodKind::Dense,
+        summary: "DIS dense inverse search (Kroeger et al. 2016, as OpenCV DISOpticalFlow)",
+        params: vec![
+            ParamSpec::new(
+                "preset",
+                d.preset.name(),
+                "ultrafast, fast or medium: sets the fields below",
+            ),
+            ParamSpec::new(
+                "finest_scale",
+                d.finest_scale,
+                "finest pyramid scale processed (preset)",
+            ),
+            ParamSpec::new("patch_size", d.patch_size, "patch side, pixels (OpenCV 8)"),
+            ParamSpec::new("patch_stride", d.patch_stride, "patch grid step, pixels (preset)"),
+            ParamSpec::new(
+                "grad_descent_iterations",
+                d.grad_descent_iterations,
+                "inverse-search steps (preset)",
+            ),
+            ParamSpec::new(
+                "variational_refinement_iterations",
+                d.variational_refinement_iterations,
+                "refinement fixed-point iterations (preset)",
+            ),
+            ParamSpec::new("alpha", d.alpha, "refinement smoothness weight (OpenCV 20)"),
+            ParamSpec::new("delta", d.delta, "refinement colour-constancy weight (OpenCV 5)"),
+            ParamSpec::new(
+                "gamma",
+                d.gamma,
+                "refinement gradient-constancy weight (OpenCV 10)",
+            ),
+            ParamSpec::new(
+                "use_mean_normalization",
+                d.use_mean_normalization,
+                "mean-normalised SSD (OpenCV true)",
+            ),
+            ParamSpec::new(
+                "use_spatial_propagation",
+                d.use_spatial_propagation,
+                "spatial propagation (OpenCV true)",
+            ),
+        ],
+        aliases: Vec::new(),
+    }
+}
+
+/// Builds the method from named parameters.
+pub fn build(params: &ParamMap) -> Result<FlowMethod, MethodError> {
+    Ok(FlowMethod::Dense(Box::new(Dis::from_params(params)?)))
+}
+
+/// DIS optical flow, a [`DenseFlow`].
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Dis {
+    pub params: DisParams,
+}
+
+impl Dis {
+    /// With these parameters.
+    #[must_use]
+    pub fn new(params: DisParams) -> Self {
+        Self { params }
+    }
+
+    /// Reads `preset` first, then each field with the preset's value as its default.
+    pub fn from_params(map: &ParamMap) -> Result<Self, MethodError> {
+        let mut r = ParamReader::new(NAME, map);
+        let preset = match r.choice("preset", "fast", &["ultrafast", "fast", "medium"])? {
+            "ultrafast" => DisPreset::UltraFast,
+            "medium" => DisPreset::Medium,
+            _ => DisPreset::Fast,
+        };
+        let d = DisParams::preset(preset);
+        let patch_size = r.usize("patch_size", d.patch_size, 2..=BORDER)?;
+        let p = DisParams {
+            preset,
+            finest_scale: r.usize("finest_scale", d.finest_scale, 0..=10)?,
+            patch_size,
+            patch_stride: r.usize("patch_stride", d.patch_stride.min(patch_size), 1..=patch_size)?,
+            grad_descent_iterations: r.usize(
+                "grad_descent_iterations",
+                d.grad_descent_iterations,
+                0..=10_000,
+            )?,
+            variational_refinement_iterations: r.usize(
+                "variational_refinement_iterations",
+                d.variational_refinement_iterations,
+                0..=1000,
+            )?,
+            alpha: r.float("alpha", f64::from(d.alpha), 0.0..=1e6)? as f32,
+            delta: r.float("delta", f64::from(d.delta), 0.0..=1e6)? as f32,
+            gamma: r.float("gamma", f64::from(d.gamma), 0.0..=1e6)? as f32,
+            use_mean_normalization: r.bool("use_mean_normalization", d.use_mean_normalization)?,
+            use_spatial_propagation: r.bool("use_spatial_propagation", d.use_spatial_propagation)?,
+        };
+        r.finish()?;
+        Ok(Self { params: p })
+    }
+
+    /// OpenCV's coarsest scale for a frame size.
+    fn coarsest_scale(&self, w: usize, h: usize) -> i64 {
+        let psz = self.params.patch_size;
+        let a = ((w.max(h) as f64 / (4.0 * psz as f64)).ln() / 2f64.ln() + 0.5) as i64;
+        let m = (w.min(h) / psz) as f64;
+        let b = if m > 0.0 { (m.ln() / 2f64.ln()) as i64 } else { -1 };
+        a.min(b)
+    }
+
+    /// Builds the per-frame data of `frame` (pyramid, gradients, patch Hessians).
+    pub fn frame_data(&self, frame: &GrayImage) -> Result<DisFrame, MethodError> {
+        let (w, h) = frame.dimensions();
+        let p = &self.params;
+        let coarsest = self.coarsest_scale(w, h);
+        if w < p.patch_size || h < p.patch_size || coarsest < p.finest_scale as i64 {
+            return Err(MethodError::ImageTooSmall {
+                method: NAME.to_string(),
+                width: w,
+                height: h,
+                reason: format!(
+                    "patch_size = {} and finest_scale = {} need a coarsest scale >= finest_scale \
+                     (here {coarsest})",
+                    p.patch_size, p.finest_scale
+                ),
+            });
+        }
+        let coarsest = coarsest as usize;
+        let mut levels = Vec::with_capacity(coarsest - p.finest_scale + 1);
+        let mut current = area_reduce(frame, 1 << p.finest_scale);
+        for scale in p.finest_scale..=coarsest {
+            if scale > p.finest_scale {
+                current = area_reduce(&current, 2);
+            }
+            levels.push(DisLevel::new(&current, p.patch_size, p.patch_stride));
+        }
+        Ok(DisFrame {
+            width: w,
+            height: h,
+            levels,
+        })
+    }
+
+    /// The flow between two frames' data (same size).
+    pub fn flow_between(&self, prev: &DisFrame, next: &DisFrame) -> Result<FlowField, MethodError> {
+        if (prev.width, prev.height) != (next.width, next.height) {
+            return Err(MethodError::SizeMismatch {
+                method: NAME.to_string(),
+                prev_width: prev.width,
+                prev_height: prev.height,
+                next_width: next.width,
+                next_height: next.height,
+            });
+        }
+        let p = &self.params;
+        let n = prev.levels.len();
+        let (mut ux, mut uy) = {
+            let l = &prev.levels[n - 1];
+            (vec![0f32; l.w * l.h], vec![0f32; l.w * l.h])
+        };
+        for k in (0..n).rev() {
+            let (l0, l1) = (&prev.levels[k], &next.levels[k]);
+            let (sx, sy) = inverse_search(p, l0, l1, &ux, &uy);
+            (ux, uy) = densify(p, l0, l1, &sx, &sy);
+            if p.variational_refinement_iterations > 0 {
+                variational_refinement(p, l0, l1, &mut ux, &mut uy);
+            }
+            if k > 0 {
+                let c = &prev.levels[k - 1];
+                ux = resize_linear(&ux, l0.w, l0.h, 1, c.w, c.h);
+                uy = resize_linear(&uy, l0.w, l0.h, 1, c.w, c.h);
+                ux.par_iter_mut().chain(uy.par_iter_mut()).for_each(|v| *v *= 2.0);
+            }
+        }
+        let l = &prev.levels[0];
+        let factor = (1u32 << p.finest_scale) as f32;
+        let mut u = resize_linear(&ux, l.w, l.h, 1, prev.width, prev.height);
+        let mut v = resize_linear(&uy, l.w, l.h, 1, prev.width, prev.height);
+        u.par_iter_mut()
+            .chain(v.par_iter_mut())
+            .for_each(|x| *x *= factor);
+        Ok(FlowField::from_planes(prev.width, prev.height, u, v))
+    }
+
+    /// A stream over consecutive frames reusing each frame's pyramid.
+    #[must_use]
+    pub fn dis_stream(&self) -> DisStream<'_> {
+        DisStream {
+            method: self,
+            previous: None,
+        }
+    }
+}
+
+/// The per-frame data DIS needs, reusable as either frame of a pair.
+#[derive(Clone, Debug)]
+pub struct DisFrame {
+    width: usize,
+    height: usize,
+    /// From `finest_scale` (index 0) to the coarsest scale.
+    levels: Vec<DisLevel>,
+}
+
+#[derive(Clone, Debug)]
+struct DisLevel {
+    w: usize,
+    h: usize,
+    image: Vec<u8>,
+    /// The image with a replicated border of `BORDER` pixels.
+    ext: Vec<u8>,
+    /// Sobel 3x3 derivatives (OpenCV `spatialGradient`, reflect-101).
+    gx: Vec<i16>,
+    gy: Vec<i16>,
+    /// Patch grid size and per-patch sums xx, yy, xy, x, y (OpenCV `precomputeStructureTensor`).
+    ws: usize,
+    hs: usize,
+    tensor: Vec<[f32; 5]>,
+}
+
+impl DisLevel {
+    fn new(img: &GrayImage, psz: usize, stride: usize) -> Self {
+        let (w, h) = img.dimensions();
+        let we = w + 2 * BORDER;
+        let mut ext = vec![0u8; we * (h + 2 * BORDER)];
+        ext.par_chunks_mut(we).enumerate().for_each(|(y, row)| {
+            let src = img.row(y.saturating_sub(BORDER).min(h - 1));
+            for (x, v) in row.iter_mut().enumerate() {
+                *v = src[x.saturating_sub(BORDER).min(w - 1)];
+            }
+        });
+        let mut gx = vec![0i16; w * h];
+        let mut gy = vec![0i16; w * h];
+        gx.par_chunks_mut(w)
+            .zip(gy.par_chunks_mut(w))
+            .enumerate()
+            .for_each(|(y, (rx, ry))| sobel_row_i16(img, y, rx, ry));
+        let ws = 1 + (w - psz) / stride;
+        let hs = 1 + (h - psz) / stride;
+        let tensor: Vec<[f32; 5]> = (0..hs * ws)
+            .into_par_iter()
+            .map(|k| {
+                let (i0, j0) = ((k / ws) * stride, (k % ws) * stride);
+                let mut s = [0i64; 5];
+                for i in i0..i0 + psz {
+                    for j in j0..j0 + psz {
+                        let (x, y) = (i64::from(gx[i * w + j]), i64::from(gy[i * w + j]));
+                        s[0] += x * x;
+                        s[1] += y * y;
+                        s[2] += x * y;
+                        s[3] += x;
+                        s[4] += y;
+                    }
+                }
+                s.map(|v| v as f32)
+            })
+            .collect();
+        Self {
+            w,
+            h,
+            image: img.as_slice().to_vec(),
+            ext,
+            gx,
+            gy,
+            ws,
+            hs,
+            tensor,
+        }
+    }
+}
+
+/// 3x3 Sobel of one row, reflect-101 (OpenCV `spatialGradient`).
+fn sobel_row_i16(img: &GrayImage, y: usize, dx: &mut [i16], dy: &mut [i16]) {
+    let (w, h) = img.dimensions();
+    let r0 = img.row(reflect101(y as isize - 1, h));
+    let r1 = img.row(y);
+    let r2 = img.row(reflect101(y as isize + 1, h));
+    let p = |r: &[u8], x: usize| i32::from(r[x]);
+    for x in 0..w {
+        let (l, r) = (reflect101(x as isize - 1, w), reflect101(x as isize + 1, w));
+        dx[x] = ((p(r0, r) - p(r0, l)) + 2 * (p(r1, r) - p(r1, l)) + (p(r2, r) - p(r2, l))) as i16;
+        dy[x] = ((p(r2, l) + 2 * p(r2, x) + p(r2, r)) - (p(r0, l) + 2 * p(r0, x) + p(r0, r))) as i16;
+    }
+}
+
+/// Area mean over `f x f` blocks with OpenCV's rounding (`(sum + n/2) / n`); trailing rows and
+/// columns that do not fill a block are dropped.
+#[must_use]
+fn area_reduce(src: &GrayImage, f: usize) -> GrayImage {
+    if f == 1 {
+        return src.clone();
+    }
+    let (w, h) = src.dimensions();
+    let (dw, dh) = (w / f, h / f);
+    let n = (f * f) as u32;
+    let mut out = GrayImage::new(dw, dh);
+    out.as_mut_slice()
+        .par_chunks_mut(dw.max(1))
+        .enumerate()
+        .for_each(|(y, row)| {
+            for (x, v) in row.iter_mut().enumerate() {
+                let mut s = 0u32;
+                for yy in y * f..y * f + f {
+                    s += src.row(yy)[x * f..x * f + f]
+                        .iter()
+                        .map(|&p| u32::from(p))
+                        .sum::<u32>();
+                }
+                *v = ((s + n / 2) / n) as u8;
+            }
+        });
+    out
+}
+
+/// Bilinear weights at (row, col) in the extended second frame, OpenCV's clamping.
+struct Sample {
+    base: usize,
+    w: [f32; 4],
+}
+
+#[inline]
+fn sample_at(l: &DisLevel, psz: usize, i: usize, j: usize, ux: f32, uy: f32) -> Sample {
+    let b = BORDER as f32;
+    let ii = (i as f32 + uy + b).clamp(b - psz as f32 + 1.0, b + l.h as f32 - 1.0);
+    let jj = (j as f32 + ux + b).clamp(b - psz as f32 + 1.0, b + l.w as f32 - 1.0);
+    let (fi, fj) = (ii - ii.floor(), jj - jj.floor());
+    Sample {
+        base: ii as usize * (l.w + 2 * BORDER) + jj as usize,
+        w: [(1.0 - fi) * (1.0 - fj), (1.0 - fi) * fj, fi * (1.0 - fj), fi * fj],
+    }
+}
+
+/// SSD (or mean-normalised SSD) of the patch at (i, j) against the sample; with `grad`, also
+/// the steepest-descent vector. Returns (ssd, dux, duy).
+#[inline]
+fn patch_distance(
+    l0: &DisLevel,
+    l1: &DisLevel,
+    psz: usize,
+    i: usize,
+    j: usize,
+    s: &Sample,
+    mean_norm: bool,
+    grad: Option<(f32, f32)>,
+) -> (f32, f32, f32) {
+    let we = l1.w + 2 * BORDER;
+    let (mut sum_diff, mut sum_sq, mut sx, mut sy) = (0f32, 0f32, 0f32, 0f32);
+    for r in 0..psz {
+        let a = &l1.ext[s.base + r * we..s.base + r * we + psz + 1];
+        let b = &l1.ext[s.base + (r + 1) * we..s.base + (r + 1) * we + psz + 1];
+        let o = (i + r) * l0.w + j;
+        let i0 = &l0.image[o..o + psz];
+        let gx = &l0.gx[o..o + psz];
+        let gy = &l0.gy[o..o + psz];
+        for c in 0..psz {
+            let diff = s.w[0] * f32::from(a[c])
+                + s.w[1] * f32::from(a[c + 1])
+                + s.w[2] * f32::from(b[c])
+                + s.w[3] * f32::from(b[c + 1])
+                - f32::from(i0[c]);
+            sum_diff += diff;
+            sum_sq += diff * diff;
+            if grad.is_some() {
+                sx += diff * f32::from(gx[c]);
+                sy += diff * f32::from(gy[c]);
+            }
+        }
+    }
+    let n = (psz * psz) as f32;
+    if mean_norm {
+        let (gxs, gys) = grad.unwrap_or((0.0, 0.0));
+        (
+            sum_sq - sum_diff * sum_diff / n,
+            sx - sum_diff * gxs / n,
+            sy - sum_diff * gys / n,
+        )
+    } else {
+        (sum_sq, sx, sy)
+    }
+}
+
+/// OpenCV's `PatchInverseSearch_ParBody`: sparse flow per patch, 8 stripes in parallel.
+fn inverse_search(
+    p: &DisParams,
+    l0: &DisLevel,
+    l1: &DisLevel,
+    ux: &[f32],
+    uy: &[f32],
+) -> (Vec<f32>, Vec<f32>) {
+    let (ws, hs, psz, pstr) = (l0.ws, l0.hs, p.patch_size, p.patch_stride);
+    let psz2 = psz / 2;
+    let mut s = vec![[0f32; 2]; ws * hs];
+    let (stripes, passes) = if p.use_spatial_propagation {
+        (STRIPES, 2)
+    } else {
+        // Without propagation patches are independent: one "stripe" per patch row.
+        (hs, 1)
+    };
+    let stripe_rows = hs.div_ceil(stripes).max(1);
+    let inner = p.grad_descent_iterations / passes;
+    let mn = p.use_mean_normalization;
+    s.par_chunks_mut(stripe_rows * ws)
+        .enumerate()
+        .for_each(|(stripe, sv)| {
+            let is0 = stripe * stripe_rows;
+            let rows = sv.len() / ws;
+            for pass in 0..passes {
+                let forward = pass % 2 == 0;
+                for r in 0..rows {
+                    let lr = if forward { r } else { rows - 1 - r };
+                    let is = is0 + lr;
+                    let i = is * pstr;
+                    for c in 0..ws {
+                        let js = if forward { c } else { ws - 1 - c };
+                        let j = js * pstr;
+                        let k = lr * ws + js;
+                        if pass == 0 {
+                            let o = (i + psz2) * l0.w + j + psz2;
+                            sv[k] = [ux[o], uy[o]];
+                        }
+                        if p.use_spatial_propagation {
+                            let ssd = |v: [f32; 2]| {
+                                let smp = sample_at(l1, psz, i, j, v[0], v[1]);
+                                patch_distance(l0, l1, psz, i, j, &smp, mn, None).0
+                            };
+                            let mut min_ssd = ssd(sv[k]);
+                            if c > 0 {
+                                let n = if forward { k - 1 } else { k + 1 };
+                                let d = ssd(sv[n]);
+                                if d < min_ssd {
+                                    min_ssd = d;
+                                    sv[k] = sv[n];
+                                }
+                            }
+                            if r > 0 {
+                                let n = if forward { k - ws } else { k + ws };
+                                let d = ssd(sv[n]);
+                                if d < min_ssd {
+                                    sv[k] = sv[n];
+                                }
+                            }
+                        }
+                        let t = &l0.tensor[is * ws + js];
+                        let mut det = t[0] * t[1] - t[2] * t[2];
+                        if det.abs() < EPS {
+                            det = EPS;
+                        }
+                        let (h11, h12, h22) = (t[1] / det, -t[2] / det, t[0] / det);
+                        let start = sv[k];
+                        let mut cur = start;
+                        let mut prev_ssd = INF;
+                        for _ in 0..inner {
+                            let smp = sample_at(l1, psz, i, j, cur[0], cur[1]);
+                            let (ssd, du, dv) =
+                                patch_distance(l0, l1, psz, i, j, &smp, mn, Some((t[3], t[4])));
+                            cur[0] -= h11 * du + h12 * dv;
+                            cur[1] -= h12 * du + h22 * dv;
+                            if ssd >= prev_ssd {
+                                break;
+                            }
+                            prev_ssd = ssd;
+                        }
+                        if (cur[0] - start[0]).hypot(cur[1] - start[1]) <= psz as f32 {
+                            sv[k] = cur;
+                        }
+                    }
+                }
+            }
+        });
+    s.into_iter().map(|v| (v[0], v[1])).unzip()
+}
+
+/// OpenCV's `Densification_ParBody`: weighted average of the covering patches' vectors.
+fn densify(p: &DisParams, l0: &DisLevel, l1: &DisLevel, sx: &[f32], sy: &[f32]) -> (Vec<f32>, Vec<f32>) {
+    let (w, h, ws, hs) = (l0.w, l0.h, l0.ws, l0.hs);
+    let (psz, pstr) = (p.patch_size, p.patch_stride);
+    // The patches covering index i start in (i - psz, i]; at the far edge OpenCV keeps the last.
+    let range = |i: usize, n: usize| {
+        let end = (i / pstr).min(n - 1);
+        let start = if i >= psz { (i - psz) / pstr + 1 } else { 0 };
+        (start.min(end), end)
+    };
+    let mut u = vec![0f32; w * h];
+    let mut v = vec![0f32; w * h];
+    u.par_chunks_mut(w)
+        .zip(v.par_chunks_mut(w))
+        .enumerate()
+        .for_each(|(i, (ru, rv))| {
+            let (is0, is1) = range(i, hs);
+            for j in 0..w {
+                let (js0, js1) = range(j, ws);
+                let (mut su, mut sv, mut sc) = (0f32, 0f32, 0f32);
+                let i0 = f32::from(l0.image[i * w + j]);
+                for is in is0..=is1 {
+                    for js in js0..=js1 {
+                        let k = is * ws + js;
+                        let jm = (j as f32 + sx[k]).clamp(0.0, w as f32 - 1.0 - EPS);
+                        let im = (i as f32 + sy[k]).clamp(0.0, h as f32 - 1.0 - EPS);
+                        let (jl, il) = (jm as usize, im as usize);
+                        let (ju, iu) = (jl + 1, il + 1);
+                        let px = |y: usize, x: usize| f32::from(l1.image[y * w + x]);
+                        let diff = (jm - jl as f32) * (im - il as f32) * px(iu, ju)
+                            + (ju as f32 - jm) * (im - il as f32) * px(iu, jl)
+                            + (jm - jl as f32) * (iu as f32 - im) * px(il, ju)
+                            + (ju as f32 - jm) * (iu as f32 - im) * px(il, jl)
+                            - i0;
+                        let coef = 1.0 / diff.abs().max(1.0);
+                        su += coef * sx[k];
+                        sv += coef * sy[k];
+                        sc += coef;
+                    }
+                }
+                ru[j] = su / sc;
+                rv[j] = sv / sc;
+            }
+        });
+    (u, v)
+}
+
+/// Central difference along x or y with a replicated border.
+fn central_diff(f: &[f32], w: usize, h: usize, along_x: bool) -> Vec<f32> {
+    let mut out = vec![0f32; w * h];
+    out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        for (x, o) in row.iter_mut().enumerate() {
+            *o = if along_x {
+                0.5 * (f[y * w + (x + 1).min(w - 1)] - f[y * w + x.saturating_sub(1)])
+            } else {
+                0.5 * (f[(y + 1).min(h - 1) * w + x] - f[y.saturating_sub(1) * w + x])
+            };
+        }
+    });
+    out
+}
+
+/// OpenCV's `VariationalRefinement::calcUV` on one scale (see the module docs).
+fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [f32], v: &mut [f32]) {
+    const OMEGA: f32 = 1.6;
+    const SOR_ITERATIONS: usize = 5;
+    const EPS_SQ: f32 = 0.001 * 0.001;
+    const ZETA_SQ: f32 = 0.1 * 0.1;
+    let (w, h) = (l0.w, l0.h);
+    let i0: Vec<f32> = l0.image.iter().map(|&x| f32::from(x)).collect();
+    // I1 warped by the current flow, bilinear with a replicated border.
+    let mut i1w = vec![0f32; w * h];
+    i1w.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        for (x, o) in row.iter_mut().enumerate() {
+            let k = y * w + x;
+            let sx = (x as f32 + u[k]).clamp(0.0, (w - 1) as f32);
+            let sy = (y as f32 + v[k]).clamp(0.0, (h - 1) as f32);
+            let (x0, y0) = (sx as usize, sy as usize);
+            let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+            let (fx, fy) = (sx - x0 as f32, sy - y0 as f32);
+            let px = |yy: usize, xx: usize| f32::from(l1.image[yy * w + xx]);
+            *o = (1.0 - fy) * ((1.0 - fx) * px(y0, x0) + fx * px(y0, x1))
+                + fy * ((1.0 - fx) * px(y1, x0) + fx * px(y1, x1));
+        }
+    });
+    let (i0x, i0y) = (central_diff(&i0, w, h, true), central_diff(&i0, w, h, false));
+    let (i1x, i1y) = (central_diff(&i1w, w, h, true), central_diff(&i1w, w, h, false));
+    let ix: Vec<f32> = i0x.iter().zip(&i1x).map(|(a, b)| 0.5 * (a + b)).collect();
+    let iy: Vec<f32> = i0y.iter().zip(&i1y).map(|(a, b)| 0.5 * (a + b)).collect();
+    let iz: Vec<f32> = i1w.iter().zip(&i0).map(|(a, b)| a - b).collect();
+    let ixx = central_diff(&ix, w, h, true);
+    let ixy = central_diff(&ix, w, h, false);
+    let iyy = central_diff(&iy, w, h, false);
+    let ixz: Vec<f32> = i1x.iter().zip(&i0x).map(|(a, b)| a - b).collect();
+    let iyz: Vec<f32> = i1y.iter().zip(&i0y).map(|(a, b)| a - b).collect();
+
+    let mut du = vec![0f32; w * h];
+    let mut dv = vec![0f32; w * h];
+    let mut data = vec![[0f32; 5]; w * h];
+    let mut weight = vec![0f32; w * h];
+    for _ in 0..p.variational_refinement_iterations {
+        // Data term, linearised about the current increment.
+        data.par_iter_mut().enumerate().for_each(|(k, a)| {
+            let (gx, gy, gz) = (ix[k], iy[k], iz[k]);
+            let norm = gx * gx + gy * gy + ZETA_SQ;
+            let r = gz + gx * du[k] + gy * dv[k];
+            let wc = (p.delta / (r * r / norm + EPS_SQ).sqrt()) / norm;
+            let mut m = [
+                wc * gx * gx + ZETA_SQ,
+                wc * gx * gy,
+                wc * gy * gy + ZETA_SQ,
+                -wc * gz * gx,
+                -wc * gz * gy,
+            ];
+            let (xx, xy, yy, xz, yz) = (ixx[k], ixy[k], iyy[k], ixz[k], iyz[k]);
+            let n1 = xx * xx + xy * xy + ZETA_SQ;
+            let n2 = yy * yy + xy * xy + ZETA_SQ;
+            let rx = xz + xx * du[k] + xy * dv[k];
+            let ry = yz + xy * du[k] + yy * dv[k];
+            let wg = p.gamma / (rx * rx / n1 + ry * ry / n2 + EPS_SQ).sqrt();
+            m[0] += wg * (xx * xx / n1 + xy * xy / n2);
+            m[1] += wg * (xx * xy / n1 + xy * yy / n2);
+            m[2] += wg * (xy * xy / n1 + yy * yy / n2);
+            m[3] -= wg * (xx * xz / n1 + xy * yz / n2);
+            m[4] -= wg * (xy * xz / n1 + yy * yz / n2);
+            *a = m;
+        });
+        // Robust smoothness weights from forward differences of the full flow u + du.
+        weight.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+            for (x, o) in row.iter_mut().enumerate() {
+                let k = y * w + x;
+                let fu = |kk: usize| u[kk] + du[kk];
+                let fv = |kk: usize| v[kk] + dv[kk];
+                let (ux, vx) = if x + 1 < w {
+                    (fu(k + 1) - fu(k), fv(k + 1) - fv(k))
+                } else {
+                    (0.0, 0.0)
+                };
+                let (uy, vy) = if y + 1 < h {
+                    (fu(k + w) - fu(k), fv(k + w) - fv(k))
+                } else {
+                    (0.0, 0.0)
+                };
+                *o = p.alpha / (ux * ux + uy * uy + vx * vx + vy * vy + EPS_SQ).sqrt();
+            }
+        });
+        for _ in 0..SOR_ITERATIONS {
+            for colour in 0..2 {
+                let (old_u, old_v) = (du.clone(), dv.clone());
+                du.par_chunks_mut(w)
+                    .zip(dv.par_chunks_mut(w))
+                    .enumerate()
+                    .for_each(|(y, (ru, rv))| {
+                        for x in ((y + colour) % 2..w).step_by(2) {
+                            let k = y * w + x;
+                            // Neighbours and their edge weights (0 outside the image).
+                            let mut sw = 0f32;
+                            let (mut bu, mut bv) = (0f32, 0f32);
+                            let mut edge = |n: usize, we: f32| {
+                                sw += we;
+                                bu += we * (u[n] - u[k] + old_u[n]);
+                                bv += we * (v[n] - v[k] + old_v[n]);
+                            };
+                            if x + 1 < w {
+                                edge(k + 1, weight[k]);
+                            }
+                            if x > 0 {
+                                edge(k - 1, weight[k - 1]);
+                            }
+                            if y + 1 < h {
+                                edge(k + w, weight[k]);
+                            }
+                            if y > 0 {
+                                edge(k - w, weight[k - w]);
+                            }
+                            let a = &data[k];
+                            let nu = (a[3] + bu - a[1] * old_v[k]) / (a[0] + sw);
+                            let new_u = (1.0 - OMEGA) * old_u[k] + OMEGA * nu;
+                            let nv = (a[4] + bv - a[1] * new_u) / (a[2] + sw);
+                            ru[x] = new_u;
+                            rv[x] = (1.0 - OMEGA) * old_v[k] + OMEGA * nv;
+                        }
+                    });
+            }
+        }
+    }
+    u.par_iter_mut().zip(du.par_iter()).for_each(|(a, b)| *a += b);
+    v.par_iter_mut().zip(dv.par_iter()).for_each(|(a, b)| *a += b);
+}
+
+impl DenseFlow for Dis {
+    fn name(&self) -> &str {
+        NAME
+    }
+
+    fn params(&self) -> ParamMap {
+        let p = &self.params;
+        let mut m = ParamMap::new();
+        let int = |v: usize| ParamValue::Int(v as i64);
+        let float = |v: f32| ParamValue::Float(f64::from(v));
+        m.insert("preset".into(), ParamValue::Str(p.preset.name().into()));
+        m.insert("finest_scale".into(), int(p.finest_scale));
+        m.insert("patch_size".into(), int(p.patch_size));
+        m.insert("patch_stride".into(), int(p.patch_stride));
+        m.insert("grad_descent_iterations".into(), int(p.grad_descent_iterations));
+        m.insert(
+            "variational_refinement_iterations".into(),
+            int(p.variational_refinement_iterations),
+        );
+        m.insert("alpha".into(), float(p.alpha));
+        m.insert("delta".into(), float(p.delta));
+        m.insert("gamma".into(), float(p.gamma));
+        m.insert(
+            "use_mean_normalization".into(),
+            ParamValue::Bool(p.use_mean_normalization),
+        );
+        m.insert(
+            "use_spatial_propagation".into(),
+            ParamValue::Bool(p.use_spatial_propagation),
+        );
+        m
+    }
+
+    fn compute(&self, prev: &GrayImage, next: &GrayImage) -> Result<FlowField, MethodError> {
+        MethodError::check_same_size(NAME, prev, next)?;
+        let (a, b) = rayon::join(|| self.frame_data(prev), || self.frame_data(next));
+        self.flow_between(&a?, &b?)
+    }
+
+    fn stream(&self) -> Box<dyn DenseFlowStream + '_> {
+        Box::new(self.dis_stream())
+    }
+}
+
+/// [`Dis`] fed one frame at a time, each frame's pyramid built once.
+pub struct DisStream<'a> {
+    method: &'a Dis,
+    previous: Option<DisFrame>,
+}
+
+impl DenseFlowStream for DisStream<'_> {
+    fn push(&mut self, frame: &GrayImage) -> Result<Option<FlowField>, MethodError> {
+        if let Some(prev) = &self.previous
+            && (prev.width, prev.height) != frame.dimensions()
+        {
+            return Err(MethodError::SizeMismatch {
+                method: NAME.to_string(),
+                prev_width: prev.width,
+                prev_height: prev.height,
+                next_width: frame.width(),
+                next_height: frame.height(),
+            });
+        }
+        let data = self.method.frame_data(frame)?;
+        let out = match &self.previous {
+            Some(prev) => Some(self.method.flow_between(prev, &data)?),
+            None => None,
+        };
+        self.previous = Some(data);
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn area_reduce_matches_a_plain_mean() {
+        let img = GrayImage::from_fn(13, 9, |x, y| ((x * 29 + y * 53) % 256) as u8);
+        for f in [2, 4] {
+            let r = area_reduce(&img, f);
+            assert_eq!(r.dimensions(), (13 / f, 9 / f));
+            for y in 0..r.height() {
+                for x in 0..r.width() {
+                    let mut s = 0u32;
+                    for yy in 0..f {
+                        for xx in 0..f {
+                            s += u32::from(img.get(x * f + xx, y * f + yy));
+                        }
+                    }
+                    let want = (f64::from(s) / (f * f) as f64 + 0.5).floor() as u8;
+                    assert_eq!(r.get(x, y), want);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn coarsest_scale_is_opencvs() {
+        let d = Dis::default();
+        assert_eq!(d.coarsest_scale(640, 480), 4);
+        assert_eq!(d.coarsest_scale(1280, 720), 5);
+        // C's truncation toward zero: log2(20 / 32) + 0.5 = -0.18 becomes 0.
+        assert_eq!(d.coarsest_scale(20, 20), 0);
+        assert_eq!(d.coarsest_scale(10, 10), -1);
+    }
+
+    #[test]
+    fn presets_carry_opencvs_values() {
+        let m =
+            Dis::from_params(&crate::params::parse_key_values(&["preset=medium".into()]).unwrap()).unwrap();
+        assert_eq!(
+            (
+                m.params.finest_scale,
+                m.params.patch_stride,
+                m.params.grad_descent_iterations
+            ),
+            (1, 3, 25)
+        );
+        let e = Dis::from_params(&crate::params::parse_key_values(&["patch_stride=9".into()]).unwrap())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("patch_stride"), "{e}");
+    }
+}

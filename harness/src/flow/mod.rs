@@ -7,6 +7,7 @@
 //! expansions); a stream must give exactly the output of computing each pair afresh.
 
 pub mod block_matching;
+pub mod farneback;
 pub mod horn_schunck;
 pub mod registry;
 

@@ -75,6 +75,10 @@ struct Entry {
 fn entries() -> Vec<Entry> {
     vec![
         Entry {
+            spec: super::farneback::spec,
+            build: super::farneback::build,
+        },
+        Entry {
             spec: super::horn_schunck::spec,
             build: super::horn_schunck::build,
         },
@@ -91,7 +95,10 @@ fn entries() -> Vec<Entry> {
             spec: super::lucas_kanade::spec,
             build: super::lucas_kanade::build,
         },
-        // Entry { spec: super::dis::spec, build: super::dis::build },
+        Entry {
+            spec: super::dis::spec,
+            build: super::dis::build,
+        },
     ]
 }
 
@@ -158,7 +165,11 @@ mod tests {
             let used = m.params();
             for p in &spec.params {
                 let v = used.get(p.name).unwrap_or_else(|| panic!("{} lacks {}", spec.name, p.name));
-                assert_eq!(v.to_string(), p.default, "{}.{}", spec.name, p.name);
+                // Equal as text, or as numbers (an f32 parameter widened to f64 prints longer).
+                let same = v.to_string() == p.default
+                    || matches!((v.to_string().parse::<f64>(), p.default.parse::<f64>()),
+                        (Ok(a), Ok(b)) if (a - b).abs() <= 1e-6 * b.abs().max(1.0));
+                assert!(same, "{}.{}: {v} vs {}", spec.name, p.name, p.default);
             }
             // Building from the listed defaults gives the same parameters back.
             let typed: Vec<String> = spec.params.iter().map(|p| format!("{}={}", p.name, p.default)).collect();

@@ -9,5 +9,6 @@
 
 pub mod filter;
 pub mod gradient;
+pub mod integral;
 pub mod pyramid;
 pub mod resize;

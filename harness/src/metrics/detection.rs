@@ -11,7 +11,8 @@
 //! - A **false alarm** is a run of consecutive frames whose report falls on no threat; their
 //!   count per minute of flight is reported.
 //!
-//! Per run: the detection rate over the obstacles that were ever threats, the mean lead distance
+//! Per run: `obstacles_total` (obstacles that were ever threats), `obstacles_detected`, the
+//! detection rate over them, the mean lead distance
 //! and lead time of the detected ones, false alarms per minute, the share of correct sides; and
 //! per obstacle `obstacle_<id>_detected` (1 or 0) and `obstacle_<id>_lead_distance_m`.
 
@@ -25,12 +26,12 @@ pub const DETECTION_RATE: MetricDef = MetricDef {
     aggregation: "share",
 };
 pub const THREATS: MetricDef = MetricDef {
-    name: "threats",
+    name: "obstacles_total",
     version: 1,
     aggregation: "count",
 };
 pub const DETECTED: MetricDef = MetricDef {
-    name: "detected",
+    name: "obstacles_detected",
     version: 1,
     aggregation: "count",
 };
@@ -256,7 +257,7 @@ mod tests {
         ];
         let m = summarize(&frames, 30.0, &scoring);
         let get = |n: &str| m.iter().find(|v| v.name == n).unwrap().value;
-        assert_eq!(get("threats"), Some(2.0));
+        assert_eq!(get("obstacles_total"), Some(2.0));
         assert_eq!(get("detection_rate"), Some(0.5));
         assert_eq!(get("lead_distance_mean_m"), Some(2.4));
         assert!((get("lead_time_mean_s").unwrap() - 2.0).abs() < 1e-12);

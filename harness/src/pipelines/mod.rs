@@ -27,7 +27,7 @@ pub mod divergence;
 pub mod flow_input;
 pub mod geometric;
 pub mod registry;
-// pub mod scale_expansion;
+pub mod scale_expansion;
 pub mod speed;
 pub mod ttc_foe;
 

@@ -26,7 +26,7 @@ pub struct PipelineSpec {
 pub fn pipeline_specs() -> Vec<PipelineSpec> {
     let mut specs = super::ttc_foe::specs();
     specs.push(super::divergence::spec());
-    // specs.extend(super::scale_expansion::specs());
+    specs.extend(super::scale_expansion::specs());
     specs.extend(super::speed::specs());
     specs.push(super::geometric::spec());
     specs
@@ -45,8 +45,8 @@ pub fn build_pipeline(name: &str, params: &ParamMap) -> Result<Box<dyn Pipeline>
         "ttc-foe-robust" => super::ttc_foe::build("ttc-foe-robust", params),
         "ttc-foe-mean" => super::ttc_foe::build("ttc-foe-mean", params),
         "ttc-divergence" => super::divergence::build(params),
-        // "scale-expansion" => super::scale_expansion::build("scale-expansion", params),
-        // "scale-expansion-ratio" => super::scale_expansion::build("scale-expansion-ratio", params),
+        "scale-expansion" => super::scale_expansion::build("scale-expansion", params),
+        "scale-expansion-ratio" => super::scale_expansion::build("scale-expansion-ratio", params),
         "speed-median" => super::speed::build("speed-median", params),
         "speed-mean" => super::speed::build("speed-mean", params),
         "speed-geometric" => super::geometric::build(params),

@@ -448,12 +448,19 @@ pub fn foe_least_squares(vectors: &[FlowVector], weights: Option<&[f64]>) -> Res
 
 /// IRLS FOE: rows normalised to unit length (residual = line distance in pixels), Huber weights.
 pub fn foe_irls(vectors: &[FlowVector], huber_px: f64, iterations: usize) -> Result<[f64; 2], String> {
-    let base: Vec<f64> = vectors.iter().map(|s| 1.0 / (s.u * s.u + s.v * s.v)).collect();
+    // Zero-length vectors carry no direction: weight 0.
+    let base: Vec<f64> = vectors
+        .iter()
+        .map(|s| {
+            let sq = s.u * s.u + s.v * s.v;
+            if sq > 0.0 { 1.0 / sq } else { 0.0 }
+        })
+        .collect();
     let mut foe = foe_least_squares(vectors, Some(&base))?;
     let mut weights = base.clone();
     for _ in 0..iterations {
         for (i, s) in vectors.iter().enumerate() {
-            let distance = ((foe[0] - s.x) * s.v - (foe[1] - s.y) * s.u).abs() / s.length();
+            let distance = ((foe[0] - s.x) * s.v - (foe[1] - s.y) * s.u).abs() / s.length().max(1e-12);
             let huber = if distance <= huber_px { 1.0 } else { huber_px / distance };
             weights[i] = base[i] * huber;
         }
@@ -503,10 +510,10 @@ mod tests {
     fn irls_ignores_outliers_that_pull_the_plain_fit() {
         let foe = [160.0, 120.0];
         let mut vectors = radial(foe, 20.0);
-        // A tenth of the vectors from an independently moving object: uniform flow to the right.
-        for s in vectors.iter_mut().step_by(10) {
-            s.u = 6.0;
-            s.v = 0.5;
+        // A fifth of the vectors from an independently moving object: uniform flow to the right.
+        for s in vectors.iter_mut().step_by(5) {
+            s.u = 12.0;
+            s.v = 4.0;
         }
         let plain = foe_least_squares(&vectors, None).unwrap();
         let robust = foe_irls(&vectors, 2.0, 20).unwrap();

@@ -1,0 +1,46 @@
+//! Frontal rendering speed: one 640x480 frame of the `trees` scene (about 20 visible trunks)
+//! at 4 samples a pixel, with its truth (depth, flow with occlusion re-tracing, TTC, id mask,
+//! per-obstacle truth), on a one-thread rayon pool. Goal (issue 3): at most 15 ms.
+
+use std::hint::black_box;
+
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use datasets::{Scenario, SceneKind};
+use generators::build_sequence;
+
+/// The default `trees` layout at 2 trunks per 100 m^2 shows about 20 trunks (printed below).
+fn trees_scenario() -> Scenario {
+    let mut s = Scenario {
+        width: 640,
+        height: 480,
+        samples: 4,
+        frames: 2,
+        ..Scenario::for_scene(SceneKind::Trees)
+    };
+    s.trees.density_per_100m2 = 2.0;
+    s
+}
+
+fn bench_trees(c: &mut Criterion) {
+    let s = trees_scenario();
+    let seq = build_sequence(&s).expect("the trees scenario builds");
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("a one-thread pool");
+    let probe = seq.render_frame(0).expect("frame 0 renders");
+    let mut visible: Vec<u16> = probe.pair.as_ref().and_then(|p| p.obstacle_ids.clone()).unwrap_or_default();
+    visible.sort_unstable();
+    visible.dedup();
+    eprintln!("trees 640x480: {} visible trunks", visible.iter().filter(|&&i| i > 0).count());
+    let mut group = c.benchmark_group("frontal_trees_1thread");
+    group.throughput(Throughput::Elements((s.width * s.height) as u64));
+    let size = format!("{}x{}x{}spp", s.width, s.height, s.samples);
+    group.bench_with_input(BenchmarkId::new("frame_with_truth", &size), &seq, |b, seq| {
+        b.iter(|| pool.install(|| black_box(seq.render_frame(black_box(0)).expect("renders"))));
+    });
+    group.bench_with_input(BenchmarkId::new("image_only", &size), &seq, |b, seq| {
+        b.iter(|| pool.install(|| black_box(seq.render_exposure(black_box(0)))));
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bench_trees);
+criterion_main!(benches);

@@ -1,0 +1,42 @@
+//! Streams a ground-plane flight without writing it, for timing and peak-memory measurements:
+//! `stream_ground SCENE FRAMES WIDTHxHEIGHT [SEED] [FIRST_PNG]`. Prints the mean wall time per
+//! frame (image and truth) and, when FIRST_PNG is given, writes frame 0 there.
+
+use std::time::Instant;
+
+use datasets::{Scenario, SceneKind, Sequence};
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().collect();
+    let scene: SceneKind = args.get(1).map_or("forest", String::as_str).parse()?;
+    let frames: usize = args.get(2).map_or(Ok(300), |s| s.parse())?;
+    let (width, height) = args
+        .get(3)
+        .and_then(|s| s.split_once('x'))
+        .map_or(Ok((1280, 720)), |(w, h)| {
+            Ok::<_, std::num::ParseIntError>((w.parse()?, h.parse()?))
+        })?;
+    let seed: u64 = args.get(4).map_or(Ok(1), |s| s.parse())?;
+    let scenario = Scenario {
+        width,
+        height,
+        frames,
+        seed,
+        ..Scenario::for_scene(scene)
+    };
+    let mut seq = generators::build_sequence(&scenario)?;
+    let start = Instant::now();
+    let mut n = 0;
+    while let Some(frame) = seq.next_frame() {
+        let frame = frame?;
+        if n == 0
+            && let Some(path) = args.get(5)
+        {
+            datasets::png_io::write_gray_png(std::path::Path::new(path), &frame.image)?;
+        }
+        n += 1;
+    }
+    let ms = start.elapsed().as_secs_f64() * 1e3 / n as f64;
+    println!("{scene} {width}x{height}: {n} frames, {ms:.1} ms per frame (image + truth)");
+    Ok(())
+}

@@ -1,0 +1,492 @@
+//! Frontal obstacles from scale expansion (Mori and Scherer; `../shared/papers/001_*.txt`,
+//! Algorithms 1 and 2): `scale-expansion` and its ablation `scale-expansion-ratio`.
+//!
+//! Algorithm, comparing frame k with frame k - `n_skip`:
+//! 1. SURF-like keypoints and 64-d descriptors in both frames ([`crate::features::surf`]; each
+//!    frame is processed once and kept for `n_skip` frames).
+//! 2. Nearest-neighbour matches from frame k to frame k - n_skip; matches with descriptor
+//!    distance above `max_distance` (the paper's 0.25, on unit-length descriptors) are dropped.
+//! 3. Only matches whose keypoint size grew are kept.
+//! 4. Algorithm 2 confirms each: a template of side T = size_prev * 1.2/9 * 20 (20 sigma, the
+//!    descriptor window) around the previous keypoint is expanded by s = 1.0, 1.0 + `tm_step`,
+//!    ..., 1.5 and compared with the region of side T s around the current keypoint;
+//!    TM(s) = SSD / s^2. Here the SSD is evaluated on the expanded template's grid (T/n spacing
+//!    scaled by s, at most `tm_samples` per side, bilinear samples), so its mean over the grid
+//!    equals the paper's SSD over (T s)^2 pixels divided by s^2 up to a constant. A keypoint is an
+//!    obstacle keypoint if s_min > 1.2 and TM(s_min) < 0.8 TM(1.0).
+//!    The ablation (`confirm = "size-ratio"`) takes s = size_cur / size_prev and keeps s > 1.2.
+//! 5. Obstacle: the mean position of the obstacle keypoints inside the frontal gate (a centred
+//!    rectangle `gate_width_frac` x `gate_height_frac` of the image), reported when there are at
+//!    least `min_keypoints`. `side` is the avoidance command: away from the obstacle (an obstacle
+//!    left of the principal point gives `right`, and the reverse), as the paper's Algorithm 3
+//!    moves sideways away from the obstacle.
+//! 6. TTC from the mean confirmed ratio: tau = n_skip dt / (s - 1). With the template, the
+//!    ratio is refined by a parabola through TM around s_min (beyond the paper, whose discrete
+//!    s_min quantises tau); the confirmation test uses the paper's discrete s_min.
+//!
+//! Geometry check (DESIGN section 5): an obstacle at distance d approached at V shows expansion
+//! d / (d - n_skip V / fps), so s = 1.2 is crossed at d = (n_skip V / fps) * 1.2 / 0.2.
+//!
+//! Conventions: x right, y down; positions in pixels of frame k; TTC in seconds.
+
+use std::collections::VecDeque;
+
+use datasets::{Frame, GrayImage, SequenceInfo};
+
+use super::{Estimate, FrameEstimate, ParamSpec, Pipeline, PipelineRun, PipelineSpec};
+use crate::error::MethodError;
+use crate::features::surf::{SurfDescriptor, SurfKeypoint, SurfParams, detect_and_describe, match_nearest};
+use crate::params::{ParamMap, ParamReader, ParamValue};
+
+/// How a growing match is confirmed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Confirm {
+    /// The paper's Algorithm 2.
+    Template,
+    /// The ablation: the keypoint size ratio alone.
+    SizeRatio,
+}
+
+impl Confirm {
+    fn name(self) -> &'static str {
+        match self {
+            Self::Template => "template",
+            Self::SizeRatio => "size-ratio",
+        }
+    }
+}
+
+/// Parameters; defaults are the paper's where it gives them.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ScaleExpansionParams {
+    /// Frames between the compared images (the paper: 1).
+    pub n_skip: usize,
+    pub surf: SurfParams,
+    /// Largest descriptor distance of a kept match (the paper: 0.25).
+    pub max_distance: f64,
+    pub confirm: Confirm,
+    /// Scale step of the template search from 1.0 to 1.5 (the paper's figure 7: 0.1).
+    pub tm_step: f64,
+    /// Confirmation threshold on the expansion (the paper: 1.2).
+    pub min_scale: f64,
+    /// TM(s_min) must be below this fraction of TM(1.0) (the paper: 0.8).
+    pub tm_ratio: f64,
+    /// Samples per side of the template grid at most.
+    pub tm_samples: usize,
+    /// Frontal gate, fractions of the image width and height, centred (the paper's white
+    /// rectangle in figure 14 has no stated size; half the image here).
+    pub gate_width_frac: f64,
+    pub gate_height_frac: f64,
+    /// Obstacle keypoints in the gate needed to report an obstacle (the paper: any, 1).
+    pub min_keypoints: usize,
+}
+
+impl Default for ScaleExpansionParams {
+    fn default() -> Self {
+        Self {
+            n_skip: 1,
+            surf: SurfParams::default(),
+            max_distance: 0.25,
+            confirm: Confirm::Template,
+            tm_step: 0.1,
+            min_scale: 1.2,
+            tm_ratio: 0.8,
+            tm_samples: 24,
+            gate_width_frac: 0.5,
+            gate_height_frac: 0.5,
+            min_keypoints: 1,
+        }
+    }
+}
+
+const COLUMNS: [&str; 6] = ["obstacle", "x_px", "y_px", "ttc_s", "keypoints", "expansion"];
+
+fn variant_defaults(name: &str) -> ScaleExpansionParams {
+    let mut d = ScaleExpansionParams::default();
+    if name == "scale-expansion-ratio" {
+        d.confirm = Confirm::SizeRatio;
+    }
+    d
+}
+
+/// Registry entries of `scale-expansion` and `scale-expansion-ratio`.
+#[must_use]
+pub fn specs() -> Vec<PipelineSpec> {
+    [
+        ("scale-expansion", "frontal obstacle from SURF matches confirmed by template expansion (Mori, Scherer)"),
+        ("scale-expansion-ratio", "ablation: scale-expansion with the SURF size ratio alone, no template"),
+    ]
+    .iter()
+    .map(|&(name, summary)| {
+        let d = variant_defaults(name);
+        PipelineSpec {
+            name,
+            summary,
+            columns: COLUMNS.to_vec(),
+            labels: vec!["side"],
+            params: vec![
+                ParamSpec::new("n_skip", d.n_skip, "compare frame k with frame k - n_skip (paper: 1)"),
+                ParamSpec::new(
+                    "hessian_threshold",
+                    ParamValue::Float(d.surf.hessian_threshold),
+                    "SURF det(H) threshold (OpenCV 2.x default)",
+                ),
+                ParamSpec::new("octaves", d.surf.octaves, "SURF octaves (OpenCV default 4)"),
+                ParamSpec::new("init_step", d.surf.init_step, "first-octave sampling step, px (Bay: 2)"),
+                ParamSpec::new("max_distance", d.max_distance, "largest descriptor distance kept (paper: 0.25)"),
+                ParamSpec::new("confirm", d.confirm.name(), "template (Algorithm 2) or size-ratio (ablation)"),
+                ParamSpec::new("tm_step", d.tm_step, "template scale step from 1.0 to 1.5"),
+                ParamSpec::new("min_scale", d.min_scale, "expansion threshold (paper: 1.2)"),
+                ParamSpec::new("tm_ratio", d.tm_ratio, "TM(s_min) < tm_ratio TM(1.0) (paper: 0.8)"),
+                ParamSpec::new("tm_samples", d.tm_samples, "template grid samples per side at most"),
+                ParamSpec::new("gate_width_frac", d.gate_width_frac, "frontal gate width, fraction of the image"),
+                ParamSpec::new("gate_height_frac", d.gate_height_frac, "frontal gate height, fraction of the image"),
+                ParamSpec::new("min_keypoints", d.min_keypoints, "obstacle keypoints in the gate needed"),
+            ],
+        }
+    })
+    .collect()
+}
+
+/// Builds `scale-expansion` or `scale-expansion-ratio`.
+pub fn build(name: &'static str, params: &ParamMap) -> Result<Box<dyn Pipeline>, MethodError> {
+    let d = variant_defaults(name);
+    let mut r = ParamReader::new(name, params);
+    let p = ScaleExpansionParams {
+        n_skip: r.usize("n_skip", d.n_skip, 1..=100)?,
+        surf: SurfParams {
+            hessian_threshold: r.float("hessian_threshold", d.surf.hessian_threshold, 0.0..=1e9)?,
+            octaves: r.usize("octaves", d.surf.octaves, 1..=8)?,
+            init_step: r.usize("init_step", d.surf.init_step, 1..=8)?,
+        },
+        max_distance: r.float("max_distance", d.max_distance, 0.0..=2.0)?,
+        confirm: match r.choice("confirm", d.confirm.name(), &["template", "size-ratio"])? {
+            "size-ratio" => Confirm::SizeRatio,
+            _ => Confirm::Template,
+        },
+        tm_step: r.float("tm_step", d.tm_step, 0.005..=0.5)?,
+        min_scale: r.float("min_scale", d.min_scale, 1.0..=1.5)?,
+        tm_ratio: r.float("tm_ratio", d.tm_ratio, 0.0..=1.0)?,
+        tm_samples: r.usize("tm_samples", d.tm_samples, 4..=256)?,
+        gate_width_frac: r.float("gate_width_frac", d.gate_width_frac, 0.01..=1.0)?,
+        gate_height_frac: r.float("gate_height_frac", d.gate_height_frac, 0.01..=1.0)?,
+        min_keypoints: r.usize("min_keypoints", d.min_keypoints, 1..=10_000)?,
+    };
+    r.finish()?;
+    Ok(Box::new(ScaleExpansion { name, params: p }))
+}
+
+/// The scale-expansion pipeline.
+pub struct ScaleExpansion {
+    name: &'static str,
+    params: ScaleExpansionParams,
+}
+
+impl ScaleExpansion {
+    /// The parameters in use.
+    #[must_use]
+    pub fn parameters(&self) -> &ScaleExpansionParams {
+        &self.params
+    }
+}
+
+impl Pipeline for ScaleExpansion {
+    fn name(&self) -> &str {
+        self.name
+    }
+
+    fn params(&self) -> ParamMap {
+        let p = &self.params;
+        let mut m = ParamMap::new();
+        m.insert("n_skip".into(), ParamValue::Int(p.n_skip as i64));
+        m.insert("hessian_threshold".into(), ParamValue::Float(p.surf.hessian_threshold));
+        m.insert("octaves".into(), ParamValue::Int(p.surf.octaves as i64));
+        m.insert("init_step".into(), ParamValue::Int(p.surf.init_step as i64));
+        m.insert("max_distance".into(), ParamValue::Float(p.max_distance));
+        m.insert("confirm".into(), ParamValue::Str(p.confirm.name().into()));
+        m.insert("tm_step".into(), ParamValue::Float(p.tm_step));
+        m.insert("min_scale".into(), ParamValue::Float(p.min_scale));
+        m.insert("tm_ratio".into(), ParamValue::Float(p.tm_ratio));
+        m.insert("tm_samples".into(), ParamValue::Int(p.tm_samples as i64));
+        m.insert("gate_width_frac".into(), ParamValue::Float(p.gate_width_frac));
+        m.insert("gate_height_frac".into(), ParamValue::Float(p.gate_height_frac));
+        m.insert("min_keypoints".into(), ParamValue::Int(p.min_keypoints as i64));
+        m
+    }
+
+    fn columns(&self) -> Vec<&'static str> {
+        COLUMNS.to_vec()
+    }
+
+    fn start(&self, info: &SequenceInfo) -> Result<Box<dyn PipelineRun + '_>, MethodError> {
+        super::check_sequence(self.name, info, self.params.n_skip + 1)?;
+        Ok(Box::new(ScaleExpansionRun {
+            params: &self.params,
+            history: VecDeque::with_capacity(self.params.n_skip + 1),
+            dt: 1.0 / info.fps,
+            centre: [info.intrinsics.cx, info.intrinsics.cy],
+        }))
+    }
+}
+
+/// One processed frame.
+struct Processed {
+    image: GrayImage,
+    keypoints: Vec<SurfKeypoint>,
+    descriptors: Vec<SurfDescriptor>,
+}
+
+struct ScaleExpansionRun<'a> {
+    params: &'a ScaleExpansionParams,
+    history: VecDeque<Processed>,
+    dt: f64,
+    centre: [f64; 2],
+}
+
+/// A confirmed obstacle keypoint in the current frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ExpandingKeypoint {
+    pub x: f64,
+    pub y: f64,
+    /// The expansion ratio used for the TTC.
+    pub scale: f64,
+}
+
+/// The result of one frame comparison.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Detection {
+    /// Every confirmed keypoint (inside the gate or not).
+    pub confirmed: Vec<ExpandingKeypoint>,
+    /// Matches that survived the distance and growth filters.
+    pub growing_matches: usize,
+}
+
+impl PipelineRun for ScaleExpansionRun<'_> {
+    fn push(&mut self, frame: &Frame) -> Result<Option<FrameEstimate>, MethodError> {
+        let (keypoints, descriptors) = detect_and_describe(&frame.image, &self.params.surf);
+        self.history.push_back(Processed {
+            image: frame.image.clone(),
+            keypoints,
+            descriptors,
+        });
+        if self.history.len() > self.params.n_skip + 1 {
+            self.history.pop_front();
+        }
+        if self.history.len() < self.params.n_skip + 1 {
+            return Ok(None);
+        }
+        let prev = &self.history[0];
+        let cur = &self.history[self.params.n_skip];
+        MethodError::check_same_size("scale-expansion", &prev.image, &cur.image)?;
+        let detection = detect_expansion(prev, cur, self.params);
+        let (values, side) = self.obstacle_columns(&detection, cur.image.dimensions());
+        Ok(Some(FrameEstimate {
+            frame: frame.truth.index,
+            t_s: frame.truth.t_s,
+            values,
+            labels: vec![("side".into(), side)],
+        }))
+    }
+}
+
+impl ScaleExpansionRun<'_> {
+    fn obstacle_columns(&self, d: &Detection, (w, h): (usize, usize)) -> (Vec<Estimate>, String) {
+        let p = self.params;
+        let (gw, gh) = (p.gate_width_frac * w as f64 / 2.0, p.gate_height_frac * h as f64 / 2.0);
+        let (cx, cy) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
+        let inside: Vec<&ExpandingKeypoint> = d
+            .confirmed
+            .iter()
+            .filter(|k| (k.x - cx).abs() <= gw && (k.y - cy).abs() <= gh)
+            .collect();
+        let count = Estimate::Value(inside.len() as f64);
+        if inside.len() < p.min_keypoints {
+            let reason = format!(
+                "no obstacle: {} expanding keypoint(s) in the gate, {} needed ({} growing matches)",
+                inside.len(),
+                p.min_keypoints,
+                d.growing_matches
+            );
+            let missing = Estimate::Missing(reason);
+            return (
+                vec![
+                    Estimate::Value(0.0),
+                    missing.clone(),
+                    missing.clone(),
+                    missing.clone(),
+                    count,
+                    missing,
+                ],
+                String::new(),
+            );
+        }
+        let n = inside.len() as f64;
+        let x = inside.iter().map(|k| k.x).sum::<f64>() / n;
+        let y = inside.iter().map(|k| k.y).sum::<f64>() / n;
+        let s = inside.iter().map(|k| k.scale).sum::<f64>() / n;
+        let ttc = if s > 1.0 {
+            Estimate::finite_or(p.n_skip as f64 * self.dt / (s - 1.0), "expansion too small")
+        } else {
+            Estimate::Missing("expansion not above 1".into())
+        };
+        let side = if x < self.centre[0] { "right" } else { "left" };
+        (
+            vec![Estimate::Value(1.0), Estimate::Value(x), Estimate::Value(y), ttc, count, Estimate::Value(s)],
+            side.into(),
+        )
+    }
+}
+
+fn detect_expansion(prev: &Processed, cur: &Processed, p: &ScaleExpansionParams) -> Detection {
+    let matches = match_nearest(&cur.descriptors, &prev.descriptors, p.max_distance as f32);
+    let mut confirmed = Vec::new();
+    let mut growing = 0;
+    for m in &matches {
+        let (kc, kp) = (cur.keypoints[m.query], prev.keypoints[m.train]);
+        if kc.size <= kp.size {
+            continue;
+        }
+        growing += 1;
+        let scale = match p.confirm {
+            Confirm::SizeRatio => {
+                let s = f64::from(kc.size / kp.size);
+                (s > p.min_scale).then_some(s)
+            }
+            Confirm::Template => confirm_by_template(&prev.image, &cur.image, &kp, &kc, p),
+        };
+        if let Some(scale) = scale {
+            confirmed.push(ExpandingKeypoint {
+                x: f64::from(kc.x),
+                y: f64::from(kc.y),
+                scale,
+            });
+        }
+    }
+    Detection {
+        confirmed,
+        growing_matches: growing,
+    }
+}
+
+/// Bilinear sample of a gray image; `None` outside the pixel-centre rectangle.
+#[inline]
+fn sample(img: &GrayImage, x: f64, y: f64) -> Option<f64> {
+    let (w, h) = img.dimensions();
+    if !(x >= 0.0 && y >= 0.0 && x <= (w - 1) as f64 && y <= (h - 1) as f64) {
+        return None;
+    }
+    let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+    let (tx, ty) = (x - x0 as f64, y - y0 as f64);
+    let (r0, r1) = (img.row(y0), img.row(y1));
+    let top = f64::from(r0[x0]) * (1.0 - tx) + f64::from(r0[x1]) * tx;
+    let bottom = f64::from(r1[x0]) * (1.0 - tx) + f64::from(r1[x1]) * tx;
+    Some(top * (1.0 - ty) + bottom * ty)
+}
+
+/// The paper's Algorithm 2 for one match: the refined expansion if confirmed.
+#[must_use]
+pub fn confirm_by_template(
+    prev: &GrayImage,
+    cur: &GrayImage,
+    kp: &SurfKeypoint,
+    kc: &SurfKeypoint,
+    p: &ScaleExpansionParams,
+) -> Option<f64> {
+    let side = f64::from(kp.size) * 1.2 / 9.0 * 20.0;
+    let n = (side.round() as usize).clamp(4, p.tm_samples);
+    let spacing = side / n as f64;
+    let max_scale = 1.5;
+    let steps = ((max_scale - 1.0) / p.tm_step + 1e-9).floor() as usize;
+    let scales: Vec<f64> = (0..=steps).map(|i| 1.0 + i as f64 * p.tm_step).collect();
+    // Template 1 and the grid offsets; only samples inside both images at every scale count,
+    // so that all TM(s) are means over the same set.
+    let mut offsets = Vec::with_capacity(n * n);
+    let mut template = Vec::with_capacity(n * n);
+    for j in 0..n {
+        let oy = (j as f64 - (n as f64 - 1.0) / 2.0) * spacing;
+        for i in 0..n {
+            let ox = (i as f64 - (n as f64 - 1.0) / 2.0) * spacing;
+            let Some(a) = sample(prev, f64::from(kp.x) + ox, f64::from(kp.y) + oy) else {
+                continue;
+            };
+            let far = (f64::from(kc.x) + ox * max_scale, f64::from(kc.y) + oy * max_scale);
+            let near = (f64::from(kc.x) + ox, f64::from(kc.y) + oy);
+            if sample(cur, far.0, far.1).is_none() || sample(cur, near.0, near.1).is_none() {
+                continue;
+            }
+            offsets.push((ox, oy));
+            template.push(a);
+        }
+    }
+    if offsets.len() * 2 < n * n {
+        return None;
+    }
+    let tm: Vec<f64> = scales
+        .iter()
+        .map(|&s| {
+            let mut ssd = 0.0;
+            for (&(ox, oy), &a) in offsets.iter().zip(&template) {
+                let b = sample(cur, f64::from(kc.x) + ox * s, f64::from(kc.y) + oy * s).unwrap_or(a);
+                ssd += (a - b) * (a - b);
+            }
+            ssd / offsets.len() as f64
+        })
+        .collect();
+    let (i_min, &tm_min) = tm.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1))?;
+    let s_min = scales[i_min];
+    if !(s_min > p.min_scale + 1e-9 && tm_min < p.tm_ratio * tm[0]) {
+        return None;
+    }
+    // Parabolic refinement of the minimum for the TTC.
+    if i_min > 0 && i_min + 1 < tm.len() {
+        let (a, b, c) = (tm[i_min - 1], tm[i_min], tm[i_min + 1]);
+        let denom = a - 2.0 * b + c;
+        if denom > 0.0 {
+            let delta = (0.5 * (a - c) / denom).clamp(-0.5, 0.5);
+            return Some(s_min + delta * p.tm_step);
+        }
+    }
+    Some(s_min)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::features::surf::tests::value_noise;
+
+    /// `image` magnified by `s` about (cx, cy) (bilinear).
+    fn magnify(image: &GrayImage, s: f64, cx: f64, cy: f64) -> GrayImage {
+        GrayImage::from_fn(image.width(), image.height(), |x, y| {
+            let (sx, sy) = (cx + (x as f64 - cx) / s, cy + (y as f64 - cy) / s);
+            sample(image, sx, sy).unwrap_or(128.0).round() as u8
+        })
+    }
+
+    fn processed(image: GrayImage, p: &ScaleExpansionParams) -> Processed {
+        let (keypoints, descriptors) = detect_and_describe(&image, &p.surf);
+        Processed {
+            image,
+            keypoints,
+            descriptors,
+        }
+    }
+
+    #[test]
+    fn a_magnified_image_is_confirmed_at_its_scale_and_a_copy_is_not() {
+        let p = ScaleExpansionParams::default();
+        let base = value_noise(320, 240, 6.0, 3);
+        let prev = processed(base.clone(), &p);
+        for (s, expect) in [(1.35, true), (1.1, false), (1.0, false)] {
+            let cur = processed(magnify(&base, s, 150.0, 125.0), &p);
+            let d = detect_expansion(&prev, &cur, &p);
+            if expect {
+                assert!(d.confirmed.len() >= 3, "s {s}: {d:?}");
+                let mean = d.confirmed.iter().map(|k| k.scale).sum::<f64>() / d.confirmed.len() as f64;
+                assert!((mean - s).abs() < 0.06, "s {s}: mean {mean}");
+            } else {
+                assert!(d.confirmed.is_empty(), "s {s}: {d:?}");
+            }
+        }
+    }
+}
