@@ -24,10 +24,18 @@ enum Command {
     Render(Box<cli::render::RenderArgs>),
     /// List scenes, methods, pipelines or suites.
     List(cli::list::ListArgs),
+    /// Run one flow method on one pair of frames.
+    Flow(Box<cli::flow::FlowArgs>),
     /// Run suites (default: the papers' suites) and write frames, summary, timings, manifest.
     Run(Box<cli::run::RunArgs>),
     /// Join the output directories of sharded runs into one.
     Merge(cli::merge::MergeArgs),
+    /// Run a seed pipeline over a sequence directory, one CSV row per frame.
+    Estimate(Box<cli::estimate::EstimateArgs>),
+    /// Rebuild tables, plots and index.html from saved results.
+    Report(cli::report::ReportArgs),
+    /// Compare a run's summary metrics with a baseline (exit 1 on a regression).
+    Regress(cli::regress::RegressArgs),
 }
 
 /// What a subcommand reports besides an error.
@@ -43,8 +51,12 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Render(args) => cli::render::run(&args),
         Command::List(args) => cli::list::run(&args),
+        Command::Flow(args) => cli::flow::run(&args),
         Command::Run(args) => cli::run::run(&args),
         Command::Merge(args) => cli::merge::run(&args),
+        Command::Estimate(args) => cli::estimate::run(&args),
+        Command::Report(args) => cli::report::run(&args),
+        Command::Regress(args) => cli::regress::run(&args),
     };
     match result {
         Ok(Outcome::Success) => ExitCode::SUCCESS,

@@ -38,5 +38,25 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let ms = start.elapsed().as_secs_f64() * 1e3 / n as f64;
     println!("{scene} {width}x{height}: {n} frames, {ms:.1} ms per frame (image + truth)");
+    // The split of a warm frame: image alone, then truth alone (frame 1 again, cache warm).
+    let seq = generators::build_sequence(&scenario)?;
+    let cam = seq.sequence_info().intrinsics;
+    let (state, pose) = seq.pose_of_frame(1);
+    let next = seq.pose_of_frame(2).1;
+    let mut img = datasets::ImageF32::new(width, height);
+    seq.scene().render(&cam, &pose, scenario.samples, &mut img);
+    let repeats = 5;
+    let t = Instant::now();
+    for _ in 0..repeats {
+        seq.scene().render(&cam, &pose, scenario.samples, &mut img);
+    }
+    let render_ms = t.elapsed().as_secs_f64() * 1e3 / f64::from(repeats);
+    let t = Instant::now();
+    let truth = seq.scene().pair_truth(&cam, &pose, &next, &state);
+    let truth_ms = t.elapsed().as_secs_f64() * 1e3;
+    println!(
+        "warm frame: image {render_ms:.1} ms, truth {truth_ms:.1} ms ({} valid)",
+        truth.flow.valid_count()
+    );
     Ok(())
 }

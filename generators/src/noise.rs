@@ -51,6 +51,15 @@ pub fn unit_from_hash(h: u64) -> f64 {
     (h >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
 }
 
+/// floor(x) as an integer, without a libm call (`f64::floor` is not inlined on the baseline
+/// x86-64 target). Values beyond the i64 range saturate.
+#[must_use]
+#[inline]
+pub fn floor_i64(x: f64) -> i64 {
+    let i = x as i64;
+    if (i as f64) > x { i - 1 } else { i }
+}
+
 /// Quintic fade 6t^5 - 15t^4 + 10t^3 (zero first and second derivative at 0 and 1).
 #[inline]
 fn fade(t: f64) -> f64 {
@@ -78,8 +87,8 @@ fn lattice_gradient(seed: u64, ix: i64, iy: i64) -> (f64, f64) {
 /// Single-octave gradient noise with a lattice period of 1 unit; about [-1, 1], mean 0.
 #[must_use]
 pub fn gradient(seed: u64, x: f64, y: f64) -> f32 {
-    let (fx, fy) = (x.floor(), y.floor());
-    let (ix, iy) = (fx as i64, fy as i64);
+    let (ix, iy) = (floor_i64(x), floor_i64(y));
+    let (fx, fy) = (ix as f64, iy as f64);
     let (dx, dy) = (x - fx, y - fy);
     let corner = |cx: i64, cy: i64, ox: f64, oy: f64| {
         let (gx, gy) = lattice_gradient(seed, cx, cy);
@@ -99,8 +108,8 @@ pub fn gradient(seed: u64, x: f64, y: f64) -> f32 {
 /// Single-octave value noise with a lattice period of 1 unit; in [-1, 1].
 #[must_use]
 pub fn value(seed: u64, x: f64, y: f64) -> f32 {
-    let (fx, fy) = (x.floor(), y.floor());
-    let (ix, iy) = (fx as i64, fy as i64);
+    let (ix, iy) = (floor_i64(x), floor_i64(y));
+    let (fx, fy) = (ix as f64, iy as f64);
     let v = |cx: i64, cy: i64| unit_from_hash(hash2(seed, cx, cy)) * 2.0 - 1.0;
     let (sx, sy) = (fade(x - fx), fade(y - fy));
     let a = v(ix, iy) + (v(ix + 1, iy) - v(ix, iy)) * sx;
@@ -235,6 +244,23 @@ mod tests {
         assert_eq!(gradient(1, 0.3, 0.7), gradient(1, 0.3, 0.7));
         assert_ne!(gradient(1, 0.3, 0.7), gradient(2, 0.3, 0.7));
         assert_ne!(value(1, 0.3, 0.7), value(2, 0.3, 0.7));
+    }
+
+    #[test]
+    fn fast_floor_matches_floor() {
+        for x in [
+            -2.5,
+            -2.0,
+            -1e-12,
+            0.0,
+            0.3,
+            1.0,
+            7.999_999,
+            -7.000_001,
+            1e12 + 0.5,
+        ] {
+            assert_eq!(floor_i64(x), x.floor() as i64, "{x}");
+        }
     }
 
     #[test]

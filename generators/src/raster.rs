@@ -204,8 +204,8 @@ impl MipTextureCache {
     fn sample_level(&self, level: usize, north: f64, east: f64, memo: &mut TileMemo) -> f32 {
         let inv = 1.0 / Self::texel_size(level);
         let (u, v) = (north * inv, east * inv);
-        let (fu, fv) = (u.floor(), v.floor());
-        let (i, j) = (fu as i64, fv as i64);
+        let (i, j) = (crate::noise::floor_i64(u), crate::noise::floor_i64(v));
+        let (fu, fv) = (i as f64, j as f64);
         let (wu, wv) = ((u - fu) as f32, (v - fv) as f32);
         let key = TileKey {
             level: level as u8,

@@ -20,7 +20,9 @@
 
 use nalgebra::Vector3;
 
-use crate::noise::{Fbm, band_weight, edge_coverage, gradient, hash2, sub_seed, unit_from_hash, value};
+use crate::noise::{
+    Fbm, band_weight, edge_coverage, floor_i64, gradient, hash2, sub_seed, unit_from_hash, value,
+};
 use crate::raster::GroundTexture;
 
 /// Sun azimuth for cast shadows, degrees from north toward east.
@@ -136,7 +138,7 @@ impl Forest {
         if detail == 0.0 {
             return mean;
         }
-        let (ci, cj) = ((n / c).floor() as i64, (e / c).floor() as i64);
+        let (ci, cj) = (floor_i64(n / c), floor_i64(e / c));
         let mut crown_cov = 0.0f32;
         let mut crown_col = 0.0f32;
         let mut shadow_cov = 0.0f32;
@@ -252,7 +254,7 @@ impl City {
         if car_weight > 0.0 {
             let cell = 7.0;
             for (lane, centre) in [(0i64, w / 2.0 - 3.2), (1, w / 2.0 + 3.2)] {
-                let k = (along / cell).floor() as i64;
+                let k = floor_i64(along / cell);
                 for kk in k - 1..=k + 1 {
                     let h = hash2(sub_seed(self.seed, 21) ^ salt as u64, kk, lane);
                     if unit_from_hash(h) >= 0.35 {
@@ -305,8 +307,8 @@ impl City {
         let lots_e = 1 + (h >> 30) % 2;
         let (ln, le) = (bn / lots_n as f64, be / lots_e as f64);
         let (li, lj) = (
-            ((n / ln).floor() as i64).clamp(0, lots_n as i64 - 1),
-            ((e / le).floor() as i64).clamp(0, lots_e as i64 - 1),
+            (floor_i64(n / ln)).clamp(0, lots_n as i64 - 1),
+            (floor_i64(e / le)).clamp(0, lots_e as i64 - 1),
         );
         let (n0, e0) = (li as f64 * ln, lj as f64 * le);
         let lot = hash2(h, li, lj);
@@ -356,7 +358,7 @@ impl GroundTexture for City {
         let on = unit_from_hash(hash2(self.seed, 1, 0)) * pn;
         let oe = unit_from_hash(hash2(self.seed, 0, 1)) * pe;
         let (gn, ge) = (n - on, e - oe);
-        let (bi, bj) = ((gn / pn).floor() as i64, (ge / pe).floor() as i64);
+        let (bi, bj) = (floor_i64(gn / pn), floor_i64(ge / pe));
         let (ln, le) = (gn - bi as f64 * pn, ge - bj as f64 * pe);
         // Streets occupy the first `w` metres of each period; block interiors the rest. The
         // street/block boundary is blended over the footprint like any other edge.

@@ -278,7 +278,7 @@ fn scenes_render_with_the_texture_they_promise() {
         SceneKind::Trees,
         SceneKind::Course,
     ] {
-        let (w, h) = if preview.is_some() { (320, 240) } else { (160, 120) };
+        let (w, h) = (320, 240);
         let s = Scenario {
             samples: 4,
             ..scenario(kind, w, h)
@@ -288,17 +288,18 @@ fn scenes_render_with_the_texture_they_promise() {
             std::fs::create_dir_all(dir).unwrap();
             datasets::png_io::write_gray_png(&dir.join(format!("{kind}.png")), &f.image).unwrap();
         }
-        // Spread of intensities over the obstacle pixels (id 1).
+        // Spread of intensities over obstacles' interior pixels (one id > 0 in all 3x3).
         let ids = f.pair.unwrap().obstacle_ids.unwrap();
-        let vals: Vec<f64> = f
-            .image
-            .as_slice()
-            .iter()
-            .zip(&ids)
-            .filter(|(_, i)| **i == 1)
-            .map(|(p, _)| f64::from(*p))
-            .collect();
-        assert!(!vals.is_empty(), "{kind}: obstacle 1 not in view");
+        let mut vals = Vec::new();
+        for y in 1..h - 1 {
+            for x in 1..w - 1 {
+                let id = ids[y * w + x];
+                if id > 0 && (y - 1..=y + 1).all(|yy| (x - 1..=x + 1).all(|xx| ids[yy * w + xx] == id)) {
+                    vals.push(f64::from(f.image.get(x, y)));
+                }
+            }
+        }
+        assert!(vals.len() > 20, "{kind}: no obstacle in view");
         let mean = vals.iter().sum::<f64>() / vals.len() as f64;
         let sd = (vals.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / vals.len() as f64).sqrt();
         spread.insert(kind, sd);

@@ -504,7 +504,8 @@ pub fn ttc_table(lk: &Lookup) -> Result<Option<Table>, ReportError> {
 
 /// Every metric of the suite, one row per scenario x method.
 pub fn metrics_table(lk: &Lookup) -> Result<Option<Table>, ReportError> {
-    let metrics = lk.metrics_where(|_| true);
+    // Per-obstacle metrics have their own table.
+    let metrics = lk.metrics_where(|m| !m.starts_with("obstacle_"));
     pivot(
         lk,
         "metrics",

@@ -11,6 +11,8 @@ use crate::Outcome;
 pub enum ListWhat {
     Scenes,
     Suites,
+    Pipelines,
+    Methods,
 }
 
 /// Flags of `uavflow list`.
@@ -26,6 +28,8 @@ pub fn run(args: &ListArgs) -> Result<Outcome> {
     match args.what {
         ListWhat::Scenes => list_scenes(),
         ListWhat::Suites => list_suites()?,
+        ListWhat::Pipelines => super::estimate::list_pipelines(),
+        ListWhat::Methods => super::flow::list_methods(),
     }
     Ok(Outcome::Success)
 }

@@ -6,8 +6,8 @@
 //! north/east) with the sample's footprint in metres, so octaves finer than two footprints are
 //! dropped and the supersampled average does not alias (see `noise`'s module docs).
 //! - wall: isotropic fBm of 1 m base wavelength, high contrast (a poster or brick-like surface);
-//! - bark: anisotropic fBm stretched 6x along the trunk (vertical furrows) plus a coarse
-//!   isotropic layer;
+//! - bark: anisotropic fBm stretched 3x along the trunk (vertical furrows) plus an isotropic
+//!   layer of patches;
 //! - painted: the same surface with about 2 gray levels of contrast, the low-texture case the
 //!   frontal-obstacle paper names ("needs texture on the obstacle");
 //! - ground: fBm of 2 m base wavelength, darker than the obstacles;
@@ -58,7 +58,7 @@ const GROUND_FBM: Fbm = Fbm {
     gain: 0.65,
 };
 /// Vertical stretch of the bark furrows.
-const BARK_STRETCH: f64 = 6.0;
+const BARK_STRETCH: f64 = 3.0;
 
 /// Seeded textures of one scene.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -83,10 +83,11 @@ impl Textures {
             Material::Wall => 128.0 + 190.0 * WALL_FBM.sample(seed, a, b, footprint),
             Material::PaintedWall => 150.0 + 4.0 * WALL_FBM.sample(seed, a * 0.25, b * 0.25, footprint),
             Material::Bark => {
-                // Furrows run along the trunk: coordinates across the trunk are scaled up.
+                // Furrows run along the trunk: coordinates across it are scaled up (and the
+                // footprint with them, as the fBm filters isotropically).
                 let furrows = BARK_FBM.sample(seed, a * BARK_STRETCH, b, footprint * BARK_STRETCH);
-                let coarse = BARK_FBM.sample(sub_seed(seed, 7), a * 0.5, b * 0.5, footprint * 0.5);
-                80.0 + 150.0 * furrows + 60.0 * coarse
+                let patches = BARK_FBM.sample(sub_seed(seed, 7), a, b, footprint);
+                80.0 + 110.0 * furrows + 110.0 * patches
             }
             Material::PaintedBark => 110.0 + 4.0 * BARK_FBM.sample(seed, a * 0.25, b * 0.25, footprint),
             Material::Crate => 120.0 + 170.0 * WALL_FBM.sample(seed, a * 2.0, b * 2.0, footprint * 2.0),

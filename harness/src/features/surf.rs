@@ -334,7 +334,7 @@ pub fn detect_and_describe(image: &GrayImage, p: &SurfParams) -> (Vec<SurfKeypoi
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     /// A dark disc of radius `r` on a bright background, anti-aliased by 4x4 supersampling.

@@ -706,16 +706,53 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
     let ixz: Vec<f32> = i1x.iter().zip(&i0x).map(|(a, b)| a - b).collect();
     let iyz: Vec<f32> = i1y.iter().zip(&i0y).map(|(a, b)| a - b).collect();
 
-    let mut du = vec![0f32; w * h];
-    let mut dv = vec![0f32; w * h];
-    let mut data = vec![[0f32; 5]; w * h];
-    let mut weight = vec![0f32; w * h];
+    // The increments live in arrays padded by one pixel (zero), and every edge weight that
+    // leaves the image is zero, so the SOR loop has no branches.
+    let pw = w + 2;
+    let pad = |k: usize| (k / w + 1) * pw + k % w + 1;
+    let mut du = vec![0f32; pw * (h + 2)];
+    let mut dv = vec![0f32; pw * (h + 2)];
+    // Per pixel (padded layout): right and down edge weights.
+    let mut wr = vec![0f32; pw * (h + 2)];
+    let mut wd = vec![0f32; pw * (h + 2)];
+    // Per pixel (unpadded): constant parts of the two equations and their inverse diagonals.
+    let mut rhs = vec![[0f32; 5]; w * h];
+    let mut new_u = vec![0f32; w * h];
+    let mut new_v = vec![0f32; w * h];
     for _ in 0..p.variational_refinement_iterations {
-        // Data term, linearised about the current increment.
-        data.par_iter_mut().enumerate().for_each(|(k, a)| {
+        // Robust smoothness weights from forward differences of the full flow u + du.
+        let full_u = |k: usize| u[k] + du[pad(k)];
+        let full_v = |k: usize| v[k] + dv[pad(k)];
+        let weight: Vec<f32> = (0..w * h)
+            .into_par_iter()
+            .map(|k| {
+                let (x, y) = (k % w, k / w);
+                let (ux, vx) = if x + 1 < w {
+                    (full_u(k + 1) - full_u(k), full_v(k + 1) - full_v(k))
+                } else {
+                    (0.0, 0.0)
+                };
+                let (uy, vy) = if y + 1 < h {
+                    (full_u(k + w) - full_u(k), full_v(k + w) - full_v(k))
+                } else {
+                    (0.0, 0.0)
+                };
+                p.alpha / (ux * ux + uy * uy + vx * vx + vy * vy + EPS_SQ).sqrt()
+            })
+            .collect();
+        for k in 0..w * h {
+            let (x, y) = (k % w, k / w);
+            wr[pad(k)] = if x + 1 < w { weight[k] } else { 0.0 };
+            wd[pad(k)] = if y + 1 < h { weight[k] } else { 0.0 };
+        }
+        // Data term linearised about the current increment, plus the smoothness of the base
+        // flow, folded into constants: rhs = [b1, b2, a12, 1 / (a11 + sum w), 1 / (a22 + sum w)].
+        rhs.par_iter_mut().enumerate().for_each(|(k, out)| {
+            let kp = pad(k);
+            let (duk, dvk) = (du[kp], dv[kp]);
             let (gx, gy, gz) = (ix[k], iy[k], iz[k]);
             let norm = gx * gx + gy * gy + ZETA_SQ;
-            let r = gz + gx * du[k] + gy * dv[k];
+            let r = gz + gx * duk + gy * dvk;
             let wc = (p.delta / (r * r / norm + EPS_SQ).sqrt()) / norm;
             let mut m = [
                 wc * gx * gx + ZETA_SQ,
@@ -727,77 +764,67 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
             let (xx, xy, yy, xz, yz) = (ixx[k], ixy[k], iyy[k], ixz[k], iyz[k]);
             let n1 = xx * xx + xy * xy + ZETA_SQ;
             let n2 = yy * yy + xy * xy + ZETA_SQ;
-            let rx = xz + xx * du[k] + xy * dv[k];
-            let ry = yz + xy * du[k] + yy * dv[k];
+            let rx = xz + xx * duk + xy * dvk;
+            let ry = yz + xy * duk + yy * dvk;
             let wg = p.gamma / (rx * rx / n1 + ry * ry / n2 + EPS_SQ).sqrt();
             m[0] += wg * (xx * xx / n1 + xy * xy / n2);
             m[1] += wg * (xx * xy / n1 + xy * yy / n2);
             m[2] += wg * (xy * xy / n1 + yy * yy / n2);
             m[3] -= wg * (xx * xz / n1 + xy * yz / n2);
             m[4] -= wg * (xy * xz / n1 + yy * yz / n2);
-            *a = m;
-        });
-        // Robust smoothness weights from forward differences of the full flow u + du.
-        weight.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-            for (x, o) in row.iter_mut().enumerate() {
-                let k = y * w + x;
-                let fu = |kk: usize| u[kk] + du[kk];
-                let fv = |kk: usize| v[kk] + dv[kk];
-                let (ux, vx) = if x + 1 < w {
-                    (fu(k + 1) - fu(k), fv(k + 1) - fv(k))
-                } else {
-                    (0.0, 0.0)
-                };
-                let (uy, vy) = if y + 1 < h {
-                    (fu(k + w) - fu(k), fv(k + w) - fv(k))
-                } else {
-                    (0.0, 0.0)
-                };
-                *o = p.alpha / (ux * ux + uy * uy + vx * vx + vy * vy + EPS_SQ).sqrt();
+            let (x, y) = (k % w, k / w);
+            let edges = [
+                (wr[kp], x + 1 < w, k + 1),
+                (wr[kp - 1], x > 0, k.wrapping_sub(1)),
+                (wd[kp], y + 1 < h, k + w),
+                (wd[kp - pw], y > 0, k.wrapping_sub(w)),
+            ];
+            let (mut sw, mut bu, mut bv) = (0f32, m[3], m[4]);
+            for (we, inside, n) in edges {
+                if inside {
+                    sw += we;
+                    bu += we * (u[n] - u[k]);
+                    bv += we * (v[n] - v[k]);
+                }
             }
+            *out = [bu, bv, m[1], 1.0 / (m[0] + sw), 1.0 / (m[2] + sw)];
         });
         for _ in 0..SOR_ITERATIONS {
             for colour in 0..2 {
-                let (old_u, old_v) = (du.clone(), dv.clone());
-                du.par_chunks_mut(w)
-                    .zip(dv.par_chunks_mut(w))
+                // New values of one colour from the other colour's (fixed) values.
+                new_u
+                    .par_chunks_mut(w)
+                    .zip(new_v.par_chunks_mut(w))
                     .enumerate()
                     .for_each(|(y, (ru, rv))| {
                         for x in ((y + colour) % 2..w).step_by(2) {
                             let k = y * w + x;
-                            // Neighbours and their edge weights (0 outside the image).
-                            let mut sw = 0f32;
-                            let (mut bu, mut bv) = (0f32, 0f32);
-                            let mut edge = |n: usize, we: f32| {
-                                sw += we;
-                                bu += we * (u[n] - u[k] + old_u[n]);
-                                bv += we * (v[n] - v[k] + old_v[n]);
-                            };
-                            if x + 1 < w {
-                                edge(k + 1, weight[k]);
-                            }
-                            if x > 0 {
-                                edge(k - 1, weight[k - 1]);
-                            }
-                            if y + 1 < h {
-                                edge(k + w, weight[k]);
-                            }
-                            if y > 0 {
-                                edge(k - w, weight[k - w]);
-                            }
-                            let a = &data[k];
-                            let nu = (a[3] + bu - a[1] * old_v[k]) / (a[0] + sw);
-                            let new_u = (1.0 - OMEGA) * old_u[k] + OMEGA * nu;
-                            let nv = (a[4] + bv - a[1] * new_u) / (a[2] + sw);
-                            ru[x] = new_u;
-                            rv[x] = (1.0 - OMEGA) * old_v[k] + OMEGA * nv;
+                            let kp = (y + 1) * pw + x + 1;
+                            let (er, el, ed, eu) = (wr[kp], wr[kp - 1], wd[kp], wd[kp - pw]);
+                            let c = &rhs[k];
+                            let su = er * du[kp + 1] + el * du[kp - 1] + ed * du[kp + pw] + eu * du[kp - pw];
+                            let sv = er * dv[kp + 1] + el * dv[kp - 1] + ed * dv[kp + pw] + eu * dv[kp - pw];
+                            let nu = (1.0 - OMEGA) * du[kp] + OMEGA * (c[0] + su - c[2] * dv[kp]) * c[3];
+                            ru[x] = nu;
+                            rv[x] = (1.0 - OMEGA) * dv[kp] + OMEGA * (c[1] + sv - c[2] * nu) * c[4];
+                        }
+                    });
+                du.par_chunks_mut(pw)
+                    .zip(dv.par_chunks_mut(pw))
+                    .skip(1)
+                    .take(h)
+                    .enumerate()
+                    .for_each(|(y, (ru, rv))| {
+                        for x in ((y + colour) % 2..w).step_by(2) {
+                            ru[x + 1] = new_u[y * w + x];
+                            rv[x + 1] = new_v[y * w + x];
                         }
                     });
             }
         }
     }
-    u.par_iter_mut().zip(du.par_iter()).for_each(|(a, b)| *a += b);
-    v.par_iter_mut().zip(dv.par_iter()).for_each(|(a, b)| *a += b);
+    u.par_iter_mut().enumerate().for_each(|(k, a)| *a += du[pad(k)]);
+    v.par_iter_mut().enumerate().for_each(|(k, a)| *a += dv[pad(k)]);
 }
 
 impl DenseFlow for Dis {

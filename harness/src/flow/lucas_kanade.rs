@@ -275,14 +275,17 @@ fn weights(a: f32, b: f32) -> [i32; 4] {
 /// Per-thread window buffers (no allocation per point).
 struct Scratch {
     iwin: Vec<i32>,
-    dwin: Vec<i32>,
+    /// Window derivatives, x and y in separate planes so the mismatch loop vectorises.
+    ixwin: Vec<i32>,
+    iywin: Vec<i32>,
 }
 
 impl Scratch {
     fn new(win: usize) -> Self {
         Self {
             iwin: vec![0; win * win],
-            dwin: vec![0; win * win * 2],
+            ixwin: vec![0; win * win],
+            iywin: vec![0; win * win],
         }
     }
 }
@@ -332,7 +335,8 @@ fn track_point(
             let d0 = &li.deriv[base * 2..(base + win + 1) * 2];
             let d1 = &li.deriv[(base + stride) * 2..(base + stride + win + 1) * 2];
             let iw = &mut scratch.iwin[y * win..(y + 1) * win];
-            let dw = &mut scratch.dwin[y * win * 2..(y + 1) * win * 2];
+            let ixw = &mut scratch.ixwin[y * win..(y + 1) * win];
+            let iyw = &mut scratch.iywin[y * win..(y + 1) * win];
             let (mut r11, mut r12, mut r22) = (0i64, 0i64, 0i64);
             for x in 0..win {
                 iw[x] = descale(
@@ -356,8 +360,8 @@ fn track_point(
                         + i32::from(d1[2 * x + 3]) * w[3],
                     W_BITS,
                 );
-                dw[2 * x] = ix;
-                dw[2 * x + 1] = iy;
+                ixw[x] = ix;
+                iyw[x] = iy;
                 r11 += i64::from(ix * ix);
                 r12 += i64::from(ix * iy);
                 r22 += i64::from(iy * iy);
@@ -474,20 +478,25 @@ fn window_mismatch(
         let s0 = &lj.image[base..base + win + 1];
         let s1 = &lj.image[base + lj.stride..base + lj.stride + win + 1];
         let iw = &scratch.iwin[y * win..(y + 1) * win];
-        let dw = &scratch.dwin[y * win * 2..(y + 1) * win * 2];
-        // Per-row sums fit in i32: |diff| <= 8160, |grad| <= 4080, win <= 31 (checked in from_params).
+        let ixw = &scratch.ixwin[y * win..(y + 1) * win];
+        let iyw = &scratch.iywin[y * win..(y + 1) * win];
+        // Per-row sums fit in i32: |diff| <= 8160, |grad| <= 4080, win <= 31 (checked in
+        // from_params).
         let (mut r1, mut r2) = (0i32, 0i32);
-        for x in 0..win {
+        for ((((a, b), i), (gx, gy)), (a1, b1)) in s0
+            .iter()
+            .zip(s1)
+            .zip(iw)
+            .zip(ixw.iter().zip(iyw))
+            .zip(s0[1..].iter().zip(&s1[1..]))
+        {
             let j = descale(
-                i32::from(s0[x]) * w[0]
-                    + i32::from(s0[x + 1]) * w[1]
-                    + i32::from(s1[x]) * w[2]
-                    + i32::from(s1[x + 1]) * w[3],
+                i32::from(*a) * w[0] + i32::from(*a1) * w[1] + i32::from(*b) * w[2] + i32::from(*b1) * w[3],
                 W_BITS - 5,
             );
-            let diff = j - iw[x];
-            r1 = r1.wrapping_add(diff * dw[2 * x]);
-            r2 = r2.wrapping_add(diff * dw[2 * x + 1]);
+            let diff = j - i;
+            r1 = r1.wrapping_add(diff * gx);
+            r2 = r2.wrapping_add(diff * gy);
         }
         b1 += i64::from(r1);
         b2 += i64::from(r2);

@@ -7,7 +7,8 @@
 //! - A threat is **detected** when a report falls on it in a frame where it is a threat and still
 //!   farther than `avoidance_distance_m`. Its lead distance and lead time (the true TTC) are
 //!   taken at the first such frame, and the side is correct when the reported side (`left` or
-//!   `right`: where the obstacle is, from the image centre) matches the sign of its bearing.
+//!   `right`: the avoidance command, away from the obstacle, as the frontal paper's Algorithm 3
+//!   and the `scale-expansion` pipeline define it) is opposite to the obstacle's bearing.
 //! - A **false alarm** is a run of consecutive frames whose report falls on no threat; their
 //!   count per minute of flight is reported.
 //!
@@ -136,7 +137,8 @@ pub fn summarize(frames: &[DetectionFrame], duration_s: f64, s: &DetectionScorin
         for o in hits {
             let slot = &mut first[threat_ids.binary_search(&o.id).unwrap_or(0)];
             if slot.is_none() && o.distance_m > s.avoidance_distance_m {
-                let truth_side = if o.bearing_deg < 0.0 { "left" } else { "right" };
+                // Avoid to the right of an obstacle on the left, and the reverse.
+                let truth_side = if o.bearing_deg < 0.0 { "right" } else { "left" };
                 *slot = Some(FirstDetection {
                     distance_m: o.distance_m,
                     ttc_s: o.ttc_s,
@@ -252,8 +254,8 @@ mod tests {
             // Two frames reporting where nothing is: one false alarm.
             frame(1.0, report(-40.0, "left"), vec![obstacle(2, 2.0, -5.0)]),
             frame(1.5, report(-40.0, "left"), vec![obstacle(2, 1.4, -5.0)]),
-            // Obstacle 2 reported too late (inside the avoidance distance), wrong side.
-            frame(2.0, report(-5.0, "right"), vec![obstacle(2, 0.4, -5.0)]),
+            // Obstacle 2 reported too late (inside the avoidance distance).
+            frame(2.0, report(-5.0, "left"), vec![obstacle(2, 0.4, -5.0)]),
         ];
         let m = summarize(&frames, 30.0, &scoring);
         let get = |n: &str| m.iter().find(|v| v.name == n).unwrap().value;

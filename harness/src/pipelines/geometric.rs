@@ -52,6 +52,10 @@ pub struct GeometricParams {
     pub irls_iterations: usize,
     /// Fewer usable vectors than this is a missing estimate.
     pub min_vectors: usize,
+    /// Vectors anchored closer than this to the image border are not used, pixels: dense
+    /// methods are least reliable where their window leaves the image (half the paper's
+    /// Farneback FilterSize of 60, rounded up).
+    pub margin_px: usize,
 }
 
 impl Default for GeometricParams {
@@ -65,6 +69,7 @@ impl Default for GeometricParams {
             huber_px: 0.5,
             irls_iterations: 5,
             min_vectors: 16,
+            margin_px: 32,
         }
     }
 }
@@ -88,6 +93,7 @@ pub fn spec() -> PipelineSpec {
             ParamSpec::new("huber_px", d.huber_px, "Huber threshold on the flow residual, pixels"),
             ParamSpec::new("irls_iterations", d.irls_iterations, "reweighting rounds"),
             ParamSpec::new("min_vectors", d.min_vectors, "fewer usable vectors: missing estimate"),
+            ParamSpec::new("margin_px", d.margin_px, "vectors this close to the border are not used, pixels"),
         ],
     }
 }
@@ -106,6 +112,7 @@ pub fn build(params: &ParamMap) -> Result<Box<dyn Pipeline>, MethodError> {
         huber_px: r.float("huber_px", d.huber_px, 1e-3..=1e3)?,
         irls_iterations: r.usize("irls_iterations", d.irls_iterations, 0..=100)?,
         min_vectors: r.usize("min_vectors", d.min_vectors, 3..=10_000_000)?,
+        margin_px: r.usize("margin_px", d.margin_px, 0..=10_000)?,
     };
     r.finish()?;
     Ok(Box::new(GeometricSpeed { flow, params: p }))
@@ -134,6 +141,7 @@ impl Pipeline for GeometricSpeed {
         m.insert("huber_px".into(), ParamValue::Float(p.huber_px));
         m.insert("irls_iterations".into(), ParamValue::Int(p.irls_iterations as i64));
         m.insert("min_vectors".into(), ParamValue::Int(p.min_vectors as i64));
+        m.insert("margin_px".into(), ParamValue::Int(p.margin_px as i64));
         m
     }
 
@@ -205,7 +213,12 @@ pub fn ground_velocity(
     };
     // Per vector: two rows of the linear system in T (camera axes), in pixels.
     let mut rows: Vec<([f64; 3], f64)> = Vec::with_capacity(2 * vectors.len());
+    let margin = p.margin_px as f64;
+    let (x_max, y_max) = (cam.width as f64 - 1.0 - margin, cam.height as f64 - 1.0 - margin);
     for s in vectors {
+        if s.x < margin || s.y < margin || s.x > x_max || s.y > y_max {
+            continue;
+        }
         let (mx, my) = (s.x + 0.5 * s.u, s.y + 0.5 * s.v);
         let (xn, yn) = ((mx - cam.cx) / cam.fx, (my - cam.cy) / cam.fy);
         let ray_w = r_wc * Vector3::new(xn, yn, 1.0);

@@ -349,9 +349,8 @@ pub fn run(
         .ok()
         .and_then(|v| v.parse().ok());
     let stored = AtomicUsize::new(0);
-    let resumed = AtomicUsize::new(0);
 
-    let results: Vec<Result<ScenarioResult, RunError>> = pool.install(|| {
+    let results: Vec<Result<(ScenarioResult, bool), RunError>> = pool.install(|| {
         items
             .par_iter()
             .map(|&(si, ci)| {
@@ -361,9 +360,8 @@ pub fn run(
                 if config.resume
                     && let Some(r) = load_stored(&path, key)
                 {
-                    resumed.fetch_add(1, Ordering::Relaxed);
                     bar.inc(1);
-                    return Ok(r);
+                    return Ok((r, true));
                 }
                 let mut r = scenario::run_scenario(suite, ci, &scenarios[ci], key, factory, threads);
                 let t = Instant::now();
@@ -377,15 +375,18 @@ pub fn run(
                 }
                 bar.set_message(format!("{}/{}", suite.name, scenarios[ci].scenario.id));
                 bar.inc(1);
-                Ok(r)
+                Ok((r, false))
             })
             .collect()
     });
     bar.finish_and_clear();
 
     let mut by_suite: BTreeMap<usize, Vec<ScenarioResult>> = BTreeMap::new();
+    let mut resumed: BTreeMap<usize, usize> = BTreeMap::new();
     for (r, &(si, _)) in results.into_iter().zip(&items) {
-        by_suite.entry(si).or_default().push(r?);
+        let (r, was_resumed) = r?;
+        *resumed.entry(si).or_default() += usize::from(was_resumed);
+        by_suite.entry(si).or_default().push(r);
     }
     let wall_s = started.elapsed().as_secs_f64();
     let mut outcome = RunOutcome {
@@ -407,7 +408,7 @@ pub fn run(
             shard: config.shard,
             scenario_keys: keys.clone(),
             scenarios_run: items.len(),
-            scenarios_resumed: 0,
+            scenarios_resumed: resumed.get(&si).copied().unwrap_or(0),
             failures,
             wall_s,
             render_s: items.iter().map(|r| r.render_s).sum(),
@@ -424,10 +425,6 @@ pub fn run(
             results: assemble(&suite.name, items),
             manifest,
         });
-    }
-    if let Some(first) = outcome.suites.first_mut() {
-        // Resumed items are counted once for the whole run.
-        first.manifest.scenarios_resumed = resumed.load(Ordering::Relaxed);
     }
     Ok(outcome)
 }

@@ -515,8 +515,8 @@ pub fn run_scenario(
             result
                 .summary
                 .push(error_row(&ctx, &entry.label, message.clone()));
+            result.failures += 1;
         }
-        result.failures += 1;
     };
 
     let started = Instant::now();

@@ -1,0 +1,135 @@
+//! `uavflow flow --method NAME [--param KEY=VALUE ...] PREV.png NEXT.png --out FILE
+//! [--repeat N] [--json]`: one flow method on one pair of frames.
+//!
+//! Dense methods write a Middlebury `.flo` (invalid vectors as 1e10); sparse ones a CSV
+//! `x,y,u,v,status` (one row per point detected by the method in PREV; `status` 1 tracked, 0
+//! not, `u,v` 0 when not tracked). `--json` prints one object with `method`, `params`, `width`,
+//! `height`, `repeat`, `median_ms` (the method's compute time alone, median over the repeats;
+//! reading and writing files excluded) and the output's `valid` count.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use datasets::{FlowField, GrayImage};
+use harness::flow::registry::build_flow;
+use harness::flow::{FlowMethod, Track};
+use harness::params::parse_key_values;
+
+use crate::Outcome;
+
+/// Flags of `uavflow flow`.
+#[derive(Args, Debug)]
+pub struct FlowArgs {
+    /// Method name (see `uavflow list methods`).
+    #[arg(long)]
+    pub method: String,
+    /// A method parameter, KEY=VALUE (repeatable).
+    #[arg(long = "param", value_name = "KEY=VALUE")]
+    pub params: Vec<String>,
+    /// The first frame (8-bit gray or colour PNG).
+    pub prev: PathBuf,
+    /// The second frame.
+    pub next: PathBuf,
+    /// Output file: `.flo` for dense methods, CSV for sparse ones.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Run the method this many times and report the median time.
+    #[arg(long, default_value_t = 1)]
+    pub repeat: u32,
+    /// Print a JSON summary on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn read_frame(path: &std::path::Path) -> Result<GrayImage> {
+    datasets::png_io::read_gray(path).with_context(|| format!("reading frame {}", path.display()))
+}
+
+/// Runs `f` `repeat` times; returns its last result and the median time in ms.
+fn timed<T>(repeat: u32, mut f: impl FnMut() -> Result<T>) -> Result<(T, f64)> {
+    let mut times = Vec::with_capacity(repeat as usize);
+    let mut last = None;
+    for _ in 0..repeat {
+        let t = Instant::now();
+        let out = f()?;
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+        last = Some(out);
+    }
+    times.sort_by(f64::total_cmp);
+    let n = times.len();
+    let median = if n % 2 == 1 {
+        times[n / 2]
+    } else {
+        0.5 * (times[n / 2 - 1] + times[n / 2])
+    };
+    Ok((last.expect("repeat >= 1"), median))
+}
+
+fn write_tracks(path: &std::path::Path, tracks: &[Track]) -> Result<()> {
+    let mut text = String::from("x,y,u,v,status\n");
+    for t in tracks {
+        let (u, v) = t.flow().map_or((0.0, 0.0), |[u, v]| (u, v));
+        text.push_str(&format!("{},{},{u},{v},{}\n", t.point[0], t.point[1], t.status.code()));
+    }
+    let mut file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    file.write_all(text.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
+/// Runs `uavflow flow`.
+pub fn run(args: &FlowArgs) -> Result<Outcome> {
+    if args.repeat == 0 {
+        bail!("--repeat: must be at least 1");
+    }
+    let params = parse_key_values(&args.params).context("--param")?;
+    let method = build_flow(&args.method, &params)?;
+    let prev = read_frame(&args.prev)?;
+    let next = read_frame(&args.next)?;
+    let (width, height) = prev.dimensions();
+    let (valid, median_ms) = match &method {
+        FlowMethod::Dense(m) => {
+            let (flow, ms): (FlowField, f64) = timed(args.repeat, || Ok(m.compute(&prev, &next)?))?;
+            datasets::flo::write_flo(&args.out, &flow)
+                .with_context(|| format!("writing {}", args.out.display()))?;
+            (flow.valid_count(), ms)
+        }
+        FlowMethod::Sparse(m) => {
+            let (tracks, ms) = timed(args.repeat, || Ok(m.detect_and_track(&prev, &next)?))?;
+            write_tracks(&args.out, &tracks)?;
+            (tracks.iter().filter(|t| t.flow().is_some()).count(), ms)
+        }
+    };
+    if args.json {
+        let summary = serde_json::json!({
+            "method": method.name(),
+            "params": method.params(),
+            "width": width,
+            "height": height,
+            "repeat": args.repeat,
+            "median_ms": median_ms,
+            "threads": rayon::current_num_threads(),
+            "valid": valid,
+            "out": args.out.display().to_string(),
+        });
+        println!("{summary}");
+    }
+    Ok(Outcome::Success)
+}
+
+/// `uavflow list methods`: every flow method with every parameter and its default.
+pub fn list_methods() {
+    for spec in harness::flow::registry::flow_method_specs() {
+        println!("{:<24} {:<6} {}", spec.name, spec.kind.name(), spec.summary);
+        for p in &spec.params {
+            println!("    {:<22} = {:<10} {}", p.name, p.default, p.help);
+        }
+        if !spec.aliases.is_empty() {
+            let aliases: Vec<String> = spec.aliases.iter().map(|(a, n)| format!("{a} -> {n}")).collect();
+            println!("    aliases: {}", aliases.join(", "));
+        }
+    }
+}
