@@ -39,15 +39,28 @@ fn dense_flow_writes_flo_and_json() {
     let b = write(dir.path(), "b.png", &texture(96, 80, 1.5, -0.5));
     let out = dir.path().join("f.flo");
     let o = uavflow(&[
-        "flow", "--method", "farneback", "--param", "levels=2", &a, &b, "--out", out.to_str().unwrap(),
-        "--repeat", "3", "--json",
+        "flow",
+        "--method",
+        "farneback",
+        "--param",
+        "levels=2",
+        &a,
+        &b,
+        "--out",
+        out.to_str().unwrap(),
+        "--repeat",
+        "3",
+        "--json",
     ]);
     assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
     let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(json["method"], "farneback");
     assert_eq!(json["params"]["levels"], 2);
     assert_eq!(json["params"]["winsize"], 15);
-    assert_eq!((json["width"].as_u64(), json["height"].as_u64()), (Some(96), Some(80)));
+    assert_eq!(
+        (json["width"].as_u64(), json["height"].as_u64()),
+        (Some(96), Some(80))
+    );
     assert!(json["median_ms"].as_f64().unwrap() > 0.0);
     let flow = datasets::flo::read_flo(&out).unwrap();
     assert_eq!(flow.dimensions(), (96, 80));
@@ -61,12 +74,22 @@ fn sparse_flow_writes_csv() {
     let a = write(dir.path(), "a.png", &texture(96, 80, 0.0, 0.0));
     let b = write(dir.path(), "b.png", &texture(96, 80, 1.0, 0.0));
     let out = dir.path().join("t.csv");
-    let o = uavflow(&["flow", "--method", "lucas-kanade", &a, &b, "--out", out.to_str().unwrap()]);
+    let o = uavflow(&[
+        "flow",
+        "--method",
+        "lucas-kanade",
+        &a,
+        &b,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
     let text = std::fs::read_to_string(&out).unwrap();
     let mut lines = text.lines();
     assert_eq!(lines.next(), Some("x,y,u,v,status"));
-    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|c| c.parse().unwrap()).collect()).collect();
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|c| c.parse().unwrap()).collect())
+        .collect();
     assert!(!rows.is_empty());
     assert!(rows.iter().all(|r| r.len() == 5 && (r[4] == 0.0 || r[4] == 1.0)));
 }
@@ -106,27 +129,85 @@ fn bad_input_exits_2_naming_the_fault() {
     let tiny = write(dir.path(), "tiny.png", &texture(8, 8, 0.0, 0.0));
     let out = dir.path().join("o.flo");
     let out = out.to_str().unwrap();
-    flow_fails(&["flow", "--method", "farneback", &a, &other, "--out", out], &["differ in size"]);
-    flow_fails(&["flow", "--method", "farneback", &tiny, &tiny, "--out", out], &["too small", "winsize"]);
-    flow_fails(&["flow", "--method", "farnback", &a, &b, "--out", out], &["farnback", "`farneback`"]);
     flow_fails(
-        &["flow", "--method", "farneback", "--param", "levles=2", &a, &b, "--out", out],
+        &["flow", "--method", "farneback", &a, &other, "--out", out],
+        &["differ in size"],
+    );
+    flow_fails(
+        &["flow", "--method", "farneback", &tiny, &tiny, "--out", out],
+        &["too small", "winsize"],
+    );
+    flow_fails(
+        &["flow", "--method", "farnback", &a, &b, "--out", out],
+        &["farnback", "`farneback`"],
+    );
+    flow_fails(
+        &[
+            "flow",
+            "--method",
+            "farneback",
+            "--param",
+            "levles=2",
+            &a,
+            &b,
+            "--out",
+            out,
+        ],
         &["levles", "levels"],
     );
     flow_fails(
-        &["flow", "--method", "farneback", "--param", "pyr_scale=2", &a, &b, "--out", out],
+        &[
+            "flow",
+            "--method",
+            "farneback",
+            "--param",
+            "pyr_scale=2",
+            &a,
+            &b,
+            "--out",
+            out,
+        ],
         &["pyr_scale"],
     );
     flow_fails(
-        &["flow", "--method", "horn-schunck", "--param", "iterations=many", &a, &b, "--out", out],
+        &[
+            "flow",
+            "--method",
+            "horn-schunck",
+            "--param",
+            "iterations=many",
+            &a,
+            &b,
+            "--out",
+            out,
+        ],
         &["iterations"],
     );
     let missing = dir.path().join("missing.png");
     flow_fails(
-        &["flow", "--method", "block-matching", missing.to_str().unwrap(), &b, "--out", out],
+        &[
+            "flow",
+            "--method",
+            "block-matching",
+            missing.to_str().unwrap(),
+            &b,
+            "--out",
+            out,
+        ],
         &["missing.png"],
     );
     let junk = dir.path().join("junk.png");
     std::fs::write(&junk, b"not a png").unwrap();
-    flow_fails(&["flow", "--method", "farneback", &a, junk.to_str().unwrap(), "--out", out], &["junk.png"]);
+    flow_fails(
+        &[
+            "flow",
+            "--method",
+            "farneback",
+            &a,
+            junk.to_str().unwrap(),
+            "--out",
+            out,
+        ],
+        &["junk.png"],
+    );
 }

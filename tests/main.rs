@@ -2,4 +2,5 @@
 mod flow_cli;
 mod frontal_cli;
 mod render_cli;
+mod report_cli;
 mod runner_cli;

@@ -19,19 +19,21 @@ fn uavflow(args: &[&str]) -> Output {
 fn ground_render_fails(extra: &[&str], expect: &[&str]) {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("seq");
-    let mut args = vec![
-        "render",
-        "--size",
-        "32x18",
-        "--frames",
-        "2",
-        "--out",
-        out.to_str().unwrap(),
-    ];
+    let mut args = vec!["render", "--out", out.to_str().unwrap()];
+    // Small defaults, unless the case under test sets the flag itself.
+    for (flag, value) in [("--size", "32x18"), ("--frames", "2")] {
+        if !extra.contains(&flag) {
+            args.extend_from_slice(&[flag, value]);
+        }
+    }
     args.extend_from_slice(extra);
     let o = uavflow(&args);
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{extra:?}: {stderr}");
+    assert!(
+        !stderr.contains("Usage:"),
+        "{extra:?}: rejected by the argument parser instead of checked: {stderr}"
+    );
     for e in expect {
         assert!(stderr.contains(e), "{extra:?}: `{e}` not in: {stderr}");
     }

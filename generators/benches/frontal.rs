@@ -24,12 +24,22 @@ fn trees_scenario() -> Scenario {
 fn bench_trees(c: &mut Criterion) {
     let s = trees_scenario();
     let seq = build_sequence(&s).expect("the trees scenario builds");
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("a one-thread pool");
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("a one-thread pool");
     let probe = seq.render_frame(0).expect("frame 0 renders");
-    let mut visible: Vec<u16> = probe.pair.as_ref().and_then(|p| p.obstacle_ids.clone()).unwrap_or_default();
+    let mut visible: Vec<u16> = probe
+        .pair
+        .as_ref()
+        .and_then(|p| p.obstacle_ids.clone())
+        .unwrap_or_default();
     visible.sort_unstable();
     visible.dedup();
-    eprintln!("trees 640x480: {} visible trunks", visible.iter().filter(|&&i| i > 0).count());
+    eprintln!(
+        "trees 640x480: {} visible trunks",
+        visible.iter().filter(|&&i| i > 0).count()
+    );
     let mut group = c.benchmark_group("frontal_trees_1thread");
     group.throughput(Throughput::Elements((s.width * s.height) as u64));
     let size = format!("{}x{}x{}spp", s.width, s.height, s.samples);

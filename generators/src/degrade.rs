@@ -137,14 +137,23 @@ pub enum FpvEvent {
     Dropped,
     Frozen,
     /// Rows from `row` on shift right by `shift` pixels (left when negative).
-    Tear { row: usize, shift: i64 },
+    Tear {
+        row: usize,
+        shift: i64,
+    },
 }
 
 /// The FPV event of degradation `position` (an `fpv` entry) at frame `frame`, decided from its
 /// own stream (salt 1 << 21) before any pixel is touched, so a sequence can tell whether a frame
 /// needs its predecessor. Any other degradation gives `FpvEvent::None`.
 #[must_use]
-pub fn fpv_event(d: &Degradation, seed: u64, frame: usize, position: usize, size: (usize, usize)) -> FpvEvent {
+pub fn fpv_event(
+    d: &Degradation,
+    seed: u64,
+    frame: usize,
+    position: usize,
+    size: (usize, usize),
+) -> FpvEvent {
     let Degradation::Fpv {
         tear_probability,
         drop_probability,

@@ -291,8 +291,18 @@ impl City {
         c
     }
 
-    /// A block's interior at local (n, e) metres from its corner, size (bn, be).
-    fn block(&self, bi: i64, bj: i64, n: f64, e: f64, bn: f64, be: f64, fp: f64, wn: f64, we: f64) -> f32 {
+    /// A block's interior.
+    /// `cell` is the block's index, `local` the point from the block's corner, `size` the
+    /// block's size and `world` the point in world metres (for the noise), all (north, east).
+    fn block(
+        &self,
+        cell: (i64, i64),
+        local: (f64, f64),
+        size: (f64, f64),
+        world: (f64, f64),
+        fp: f64,
+    ) -> f32 {
+        let ((bi, bj), (n, e), (bn, be), (wn, we)) = (cell, local, size, world);
         let h = hash2(sub_seed(self.seed, 30), bi, bj);
         let kind = unit_from_hash(h);
         if kind < 0.12 {
@@ -364,7 +374,7 @@ impl GroundTexture for City {
         // street/block boundary is blended over the footprint like any other edge.
         let in_ns_street = edge_coverage(w - le, fp).max(edge_coverage(le - pe, fp));
         let in_ew_street = edge_coverage(w - ln, fp);
-        let block = self.block(bi, bj, ln - w, le - w, pn - w, pe - w, fp, n, e);
+        let block = self.block((bi, bj), (ln - w, le - w), (pn - w, pe - w), (n, e), fp);
         if in_ns_street == 0.0 && in_ew_street == 0.0 {
             return block;
         }

@@ -57,7 +57,9 @@ fn degradations_are_deterministic_recorded_and_leave_the_truth_alone() {
     let run = |s: &Scenario| {
         let seq = build_sequence(s).unwrap();
         assert_eq!(seq.sequence_info().degradations, s.degradations);
-        (0..s.frames).map(|k| seq.render_frame(k).unwrap()).collect::<Vec<_>>()
+        (0..s.frames)
+            .map(|k| seq.render_frame(k).unwrap())
+            .collect::<Vec<_>>()
     };
     let (c, d1, d2) = (run(&clean), run(&dirty), run(&dirty));
     let mut events = 0;
@@ -126,7 +128,10 @@ fn zero_exposure_means_no_blur_and_exposure_blurs_vibration() {
         }],
         ..base.clone()
     };
-    assert_eq!(build_sequence(&zero).unwrap().render_frame(1).unwrap().image, sharp.image);
+    assert_eq!(
+        build_sequence(&zero).unwrap().render_frame(1).unwrap().image,
+        sharp.image
+    );
     let blurred = Scenario {
         degradations: vec![Degradation::MotionBlur {
             exposure_s: 0.02,
@@ -170,14 +175,29 @@ fn jpeg_quality_100_is_near_lossless_and_low_quality_is_not() {
 #[test]
 fn noise_has_the_requested_sigma() {
     let img = ImageF32::filled(128, 128, 128.0);
-    let out = apply_degradations(&[Degradation::Noise { sigma: 4.0 }], 7, 3, img, None, &mut Vec::new())
-        .unwrap();
+    let out = apply_degradations(
+        &[Degradation::Noise { sigma: 4.0 }],
+        7,
+        3,
+        img,
+        None,
+        &mut Vec::new(),
+    )
+    .unwrap();
     let n = out.as_slice().len() as f64;
     let mean = out.as_slice().iter().map(|&p| f64::from(p)).sum::<f64>() / n;
-    let var = out.as_slice().iter().map(|&p| (f64::from(p) - mean).powi(2)).sum::<f64>() / n;
+    let var = out
+        .as_slice()
+        .iter()
+        .map(|&p| (f64::from(p) - mean).powi(2))
+        .sum::<f64>()
+        / n;
     // Rounding to 8 bits adds 1/12 of variance.
     let sigma = (var - 1.0 / 12.0).sqrt();
-    assert!((sigma - 4.0).abs() < 0.1 && (mean - 128.0).abs() < 0.1, "{sigma} {mean}");
+    assert!(
+        (sigma - 4.0).abs() < 0.1 && (mean - 128.0).abs() < 0.1,
+        "{sigma} {mean}"
+    );
 }
 
 #[test]
@@ -187,7 +207,12 @@ fn low_res_keeps_size_loses_detail_and_is_identity_at_factor_one() {
     let out = low_res(&img, 4.0);
     assert_eq!(out.dimensions(), (40, 30));
     let flat = ImageF32::filled(40, 30, 77.0);
-    assert!(low_res(&flat, 3.0).as_slice().iter().all(|&p| (p - 77.0).abs() < 1e-4));
+    assert!(
+        low_res(&flat, 3.0)
+            .as_slice()
+            .iter()
+            .all(|&p| (p - 77.0).abs() < 1e-4)
+    );
     let detail = |i: &ImageF32| i.as_slice().windows(2).map(|w| (w[1] - w[0]).abs()).sum::<f32>();
     assert!(detail(&out) < 0.5 * detail(&img));
 }
@@ -195,8 +220,15 @@ fn low_res_keeps_size_loses_detail_and_is_identity_at_factor_one() {
 #[test]
 fn vignetting_darkens_the_corners_by_its_strength() {
     let img = ImageF32::filled(41, 31, 200.0);
-    let out = apply_degradations(&[Degradation::Vignetting { strength: 0.5 }], 1, 0, img, None, &mut Vec::new())
-        .unwrap();
+    let out = apply_degradations(
+        &[Degradation::Vignetting { strength: 0.5 }],
+        1,
+        0,
+        img,
+        None,
+        &mut Vec::new(),
+    )
+    .unwrap();
     assert_eq!(out.get(20, 15), 200);
     assert_eq!(out.get(0, 0), 100);
     assert_eq!(out.get(40, 30), 100);
@@ -223,7 +255,11 @@ fn fpv_drops_and_tears_are_events() {
     let out = apply_degradations(&tear, 1, 2, img.clone(), None, &mut events).unwrap();
     let row: usize = events[0].strip_prefix("tear@").unwrap().parse().unwrap();
     let clean = img.to_gray();
-    assert_eq!(out.row(row - 1), clean.row(row - 1), "rows above the tear are intact");
+    assert_eq!(
+        out.row(row - 1),
+        clean.row(row - 1),
+        "rows above the tear are intact"
+    );
     assert_ne!(out.row(row), clean.row(row), "rows from the tear on are shifted");
 }
 

@@ -45,7 +45,10 @@ fn wall_flow_is_the_exact_scale_expansion() {
                 assert_eq!(ids[y * cam.width + x], 1, "the wall fills the view");
                 assert!((f64::from(depth.get(x, y)) - z).abs() < 1e-5);
                 assert!((f64::from(ttc.get(x, y)) - z / s.speed_mps).abs() < 1e-4);
-                let (ex, ey) = ((scale - 1.0) * (x as f64 - cam.cx), (scale - 1.0) * (y as f64 - cam.cy));
+                let (ex, ey) = (
+                    (scale - 1.0) * (x as f64 - cam.cx),
+                    (scale - 1.0) * (y as f64 - cam.cy),
+                );
                 let inside = cam.contains(x as f64 + ex, y as f64 + ey);
                 match pair.flow.get(x, y) {
                     Some((u, v)) => {
@@ -139,7 +142,11 @@ fn cylinder_expansion_ratio_is_the_ratio_of_distances() {
         widths.push(ids[4 * 640..5 * 640].iter().filter(|&&i| i == 1).count() as f64);
     }
     let measured = widths[1] / widths[0];
-    assert!((measured - ratios[0]).abs() < 0.02, "{widths:?}: {measured} vs {}", ratios[0]);
+    assert!(
+        (measured - ratios[0]).abs() < 0.02,
+        "{widths:?}: {measured} vs {}",
+        ratios[0]
+    );
 }
 
 /// Flying sideways past the pole, the background beside its edge is covered at t+1: those
@@ -161,7 +168,8 @@ fn occlusion_mask_is_right_at_trunk_edges() {
     let depth = pair.depth.unwrap();
     let (w, h) = (160usize, 60usize);
     let id_next = |x: i64, y: i64| -> Option<u16> {
-        (x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h).then(|| ids_next[y as usize * w + x as usize])
+        (x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h)
+            .then(|| ids_next[y as usize * w + x as usize])
     };
     let (mut occluded, mut landed) = (0, 0);
     for y in 0..h {
@@ -194,7 +202,10 @@ fn occlusion_mask_is_right_at_trunk_edges() {
     // And every background pixel that lands well inside the trunk at t+1 is invalid.
     let f = seq.sequence_info().intrinsics.fx;
     let parallax_px = f * s.lateral_mps / s.fps * (1.0 / 3.0);
-    assert!(parallax_px > 3.0, "the test needs visible parallax: {parallax_px}");
+    assert!(
+        parallax_px > 3.0,
+        "the test needs visible parallax: {parallax_px}"
+    );
 }
 
 /// Mean |I_t+1(x + flow) - I_t(x)| over valid pixels whose 3x3 neighbourhood shows one
@@ -208,7 +219,8 @@ fn mean_abs_warp_error(a: &Frame, b: &GrayImage, use_flow: bool) -> (f64, usize)
     let (mut sum, mut n) = (0.0, 0);
     for (x, y, u, v) in pair.flow.iter_valid() {
         let interior = x > 0 && y > 0 && x + 1 < w && y + 1 < h;
-        if !interior || (y - 1..=y + 1).any(|yy| (x - 1..=x + 1).any(|xx| ids[yy * w + xx] != ids[y * w + x])) {
+        if !interior || (y - 1..=y + 1).any(|yy| (x - 1..=x + 1).any(|xx| ids[yy * w + xx] != ids[y * w + x]))
+        {
             continue;
         }
         let (u, v) = if use_flow { (u, v) } else { (0.0, 0.0) };
@@ -239,7 +251,10 @@ fn warping_by_the_truth_reproduces_the_previous_frame() {
         let (identity, _) = mean_abs_warp_error(&a, &b.image, false);
         assert!(n > 160 * 120 / 2, "{kind}: {n} valid pixels");
         assert!(warped < 1.5, "{kind}: warp error {warped}");
-        assert!(identity > 4.0 * warped, "{kind}: identity {identity} vs warped {warped}");
+        assert!(
+            identity > 4.0 * warped,
+            "{kind}: identity {identity} vs warped {warped}"
+        );
     }
 }
 
@@ -304,7 +319,10 @@ fn scenes_render_with_the_texture_they_promise() {
         let sd = (vals.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / vals.len() as f64).sqrt();
         spread.insert(kind, sd);
     }
-    for (textured, painted) in [(SceneKind::Wall, SceneKind::WallPainted), (SceneKind::Pole, SceneKind::PolePainted)] {
+    for (textured, painted) in [
+        (SceneKind::Wall, SceneKind::WallPainted),
+        (SceneKind::Pole, SceneKind::PolePainted),
+    ] {
         assert!(spread[&textured] > 15.0, "{textured}: {}", spread[&textured]);
         assert!(spread[&painted] < 3.0, "{painted}: {}", spread[&painted]);
     }
@@ -352,6 +370,11 @@ fn bad_frontal_input_is_an_error_naming_the_field() {
         distance_m: 0.0,
         ..scenario(SceneKind::Wall, 16, 12)
     };
-    assert!(build_sequence(&zero).err().unwrap().to_string().contains("distance_m"));
+    assert!(
+        build_sequence(&zero)
+            .err()
+            .unwrap()
+            .to_string()
+            .contains("distance_m")
+    );
 }
-

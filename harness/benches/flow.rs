@@ -25,7 +25,12 @@ fn frame(w: usize, h: usize, dx: f64, dy: f64) -> GrayImage {
 }
 
 fn bench_methods(c: &mut Criterion) {
-    let methods = ["farneback", "horn-schunck", "horn-schunck-pyramidal", "block-matching"];
+    let methods = [
+        "farneback",
+        "horn-schunck",
+        "horn-schunck-pyramidal",
+        "block-matching",
+    ];
     for (w, h) in [(640usize, 480usize), (1280, 720)] {
         let prev = frame(w, h, 0.0, 0.0);
         let next = frame(w, h, 1.3, -0.7);
@@ -52,7 +57,10 @@ fn bench_methods(c: &mut Criterion) {
         let mut group = c.benchmark_group("farneback-stream");
         group.sample_size(10);
         group.throughput(Throughput::Elements((w * h) as u64));
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("pool");
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .expect("pool");
         group.bench_function(BenchmarkId::new("1t", format!("{w}x{h}")), |b| {
             let mut stream = fb.stream();
             stream.push(&prev).expect("first frame");

@@ -202,7 +202,7 @@ pub fn read_baseline(path: &Path) -> Result<Vec<BaselineRow>, ReportError> {
             field: format!("line {line_no}, {field}"),
             message,
         };
-        let f: Vec<&str> = line.trim_end().split(',').collect();
+        let f = split_csv_line(line.trim_end_matches('\r')).ok_or_else(|| bad("row", "unterminated quote".into()))?;
         if f.len() != 7 {
             return Err(bad("row", format!("{} fields, expected 7", f.len())));
         }
@@ -225,10 +225,10 @@ pub fn read_baseline(path: &Path) -> Result<Vec<BaselineRow>, ReportError> {
             other => return Err(bad("better", format!("`{other}`, expected `lower` or `higher`"))),
         };
         rows.push(BaselineRow {
-            suite: f[0].to_string(),
-            scenario: f[1].to_string(),
-            method: f[2].to_string(),
-            metric: f[3].to_string(),
+            suite: f[0].clone(),
+            scenario: f[1].clone(),
+            method: f[2].clone(),
+            metric: f[3].clone(),
             value,
             tolerance,
             better,
@@ -356,29 +356,54 @@ pub fn baseline_from(current: &[SummaryRow]) -> Vec<BaselineRow> {
         .collect()
 }
 
-/// Writes a baseline file (shortest round-trip numbers, rows in the run's order).
-pub fn write_baseline(path: &Path, rows: &[BaselineRow]) -> Result<(), ReportError> {
-    for r in rows {
-        for (field, s) in [("suite", &r.suite), ("scenario", &r.scenario), ("method", &r.method), ("metric", &r.metric)] {
-            if s.contains(',') || s.contains('\n') {
-                return Err(ReportError::BadField {
-                    path: path.to_path_buf(),
-                    field: field.into(),
-                    message: format!("`{s}` contains a comma or newline"),
-                });
+/// A CSV field, quoted when it holds a comma, a quote or a line break (RFC 4180).
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+/// Splits one CSV line into fields (RFC 4180 quoting); `None` on an unterminated quote.
+fn split_csv_line(line: &str) -> Option<Vec<String>> {
+    let mut fields = Vec::new();
+    let mut cur = String::new();
+    let mut chars = line.chars().peekable();
+    let mut quoted = false;
+    while let Some(c) = chars.next() {
+        match (quoted, c) {
+            (true, '"') if chars.peek() == Some(&'"') => {
+                cur.push('"');
+                chars.next();
             }
+            (true, '"') => quoted = false,
+            (true, c) => cur.push(c),
+            (false, '"') if cur.is_empty() => quoted = true,
+            (false, ',') => fields.push(std::mem::take(&mut cur)),
+            (false, c) => cur.push(c),
         }
     }
+    if quoted {
+        return None;
+    }
+    fields.push(cur);
+    Some(fields)
+}
+
+/// Writes a baseline file (shortest round-trip numbers, rows in the run's order, fields with
+/// commas quoted: scenario ids join sweep values with `,`).
+pub fn write_baseline(path: &Path, rows: &[BaselineRow]) -> Result<(), ReportError> {
     let mut out = String::from(BASELINE_HEADER);
     out.push('\n');
     for r in rows {
         let _ = writeln!(
             out,
             "{},{},{},{},{},{},{}",
-            r.suite,
-            r.scenario,
-            r.method,
-            r.metric,
+            csv_field(&r.suite),
+            csv_field(&r.scenario),
+            csv_field(&r.method),
+            csv_field(&r.metric),
             r.value,
             r.tolerance,
             r.better.name()

@@ -19,6 +19,7 @@ pub mod plots;
 pub mod published;
 pub mod report;
 pub mod results_io;
+pub mod samples;
 pub mod table;
 
 pub use error::ReportError;

@@ -224,6 +224,9 @@ pub fn speed_table_ii(lk: &Lookup) -> Result<Option<Table>, ReportError> {
         }
         let a = lk.method_for(SpeedRole::Analytic(rule));
         let e = lk.method_for(SpeedRole::Estimator(rule));
+        if a.is_none() && e.is_none() {
+            continue; // the suite runs no estimator with this rule
+        }
         if rule == Rule::Median {
             used[0] = used[0].or(a);
             used[1] = used[1].or(e);

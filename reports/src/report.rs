@@ -5,7 +5,8 @@
 //! linking them. Per suite:
 //! - `tables/NAME.{md,csv,tex}` for every table the data supports ([`crate::paper_tables`])
 //!   and `tables/tables.md` with all of them;
-//! - `plots/NAME.{png,svg}` for every figure the data supports ([`crate::figures`]);
+//! - `plots/NAME.{png,svg}` for every figure the data supports ([`crate::figures`]), and
+//!   `plots/sample-SCENE.png`, sample frames rendered by the report step ([`crate::samples`]);
 //! - `index.html`: one static page (inline CSS, no scripts, no external URLs, so it opens
 //!   offline) with every table inline, links to their files, every plot, and the manifest
 //!   (`manifest.json` from the runner; its absence is noted, not an error).
@@ -142,7 +143,13 @@ pub fn build_suite_report(dir: &Path) -> Result<SuiteReport, ReportError> {
         plot_paths.extend(f.save(&pdir)?);
     }
 
-    let mut not_drawn = Vec::new();
+    let (samples, sample_failures) = crate::samples::write_samples(&pdir, &results.scenarios)?;
+    plot_paths.extend(samples.iter().cloned());
+    let sample_names: Vec<String> = samples
+        .iter()
+        .filter_map(|p| p.file_stem().map(|s| s.to_string_lossy().into_owned()))
+        .collect();
+    let mut not_drawn = sample_failures;
     for name in requested(manifest.as_ref(), "report_tables") {
         if !tables.iter().any(|t| t.name == name) {
             let why = if KNOWN_TABLES.contains(&name.as_str()) { "no data for it" } else { "unknown table name" };
@@ -162,7 +169,7 @@ pub fn build_suite_report(dir: &Path) -> Result<SuiteReport, ReportError> {
     let names: Vec<String> = figures.iter().map(|f| f.name.clone()).collect();
     write_atomic(
         &index,
-        suite_index_html(&results.suite, &tables, &names, manifest.as_ref(), &not_drawn).as_bytes(),
+        suite_index_html(&results.suite, &tables, &names, &sample_names, manifest.as_ref(), &not_drawn).as_bytes(),
     )?;
     Ok(SuiteReport {
         suite: results.suite.clone(),
@@ -182,7 +189,7 @@ pub fn html_escape(s: &str) -> String {
 
 const STYLE: &str = "body{font-family:sans-serif;margin:2em;max-width:1200px;color:#222}\
 table{border-collapse:collapse;margin:0.5em 0 0.3em 0;font-size:0.85em}\
-th,td{border:1px solid #bbb;padding:3px 6px;text-align:right}th{background:#eee}\
+th,td{border:1px solid #bbb;padding:3px 6px;text-align:right;white-space:nowrap}th{background:#eee}\
 td:first-child,th:first-child{text-align:left}.caption{font-size:0.85em;color:#555;max-width:1000px}\
 img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}code{background:#f4f4f4}\
 .scroll{overflow-x:auto}";
@@ -240,6 +247,7 @@ fn suite_index_html(
     suite: &str,
     tables: &[Table],
     plots: &[String],
+    samples: &[String],
     manifest: Option<&serde_json::Value>,
     not_drawn: &[String],
 ) -> String {
@@ -274,6 +282,15 @@ fn suite_index_html(
              <p><a href=\"plots/{p}.png\">PNG</a> | <a href=\"plots/{p}.svg\">SVG</a></p>"
         );
     }
+    if !samples.is_empty() {
+        body += "<h2 id=\"samples\">Sample frames</h2>\n<p class=\"caption\">Rendered by the report step at 160 px \
+                 wide from each scene's first scenario: texture | truth flow | Farneback flow (Middlebury colour \
+                 wheel, saturation = magnitude / largest truth magnitude, black = invalid) | end-point error \
+                 (black 0, red, yellow, white at 2 px and above; gray = no truth).</p>\n";
+        for s in samples {
+            let _ = writeln!(body, "<h3>{s}</h3>\n<img src=\"plots/{s}.png\" alt=\"{s}\">");
+        }
+    }
     body += "<h2>Manifest</h2>\n";
     body += &manifest_html(manifest);
     page(&format!("uavflow report: {suite}"), &body)
@@ -285,11 +302,11 @@ fn top_index_html(dir: &Path, suites: &[SuiteReport]) -> String {
         let rel = s.dir.strip_prefix(dir).unwrap_or(&s.dir).to_string_lossy().replace('\\', "/");
         let _ = writeln!(
             body,
-            "<li><a href=\"{}/index.html\">{}</a>: {} tables, {} plots</li>",
+            "<li><a href=\"{}/index.html\">{}</a>: {} tables, {} plot files</li>",
             html_escape(&rel),
             html_escape(&s.suite),
             s.tables.len(),
-            s.plots.len() / 2
+            s.plots.len()
         );
     }
     body += "</ul>\n";

@@ -320,6 +320,14 @@ fn report_writes_tables_plots_and_an_offline_index() {
         assert!(html.contains(&format!("plots/{name}.svg")), "{name} not on the page");
     }
     assert!(html.contains("Speed paper, Table II"));
+    // Sample frames: four 160-px panels with 4-px gaps, height in the scenario's proportion.
+    for (scene, height) in [("forest", 90), ("wall", 120), ("course", 120)] {
+        let img = decode_png(&fs::read(dir.path().join(format!("plots/sample-{scene}.png"))).unwrap());
+        assert_eq!(img.dimensions(), (4 * 160 + 12, height), "{scene}");
+        let distinct: std::collections::BTreeSet<[u8; 3]> = img.pixels().map(|p| p.0).collect();
+        assert!(distinct.len() > 100, "{scene}: only {} colours", distinct.len());
+        assert!(html.contains(&format!("plots/sample-{scene}.png")));
+    }
 }
 
 #[test]

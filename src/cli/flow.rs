@@ -72,7 +72,12 @@ fn write_tracks(path: &std::path::Path, tracks: &[Track]) -> Result<()> {
     let mut text = String::from("x,y,u,v,status\n");
     for t in tracks {
         let (u, v) = t.flow().map_or((0.0, 0.0), |[u, v]| (u, v));
-        text.push_str(&format!("{},{},{u},{v},{}\n", t.point[0], t.point[1], t.status.code()));
+        text.push_str(&format!(
+            "{},{},{u},{v},{}\n",
+            t.point[0],
+            t.point[1],
+            t.status.code()
+        ));
     }
     let mut file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
     file.write_all(text.as_bytes())

@@ -1,6 +1,6 @@
 //! `uavflow merge --out DIR SHARD_DIR...`: joins the output directories of `uavflow run
 //! --shard I/N` into exactly the tables one whole run would have written (timings aside, which
-//! are measured, not computed). Exit 2 when a shard is missing or was run with other settings.
+//! are measured, not computed), then builds the report. Exit 2 when a shard is missing or was run with other settings.
 
 use std::path::PathBuf;
 
@@ -24,7 +24,7 @@ pub struct MergeArgs {
 /// Runs `uavflow merge`.
 pub fn run(args: &MergeArgs) -> Result<Outcome> {
     let outcome = runner::merge(&args.out, &args.shards)?;
-    super::run::write_outcome(&outcome)?;
+    super::run::write_outcome(&outcome, &args.out, true)?;
     super::run::print_outcome(&outcome, &args.out);
     if outcome.failures > 0 {
         bail!(

@@ -21,10 +21,10 @@ pub fn run(args: &ReportArgs) -> Result<Outcome> {
     let summary = reports::build_report(&args.dir)?;
     for s in &summary.suites {
         eprintln!(
-            "uavflow: report {:<15} {} tables, {} plots -> {}",
+            "uavflow: report {:<15} {} tables, {} plot files -> {}",
             s.suite,
             s.tables.len(),
-            s.plots.len() / 2,
+            s.plots.len(),
             s.index.display()
         );
         for n in &s.not_drawn {

@@ -1,7 +1,8 @@
 //! `uavflow run [--suite NAME|FILE ...] [--quick] [--full] [--out DIR] [--shard I/N] [--resume]
 //! [--threads N]`: runs suites (default: the built-in `paper`) and writes, per suite,
 //! `DIR/<suite>/{frames,summary}.{parquet,csv}`, `scenarios.csv`, `timings.csv` and
-//! `manifest.json` (DESIGN section 7). Exit 2 when the input is bad or any method failed.
+//! `manifest.json` (DESIGN section 7), then the report (`tables/`, `plots/`, `index.html`) of
+//! the reports crate. Exit 2 when the input is bad or any method failed.
 
 use std::path::{Path, PathBuf};
 
@@ -38,11 +39,17 @@ pub struct RunArgs {
     pub threads: usize,
 }
 
-/// Writes every suite's tables (CSV + Parquet through the reports crate).
-pub fn write_outcome(outcome: &RunOutcome) -> Result<()> {
+/// Writes every suite's tables (CSV + Parquet through the reports crate) and, unless this is
+/// one shard of a run (the merge reports the whole), the report: tables, plots, `index.html`.
+pub fn write_outcome(outcome: &RunOutcome, out: &Path, report: bool) -> Result<()> {
     for suite in &outcome.suites {
         reports::write_results(&suite.dir, &suite.results)
             .with_context(|| format!("writing the results of suite `{}`", suite.results.suite))?;
+    }
+    if report {
+        let summary = reports::build_report(out)
+            .with_context(|| format!("building the report of {}", out.display()))?;
+        eprintln!("uavflow: report {}", summary.index.display());
     }
     Ok(())
 }
@@ -94,8 +101,10 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
         progress: true,
     };
     let outcome = runner::run(&suites, &config, &runner::Registries)?;
-    write_outcome(&outcome)?;
+    let writing = std::time::Instant::now();
+    write_outcome(&outcome, &args.out, shard.is_none())?;
     print_outcome(&outcome, &args.out);
+    eprintln!("uavflow: writing tables and report took {:.2} s", writing.elapsed().as_secs_f64());
     if outcome.failures > 0 {
         bail!(
             "{} method run(s) failed; their error rows (status = error) are in summary.csv",

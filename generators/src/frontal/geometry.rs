@@ -49,7 +49,11 @@ impl AaBox {
     #[must_use]
     pub fn standing(north_m: f64, east_m: f64, size_north_m: f64, size_east_m: f64, height_m: f64) -> Self {
         Self {
-            min: Vector3::new(north_m - size_north_m / 2.0, east_m - size_east_m / 2.0, -height_m),
+            min: Vector3::new(
+                north_m - size_north_m / 2.0,
+                east_m - size_east_m / 2.0,
+                -height_m,
+            ),
             max: Vector3::new(north_m + size_north_m / 2.0, east_m + size_east_m / 2.0, 0.0),
         }
     }
@@ -168,7 +172,10 @@ impl Cylinder {
         let p = o + d * enter;
         let dn = d.norm();
         if side_in >= z_in {
-            let (nx, ny) = ((p.x - self.north_m) / self.radius_m, (p.y - self.east_m) / self.radius_m);
+            let (nx, ny) = (
+                (p.x - self.north_m) / self.radius_m,
+                (p.y - self.east_m) / self.radius_m,
+            );
             let cos = ((nx * d.x + ny * d.y) / dn).abs();
             Some(SolidHit {
                 t: enter,
@@ -499,7 +506,10 @@ mod tests {
         assert!((h.t - 4.5).abs() < 1e-12);
         assert!(matches!(h.surface, Surface::CylinderSide { .. }));
         // Over the top: a ray above the trunk misses; one descending onto it hits the cap.
-        assert!(c.intersect(&Vector3::new(0.0, 0.0, -11.0), &Vector3::new(1.0, 0.0, 0.0)).is_none());
+        assert!(
+            c.intersect(&Vector3::new(0.0, 0.0, -11.0), &Vector3::new(1.0, 0.0, 0.0))
+                .is_none()
+        );
         let cap = c
             .intersect(&Vector3::new(5.0, 0.0, -12.0), &Vector3::new(0.0, 0.0, 1.0))
             .unwrap();
@@ -521,8 +531,12 @@ mod tests {
                 height_m: 3.0 + f % 5.0,
             }));
         }
-        world.solids.push(Shape::Box(AaBox::standing(6.0, 1.0, 0.4, 0.6, 1.5)));
-        world.solids.push(Shape::Box(AaBox::standing(-6.0, 1.0, 0.4, 0.6, 1.5)));
+        world
+            .solids
+            .push(Shape::Box(AaBox::standing(6.0, 1.0, 0.4, 0.6, 1.5)));
+        world
+            .solids
+            .push(Shape::Box(AaBox::standing(-6.0, 1.0, 0.4, 0.6, 1.5)));
         let o = Vector3::new(0.0, 0.3, -1.0);
         let index = AzimuthIndex::new(&world, &o);
         for k in 0..20_000 {

@@ -308,7 +308,13 @@ fn add_user_obstacles(s: &Scenario, layout: &mut Layout) -> Result<(), GenError>
                 positive("size_east_m", size_east_m)?;
                 positive("height_m", height_m)?;
                 (
-                    Shape::Box(AaBox::standing(north_m, east_m, size_north_m, size_east_m, height_m)),
+                    Shape::Box(AaBox::standing(
+                        north_m,
+                        east_m,
+                        size_north_m,
+                        size_east_m,
+                        height_m,
+                    )),
                     Material::Crate,
                     north_m - size_north_m / 2.0,
                 )
@@ -325,7 +331,10 @@ fn add_user_obstacles(s: &Scenario, layout: &mut Layout) -> Result<(), GenError>
             ));
         }
         if shape.horizontal_distance(start[0], start[1]) <= 0.0 {
-            return Err(GenError::invalid(field("north_m"), "the obstacle contains the camera"));
+            return Err(GenError::invalid(
+                field("north_m"),
+                "the obstacle contains the camera",
+            ));
         }
         layout.push(shape, material, true);
     }

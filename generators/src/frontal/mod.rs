@@ -41,9 +41,7 @@ pub mod texture;
 use nalgebra::Vector3;
 use rayon::prelude::*;
 
-use datasets::{
-    DepthMap, FlowField, FrameTruth, ImageF32, Intrinsics, PairTruth, Scenario, SequenceInfo,
-};
+use datasets::{DepthMap, FlowField, FrameTruth, ImageF32, Intrinsics, PairTruth, Scenario, SequenceInfo};
 
 use crate::error::GenError;
 use crate::pose::{BodyState, CameraMount, CameraPose};
@@ -122,14 +120,26 @@ impl FrontalScene {
 
     /// The ray through pixel (x, y) traced from `pose` with its index.
     #[inline]
-    fn trace_pixel(&self, cam: &Intrinsics, pose: &CameraPose, index: &AzimuthIndex, x: f64, y: f64) -> (Vector3<f64>, Hit) {
+    fn trace_pixel(
+        &self,
+        cam: &Intrinsics,
+        pose: &CameraPose,
+        index: &AzimuthIndex,
+        x: f64,
+        y: f64,
+    ) -> (Vector3<f64>, Hit) {
         let d = pose.ray_world(cam, x, y);
         (d, index.trace(&self.world, &d))
     }
 
     /// Depth along the optical axis at the principal point divided by the closing speed.
     #[must_use]
-    pub fn ttc_at_principal_point(&self, cam: &Intrinsics, pose: &CameraPose, state: &BodyState) -> Option<f64> {
+    pub fn ttc_at_principal_point(
+        &self,
+        cam: &Intrinsics,
+        pose: &CameraPose,
+        state: &BodyState,
+    ) -> Option<f64> {
         let index = AzimuthIndex::new(&self.world, &pose.position);
         let (_, hit) = self.trace_pixel(cam, pose, &index, cam.cx, cam.cy);
         let vz = (pose.rotation.transpose() * state.velocity_world()).z;
@@ -154,12 +164,22 @@ pub fn sample_offsets(samples: usize) -> Vec<(f64, f64)> {
     let k = (n as f64).sqrt().round() as usize;
     if k * k == n {
         (0..n)
-            .map(|i| (((i % k) as f64 + 0.5) / k as f64 - 0.5, ((i / k) as f64 + 0.5) / k as f64 - 0.5))
+            .map(|i| {
+                (
+                    ((i % k) as f64 + 0.5) / k as f64 - 0.5,
+                    ((i / k) as f64 + 0.5) / k as f64 - 0.5,
+                )
+            })
             .collect()
     } else {
         const GOLDEN: f64 = 0.618_033_988_749_894_8;
         (0..n)
-            .map(|i| ((i as f64 + 0.5) / n as f64 - 0.5, (i as f64 * GOLDEN + 0.5).fract() - 0.5))
+            .map(|i| {
+                (
+                    (i as f64 + 0.5) / n as f64 - 0.5,
+                    (i as f64 * GOLDEN + 0.5).fract() - 0.5,
+                )
+            })
             .collect()
     }
 }
@@ -173,40 +193,49 @@ impl Scene for FrontalScene {
         let inv = 1.0 / offsets.len() as f32;
         let w = cam.width;
         let origin = pose.position;
-        out.as_mut_slice().par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-            let mut groups: Vec<(u32, u32, Vector3<f64>, Hit)> = Vec::with_capacity(offsets.len());
-            for (x, px) in row.iter_mut().enumerate() {
-                groups.clear();
-                for &(ox, oy) in &offsets {
-                    let (d, hit) = self.trace_pixel(cam, pose, &index, x as f64 + ox, y as f64 + oy);
-                    let key = target_key(&hit);
-                    match groups.iter_mut().find(|g| g.0 == key) {
-                        Some(g) => g.1 += 1,
-                        None => groups.push((key, 1, d, hit)),
+        out.as_mut_slice()
+            .par_chunks_mut(w)
+            .enumerate()
+            .for_each(|(y, row)| {
+                let mut groups: Vec<(u32, u32, Vector3<f64>, Hit)> = Vec::with_capacity(offsets.len());
+                for (x, px) in row.iter_mut().enumerate() {
+                    groups.clear();
+                    for &(ox, oy) in &offsets {
+                        let (d, hit) = self.trace_pixel(cam, pose, &index, x as f64 + ox, y as f64 + oy);
+                        let key = target_key(&hit);
+                        match groups.iter_mut().find(|g| g.0 == key) {
+                            Some(g) => g.1 += 1,
+                            None => groups.push((key, 1, d, hit)),
+                        }
                     }
-                }
-                if groups.len() == 1 {
-                    // One surface under the whole pixel: shade it once, at the pixel centre
-                    // when the centre ray sees the same surface.
-                    let (d, hit) = self.trace_pixel(cam, pose, &index, x as f64, y as f64);
-                    let (d, hit) = if target_key(&hit) == groups[0].0 {
-                        (d, hit)
+                    if groups.len() == 1 {
+                        // One surface under the whole pixel: shade it once, at the pixel centre
+                        // when the centre ray sees the same surface.
+                        let (d, hit) = self.trace_pixel(cam, pose, &index, x as f64, y as f64);
+                        let (d, hit) = if target_key(&hit) == groups[0].0 {
+                            (d, hit)
+                        } else {
+                            (groups[0].2, groups[0].3)
+                        };
+                        *px = self.shade(&origin, &d, &hit, footprint_per_t);
                     } else {
-                        (groups[0].2, groups[0].3)
-                    };
-                    *px = self.shade(&origin, &d, &hit, footprint_per_t);
-                } else {
-                    let mut sum = 0.0f32;
-                    for (_, count, d, hit) in &groups {
-                        sum += *count as f32 * self.shade(&origin, d, hit, footprint_per_t);
+                        let mut sum = 0.0f32;
+                        for (_, count, d, hit) in &groups {
+                            sum += *count as f32 * self.shade(&origin, d, hit, footprint_per_t);
+                        }
+                        *px = sum * inv;
                     }
-                    *px = sum * inv;
                 }
-            }
-        });
+            });
     }
 
-    fn pair_truth(&self, cam: &Intrinsics, from: &CameraPose, to: &CameraPose, state: &BodyState) -> PairTruth {
+    fn pair_truth(
+        &self,
+        cam: &Intrinsics,
+        from: &CameraPose,
+        to: &CameraPose,
+        state: &BodyState,
+    ) -> PairTruth {
         let index_from = AzimuthIndex::new(&self.world, &from.position);
         let index_to = AzimuthIndex::new(&self.world, &to.position);
         let vz = (from.rotation.transpose() * state.velocity_world()).z;
@@ -305,7 +334,7 @@ impl FrontalScene {
         } else {
             (back.t - q.z).abs() <= OCCLUSION_REL_TOL * q.z
         };
-        visible.then(|| ((x1 - x) as f32, (y1 - y) as f32))
+        visible.then_some(((x1 - x) as f32, (y1 - y) as f32))
     }
 }
 

@@ -55,7 +55,11 @@ impl ProfileMotion {
             }
             last_t = step.t_s;
             let (start_t, previous) = pieces.last().expect("at least the initial piece");
-            let local = if start_t.is_finite() { step.t_s - start_t } else { step.t_s };
+            let local = if start_t.is_finite() {
+                step.t_s - start_t
+            } else {
+                step.t_s
+            };
             let s = previous.state_at(local);
             pieces.push((
                 step.t_s,
@@ -246,7 +250,11 @@ mod tests {
         for t in [0.0, 0.013, 0.2] {
             let s = m.state_at(t);
             let (v, w) = numeric_rates(&m, t);
-            assert!((s.velocity_world() - v).norm() < 1e-5, "{t}: {} vs {v}", s.velocity_world());
+            assert!(
+                (s.velocity_world() - v).norm() < 1e-5,
+                "{t}: {} vs {v}",
+                s.velocity_world()
+            );
             assert!((s.rates_body - w).norm() < 1e-5, "{t}: {} vs {w}", s.rates_body);
         }
     }

@@ -92,7 +92,10 @@ fn along_track(shape: &Shape, o: &Vector3<f64>, m: [f64; 2]) -> (f64, f64) {
             let s = along(c.north_m, c.east_m);
             let offset = across(c.north_m, c.east_m).abs();
             if offset < c.radius_m {
-                (s - (c.radius_m * c.radius_m - offset * offset).sqrt(), offset - c.radius_m)
+                (
+                    s - (c.radius_m * c.radius_m - offset * offset).sqrt(),
+                    offset - c.radius_m,
+                )
             } else {
                 (s, offset - c.radius_m)
             }

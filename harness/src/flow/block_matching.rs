@@ -66,7 +66,11 @@ pub fn spec() -> MethodSpec {
         summary: "SAD block matching on a grid with half-pixel refinement (PX4FLOW-like sensor)",
         params: vec![
             ParamSpec::new("block_size", d.block_size, "block side in pixels (PX4FLOW: 8)"),
-            ParamSpec::new("search_radius", d.search_radius, "integer search radius in pixels (PX4FLOW: 4)"),
+            ParamSpec::new(
+                "search_radius",
+                d.search_radius,
+                "integer search radius in pixels (PX4FLOW: 4)",
+            ),
             ParamSpec::new("step", d.step, "grid stride in pixels; each block fills its cell"),
             ParamSpec::new("half_pixel", d.half_pixel, "half-pixel refinement (PX4FLOW: on)"),
             ParamSpec::new(
@@ -158,7 +162,16 @@ impl BlockMatching {
             // SADs scaled by 4: 4*prev against the sum of 4 taps forming the half-pixel value.
             let mut best4 = best_sad * 4;
             let mut best_half = (0isize, 0isize);
-            for (hx, hy) in [(0, -1), (-1, 0), (1, 0), (0, 1), (-1, -1), (1, -1), (-1, 1), (1, 1)] {
+            for (hx, hy) in [
+                (0, -1),
+                (-1, 0),
+                (1, 0),
+                (0, 1),
+                (-1, -1),
+                (1, -1),
+                (-1, 1),
+                (1, 1),
+            ] {
                 // The half-pixel taps reach one pixel further, which must stay inside `next`.
                 let (tx, ty) = (best.0 + hx, best.1 + hy);
                 if tx < -(bx as isize)
@@ -172,15 +185,29 @@ impl BlockMatching {
                 for y in 0..b {
                     let p = &prev.row(by + y)[bx..bx + b];
                     let y0 = (by + y) as isize + best.1;
-                    let y1 = y0 + if hy > 0 { 1 } else if hy < 0 { -1 } else { 0 };
+                    let y1 = y0
+                        + if hy > 0 {
+                            1
+                        } else if hy < 0 {
+                            -1
+                        } else {
+                            0
+                        };
                     let r0 = next.row(y0 as usize);
                     let r1 = next.row(y1 as usize);
                     let x0 = bx as isize + best.0;
-                    let ox = if hx > 0 { 1 } else if hx < 0 { -1 } else { 0 };
+                    let ox = if hx > 0 {
+                        1
+                    } else if hx < 0 {
+                        -1
+                    } else {
+                        0
+                    };
                     for (i, &a) in p.iter().enumerate() {
                         let xa = (x0 + i as isize) as usize;
                         let xb = (x0 + i as isize + ox) as usize;
-                        let sum = u32::from(r0[xa]) + u32::from(r0[xb]) + u32::from(r1[xa]) + u32::from(r1[xb]);
+                        let sum =
+                            u32::from(r0[xa]) + u32::from(r0[xb]) + u32::from(r1[xa]) + u32::from(r1[xb]);
                         s += (4 * u32::from(a)).abs_diff(sum);
                     }
                 }
@@ -242,7 +269,10 @@ impl DenseFlow for BlockMatching {
                 method: NAME.into(),
                 width: w,
                 height: h,
-                reason: format!("block_size {} and step {} need at least {cell}x{cell}", p.block_size, p.step),
+                reason: format!(
+                    "block_size {} and step {} need at least {cell}x{cell}",
+                    p.block_size, p.step
+                ),
             });
         }
         // Block origins: the block is centred in its cell.
@@ -305,7 +335,9 @@ mod tests {
     #[test]
     fn half_pixel_shift_is_refined() {
         // A smooth texture shifted by half a pixel: the average of two neighbours.
-        let f = |x: f32, y: f32| 128.0 + 60.0 * (x * 0.7).sin() * (y * 0.45).cos() + 40.0 * (0.31 * x + 0.53 * y).sin();
+        let f = |x: f32, y: f32| {
+            128.0 + 60.0 * (x * 0.7).sin() * (y * 0.45).cos() + 40.0 * (0.31 * x + 0.53 * y).sin()
+        };
         let prev = GrayImage::from_fn(48, 48, |x, y| f(x as f32, y as f32).round() as u8);
         let next = GrayImage::from_fn(48, 48, |x, y| f(x as f32 - 1.5, y as f32).round() as u8);
         let flow = BlockMatching::default().compute(&prev, &next).unwrap();

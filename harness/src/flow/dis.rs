@@ -709,7 +709,6 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
     // The increments live in arrays padded by one pixel (zero), and every edge weight that
     // leaves the image is zero, so the SOR loop has no branches.
     let pw = w + 2;
-    let pad = |k: usize| (k / w + 1) * pw + k % w + 1;
     let mut du = vec![0f32; pw * (h + 2)];
     let mut dv = vec![0f32; pw * (h + 2)];
     // Per pixel (padded layout): right and down edge weights.
@@ -720,74 +719,85 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
     let mut new_u = vec![0f32; w * h];
     let mut new_v = vec![0f32; w * h];
     for _ in 0..p.variational_refinement_iterations {
-        // Robust smoothness weights from forward differences of the full flow u + du.
-        let full_u = |k: usize| u[k] + du[pad(k)];
-        let full_v = |k: usize| v[k] + dv[pad(k)];
-        let weight: Vec<f32> = (0..w * h)
-            .into_par_iter()
-            .map(|k| {
-                let (x, y) = (k % w, k / w);
+        // Robust smoothness weights from forward differences of the full flow u + du; rows
+        // are walked with running indices (no division per pixel).
+        let mut weight = vec![0f32; w * h];
+        weight.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+            for (x, o) in row.iter_mut().enumerate() {
+                let (k, kp) = (y * w + x, (y + 1) * pw + x + 1);
+                let (fu, fv) = (u[k] + du[kp], v[k] + dv[kp]);
                 let (ux, vx) = if x + 1 < w {
-                    (full_u(k + 1) - full_u(k), full_v(k + 1) - full_v(k))
+                    (u[k + 1] + du[kp + 1] - fu, v[k + 1] + dv[kp + 1] - fv)
                 } else {
                     (0.0, 0.0)
                 };
                 let (uy, vy) = if y + 1 < h {
-                    (full_u(k + w) - full_u(k), full_v(k + w) - full_v(k))
+                    (u[k + w] + du[kp + pw] - fu, v[k + w] + dv[kp + pw] - fv)
                 } else {
                     (0.0, 0.0)
                 };
-                p.alpha / (ux * ux + uy * uy + vx * vx + vy * vy + EPS_SQ).sqrt()
-            })
-            .collect();
-        for k in 0..w * h {
-            let (x, y) = (k % w, k / w);
-            wr[pad(k)] = if x + 1 < w { weight[k] } else { 0.0 };
-            wd[pad(k)] = if y + 1 < h { weight[k] } else { 0.0 };
-        }
+                *o = p.alpha / (ux * ux + uy * uy + vx * vx + vy * vy + EPS_SQ).sqrt();
+            }
+        });
+        wr.par_chunks_mut(pw)
+            .zip(wd.par_chunks_mut(pw))
+            .skip(1)
+            .take(h)
+            .enumerate()
+            .for_each(|(y, (rr, rd))| {
+                for x in 0..w {
+                    rr[x + 1] = if x + 1 < w { weight[y * w + x] } else { 0.0 };
+                    rd[x + 1] = if y + 1 < h { weight[y * w + x] } else { 0.0 };
+                }
+            });
         // Data term linearised about the current increment, plus the smoothness of the base
         // flow, folded into constants: rhs = [b1, b2, a12, 1 / (a11 + sum w), 1 / (a22 + sum w)].
-        rhs.par_iter_mut().enumerate().for_each(|(k, out)| {
-            let kp = pad(k);
-            let (duk, dvk) = (du[kp], dv[kp]);
-            let (gx, gy, gz) = (ix[k], iy[k], iz[k]);
-            let norm = gx * gx + gy * gy + ZETA_SQ;
-            let r = gz + gx * duk + gy * dvk;
-            let wc = (p.delta / (r * r / norm + EPS_SQ).sqrt()) / norm;
-            let mut m = [
-                wc * gx * gx + ZETA_SQ,
-                wc * gx * gy,
-                wc * gy * gy + ZETA_SQ,
-                -wc * gz * gx,
-                -wc * gz * gy,
-            ];
-            let (xx, xy, yy, xz, yz) = (ixx[k], ixy[k], iyy[k], ixz[k], iyz[k]);
-            let n1 = xx * xx + xy * xy + ZETA_SQ;
-            let n2 = yy * yy + xy * xy + ZETA_SQ;
-            let rx = xz + xx * duk + xy * dvk;
-            let ry = yz + xy * duk + yy * dvk;
-            let wg = p.gamma / (rx * rx / n1 + ry * ry / n2 + EPS_SQ).sqrt();
-            m[0] += wg * (xx * xx / n1 + xy * xy / n2);
-            m[1] += wg * (xx * xy / n1 + xy * yy / n2);
-            m[2] += wg * (xy * xy / n1 + yy * yy / n2);
-            m[3] -= wg * (xx * xz / n1 + xy * yz / n2);
-            m[4] -= wg * (xy * xz / n1 + yy * yz / n2);
-            let (x, y) = (k % w, k / w);
-            let edges = [
-                (wr[kp], x + 1 < w, k + 1),
-                (wr[kp - 1], x > 0, k.wrapping_sub(1)),
-                (wd[kp], y + 1 < h, k + w),
-                (wd[kp - pw], y > 0, k.wrapping_sub(w)),
-            ];
-            let (mut sw, mut bu, mut bv) = (0f32, m[3], m[4]);
-            for (we, inside, n) in edges {
-                if inside {
+        rhs.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+            for (x, out) in row.iter_mut().enumerate() {
+                let (k, kp) = (y * w + x, (y + 1) * pw + x + 1);
+                let (duk, dvk) = (du[kp], dv[kp]);
+                let (gx, gy, gz) = (ix[k], iy[k], iz[k]);
+                let norm = gx * gx + gy * gy + ZETA_SQ;
+                let r = gz + gx * duk + gy * dvk;
+                let wc = (p.delta / (r * r / norm + EPS_SQ).sqrt()) / norm;
+                let mut m = [
+                    wc * gx * gx + ZETA_SQ,
+                    wc * gx * gy,
+                    wc * gy * gy + ZETA_SQ,
+                    -wc * gz * gx,
+                    -wc * gz * gy,
+                ];
+                let (xx, xy, yy, xz, yz) = (ixx[k], ixy[k], iyy[k], ixz[k], iyz[k]);
+                let n1 = xx * xx + xy * xy + ZETA_SQ;
+                let n2 = yy * yy + xy * xy + ZETA_SQ;
+                let rx = xz + xx * duk + xy * dvk;
+                let ry = yz + xy * duk + yy * dvk;
+                let wg = p.gamma / (rx * rx / n1 + ry * ry / n2 + EPS_SQ).sqrt();
+                m[0] += wg * (xx * xx / n1 + xy * xy / n2);
+                m[1] += wg * (xx * xy / n1 + xy * yy / n2);
+                m[2] += wg * (xy * xy / n1 + yy * yy / n2);
+                m[3] -= wg * (xx * xz / n1 + xy * yz / n2);
+                m[4] -= wg * (xy * xz / n1 + yy * yz / n2);
+                let (mut sw, mut bu, mut bv) = (0f32, m[3], m[4]);
+                let mut edge = |we: f32, n: usize| {
                     sw += we;
                     bu += we * (u[n] - u[k]);
                     bv += we * (v[n] - v[k]);
+                };
+                if x + 1 < w {
+                    edge(wr[kp], k + 1);
                 }
+                if x > 0 {
+                    edge(wr[kp - 1], k - 1);
+                }
+                if y + 1 < h {
+                    edge(wd[kp], k + w);
+                }
+                if y > 0 {
+                    edge(wd[kp - pw], k - w);
+                }
+                *out = [bu, bv, m[1], 1.0 / (m[0] + sw), 1.0 / (m[2] + sw)];
             }
-            *out = [bu, bv, m[1], 1.0 / (m[0] + sw), 1.0 / (m[2] + sw)];
         });
         for _ in 0..SOR_ITERATIONS {
             for colour in 0..2 {
@@ -823,8 +833,14 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
             }
         }
     }
-    u.par_iter_mut().enumerate().for_each(|(k, a)| *a += du[pad(k)]);
-    v.par_iter_mut().enumerate().for_each(|(k, a)| *a += dv[pad(k)]);
+    u.par_chunks_mut(w)
+        .zip(v.par_chunks_mut(w))
+        .enumerate()
+        .for_each(|(y, (ru, rv))| {
+            let o = (y + 1) * pw + 1;
+            ru.iter_mut().zip(&du[o..o + w]).for_each(|(a, b)| *a += b);
+            rv.iter_mut().zip(&dv[o..o + w]).for_each(|(a, b)| *a += b);
+        });
 }
 
 impl DenseFlow for Dis {

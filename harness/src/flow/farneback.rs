@@ -117,13 +117,41 @@ pub fn spec() -> MethodSpec {
         kind: MethodKind::Dense,
         summary: "Farneback polynomial-expansion flow, as OpenCV's calcOpticalFlowFarneback",
         params: vec![
-            ParamSpec::new("pyr_scale", ParamValue::Float(d.pyr_scale), "scale between pyramid levels"),
-            ParamSpec::new("levels", d.levels, "pyramid levels beyond the image (MATLAB NumPyramidLevels - 1)"),
-            ParamSpec::new("winsize", d.winsize, "averaging window of the normal equations (MATLAB FilterSize)"),
-            ParamSpec::new("iterations", d.iterations, "iterations per level (MATLAB NumIterations)"),
-            ParamSpec::new("poly_n", d.poly_n, "polynomial-expansion neighbourhood half-size (MATLAB NeighborhoodSize)"),
-            ParamSpec::new("poly_sigma", ParamValue::Float(d.poly_sigma), "Gaussian sigma of the expansion weights"),
-            ParamSpec::new("gaussian", d.gaussian, "Gaussian window (OPTFLOW_FARNEBACK_GAUSSIAN) instead of a box"),
+            ParamSpec::new(
+                "pyr_scale",
+                ParamValue::Float(d.pyr_scale),
+                "scale between pyramid levels",
+            ),
+            ParamSpec::new(
+                "levels",
+                d.levels,
+                "pyramid levels beyond the image (MATLAB NumPyramidLevels - 1)",
+            ),
+            ParamSpec::new(
+                "winsize",
+                d.winsize,
+                "averaging window of the normal equations (MATLAB FilterSize)",
+            ),
+            ParamSpec::new(
+                "iterations",
+                d.iterations,
+                "iterations per level (MATLAB NumIterations)",
+            ),
+            ParamSpec::new(
+                "poly_n",
+                d.poly_n,
+                "polynomial-expansion neighbourhood half-size (MATLAB NeighborhoodSize)",
+            ),
+            ParamSpec::new(
+                "poly_sigma",
+                ParamValue::Float(d.poly_sigma),
+                "Gaussian sigma of the expansion weights",
+            ),
+            ParamSpec::new(
+                "gaussian",
+                d.gaussian,
+                "Gaussian window (OPTFLOW_FARNEBACK_GAUSSIAN) instead of a box",
+            ),
         ],
         aliases: vec![
             ("PyramidScale", "pyr_scale"),
@@ -190,13 +218,17 @@ struct LevelGeometry {
     blur_size: usize,
 }
 
-/// A frame's polynomial expansion on one level: 5 floats per pixel, OpenCV's channel order
-/// `[r3 (y), r2 (x), r5 (y^2), r4 (x^2), r6 (xy)]`.
+/// One pixel's expansion: OpenCV's 5 channels `[r3 (y), r2 (x), r5 (y^2), r4 (x^2), r6 (xy)]`,
+/// padded with zeros to 8 lanes so the bilinear sampling in the normal equations is two whole
+/// SIMD vectors per tap instead of shuffles.
+type Coeffs = [f32; 8];
+
+/// A frame's polynomial expansion on one level.
 #[derive(Clone, Debug, PartialEq)]
 struct LevelExpansion {
     width: usize,
     height: usize,
-    coeffs: Vec<f32>,
+    coeffs: Vec<Coeffs>,
 }
 
 /// A frame's expansions on every level, finest first.
@@ -268,7 +300,11 @@ impl PolyKernels {
         Self {
             n,
             g: centre.to_vec(),
-            xg: centre.iter().enumerate().map(|(x, &v)| (x as f64 * f64::from(v)) as f32).collect(),
+            xg: centre
+                .iter()
+                .enumerate()
+                .map(|(x, &v)| (x as f64 * f64::from(v)) as f32)
+                .collect(),
             xxg: centre
                 .iter()
                 .enumerate()
@@ -297,9 +333,9 @@ struct PolyScratch {
 fn poly_expand(src: &ImageF32, k: &PolyKernels) -> LevelExpansion {
     let (w, h) = src.dimensions();
     let n = k.n;
-    let mut coeffs = vec![0.0f32; w * h * 5];
+    let mut coeffs = vec![[0.0f32; 8]; w * h];
     coeffs
-        .par_chunks_mut(w * 5)
+        .par_chunks_mut(w)
         .enumerate()
         .for_each_init(PolyScratch::default, |s, (y, out)| {
             poly_expand_row(src, k, y, s, out);
@@ -312,7 +348,7 @@ fn poly_expand(src: &ImageF32, k: &PolyKernels) -> LevelExpansion {
     }
 }
 
-fn poly_expand_row(src: &ImageF32, k: &PolyKernels, y: usize, s: &mut PolyScratch, out: &mut [f32]) {
+fn poly_expand_row(src: &ImageF32, k: &PolyKernels, y: usize, s: &mut PolyScratch, out: &mut [Coeffs]) {
     let (w, h) = src.dimensions();
     let n = k.n;
     for v in [&mut s.v0, &mut s.v1, &mut s.v2] {
@@ -380,7 +416,7 @@ fn poly_expand_row(src: &ImageF32, k: &PolyKernels, y: usize, s: &mut PolyScratc
             b5[x] += (r2[x] + l2[x]) * g;
         }
     }
-    for (x, o) in out[..w * 5].chunks_exact_mut(5).enumerate() {
+    for (x, o) in out[..w].iter_mut().enumerate() {
         o[0] = b3[x] * k.ig11;
         o[1] = b2[x] * k.ig11;
         o[2] = b1[x] * k.ig03 + b5[x] * k.ig33;
@@ -404,15 +440,18 @@ fn floor_to_i32(v: f32) -> i32 {
 fn update_matrices_row(r0: &LevelExpansion, r1: &LevelExpansion, flow: &[f32], y: usize, m: &mut [f32]) {
     let (w, h) = (r0.width, r0.height);
     let border = BORDER_WEIGHTS.len();
-    let row0 = &r0.coeffs[y * w * 5..(y + 1) * w * 5];
+    let row0 = &r0.coeffs[y * w..(y + 1) * w];
     let frow = &flow[y * w * 2..(y + 1) * w * 2];
-    let c1 = &r1.coeffs[..w * h * 5];
+    let c1 = &r1.coeffs[..w * h];
     let y_scale = if y < border { BORDER_WEIGHTS[y] } else { 1.0 }
-        * if y + border >= h { BORDER_WEIGHTS[h - y - 1] } else { 1.0 };
+        * if y + border >= h {
+            BORDER_WEIGHTS[h - y - 1]
+        } else {
+            1.0
+        };
     let (wl, hl) = ((w - 1) as u32, (h - 1) as u32);
-    let stride = w * 5;
     for (x, ((p0, d), o)) in row0
-        .chunks_exact(5)
+        .iter()
         .zip(frow.chunks_exact(2))
         .zip(m.chunks_exact_mut(5))
         .enumerate()
@@ -429,15 +468,17 @@ fn update_matrices_row(r0: &LevelExpansion, r1: &LevelExpansion, flow: &[f32], y
             let a01 = ax * (1.0 - ay);
             let a10 = (1.0 - ax) * ay;
             let a11 = ax * ay;
-            let i0 = y1 as usize * stride + x1 as usize * 5;
-            let top: &[f32; 10] = c1[i0..i0 + 10].try_into().expect("10 coefficients");
-            let bottom: &[f32; 10] = c1[i0 + stride..i0 + stride + 10].try_into().expect("10 coefficients");
-            let s = |c: usize| a00 * top[c] + a01 * top[c + 5] + a10 * bottom[c] + a11 * bottom[c + 5];
-            r2 = s(0);
-            r3 = s(1);
-            r4 = (p0[2] + s(2)) * 0.5;
-            r5 = (p0[3] + s(3)) * 0.5;
-            r6 = (p0[4] + s(4)) * 0.25;
+            let i0 = y1 as usize * w + x1 as usize;
+            let (q00, q01, q10, q11) = (&c1[i0], &c1[i0 + 1], &c1[i0 + w], &c1[i0 + w + 1]);
+            let mut s = [0.0f32; 8];
+            for c in 0..8 {
+                s[c] = a00 * q00[c] + a01 * q01[c] + a10 * q10[c] + a11 * q11[c];
+            }
+            r2 = s[0];
+            r3 = s[1];
+            r4 = (p0[2] + s[2]) * 0.5;
+            r5 = (p0[3] + s[3]) * 0.5;
+            r6 = (p0[4] + s[4]) * 0.25;
         } else {
             r2 = 0.0;
             r3 = 0.0;
@@ -453,7 +494,11 @@ fn update_matrices_row(r0: &LevelExpansion, r1: &LevelExpansion, flow: &[f32], y
         if x < border || x + border >= w || y_scale != 1.0 {
             let scale = y_scale
                 * if x < border { BORDER_WEIGHTS[x] } else { 1.0 }
-                * if x + border >= w { BORDER_WEIGHTS[w - x - 1] } else { 1.0 };
+                * if x + border >= w {
+                    BORDER_WEIGHTS[w - x - 1]
+                } else {
+                    1.0
+                };
             r2 *= scale;
             r3 *= scale;
             r4 *= scale;
@@ -495,65 +540,65 @@ fn update_flow_box(m: &[f32], w: usize, h: usize, winsize: usize, flow: &mut [f3
     let scale = 1.0 / (winsize * winsize) as f64;
     // The running column sums, padded by r + 1 replicated columns on each side.
     let pad = r + 1;
-    flow.par_chunks_mut(BAND_ROWS * w * 2)
-        .enumerate()
-        .for_each_init(
-            || vec![0.0f64; (w + 2 * pad) * 5],
-            |vsum, (band, out)| {
-                let y0 = band * BAND_ROWS;
-                let mrow = |y: isize| {
-                    let y = y.clamp(0, h as isize - 1) as usize;
-                    &m[y * w * 5..(y + 1) * w * 5]
-                };
-                let inner = pad * 5..(pad + w) * 5;
-                vsum[inner.clone()].fill(0.0);
-                for j in -(r as isize)..=r as isize {
-                    for (s, &v) in vsum[inner.clone()].iter_mut().zip(mrow(y0 as isize + j)) {
-                        *s += f64::from(v);
+    flow.par_chunks_mut(BAND_ROWS * w * 2).enumerate().for_each_init(
+        || vec![0.0f64; (w + 2 * pad) * 5],
+        |vsum, (band, out)| {
+            let y0 = band * BAND_ROWS;
+            let mrow = |y: isize| {
+                let y = y.clamp(0, h as isize - 1) as usize;
+                &m[y * w * 5..(y + 1) * w * 5]
+            };
+            let inner = pad * 5..(pad + w) * 5;
+            vsum[inner.clone()].fill(0.0);
+            for j in -(r as isize)..=r as isize {
+                for (s, &v) in vsum[inner.clone()].iter_mut().zip(mrow(y0 as isize + j)) {
+                    *s += f64::from(v);
+                }
+            }
+            for (i, frow) in out.chunks_exact_mut(w * 2).enumerate() {
+                let y = (y0 + i) as isize;
+                if i > 0 {
+                    let (add, sub) = (mrow(y + r as isize), mrow(y - r as isize - 1));
+                    for ((s, &a), &b) in vsum[inner.clone()].iter_mut().zip(add).zip(sub) {
+                        *s += f64::from(a) - f64::from(b);
                     }
                 }
-                for (i, frow) in out.chunks_exact_mut(w * 2).enumerate() {
-                    let y = (y0 + i) as isize;
-                    if i > 0 {
-                        let (add, sub) = (mrow(y + r as isize), mrow(y - r as isize - 1));
-                        for ((s, &a), &b) in vsum[inner.clone()].iter_mut().zip(add).zip(sub) {
-                            *s += f64::from(a) - f64::from(b);
-                        }
-                    }
-                    let first: [f64; 5] = vsum[pad * 5..pad * 5 + 5].try_into().expect("5 terms");
-                    let last: [f64; 5] = vsum[(pad + w - 1) * 5..(pad + w) * 5].try_into().expect("5 terms");
-                    for p in 0..pad {
-                        vsum[p * 5..p * 5 + 5].copy_from_slice(&first);
-                        vsum[(pad + w + p) * 5..(pad + w + p) * 5 + 5].copy_from_slice(&last);
-                    }
-                    // Horizontal running sum over columns x - r ..= x + r.
-                    let mut acc = [0.0f64; 5];
-                    for c in vsum[5..(2 * r + 2) * 5].chunks_exact(5) {
-                        for (a, &v) in acc.iter_mut().zip(c) {
-                            *a += v;
-                        }
-                    }
-                    let vs: &[f64] = vsum;
-                    let added = vs[(pad + r) * 5..].chunks_exact(5);
-                    let removed = vs[(pad - r - 1) * 5..].chunks_exact(5);
-                    for (x, ((o, a), b)) in frow.chunks_exact_mut(2).zip(added).zip(removed).enumerate() {
-                        if x > 0 {
-                            for ch in 0..5 {
-                                acc[ch] += a[ch] - b[ch];
-                            }
-                        }
-                        solve(
-                            acc[0] * scale,
-                            acc[1] * scale,
-                            acc[2] * scale,
-                            acc[3] * scale,
-                            acc[4] * scale,
-                            o,
-                        );
+                let first: [f64; 5] = vsum[pad * 5..pad * 5 + 5].try_into().expect("5 terms");
+                let last: [f64; 5] = vsum[(pad + w - 1) * 5..(pad + w) * 5]
+                    .try_into()
+                    .expect("5 terms");
+                for p in 0..pad {
+                    vsum[p * 5..p * 5 + 5].copy_from_slice(&first);
+                    vsum[(pad + w + p) * 5..(pad + w + p) * 5 + 5].copy_from_slice(&last);
+                }
+                // Horizontal running sum over columns x - r ..= x + r.
+                let mut acc = [0.0f64; 5];
+                for c in vsum[5..(2 * r + 2) * 5].chunks_exact(5) {
+                    for (a, &v) in acc.iter_mut().zip(c) {
+                        *a += v;
                     }
                 }
-            },
-        );
+                let vs: &[f64] = vsum;
+                let added = vs[(pad + r) * 5..].chunks_exact(5);
+                let removed = vs[(pad - r - 1) * 5..].chunks_exact(5);
+                for (x, ((o, a), b)) in frow.chunks_exact_mut(2).zip(added).zip(removed).enumerate() {
+                    if x > 0 {
+                        for ch in 0..5 {
+                            acc[ch] += a[ch] - b[ch];
+                        }
+                    }
+                    solve(
+                        acc[0] * scale,
+                        acc[1] * scale,
+                        acc[2] * scale,
+                        acc[3] * scale,
+                        acc[4] * scale,
+                        o,
+                    );
+                }
+            }
+        },
+    );
 }
 
 /// The Gaussian window of `FarnebackUpdateFlow_GaussianBlur`: half-kernel `[k0, k1, ... km]`.
@@ -832,7 +877,11 @@ mod tests {
         })
     }
 
-    fn interior_mean_error(flow: &FlowField, truth: impl Fn(usize, usize) -> (f32, f32), margin: usize) -> f64 {
+    fn interior_mean_error(
+        flow: &FlowField,
+        truth: impl Fn(usize, usize) -> (f32, f32),
+        margin: usize,
+    ) -> f64 {
         let (w, h) = flow.dimensions();
         let (mut sum, mut n) = (0.0f64, 0usize);
         for y in margin..h - margin {
@@ -855,11 +904,14 @@ mod tests {
         let k = PolyKernels::new(5, 1.1);
         let e = poly_expand(&img, &k);
         let (x0, y0) = (15usize, 12usize);
-        let c = &e.coeffs[(y0 * 30 + x0) * 5..][..5];
+        let c = &e.coeffs[y0 * 30 + x0][..5];
         let (xf, yf) = (x0 as f32, y0 as f32);
         let want = [-1.0 + 0.5 * yf + 0.1 * xf, 2.0 + xf + 0.1 * yf, 0.25, 0.5, 0.1];
         for (got, want) in c.iter().zip(want) {
-            assert!((got - want).abs() < 2e-3 * want.abs().max(1.0), "{c:?} vs {want:?}");
+            assert!(
+                (got - want).abs() < 2e-3 * want.abs().max(1.0),
+                "{c:?} vs {want:?}"
+            );
         }
     }
 
@@ -874,7 +926,10 @@ mod tests {
         // interior is zero to float precision.
         let e = interior_mean_error(&flow, |_, _| (0.0, 0.0), 16);
         assert!(e < 1e-5, "mean {e}");
-        assert!(flow.iter_valid().all(|(_, _, u, v)| u.abs() < 0.5 && v.abs() < 0.5));
+        assert!(
+            flow.iter_valid()
+                .all(|(_, _, u, v)| u.abs() < 0.5 && v.abs() < 0.5)
+        );
     }
 
     #[test]
@@ -914,14 +969,21 @@ mod tests {
             tex(cx + (x as f64 - cx) / s, cy + (y as f64 - cy) / s).round() as u8
         });
         let flow = Farneback::default().compute(&prev, &next).unwrap();
-        let truth = |x: usize, y: usize| (((x as f64 - cx) * (s - 1.0)) as f32, ((y as f64 - cy) * (s - 1.0)) as f32);
+        let truth = |x: usize, y: usize| {
+            (
+                ((x as f64 - cx) * (s - 1.0)) as f32,
+                ((y as f64 - cy) * (s - 1.0)) as f32,
+            )
+        };
         let e = interior_mean_error(&flow, truth, 20);
         assert!(e < 0.1, "mean error {e}");
     }
 
     #[test]
     fn stream_equals_computing_afresh() {
-        let frames: Vec<GrayImage> = (0..3).map(|i| smooth_texture(80, 64, 0.7 * i as f64, 0.4 * i as f64)).collect();
+        let frames: Vec<GrayImage> = (0..3)
+            .map(|i| smooth_texture(80, 64, 0.7 * i as f64, 0.4 * i as f64))
+            .collect();
         let fb = Farneback::default();
         let mut stream = fb.stream();
         assert!(stream.push(&frames[0]).unwrap().is_none());
@@ -929,7 +991,10 @@ mod tests {
             let streamed = stream.push(&pair[1]).unwrap().unwrap();
             assert_eq!(streamed, fb.compute(&pair[0], &pair[1]).unwrap());
         }
-        assert!(matches!(stream.push(&smooth_texture(81, 64, 0.0, 0.0)), Err(MethodError::SizeMismatch { .. })));
+        assert!(matches!(
+            stream.push(&smooth_texture(81, 64, 0.0, 0.0)),
+            Err(MethodError::SizeMismatch { .. })
+        ));
     }
 
     #[test]
@@ -937,7 +1002,10 @@ mod tests {
         let prev = smooth_texture(100, 90, 0.0, 0.0);
         let next = smooth_texture(100, 90, 1.3, 0.6);
         for gaussian in [false, true] {
-            let fb = Farneback::new(FarnebackParams { gaussian, ..FarnebackParams::default() });
+            let fb = Farneback::new(FarnebackParams {
+                gaussian,
+                ..FarnebackParams::default()
+            });
             let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
             let two = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
             let a = one.install(|| fb.compute(&prev, &next).unwrap());
@@ -953,7 +1021,10 @@ mod tests {
         assert!(flow.iter_valid().all(|(_, _, u, v)| u == 0.0 && v == 0.0));
         assert_eq!(flow.valid_count(), 64 * 48);
         let small = GrayImage::filled(12, 40, 0);
-        assert!(matches!(Farneback::default().compute(&small, &small), Err(MethodError::ImageTooSmall { .. })));
+        assert!(matches!(
+            Farneback::default().compute(&small, &small),
+            Err(MethodError::ImageTooSmall { .. })
+        ));
         assert!(matches!(
             Farneback::default().compute(&flat, &GrayImage::filled(64, 47, 0)),
             Err(MethodError::SizeMismatch { .. })
@@ -965,7 +1036,10 @@ mod tests {
         let fb = Farneback::default();
         let g = fb.geometry(640, 480);
         let sizes: Vec<_> = g.iter().map(|l| (l.width, l.height, l.blur_size)).collect();
-        assert_eq!(sizes, vec![(640, 480, 3), (320, 240, 3), (160, 120, 9), (80, 60, 19)]);
+        assert_eq!(
+            sizes,
+            vec![(640, 480, 3), (320, 240, 3), (160, 120, 9), (80, 60, 19)]
+        );
         // 100x60: 50x30 is below 32 rows, so only the image itself.
         assert_eq!(fb.geometry(100, 60).len(), 1);
     }

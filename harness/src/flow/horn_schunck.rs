@@ -89,7 +89,11 @@ pub fn spec() -> MethodSpec {
         kind: MethodKind::Dense,
         summary: "Horn-Schunck (1981) global variational flow, Jacobi iterations",
         params: vec![
-            ParamSpec::new("alpha", ParamValue::Float(d.alpha), "smoothness weight, gray levels per pixel"),
+            ParamSpec::new(
+                "alpha",
+                ParamValue::Float(d.alpha),
+                "smoothness weight, gray levels per pixel",
+            ),
             ParamSpec::new("iterations", d.iterations, "Jacobi iterations"),
         ],
         aliases: Vec::new(),
@@ -105,9 +109,17 @@ pub fn pyramidal_spec() -> MethodSpec {
         kind: MethodKind::Dense,
         summary: "Horn-Schunck coarse to fine with warping",
         params: vec![
-            ParamSpec::new("alpha", ParamValue::Float(d.alpha), "smoothness weight, gray levels per pixel"),
+            ParamSpec::new(
+                "alpha",
+                ParamValue::Float(d.alpha),
+                "smoothness weight, gray levels per pixel",
+            ),
             ParamSpec::new("iterations", d.iterations, "Jacobi iterations per warp"),
-            ParamSpec::new("levels", d.levels, "pyramid levels beyond the image (OpenCV's counting)"),
+            ParamSpec::new(
+                "levels",
+                d.levels,
+                "pyramid levels beyond the image (OpenCV's counting)",
+            ),
             ParamSpec::new("warps", d.warps, "warps per level"),
         ],
         aliases: Vec::new(),
@@ -127,11 +139,13 @@ pub fn build(params: &ParamMap) -> Result<FlowMethod, MethodError> {
     let mut r = ParamReader::new(NAME, params);
     let (alpha, iterations) = read_common(&mut r, &d)?;
     r.finish()?;
-    Ok(FlowMethod::Dense(Box::new(HornSchunck::classic(HornSchunckParams {
-        alpha,
-        iterations,
-        ..d
-    }))))
+    Ok(FlowMethod::Dense(Box::new(HornSchunck::classic(
+        HornSchunckParams {
+            alpha,
+            iterations,
+            ..d
+        },
+    ))))
 }
 
 /// Builds the pyramidal method.
@@ -142,12 +156,14 @@ pub fn build_pyramidal(params: &ParamMap) -> Result<FlowMethod, MethodError> {
     let levels = r.usize("levels", d.levels, 0..=10)?;
     let warps = r.usize("warps", d.warps, 1..=20)?;
     r.finish()?;
-    Ok(FlowMethod::Dense(Box::new(HornSchunck::pyramidal(HornSchunckParams {
-        alpha,
-        iterations,
-        levels,
-        warps,
-    }))))
+    Ok(FlowMethod::Dense(Box::new(HornSchunck::pyramidal(
+        HornSchunckParams {
+            alpha,
+            iterations,
+            levels,
+            warps,
+        },
+    ))))
 }
 
 /// Horn-Schunck flow.
@@ -259,14 +275,17 @@ fn warp(next: &ImageF32, u: &[f32], v: &[f32]) -> ImageF32 {
     if u.iter().chain(v).all(|&x| x == 0.0) {
         return next.clone();
     }
-    out.as_mut_slice().par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        for (x, o) in row.iter_mut().enumerate() {
-            let i = y * w + x;
-            let sx = (x as f32 + u[i]).clamp(0.0, (w - 1) as f32);
-            let sy = (y as f32 + v[i]).clamp(0.0, (h - 1) as f32);
-            *o = next.sample_bilinear(sx, sy).unwrap_or(0.0);
-        }
-    });
+    out.as_mut_slice()
+        .par_chunks_mut(w)
+        .enumerate()
+        .for_each(|(y, row)| {
+            for (x, o) in row.iter_mut().enumerate() {
+                let i = y * w + x;
+                let sx = (x as f32 + u[i]).clamp(0.0, (w - 1) as f32);
+                let sy = (y as f32 + v[i]).clamp(0.0, (h - 1) as f32);
+                *o = next.sample_bilinear(sx, sy).unwrap_or(0.0);
+            }
+        });
     out
 }
 
@@ -295,9 +314,12 @@ impl Derivatives {
                 let (a0, a1, b0, b1) = (e0.row(y), e0.row(y1), e1.row(y), e1.row(y1));
                 for x in 0..w {
                     let x1 = (x + 1).min(w - 1);
-                    let gx = 0.25 * ((a0[x1] - a0[x]) + (a1[x1] - a1[x]) + (b0[x1] - b0[x]) + (b1[x1] - b1[x]));
-                    let gy = 0.25 * ((a1[x] - a0[x]) + (a1[x1] - a0[x1]) + (b1[x] - b0[x]) + (b1[x1] - b0[x1]));
-                    let gt = 0.25 * ((b0[x] - a0[x]) + (b0[x1] - a0[x1]) + (b1[x] - a1[x]) + (b1[x1] - a1[x1]));
+                    let gx =
+                        0.25 * ((a0[x1] - a0[x]) + (a1[x1] - a1[x]) + (b0[x1] - b0[x]) + (b1[x1] - b1[x]));
+                    let gy =
+                        0.25 * ((a1[x] - a0[x]) + (a1[x1] - a0[x1]) + (b1[x] - b0[x]) + (b1[x1] - b0[x1]));
+                    let gt =
+                        0.25 * ((b0[x] - a0[x]) + (b0[x1] - a0[x1]) + (b1[x] - a1[x]) + (b1[x1] - a1[x1]));
                     ex[x] = gx;
                     ey[x] = gy;
                     et[x] = gt;
@@ -397,8 +419,12 @@ mod tests {
     fn pyramidal_recovers_a_large_translation_the_classic_cannot() {
         let prev = smooth(96, 96, 0.0, 0.0);
         let next = smooth(96, 96, 4.0, 3.0);
-        let pyr = HornSchunck::pyramidal(HornSchunckParams::pyramidal()).compute(&prev, &next).unwrap();
-        let classic = HornSchunck::classic(HornSchunckParams::classic()).compute(&prev, &next).unwrap();
+        let pyr = HornSchunck::pyramidal(HornSchunckParams::pyramidal())
+            .compute(&prev, &next)
+            .unwrap();
+        let classic = HornSchunck::classic(HornSchunckParams::classic())
+            .compute(&prev, &next)
+            .unwrap();
         let ep = mean_error(&pyr, 4.0, 3.0, 12);
         let ec = mean_error(&classic, 4.0, 3.0, 12);
         assert!(ep < 0.3, "pyramidal error {ep}");
@@ -408,12 +434,17 @@ mod tests {
     #[test]
     fn uniform_and_static_frames_give_zero_flow() {
         let flat = GrayImage::filled(32, 32, 77);
-        let flow = HornSchunck::classic(HornSchunckParams::classic()).compute(&flat, &flat).unwrap();
+        let flow = HornSchunck::classic(HornSchunckParams::classic())
+            .compute(&flat, &flat)
+            .unwrap();
         assert!(flow.iter_valid().all(|(_, _, u, v)| u == 0.0 && v == 0.0));
         let tex = smooth(32, 32, 0.0, 0.0);
-        let flow = HornSchunck::pyramidal(HornSchunckParams { levels: 2, ..HornSchunckParams::pyramidal() })
-            .compute(&tex, &tex)
-            .unwrap();
+        let flow = HornSchunck::pyramidal(HornSchunckParams {
+            levels: 2,
+            ..HornSchunckParams::pyramidal()
+        })
+        .compute(&tex, &tex)
+        .unwrap();
         assert!(flow.iter_valid().all(|(_, _, u, v)| u == 0.0 && v == 0.0));
         assert_eq!(flow.valid_count(), 32 * 32);
     }
@@ -422,7 +453,10 @@ mod tests {
     fn too_small_and_mismatched_frames_are_errors() {
         let img = GrayImage::filled(20, 20, 0);
         let hs = HornSchunck::pyramidal(HornSchunckParams::pyramidal());
-        assert!(matches!(hs.compute(&img, &img), Err(MethodError::ImageTooSmall { .. })));
+        assert!(matches!(
+            hs.compute(&img, &img),
+            Err(MethodError::ImageTooSmall { .. })
+        ));
         assert!(matches!(
             hs.compute(&GrayImage::filled(64, 64, 0), &GrayImage::filled(64, 63, 0)),
             Err(MethodError::SizeMismatch { .. })

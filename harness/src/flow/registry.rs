@@ -164,7 +164,9 @@ mod tests {
             assert_eq!(m.name(), spec.name);
             let used = m.params();
             for p in &spec.params {
-                let v = used.get(p.name).unwrap_or_else(|| panic!("{} lacks {}", spec.name, p.name));
+                let v = used
+                    .get(p.name)
+                    .unwrap_or_else(|| panic!("{} lacks {}", spec.name, p.name));
                 // Equal as text, or as numbers (an f32 parameter widened to f64 prints longer).
                 let same = v.to_string() == p.default
                     || matches!((v.to_string().parse::<f64>(), p.default.parse::<f64>()),
@@ -172,7 +174,11 @@ mod tests {
                 assert!(same, "{}.{}: {v} vs {}", spec.name, p.name, p.default);
             }
             // Building from the listed defaults gives the same parameters back.
-            let typed: Vec<String> = spec.params.iter().map(|p| format!("{}={}", p.name, p.default)).collect();
+            let typed: Vec<String> = spec
+                .params
+                .iter()
+                .map(|p| format!("{}={}", p.name, p.default))
+                .collect();
             let again = build_flow(spec.name, &parse_key_values(&typed).unwrap()).unwrap();
             assert_eq!(again.params(), used, "{}", spec.name);
         }
@@ -180,7 +186,10 @@ mod tests {
 
     #[test]
     fn unknown_method_suggests_a_near_miss() {
-        let e = build_flow("farnback", &ParamMap::new()).err().unwrap().to_string();
+        let e = build_flow("farnback", &ParamMap::new())
+            .err()
+            .unwrap()
+            .to_string();
         assert!(e.contains("farnback") && e.contains("`farneback`"), "{e}");
     }
 

@@ -254,7 +254,10 @@ pub(crate) mod tests {
     #[test]
     fn blurs_keep_a_constant_image() {
         let img = ImageF32::filled(9, 7, 42.0);
-        for out in [gaussian_blur(&img, 5, 1.0, BorderMode::Reflect101), box_blur(&img, 3, BorderMode::Replicate)] {
+        for out in [
+            gaussian_blur(&img, 5, 1.0, BorderMode::Reflect101),
+            box_blur(&img, 3, BorderMode::Replicate),
+        ] {
             assert!(out.as_slice().iter().all(|&v| (v - 42.0).abs() < 1e-4));
         }
     }

@@ -37,7 +37,10 @@ const DIFF: [f32; 3] = [-1.0, 0.0, 1.0];
 #[must_use]
 pub fn gradients(src: &ImageF32, kernel: DerivativeKernel, border: BorderMode) -> (ImageF32, ImageF32) {
     let s = kernel.smoothing();
-    (sep_filter(src, &DIFF, &s, border), sep_filter(src, &s, &DIFF, border))
+    (
+        sep_filter(src, &DIFF, &s, border),
+        sep_filter(src, &s, &DIFF, border),
+    )
 }
 
 /// The plain per-pixel version of [`gradients`], for tests.
@@ -77,7 +80,12 @@ mod tests {
         for k in [DerivativeKernel::Sobel, DerivativeKernel::Scharr] {
             let (fx, fy) = gradients(&img, k, BorderMode::Reflect101);
             let (sx, sy) = gradients_reference(&img, k, BorderMode::Reflect101);
-            for (a, b) in fx.as_slice().iter().zip(sx.as_slice()).chain(fy.as_slice().iter().zip(sy.as_slice())) {
+            for (a, b) in fx
+                .as_slice()
+                .iter()
+                .zip(sx.as_slice())
+                .chain(fy.as_slice().iter().zip(sy.as_slice()))
+            {
                 assert!((a - b).abs() < 1e-2, "{k:?}: {a} vs {b}");
             }
         }

@@ -25,28 +25,25 @@ pub fn pyr_down(src: &ImageF32) -> ImageF32 {
     let cols: Vec<[usize; 5]> = (0..dw)
         .map(|x| std::array::from_fn(|t| border_index((2 * x + t) as isize - 2, w, b)))
         .collect();
-    out.as_mut_slice()
-        .par_chunks_mut(dw)
-        .enumerate()
-        .for_each_init(
-            || vec![0.0f32; w],
-            |column_sum, (y, dst)| {
-                column_sum.fill(0.0);
-                for (t, &k) in TAPS.iter().enumerate() {
-                    let row = src.row(border_index((2 * y + t) as isize - 2, h, b));
-                    for (c, &s) in column_sum.iter_mut().zip(row) {
-                        *c += k * s;
-                    }
+    out.as_mut_slice().par_chunks_mut(dw).enumerate().for_each_init(
+        || vec![0.0f32; w],
+        |column_sum, (y, dst)| {
+            column_sum.fill(0.0);
+            for (t, &k) in TAPS.iter().enumerate() {
+                let row = src.row(border_index((2 * y + t) as isize - 2, h, b));
+                for (c, &s) in column_sum.iter_mut().zip(row) {
+                    *c += k * s;
                 }
-                for (d, idx) in dst.iter_mut().zip(&cols) {
-                    *d = TAPS
-                        .iter()
-                        .zip(idx)
-                        .map(|(&k, &i)| k * column_sum[i])
-                        .sum::<f32>();
-                }
-            },
-        );
+            }
+            for (d, idx) in dst.iter_mut().zip(&cols) {
+                *d = TAPS
+                    .iter()
+                    .zip(idx)
+                    .map(|(&k, &i)| k * column_sum[i])
+                    .sum::<f32>();
+            }
+        },
+    );
     out
 }
 

@@ -58,20 +58,18 @@ pub fn resize_linear(
             }
         }
     };
-    out.par_chunks_mut(dst_w * c)
-        .enumerate()
-        .for_each_init(
-            || (vec![0.0f32; dst_w * c], vec![0.0f32; dst_w * c]),
-            |(h0, h1), (dy, dst)| {
-                let (sy, fy) = yt[dy];
-                horizontal(sy, h0);
-                horizontal((sy + 1).min(src_h - 1), h1);
-                let b0 = 1.0 - fy;
-                for ((d, &a), &b) in dst.iter_mut().zip(h0.iter()).zip(h1.iter()) {
-                    *d = b0 * a + fy * b;
-                }
-            },
-        );
+    out.par_chunks_mut(dst_w * c).enumerate().for_each_init(
+        || (vec![0.0f32; dst_w * c], vec![0.0f32; dst_w * c]),
+        |(h0, h1), (dy, dst)| {
+            let (sy, fy) = yt[dy];
+            horizontal(sy, h0);
+            horizontal((sy + 1).min(src_h - 1), h1);
+            let b0 = 1.0 - fy;
+            for ((d, &a), &b) in dst.iter_mut().zip(h0.iter()).zip(h1.iter()) {
+                *d = b0 * a + fy * b;
+            }
+        },
+    );
     out
 }
 
@@ -116,7 +114,12 @@ pub fn resize_linear_reference(
 /// block), which is what OpenCV's `INTER_AREA` computes for whole factors. The output is
 /// `src / factor` rounded down; leftover edge pixels are dropped.
 #[must_use]
-pub fn resize_area_integer(src: &[f32], src_w: usize, src_h: usize, factor: usize) -> (Vec<f32>, usize, usize) {
+pub fn resize_area_integer(
+    src: &[f32],
+    src_w: usize,
+    src_h: usize,
+    factor: usize,
+) -> (Vec<f32>, usize, usize) {
     let factor = factor.max(1);
     let (w, h) = (src_w / factor, src_h / factor);
     let norm = 1.0 / (factor * factor) as f32;

@@ -73,6 +73,8 @@ pub struct ScaleExpansionParams {
     pub tm_ratio: f64,
     /// Samples per side of the template grid at most.
     pub tm_samples: usize,
+    /// Template side as a multiple of the paper's size * 1.2/9 * 20 (1 = the paper).
+    pub template_frac: f64,
     /// Frontal gate, fractions of the image width and height, centred (the paper's white
     /// rectangle in figure 14 has no stated size; half the image here).
     pub gate_width_frac: f64,
@@ -92,6 +94,7 @@ impl Default for ScaleExpansionParams {
             min_scale: 1.2,
             tm_ratio: 0.8,
             tm_samples: 24,
+            template_frac: 1.0,
             gate_width_frac: 0.5,
             gate_height_frac: 0.5,
             min_keypoints: 1,
@@ -139,6 +142,7 @@ pub fn specs() -> Vec<PipelineSpec> {
                 ParamSpec::new("min_scale", d.min_scale, "expansion threshold (paper: 1.2)"),
                 ParamSpec::new("tm_ratio", d.tm_ratio, "TM(s_min) < tm_ratio TM(1.0) (paper: 0.8)"),
                 ParamSpec::new("tm_samples", d.tm_samples, "template grid samples per side at most"),
+                ParamSpec::new("template_frac", d.template_frac, "template side / the paper's size*1.2/9*20"),
                 ParamSpec::new("gate_width_frac", d.gate_width_frac, "frontal gate width, fraction of the image"),
                 ParamSpec::new("gate_height_frac", d.gate_height_frac, "frontal gate height, fraction of the image"),
                 ParamSpec::new("min_keypoints", d.min_keypoints, "obstacle keypoints in the gate needed"),
@@ -168,6 +172,7 @@ pub fn build(name: &'static str, params: &ParamMap) -> Result<Box<dyn Pipeline>,
         min_scale: r.float("min_scale", d.min_scale, 1.0..=1.5)?,
         tm_ratio: r.float("tm_ratio", d.tm_ratio, 0.0..=1.0)?,
         tm_samples: r.usize("tm_samples", d.tm_samples, 4..=256)?,
+        template_frac: r.float("template_frac", d.template_frac, 0.05..=4.0)?,
         gate_width_frac: r.float("gate_width_frac", d.gate_width_frac, 0.01..=1.0)?,
         gate_height_frac: r.float("gate_height_frac", d.gate_height_frac, 0.01..=1.0)?,
         min_keypoints: r.usize("min_keypoints", d.min_keypoints, 1..=10_000)?,
@@ -208,6 +213,7 @@ impl Pipeline for ScaleExpansion {
         m.insert("min_scale".into(), ParamValue::Float(p.min_scale));
         m.insert("tm_ratio".into(), ParamValue::Float(p.tm_ratio));
         m.insert("tm_samples".into(), ParamValue::Int(p.tm_samples as i64));
+        m.insert("template_frac".into(), ParamValue::Float(p.template_frac));
         m.insert("gate_width_frac".into(), ParamValue::Float(p.gate_width_frac));
         m.insert("gate_height_frac".into(), ParamValue::Float(p.gate_height_frac));
         m.insert("min_keypoints".into(), ParamValue::Int(p.min_keypoints as i64));
@@ -393,7 +399,7 @@ pub fn confirm_by_template(
     kc: &SurfKeypoint,
     p: &ScaleExpansionParams,
 ) -> Option<f64> {
-    let side = f64::from(kp.size) * 1.2 / 9.0 * 20.0;
+    let side = f64::from(kp.size) * 1.2 / 9.0 * 20.0 * p.template_frac;
     let n = (side.round() as usize).clamp(4, p.tm_samples);
     let spacing = side / n as f64;
     let max_scale = 1.5;

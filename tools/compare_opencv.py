@@ -1,0 +1,105 @@
+#!/usr/bin/env python3
+"""Time OpenCV and uavflow on the same frames, in one run, and print the ratios.
+
+Renders a forest pair at each size with the release binary (or takes --prev/--next), then for
+each method times OpenCV single-threaded (cv2.setNumThreads(1)), median of --repeat calls, and
+`uavflow flow --method ... --repeat N --json` (its median_ms: the method's compute time alone)
+with RAYON_NUM_THREADS=1 and 2. Prints one line per method and size:
+
+    method size opencv_ms ours_1t_ms ours_2t_ms ours/opencv(1t) speedup(2t/1t)
+
+Run from the repository root after `cargo build --release`:
+    python3 tools/compare_opencv.py [--repeat 7] [--sizes 640x480,1280x720]
+"""
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+import cv2
+
+
+def opencv_methods():
+    fb = dict(pyr_scale=0.5, levels=3, winsize=15, iterations=3, poly_n=5, poly_sigma=1.1)
+
+    def farneback(a, b):
+        cv2.calcOpticalFlowFarneback(a, b, None, fb["pyr_scale"], fb["levels"], fb["winsize"],
+                                     fb["iterations"], fb["poly_n"], fb["poly_sigma"], 0)
+
+    def lucas_kanade(a, b):
+        pts = cv2.goodFeaturesToTrack(a, 500, 0.3, 7, blockSize=7)
+        cv2.calcOpticalFlowPyrLK(a, b, pts, None, winSize=(21, 21), maxLevel=3,
+                                 criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.01))
+
+    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FAST)
+
+    def dis_fast(a, b):
+        dis.calc(a, b, None)
+
+    return [
+        ("farneback", farneback, []),
+        ("lucas-kanade", lucas_kanade, ["--param", "max_corners=500"]),
+        ("dis", dis_fast, ["--param", "preset=fast"]),
+    ]
+
+
+def time_opencv(fn, a, b, repeat):
+    fn(a, b)
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn(a, b)
+        times.append((time.perf_counter() - t) * 1e3)
+    return statistics.median(times)
+
+
+def time_ours(binary, method, extra, prev, nxt, repeat, threads, out):
+    env = dict(os.environ, RAYON_NUM_THREADS=str(threads))
+    cmd = [binary, "flow", "--method", method, *extra, prev, nxt, "--out", out, "--repeat", str(repeat), "--json"]
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    if r.returncode != 0:
+        return None, r.stderr.strip()
+    return json.loads(r.stdout)["median_ms"], None
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--binary", default="target/release/uavflow")
+    ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--sizes", default="640x480,1280x720")
+    ap.add_argument("--scene", default="forest")
+    ap.add_argument("--methods", default="farneback,lucas-kanade,dis")
+    args = ap.parse_args()
+    cv2.setNumThreads(1)
+    wanted = set(args.methods.split(","))
+    print(f"OpenCV {cv2.__version__}; median of {args.repeat}; scene {args.scene}")
+    print(f"{'method':<14} {'size':<10} {'opencv_ms':>10} {'ours_1t':>9} {'ours_2t':>9} {'ours/cv':>8} {'2t/1t':>6}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for size in args.sizes.split(","):
+            seq = os.path.join(tmp, size)
+            subprocess.run([args.binary, "render", "--scene", args.scene, "--size", size, "--frames", "2",
+                            "--seed", "7", "--out", seq], check=True, stdout=subprocess.DEVNULL)
+            prev, nxt = os.path.join(seq, "frame_0000.png"), os.path.join(seq, "frame_0001.png")
+            a, b = cv2.imread(prev, cv2.IMREAD_GRAYSCALE), cv2.imread(nxt, cv2.IMREAD_GRAYSCALE)
+            for name, fn, extra in opencv_methods():
+                if name not in wanted:
+                    continue
+                cv_ms = time_opencv(fn, a, b, args.repeat)
+                out = os.path.join(tmp, "out.flo")
+                one, err = time_ours(args.binary, name, extra, prev, nxt, args.repeat, 1, out)
+                if one is None:
+                    print(f"{name:<14} {size:<10} {cv_ms:>10.2f}   uavflow failed: {err}")
+                    continue
+                two, _ = time_ours(args.binary, name, extra, prev, nxt, args.repeat, 2, out)
+                print(f"{name:<14} {size:<10} {cv_ms:>10.2f} {one:>9.2f} {two:>9.2f} {one / cv_ms:>8.2f} "
+                      f"{one / two:>6.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
