@@ -134,5 +134,8 @@ fn bad_ground_render_input_exits_2_naming_the_flag() {
     );
     let wrong_type = dir.path().join("wrong.toml");
     std::fs::write(&wrong_type, "scene = \"city\"\naltitude_m = \"high\"\n").unwrap();
-    ground_render_fails(&["--scenario", wrong_type.to_str().unwrap()], &["altitude_m"]);
+    ground_render_fails(
+        &["--scenario", wrong_type.to_str().unwrap()],
+        &["--scenario", "wrong.toml", "\"high\""],
+    );
 }

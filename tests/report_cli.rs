@@ -8,7 +8,10 @@ use std::process::{Command, Output};
 use harness::results::{RunResults, ScenarioRow, SummaryRow};
 
 fn uavflow(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_uavflow")).args(args).output().expect("run uavflow")
+    Command::new(env!("CARGO_BIN_EXE_uavflow"))
+        .args(args)
+        .output()
+        .expect("run uavflow")
 }
 
 fn summary_row(metric: &str, value: f64) -> SummaryRow {
@@ -86,10 +89,18 @@ fn regress_exits_0_within_tolerance_1_on_regression_and_2_on_bad_input() {
     assert_eq!(up.status.code(), Some(0), "{}", text(&up.stderr));
     let written = fs::read_to_string(&base).unwrap();
     assert!(written.starts_with("suite,scenario,method,metric,value,tolerance,better\n"));
-    assert!(written.contains("tiny,base,farneback,epe_mean_px,0.5,0.05,lower"), "{written}");
+    assert!(
+        written.contains("tiny,base,farneback,epe_mean_px,0.5,0.05,lower"),
+        "{written}"
+    );
 
     // Same run: passes. A slightly worse EPE (within 0.05): passes.
-    assert_eq!(uavflow(&["regress", "--baseline", b, "--current", r]).status.code(), Some(0));
+    assert_eq!(
+        uavflow(&["regress", "--baseline", b, "--current", r])
+            .status
+            .code(),
+        Some(0)
+    );
     write_run(run.path(), 0.53);
     let within = uavflow(&["regress", "--baseline", b, "--current", r]);
     assert_eq!(within.status.code(), Some(0));
@@ -102,15 +113,22 @@ fn regress_exits_0_within_tolerance_1_on_regression_and_2_on_bad_input() {
     assert!(text(&worse.stdout).contains("| regressed | tiny | base | farneback | epe_mean_px |"));
 
     // A baseline row the run lacks: exit 1, `missing`.
-    fs::write(&base, format!("{written}tiny,base,farneback,aae_deg,1,0.1,lower\n")).unwrap();
+    fs::write(
+        &base,
+        format!("{written}tiny,base,farneback,aae_deg,1,0.1,lower\n"),
+    )
+    .unwrap();
     write_run(run.path(), 0.5);
     let missing = uavflow(&["regress", "--baseline", b, "--current", r]);
     assert_eq!(missing.status.code(), Some(1));
     assert!(text(&missing.stdout).contains("| missing |"));
 
     // Corrupt baseline: exit 2 naming the file and the field.
-    fs::write(&base, "suite,scenario,method,metric,value,tolerance,better\ntiny,base,farneback,epe_mean_px,x,0.1,lower\n")
-        .unwrap();
+    fs::write(
+        &base,
+        "suite,scenario,method,metric,value,tolerance,better\ntiny,base,farneback,epe_mean_px,x,0.1,lower\n",
+    )
+    .unwrap();
     let corrupt = uavflow(&["regress", "--baseline", b, "--current", r]);
     assert_eq!(corrupt.status.code(), Some(2));
     let err = text(&corrupt.stderr);
@@ -118,6 +136,12 @@ fn regress_exits_0_within_tolerance_1_on_regression_and_2_on_bad_input() {
 
     // Unreadable results: exit 2.
     let empty = tempfile::tempdir().unwrap();
-    let none = uavflow(&["regress", "--baseline", b, "--current", empty.path().to_str().unwrap()]);
+    let none = uavflow(&[
+        "regress",
+        "--baseline",
+        b,
+        "--current",
+        empty.path().to_str().unwrap(),
+    ]);
     assert_eq!(none.status.code(), Some(2));
 }

@@ -561,7 +561,7 @@ fn sweep_values(value: &toml::Value, field: &str, origin: &str) -> Result<Vec<to
             };
             let (from, to, step) = (num("from")?, num("to")?, num("step")?);
             let count = (to - from) / step;
-            if step == 0.0 || count < 0.0 || count > 10_000.0 {
+            if step == 0.0 || !(0.0..=10_000.0).contains(&count) {
                 return Err(err(
                     origin,
                     &format!("{field}.step"),

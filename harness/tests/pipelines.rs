@@ -235,18 +235,13 @@ fn water_gives_finite_estimates_or_reasons_never_nan() {
 #[test]
 fn explore_pole() {
     let cfg: Vec<String> = std::env::var("CFG").unwrap().split(' ').map(String::from).collect();
-    for n_skip in [1, 3] {
-        let scenario = Scenario { frames: 25, yaw_deg: 2.0, ..Scenario::for_scene(SceneKind::Pole) };
+    for (n_skip, speed) in [(1, 0.0), (3, 0.0), (1, -1.2), (3, -1.2)] {
+        let scenario = Scenario { frames: 25, yaw_deg: 2.0, speed_mps: speed, distance_m: 1.0, ..Scenario::for_scene(SceneKind::Pole) };
         let mut params: Vec<String> = cfg.clone();
         params.push(format!("n_skip={n_skip}"));
         let refs: Vec<&str> = params.iter().map(String::as_str).collect();
         let rows = run("scale-expansion", &refs, &scenario);
-        let mut line = String::new();
-        for (t, e) in &rows {
-            if let Some(e) = e { if e.values[0].value() == Some(1.0) {
-                line += &format!(" {:.2}:{}:{:.0}:{:.2}", t.obstacles[0].distance_m, e.labels[0].1, e.values[4].value().unwrap(), e.values[3].value().unwrap_or(-1.0));
-            }}
-        }
-        eprintln!("n_skip {n_skip} bearing {:.1}: {line}", rows[0].0.obstacles[0].bearing_deg);
+        let alarms = rows.iter().filter(|(_, e)| e.as_ref().and_then(|e| e.values[0].value()) == Some(1.0)).count();
+        eprintln!("n_skip {n_skip} speed {speed}: {alarms} alarms of {}", rows.len());
     }
 }

@@ -361,3 +361,53 @@ fn output_is_identical_with_one_and_two_threads() {
     assert_eq!(t1, t2);
     assert_eq!(f1, f2);
 }
+
+/// Against OpenCV on the rendered forest, city and wall pairs of `tests/data/` (made by
+/// `tools/opencv_reference.py`, whose JSON holds OpenCV's EPE against the rendered truth): our
+/// mean EPE is at most 5% above OpenCV's (being better passes).
+#[test]
+fn epe_is_within_five_percent_of_opencv_on_rendered_scenes() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data");
+    let text = std::fs::read_to_string(dir.join("opencv_reference.json")).expect("fixture JSON");
+    let json: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let mut report = Vec::new();
+    for (scene, entry) in json["scenes"].as_object().unwrap() {
+        let read = |key: &str| dir.join(entry[key].as_str().unwrap());
+        let prev = datasets::png_io::read_gray(&read("prev")).unwrap();
+        let next = datasets::png_io::read_gray(&read("next")).unwrap();
+        let truth = datasets::flo::read_flo(&read("truth")).unwrap();
+        let methods = &entry["methods"];
+
+        let m = LucasKanade::default();
+        let (mut sum, mut n) = (0.0, 0usize);
+        for t in m.detect_and_track(&prev, &next).unwrap() {
+            let (x, y) = (t.point[0].round() as usize, t.point[1].round() as usize);
+            if let (Some(f), Some((tu, tv))) = (t.flow(), truth.get(x, y)) {
+                sum += (f64::from(f[0] - tu)).hypot(f64::from(f[1] - tv));
+                n += 1;
+            }
+        }
+        let ours = sum / n as f64;
+        let cv = methods["lucas-kanade"]["epe_mean"].as_f64().unwrap();
+        report.push(format!(
+            "{scene} lucas-kanade: ours {ours:.4} ({n} pts) opencv {cv:.4}"
+        ));
+        assert!(ours <= 1.05 * cv, "{}", report.last().unwrap());
+
+        for preset in [DisPreset::UltraFast, DisPreset::Fast, DisPreset::Medium] {
+            let flow = Dis::new(DisParams::preset(preset)).compute(&prev, &next).unwrap();
+            let (mut sum, mut n) = (0.0, 0usize);
+            for (x, y, tu, tv) in truth.iter_valid() {
+                let (u, v) = flow.get(x, y).unwrap();
+                sum += f64::from(u - tu).hypot(f64::from(v - tv));
+                n += 1;
+            }
+            let ours = sum / n as f64;
+            let key = format!("dis-{}", preset.name());
+            let cv = methods[&key]["epe_mean"].as_f64().unwrap();
+            report.push(format!("{scene} {key}: ours {ours:.4} opencv {cv:.4}"));
+            assert!(ours <= 1.05 * cv, "{}", report.join("\n"));
+        }
+    }
+    eprintln!("{}", report.join("\n"));
+}

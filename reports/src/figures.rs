@@ -43,7 +43,13 @@ fn speed_sweep(lk: &Lookup, tilt: bool) -> Option<XyChart> {
         .scenarios
         .iter()
         .filter(|s| s.scene == "forest")
-        .filter(|s| if tilt { near(s.altitude_error_m, 0.0) } else { near(s.tilt_deg, 0.0) })
+        .filter(|s| {
+            if tilt {
+                near(s.altitude_error_m, 0.0)
+            } else {
+                near(s.tilt_deg, 0.0)
+            }
+        })
         .collect();
     let key = |s: &harness::results::ScenarioRow| if tilt { s.tilt_deg } else { s.altitude_error_m };
     let mut xs: Vec<f64> = forest.iter().map(|s| key(s)).collect();
@@ -53,8 +59,11 @@ fn speed_sweep(lk: &Lookup, tilt: bool) -> Option<XyChart> {
         return None;
     }
     let mut series = Vec::new();
-    let pubs: &[(f64, published::SpeedError)] =
-        if tilt { &published::SPEED_TABLE_III } else { &published::SPEED_TABLE_IV };
+    let pubs: &[(f64, published::SpeedError)] = if tilt {
+        &published::SPEED_TABLE_III
+    } else {
+        &published::SPEED_TABLE_IV
+    };
     series.push(Series::new(
         "published (forest, median)",
         pubs.iter().map(|(x, e)| (*x, e.mean[0])).collect(),
@@ -67,7 +76,12 @@ fn speed_sweep(lk: &Lookup, tilt: bool) -> Option<XyChart> {
             let pts = (0..=n)
                 .map(|i| lo + (hi - lo) * i as f64 / n as f64)
                 .filter(|dh| s.altitude_m + dh > 0.0)
-                .map(|dh| (dh, published::analytic_altitude_error_mps(s.speed_mps, s.altitude_m, dh)))
+                .map(|dh| {
+                    (
+                        dh,
+                        published::analytic_altitude_error_mps(s.speed_mps, s.altitude_m, dh),
+                    )
+                })
                 .collect();
             series.push(Series::new("analytic V h/(h+dh) - V", pts, Mark::Dashed));
         }
@@ -82,8 +96,11 @@ fn speed_sweep(lk: &Lookup, tilt: bool) -> Option<XyChart> {
         let pts = xs
             .iter()
             .filter_map(|x| {
-                let ids: Vec<&str> =
-                    forest.iter().filter(|s| near(key(s), *x)).map(|s| s.scenario.as_str()).collect();
+                let ids: Vec<&str> = forest
+                    .iter()
+                    .filter(|s| near(key(s), *x))
+                    .map(|s| s.scenario.as_str())
+                    .collect();
                 lk.mean_over(&ids, m, lookup::V_NORTH_MEAN).map(|v| (*x, v))
             })
             .collect();
@@ -124,7 +141,12 @@ fn ttc_vs_time(lk: &Lookup) -> Vec<XyChart> {
         .scenario_ids
         .iter()
         .copied()
-        .filter(|s| lk.results.frames.iter().any(|f| f.scenario == *s && f.quantity == "ttc_s"))
+        .filter(|s| {
+            lk.results
+                .frames
+                .iter()
+                .any(|f| f.scenario == *s && f.quantity == "ttc_s")
+        })
         .take(8)
         .collect();
     for (i, s) in with_ttc.iter().enumerate() {
@@ -137,7 +159,11 @@ fn ttc_vs_time(lk: &Lookup) -> Vec<XyChart> {
                 continue;
             }
             if !truth_done {
-                series.push(Series::new("truth", frame_series(lk, s, m, "ttc_s", true), Mark::Line));
+                series.push(Series::new(
+                    "truth",
+                    frame_series(lk, s, m, "ttc_s", true),
+                    Mark::Line,
+                ));
                 truth_done = true;
             }
             series.push(Series::new(format!("{m} raw"), raw, Mark::Points));
@@ -161,7 +187,11 @@ fn speed_per_frame(lk: &Lookup) -> Vec<XyChart> {
     for s in &lk.scenario_ids {
         let sc = lk.scene(s);
         if !scenes.iter().any(|(x, _)| *x == sc)
-            && lk.results.frames.iter().any(|f| f.scenario == *s && f.quantity == "v_north_mps")
+            && lk
+                .results
+                .frames
+                .iter()
+                .any(|f| f.scenario == *s && f.quantity == "v_north_mps")
         {
             scenes.push((sc, s));
         }
@@ -205,7 +235,8 @@ fn obstacle_leads(lk: &Lookup, method: &str, ids: &[String]) -> Vec<(f64, f64)> 
                 continue;
             };
             let d = if det > 0.5 {
-                lk.value(s, method, &format!("obstacle_{id}_lead_distance_m")).unwrap_or(0.0)
+                lk.value(s, method, &format!("obstacle_{id}_lead_distance_m"))
+                    .unwrap_or(0.0)
             } else {
                 0.0
             };
@@ -237,7 +268,11 @@ fn detection(lk: &Lookup) -> Vec<XyChart> {
     if ids.is_empty() {
         return Vec::new();
     }
-    let leads: Vec<(&str, Vec<(f64, f64)>)> = lk.methods.iter().map(|m| (*m, obstacle_leads(lk, m, &ids))).collect();
+    let leads: Vec<(&str, Vec<(f64, f64)>)> = lk
+        .methods
+        .iter()
+        .map(|m| (*m, obstacle_leads(lk, m, &ids)))
+        .collect();
     let by = |ttc: bool| -> Vec<Series> {
         leads
             .iter()

@@ -17,8 +17,8 @@
 //! The runs are deterministic, so the tolerance only has to absorb floating-point differences
 //! across machines and deliberate small changes: max(5% of |value|, a floor by unit) —
 //! `_mps` 0.05 m/s, `_px` 0.05 px, `_deg` 0.1 deg, `_pct` 0.5 percentage points, `_s` 0.05 s,
-//! shares and rates (`share`, `rate`, `within`) 0.02, counts (aggregation `count`) 0, anything
-//! else 1e-6. Runtime metrics (`_ms`) are left out: they measure the machine, not the method.
+//! `_m` 0.05 m, `per_min` 0.5, shares and rates (`share`, `rate`, `within`) 0.02, relative
+//! errors (`rel_`) 0.01, counts (aggregation `count`) 0, anything else 1e-6. Runtime metrics (`_ms`) are left out: they measure the machine, not the method.
 //! `better` is `higher` for names containing `within`, `share`, `rate`, `detected`,
 //! `density` or `success`, else `lower`.
 
@@ -187,7 +187,10 @@ pub fn read_baseline(path: &Path) -> Result<Vec<BaselineRow>, ReportError> {
     match lines.next() {
         Some((_, h)) if h.trim_end() == BASELINE_HEADER => {}
         Some((_, h)) => {
-            return Err(ReportError::corrupt(path, format!("header is `{h}`, expected `{BASELINE_HEADER}`")));
+            return Err(ReportError::corrupt(
+                path,
+                format!("header is `{h}`, expected `{BASELINE_HEADER}`"),
+            ));
         }
         None => return Err(ReportError::corrupt(path, "empty file, expected a header")),
     }
@@ -202,7 +205,8 @@ pub fn read_baseline(path: &Path) -> Result<Vec<BaselineRow>, ReportError> {
             field: format!("line {line_no}, {field}"),
             message,
         };
-        let f = split_csv_line(line.trim_end_matches('\r')).ok_or_else(|| bad("row", "unterminated quote".into()))?;
+        let f = split_csv_line(line.trim_end_matches('\r'))
+            .ok_or_else(|| bad("row", "unterminated quote".into()))?;
         if f.len() != 7 {
             return Err(bad("row", format!("{} fields, expected 7", f.len())));
         }
@@ -275,14 +279,27 @@ pub fn compare(baseline: &[BaselineRow], current: &[SummaryRow]) -> GateReport {
         .iter()
         .map(|r| {
             let v = if r.status == "ok" { r.value } else { None };
-            ((r.suite.as_str(), r.scenario.as_str(), r.method.as_str(), r.metric.as_str()), v)
+            (
+                (
+                    r.suite.as_str(),
+                    r.scenario.as_str(),
+                    r.method.as_str(),
+                    r.metric.as_str(),
+                ),
+                v,
+            )
         })
         .collect();
     let rows = baseline
         .iter()
         .map(|b| {
             let cur = index
-                .get(&(b.suite.as_str(), b.scenario.as_str(), b.method.as_str(), b.metric.as_str()))
+                .get(&(
+                    b.suite.as_str(),
+                    b.scenario.as_str(),
+                    b.method.as_str(),
+                    b.metric.as_str(),
+                ))
                 .copied()
                 .flatten();
             Comparison {
@@ -325,10 +342,14 @@ pub fn default_tolerance(metric: &str, aggregation: &str, value: f64) -> f64 {
         0.1
     } else if metric.ends_with("_pct") {
         0.5
-    } else if metric.ends_with("_s") {
+    } else if metric.ends_with("_s") || metric.ends_with("_m") {
         0.05
+    } else if metric.ends_with("per_min") {
+        0.5
     } else if ["share", "rate", "within"].iter().any(|k| metric.contains(k)) {
         0.02
+    } else if metric.contains("rel_") {
+        0.01
     } else {
         1e-6
     };

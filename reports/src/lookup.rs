@@ -96,8 +96,11 @@ impl<'a> Lookup<'a> {
                 scenario_ids.push(&r.scenario);
             }
         }
-        let scenarios: BTreeMap<&str, &ScenarioRow> =
-            results.scenarios.iter().map(|s| (s.scenario.as_str(), s)).collect();
+        let scenarios: BTreeMap<&str, &ScenarioRow> = results
+            .scenarios
+            .iter()
+            .map(|s| (s.scenario.as_str(), s))
+            .collect();
         for s in &results.scenarios {
             if !scenario_ids.contains(&s.scenario.as_str()) {
                 scenario_ids.push(&s.scenario);
@@ -158,7 +161,12 @@ impl<'a> Lookup<'a> {
     /// The method label that plays `role`, by the rule of the module docs.
     #[must_use]
     pub fn method_for(&self, role: SpeedRole) -> Option<&'a str> {
-        let matching: Vec<&str> = self.methods.iter().copied().filter(|m| speed_role(m) == Some(role)).collect();
+        let matching: Vec<&str> = self
+            .methods
+            .iter()
+            .copied()
+            .filter(|m| speed_role(m) == Some(role))
+            .collect();
         matching
             .iter()
             .copied()
@@ -170,7 +178,10 @@ impl<'a> Lookup<'a> {
     /// none has it. Several seeds of one configuration are averaged this way.
     #[must_use]
     pub fn mean_over(&self, scenarios: &[&str], method: &str, metric: &str) -> Option<f64> {
-        let vals: Vec<f64> = scenarios.iter().filter_map(|s| self.value(s, method, metric)).collect();
+        let vals: Vec<f64> = scenarios
+            .iter()
+            .filter_map(|s| self.value(s, method, metric))
+            .collect();
         if vals.is_empty() {
             None
         } else {
@@ -190,7 +201,10 @@ impl<'a> Lookup<'a> {
             .map(|t| t.median_ms)
             .collect();
         if v.is_empty() {
-            v = scenarios.iter().filter_map(|s| self.value(s, method, RUNTIME_MEDIAN)).collect();
+            v = scenarios
+                .iter()
+                .filter_map(|s| self.value(s, method, RUNTIME_MEDIAN))
+                .collect();
         }
         median(&mut v)
     }
@@ -204,7 +218,11 @@ pub fn median(v: &mut [f64]) -> Option<f64> {
     }
     v.sort_by(f64::total_cmp);
     let n = v.len();
-    Some(if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) })
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    })
 }
 
 /// The focal length in pixels of a scenario, f = (w/2) / tan(hfov/2).

@@ -61,7 +61,15 @@ struct SpeedColumns {
 }
 
 impl SpeedColumns {
-    fn push(&mut self, key: Vec<String>, p: SpeedError, a: Measured, e: Measured, g: Measured, f: Option<f64>) {
+    fn push(
+        &mut self,
+        key: Vec<String>,
+        p: SpeedError,
+        a: Measured,
+        e: Measured,
+        g: Measured,
+        f: Option<f64>,
+    ) {
         self.keys.push(key);
         self.published.push(p);
         self.analytic.push(a);
@@ -86,16 +94,36 @@ impl SpeedColumns {
         }
         let axes = ["vn", "ve"];
         for (ai, ax) in axes.iter().enumerate() {
-            b.number(&format!("published_{ax}_mean"), self.published.iter().map(|p| Some(p.mean[ai])).collect());
+            b.number(
+                &format!("published_{ax}_mean"),
+                self.published.iter().map(|p| Some(p.mean[ai])).collect(),
+            );
         }
         for (ai, ax) in axes.iter().enumerate() {
-            b.number(&format!("published_{ax}_std"), self.published.iter().map(|p| Some(p.std[ai])).collect());
+            b.number(
+                &format!("published_{ax}_std"),
+                self.published.iter().map(|p| Some(p.std[ai])).collect(),
+            );
         }
-        display.push(DisplayColumn::pair("published mean", "published_vn_mean", "published_ve_mean", 2));
-        display.push(DisplayColumn::pair("published std", "published_vn_std", "published_ve_std", 2));
+        display.push(DisplayColumn::pair(
+            "published mean",
+            "published_vn_mean",
+            "published_ve_mean",
+            2,
+        ));
+        display.push(DisplayColumn::pair(
+            "published std",
+            "published_vn_std",
+            "published_ve_std",
+            2,
+        ));
         if with_formula {
             b.number("formula_vn_mean", self.formula.clone());
-            display.push(DisplayColumn::single("analytic formula V_N", "formula_vn_mean", 2));
+            display.push(DisplayColumn::single(
+                "analytic formula V_N",
+                "formula_vn_mean",
+                2,
+            ));
         }
         for (label, rows) in [
             ("analytic", &self.analytic),
@@ -103,10 +131,16 @@ impl SpeedColumns {
             ("geometric", &self.geometric),
         ] {
             for (ai, ax) in axes.iter().enumerate() {
-                b.number(&format!("{label}_{ax}_mean"), rows.iter().map(|m| m.mean[ai]).collect());
+                b.number(
+                    &format!("{label}_{ax}_mean"),
+                    rows.iter().map(|m| m.mean[ai]).collect(),
+                );
             }
             for (ai, ax) in axes.iter().enumerate() {
-                b.number(&format!("{label}_{ax}_std"), rows.iter().map(|m| m.std[ai]).collect());
+                b.number(
+                    &format!("{label}_{ax}_std"),
+                    rows.iter().map(|m| m.std[ai]).collect(),
+                );
             }
             for (ai, ax) in axes.iter().enumerate() {
                 b.number(
@@ -272,7 +306,13 @@ fn speed_sweep_table(lk: &Lookup, tilt: bool) -> Result<Option<Table>, ReportErr
             .scenarios
             .iter()
             .filter(|s| s.scene == scene)
-            .filter(|s| if tilt { near(s.altitude_error_m, 0.0) } else { near(s.tilt_deg, 0.0) })
+            .filter(|s| {
+                if tilt {
+                    near(s.altitude_error_m, 0.0)
+                } else {
+                    near(s.tilt_deg, 0.0)
+                }
+            })
             .map(|s| if tilt { s.tilt_deg } else { s.altitude_error_m })
             .collect();
         v.sort_by(f64::total_cmp);
@@ -286,15 +326,22 @@ fn speed_sweep_table(lk: &Lookup, tilt: bool) -> Result<Option<Table>, ReportErr
     let a = lk.method_for(SpeedRole::Analytic(rule));
     let e = lk.method_for(SpeedRole::Estimator(rule));
     let g = lk.method_for(SpeedRole::Geometric);
-    let published: &[(f64, SpeedError)] =
-        if tilt { &published::SPEED_TABLE_III } else { &published::SPEED_TABLE_IV };
+    let published: &[(f64, SpeedError)] = if tilt {
+        &published::SPEED_TABLE_III
+    } else {
+        &published::SPEED_TABLE_IV
+    };
     let mut cols = SpeedColumns::default();
     let mut first = Vec::new();
     for (x, p) in published {
         if !values.iter().any(|v| near(*v, *x)) {
             continue;
         }
-        let sc = if tilt { scenarios_at(lk, scene, *x, 0.0) } else { scenarios_at(lk, scene, 0.0, *x) };
+        let sc = if tilt {
+            scenarios_at(lk, scene, *x, 0.0)
+        } else {
+            scenarios_at(lk, scene, 0.0, *x)
+        };
         if !has_speed_values(lk, &sc) {
             continue;
         }
@@ -339,7 +386,11 @@ fn speed_sweep_table(lk: &Lookup, tilt: bool) -> Result<Option<Table>, ReportErr
 }
 
 fn format_key(x: f64) -> String {
-    if x.fract() == 0.0 { format!("{x:.0}") } else { format!("{x}") }
+    if x.fract() == 0.0 {
+        format!("{x:.0}")
+    } else {
+        format!("{x}")
+    }
 }
 
 /// The speed paper's Table III.
@@ -419,7 +470,10 @@ pub fn frontal_table_ii(lk: &Lookup) -> Result<Option<Table>, ReportError> {
     ];
     let mut b = TableBuilder::default();
     b.text("method", method).text("count", what);
-    let mut display = vec![DisplayColumn::single("method", "method", 0), DisplayColumn::single("", "count", 0)];
+    let mut display = vec![
+        DisplayColumn::single("method", "method", 0),
+        DisplayColumn::single("", "count", 0),
+    ];
     for (n, c) in names.iter().zip(cols) {
         b.number(n, c);
         let decimals = usize::from(n.ends_with("pct"));
@@ -456,9 +510,12 @@ fn pivot(
     for s in &lk.scenario_ids {
         for m in &lk.methods {
             let vals: Vec<Option<f64>> = metrics.iter().map(|k| lk.value(s, m, k)).collect();
-            let present = metrics
-                .iter()
-                .any(|k| lk.results.summary.iter().any(|r| r.scenario == *s && r.method == *m && r.metric == *k));
+            let present = metrics.iter().any(|k| {
+                lk.results
+                    .summary
+                    .iter()
+                    .any(|r| r.scenario == *s && r.method == *m && r.metric == *k)
+            });
             if !present {
                 continue;
             }
@@ -475,8 +532,13 @@ fn pivot(
         return Ok(None);
     }
     let mut b = TableBuilder::default();
-    b.text("scenario", scen).text("scene", scene).text("sweep", sweep).text("method", meth);
-    let mut display = ["scenario", "scene", "sweep", "method"].map(|c| DisplayColumn::single(c, c, 0)).to_vec();
+    b.text("scenario", scen)
+        .text("scene", scene)
+        .text("sweep", sweep)
+        .text("method", meth);
+    let mut display = ["scenario", "scene", "sweep", "method"]
+        .map(|c| DisplayColumn::single(c, c, 0))
+        .to_vec();
     for (k, c) in metrics.iter().zip(cols) {
         b.number(k, c);
         display.push(DisplayColumn::single(k, k, 3));
@@ -535,7 +597,12 @@ pub fn flow_table(lk: &Lookup) -> Result<Option<Table>, ReportError> {
     let mut meth = Vec::new();
     let mut cols: [Vec<Option<f64>>; 4] = Default::default();
     for sc in &scenes {
-        let ids: Vec<&str> = lk.scenario_ids.iter().copied().filter(|s| lk.scene(s) == *sc).collect();
+        let ids: Vec<&str> = lk
+            .scenario_ids
+            .iter()
+            .copied()
+            .filter(|s| lk.scene(s) == *sc)
+            .collect();
         for m in &lk.methods {
             let epe = lk.mean_over(&ids, m, lookup::EPE_MEAN);
             if epe.is_none() && !ids.iter().any(|s| lk.value(s, m, lookup::FL_ALL).is_some()) {
@@ -557,7 +624,11 @@ pub fn flow_table(lk: &Lookup) -> Result<Option<Table>, ReportError> {
     if meth.is_empty() {
         return Ok(None);
     }
-    let threads = lk.results.timings.first().map_or("unknown".to_string(), |t| t.threads.to_string());
+    let threads = lk
+        .results
+        .timings
+        .first()
+        .map_or("unknown".to_string(), |t| t.threads.to_string());
     let mut b = TableBuilder::default();
     b.text("scene", scene_col).text("method", meth);
     let names = [
@@ -566,7 +637,10 @@ pub fn flow_table(lk: &Lookup) -> Result<Option<Table>, ReportError> {
         ("aae_deg", "AAE (deg)"),
         ("median_ms", "ms per frame"),
     ];
-    let mut display = vec![DisplayColumn::single("scene", "scene", 0), DisplayColumn::single("method", "method", 0)];
+    let mut display = vec![
+        DisplayColumn::single("scene", "scene", 0),
+        DisplayColumn::single("method", "method", 0),
+    ];
     for ((n, h), c) in names.iter().zip(cols) {
         b.number(n, c);
         display.push(DisplayColumn::single(h, n, 2));
@@ -612,14 +686,17 @@ pub fn detection_per_obstacle(lk: &Lookup) -> Result<Option<Table>, ReportError>
         return Ok(None);
     }
     let mut b = TableBuilder::default();
-    b.text("scenario", scen).text("method", meth).text("obstacle", obst);
+    b.text("scenario", scen)
+        .text("method", meth)
+        .text("obstacle", obst);
     b.number("detected", det).number("lead_distance_m", lead);
     Ok(Some(Table {
         name: "detection-per-obstacle".into(),
         title: "Frontal obstacles: per obstacle".into(),
-        caption: "Detected = 1 when a report fell on the obstacle while it was a threat and farther than the \
+        caption:
+            "Detected = 1 when a report fell on the obstacle while it was a threat and farther than the \
                   avoidance distance; lead distance (m) at the first such frame."
-            .into(),
+                .into(),
         df: b.build("detection-per-obstacle")?,
         display: vec![
             DisplayColumn::single("scenario", "scenario", 0),
@@ -635,7 +712,9 @@ pub fn detection_per_obstacle(lk: &Lookup) -> Result<Option<Table>, ReportError>
 #[must_use]
 pub fn obstacle_ids(lk: &Lookup) -> Vec<String> {
     let mut ids: Vec<String> = lk
-        .metrics_where(|m| m.starts_with("obstacle_") && m.ends_with("_detected") && m != lookup::OBSTACLES_DETECTED)
+        .metrics_where(|m| {
+            m.starts_with("obstacle_") && m.ends_with("_detected") && m != lookup::OBSTACLES_DETECTED
+        })
         .iter()
         .map(|m| m["obstacle_".len()..m.len() - "_detected".len()].to_string())
         .collect();

@@ -62,7 +62,10 @@ impl Series {
     pub fn new(name: impl Into<String>, points: Vec<(f64, f64)>, mark: Mark) -> Self {
         Self {
             name: name.into(),
-            points: points.into_iter().filter(|(x, y)| x.is_finite() && y.is_finite()).collect(),
+            points: points
+                .into_iter()
+                .filter(|(x, y)| x.is_finite() && y.is_finite())
+                .collect(),
             mark,
         }
     }
@@ -113,7 +116,8 @@ impl XyChart {
     #[must_use]
     pub fn ranges(&self) -> ((f64, f64), (f64, f64)) {
         let pts = self.series.iter().flat_map(|s| s.points.iter());
-        let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+        let (mut x0, mut x1, mut y0, mut y1) =
+            (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
         for &(x, y) in pts {
             x0 = x0.min(x);
             x1 = x1.max(x);

@@ -35,36 +35,162 @@ pub struct SpeedError {
 
 /// Speed paper, Table II: scene and rule -> error.
 pub const SPEED_TABLE_II: [(&str, Rule, SpeedError); 6] = [
-    ("forest", Rule::Median, SpeedError { mean: [0.6, 0.0], std: [0.2, 0.0] }),
-    ("forest", Rule::Mean, SpeedError { mean: [-7.3, 0.0], std: [0.8, 0.0] }),
-    ("city", Rule::Median, SpeedError { mean: [-0.3, 0.0], std: [0.4, 0.0] }),
-    ("city", Rule::Mean, SpeedError { mean: [-4.2, 0.0], std: [1.7, 0.1] }),
-    ("water", Rule::Median, SpeedError { mean: [-25.0, 0.0], std: [0.0, 0.0] }),
-    ("water", Rule::Mean, SpeedError { mean: [-21.5, 0.0], std: [0.2, 0.0] }),
+    (
+        "forest",
+        Rule::Median,
+        SpeedError {
+            mean: [0.6, 0.0],
+            std: [0.2, 0.0],
+        },
+    ),
+    (
+        "forest",
+        Rule::Mean,
+        SpeedError {
+            mean: [-7.3, 0.0],
+            std: [0.8, 0.0],
+        },
+    ),
+    (
+        "city",
+        Rule::Median,
+        SpeedError {
+            mean: [-0.3, 0.0],
+            std: [0.4, 0.0],
+        },
+    ),
+    (
+        "city",
+        Rule::Mean,
+        SpeedError {
+            mean: [-4.2, 0.0],
+            std: [1.7, 0.1],
+        },
+    ),
+    (
+        "water",
+        Rule::Median,
+        SpeedError {
+            mean: [-25.0, 0.0],
+            std: [0.0, 0.0],
+        },
+    ),
+    (
+        "water",
+        Rule::Mean,
+        SpeedError {
+            mean: [-21.5, 0.0],
+            std: [0.2, 0.0],
+        },
+    ),
 ];
 
 /// Speed paper, Table III (forest, median rule): camera tilt in degrees -> error; V_E is 0
 /// throughout.
 pub const SPEED_TABLE_III: [(f64, SpeedError); 7] = [
-    (-30.0, SpeedError { mean: [-9.2, 0.0], std: [0.4, 0.0] }),
-    (-20.0, SpeedError { mean: [-5.5, 0.0], std: [0.3, 0.0] }),
-    (-10.0, SpeedError { mean: [-1.9, 0.0], std: [0.2, 0.0] }),
-    (0.0, SpeedError { mean: [0.6, 0.0], std: [0.2, 0.0] }),
-    (10.0, SpeedError { mean: [-1.7, 0.0], std: [0.2, 0.0] }),
-    (20.0, SpeedError { mean: [-5.2, 0.0], std: [0.2, 0.0] }),
-    (30.0, SpeedError { mean: [-8.9, 0.0], std: [0.3, 0.0] }),
+    (
+        -30.0,
+        SpeedError {
+            mean: [-9.2, 0.0],
+            std: [0.4, 0.0],
+        },
+    ),
+    (
+        -20.0,
+        SpeedError {
+            mean: [-5.5, 0.0],
+            std: [0.3, 0.0],
+        },
+    ),
+    (
+        -10.0,
+        SpeedError {
+            mean: [-1.9, 0.0],
+            std: [0.2, 0.0],
+        },
+    ),
+    (
+        0.0,
+        SpeedError {
+            mean: [0.6, 0.0],
+            std: [0.2, 0.0],
+        },
+    ),
+    (
+        10.0,
+        SpeedError {
+            mean: [-1.7, 0.0],
+            std: [0.2, 0.0],
+        },
+    ),
+    (
+        20.0,
+        SpeedError {
+            mean: [-5.2, 0.0],
+            std: [0.2, 0.0],
+        },
+    ),
+    (
+        30.0,
+        SpeedError {
+            mean: [-8.9, 0.0],
+            std: [0.3, 0.0],
+        },
+    ),
 ];
 
 /// Speed paper, Table IV (forest, median rule): altitude difference (true - reference) in
 /// metres -> error; V_E is 0 throughout.
 pub const SPEED_TABLE_IV: [(f64, SpeedError); 7] = [
-    (-30.0, SpeedError { mean: [13.1, 0.0], std: [0.6, 0.0] }),
-    (-20.0, SpeedError { mean: [8.2, 0.0], std: [0.3, 0.0] }),
-    (-10.0, SpeedError { mean: [4.3, 0.0], std: [0.2, 0.0] }),
-    (0.0, SpeedError { mean: [0.6, 0.0], std: [0.2, 0.0] }),
-    (10.0, SpeedError { mean: [-1.9, 0.0], std: [0.1, 0.0] }),
-    (20.0, SpeedError { mean: [-3.8, 0.0], std: [0.1, 0.0] }),
-    (30.0, SpeedError { mean: [-5.4, 0.0], std: [0.1, 0.0] }),
+    (
+        -30.0,
+        SpeedError {
+            mean: [13.1, 0.0],
+            std: [0.6, 0.0],
+        },
+    ),
+    (
+        -20.0,
+        SpeedError {
+            mean: [8.2, 0.0],
+            std: [0.3, 0.0],
+        },
+    ),
+    (
+        -10.0,
+        SpeedError {
+            mean: [4.3, 0.0],
+            std: [0.2, 0.0],
+        },
+    ),
+    (
+        0.0,
+        SpeedError {
+            mean: [0.6, 0.0],
+            std: [0.2, 0.0],
+        },
+    ),
+    (
+        10.0,
+        SpeedError {
+            mean: [-1.9, 0.0],
+            std: [0.1, 0.0],
+        },
+    ),
+    (
+        20.0,
+        SpeedError {
+            mean: [-3.8, 0.0],
+            std: [0.1, 0.0],
+        },
+    ),
+    (
+        30.0,
+        SpeedError {
+            mean: [-5.4, 0.0],
+            std: [0.1, 0.0],
+        },
+    ),
 ];
 
 /// The speed paper's flight: altitude (m) and speed (m/s) the published tables assume.

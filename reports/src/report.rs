@@ -80,7 +80,10 @@ pub fn build_report(dir: &Path) -> Result<ReportSummary, ReportError> {
     if is_suite_dir(dir) {
         let s = build_suite_report(dir)?;
         let index = s.index.clone();
-        return Ok(ReportSummary { suites: vec![s], index });
+        return Ok(ReportSummary {
+            suites: vec![s],
+            index,
+        });
     }
     let mut suites = Vec::new();
     for d in suite_dirs(dir)? {
@@ -102,7 +105,9 @@ fn read_manifest(dir: &Path) -> Result<Option<serde_json::Value>, ReportError> {
         return Ok(None);
     }
     let bytes = fs::read(&path).map_err(|e| ReportError::io(&path, e))?;
-    serde_json::from_slice(&bytes).map(Some).map_err(|e| ReportError::corrupt(&path, e))
+    serde_json::from_slice(&bytes)
+        .map(Some)
+        .map_err(|e| ReportError::corrupt(&path, e))
 }
 
 fn requested(manifest: Option<&serde_json::Value>, key: &str) -> Vec<String> {
@@ -152,15 +157,26 @@ pub fn build_suite_report(dir: &Path) -> Result<SuiteReport, ReportError> {
     let mut not_drawn = sample_failures;
     for name in requested(manifest.as_ref(), "report_tables") {
         if !tables.iter().any(|t| t.name == name) {
-            let why = if KNOWN_TABLES.contains(&name.as_str()) { "no data for it" } else { "unknown table name" };
+            let why = if KNOWN_TABLES.contains(&name.as_str()) {
+                "no data for it"
+            } else {
+                "unknown table name"
+            };
             not_drawn.push(format!("table `{name}`: {why}"));
         }
     }
     for name in requested(manifest.as_ref(), "report_plots") {
-        let drawn = figures.iter().any(|f| f.name == name || f.name.starts_with(&format!("{name}-")))
-            || (name == "detection-lead-distance" && figures.iter().any(|f| f.name == "detection-rate-vs-distance"));
+        let drawn = figures
+            .iter()
+            .any(|f| f.name == name || f.name.starts_with(&format!("{name}-")))
+            || (name == "detection-lead-distance"
+                && figures.iter().any(|f| f.name == "detection-rate-vs-distance"));
         if !drawn {
-            let why = if KNOWN_PLOTS.contains(&name.as_str()) { "no data for it" } else { "unknown plot name" };
+            let why = if KNOWN_PLOTS.contains(&name.as_str()) {
+                "no data for it"
+            } else {
+                "unknown plot name"
+            };
             not_drawn.push(format!("plot `{name}`: {why}"));
         }
     }
@@ -169,7 +185,15 @@ pub fn build_suite_report(dir: &Path) -> Result<SuiteReport, ReportError> {
     let names: Vec<String> = figures.iter().map(|f| f.name.clone()).collect();
     write_atomic(
         &index,
-        suite_index_html(&results.suite, &tables, &names, &sample_names, manifest.as_ref(), &not_drawn).as_bytes(),
+        suite_index_html(
+            &results.suite,
+            &tables,
+            &names,
+            &sample_names,
+            manifest.as_ref(),
+            &not_drawn,
+        )
+        .as_bytes(),
     )?;
     Ok(SuiteReport {
         suite: results.suite.clone(),
@@ -184,7 +208,10 @@ pub fn build_suite_report(dir: &Path) -> Result<SuiteReport, ReportError> {
 /// Escapes text for HTML.
 #[must_use]
 pub fn html_escape(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
 }
 
 const STYLE: &str = "body{font-family:sans-serif;margin:2em;max-width:1200px;color:#222}\
@@ -213,7 +240,12 @@ fn manifest_html(manifest: Option<&serde_json::Value>) -> String {
                 serde_json::Value::String(s) => s.clone(),
                 other => other.to_string(),
             };
-            let _ = writeln!(out, "<tr><th>{}</th><td>{}</td></tr>", html_escape(k), html_escape(&shown));
+            let _ = writeln!(
+                out,
+                "<tr><th>{}</th><td>{}</td></tr>",
+                html_escape(k),
+                html_escape(&shown)
+            );
         }
     }
     out += "</table>\n";
@@ -221,7 +253,11 @@ fn manifest_html(manifest: Option<&serde_json::Value>) -> String {
 }
 
 fn table_html(t: &Table) -> String {
-    let mut out = format!("<h3 id=\"{}\">{}</h3>\n<div class=\"scroll\"><table>\n<tr>", t.name, html_escape(&t.title));
+    let mut out = format!(
+        "<h3 id=\"{}\">{}</h3>\n<div class=\"scroll\"><table>\n<tr>",
+        t.name,
+        html_escape(&t.title)
+    );
     for d in &t.display {
         let _ = write!(out, "<th>{}</th>", html_escape(&d.header));
     }
@@ -251,13 +287,21 @@ fn suite_index_html(
     manifest: Option<&serde_json::Value>,
     not_drawn: &[String],
 ) -> String {
-    let mut body = format!("<h1>uavflow report: suite <code>{}</code></h1>\n", html_escape(suite));
+    let mut body = format!(
+        "<h1>uavflow report: suite <code>{}</code></h1>\n",
+        html_escape(suite)
+    );
     body += "<p>Results: <a href=\"summary.csv\">summary.csv</a>, <a href=\"frames.csv\">frames.csv</a>, \
              <a href=\"scenarios.csv\">scenarios.csv</a>, <a href=\"timings.csv\">timings.csv</a> \
              (and Parquet); all tables in <a href=\"tables/tables.md\">tables/tables.md</a>.</p>\n";
     body += "<h2>Contents</h2>\n<ul>\n";
     for t in tables {
-        let _ = writeln!(body, "<li><a href=\"#{}\">{}</a></li>", t.name, html_escape(&t.title));
+        let _ = writeln!(
+            body,
+            "<li><a href=\"#{}\">{}</a></li>",
+            t.name,
+            html_escape(&t.title)
+        );
     }
     for p in plots {
         let _ = writeln!(body, "<li><a href=\"#plot-{p}\">plot {p}</a></li>");
@@ -299,7 +343,12 @@ fn suite_index_html(
 fn top_index_html(dir: &Path, suites: &[SuiteReport]) -> String {
     let mut body = String::from("<h1>uavflow run report</h1>\n<ul>\n");
     for s in suites {
-        let rel = s.dir.strip_prefix(dir).unwrap_or(&s.dir).to_string_lossy().replace('\\', "/");
+        let rel = s
+            .dir
+            .strip_prefix(dir)
+            .unwrap_or(&s.dir)
+            .to_string_lossy()
+            .replace('\\', "/");
         let _ = writeln!(
             body,
             "<li><a href=\"{}/index.html\">{}</a>: {} tables, {} plot files</li>",

@@ -96,7 +96,10 @@ const TIMING_COLUMNS: [(&str, Kind); 7] = [
 ];
 
 fn schema(columns: &[(&str, Kind)]) -> Schema {
-    columns.iter().map(|(name, kind)| Field::new((*name).into(), kind.dtype())).collect()
+    columns
+        .iter()
+        .map(|(name, kind)| Field::new((*name).into(), kind.dtype()))
+        .collect()
 }
 
 fn str_col<T>(name: &str, rows: &[T], get: impl Fn(&T) -> &str) -> Column {
@@ -149,7 +152,10 @@ pub fn summary_dataframe(rows: &[SummaryRow]) -> Result<DataFrame, ReportError> 
             str_col("scene", rows, |r| &r.scene),
             str_col("method", rows, |r| &r.method),
             str_col("metric", rows, |r| &r.metric),
-            Column::new("version".into(), rows.iter().map(|r| r.version).collect::<Vec<u32>>()),
+            Column::new(
+                "version".into(),
+                rows.iter().map(|r| r.version).collect::<Vec<u32>>(),
+            ),
             str_col("aggregation", rows, |r| &r.aggregation),
             opt_col("value", rows, |r| r.value),
             u64_col("count", rows, |r| r.count),
@@ -254,7 +260,12 @@ pub fn write_results(dir: &Path, results: &RunResults) -> Result<(), ReportError
     fs::create_dir_all(dir).map_err(|e| ReportError::io(dir, e))?;
     write_dataframe(dir, "frames", &mut frames_dataframe(&results.frames)?, true)?;
     write_dataframe(dir, "summary", &mut summary_dataframe(&results.summary)?, true)?;
-    write_dataframe(dir, "scenarios", &mut scenarios_dataframe(&results.scenarios)?, false)?;
+    write_dataframe(
+        dir,
+        "scenarios",
+        &mut scenarios_dataframe(&results.scenarios)?,
+        false,
+    )?;
     write_dataframe(dir, "timings", &mut timings_dataframe(&results.timings)?, false)?;
     Ok(())
 }
@@ -283,13 +294,19 @@ fn read_csv(path: &Path, columns: &[(&str, Kind)]) -> Result<DataFrame, ReportEr
 
 fn read_parquet(path: &Path, columns: &[(&str, Kind)]) -> Result<DataFrame, ReportError> {
     let file = fs::File::open(path).map_err(|e| ReportError::io(path, e))?;
-    let df = ParquetReader::new(file).finish().map_err(|e| ReportError::corrupt(path, e))?;
+    let df = ParquetReader::new(file)
+        .finish()
+        .map_err(|e| ReportError::corrupt(path, e))?;
     let names: Vec<&str> = df.get_column_names().iter().map(|n| n.as_str()).collect();
     let expected: Vec<&str> = columns.iter().map(|(n, _)| *n).collect();
     if names != expected {
         return Err(ReportError::corrupt(
             path,
-            format!("columns are `{}`, expected `{}`", names.join(","), expected.join(",")),
+            format!(
+                "columns are `{}`, expected `{}`",
+                names.join(","),
+                expected.join(",")
+            ),
         ));
     }
     Ok(df)
@@ -351,7 +368,10 @@ impl Cols<'_> {
     }
 
     fn u64s(&self, name: &str) -> Result<Vec<u64>, ReportError> {
-        let s = self.series(name)?.cast(&DataType::UInt64).map_err(|e| self.bad(name, e))?;
+        let s = self
+            .series(name)?
+            .cast(&DataType::UInt64)
+            .map_err(|e| self.bad(name, e))?;
         let ca = s.u64().map_err(|e| self.bad(name, e))?;
         ca.iter()
             .enumerate()
@@ -360,7 +380,10 @@ impl Cols<'_> {
     }
 
     fn opt_f64s(&self, name: &str) -> Result<Vec<Option<f64>>, ReportError> {
-        let s = self.series(name)?.cast(&DataType::Float64).map_err(|e| self.bad(name, e))?;
+        let s = self
+            .series(name)?
+            .cast(&DataType::Float64)
+            .map_err(|e| self.bad(name, e))?;
         let ca = s.f64().map_err(|e| self.bad(name, e))?;
         Ok(ca.iter().collect())
     }
@@ -369,7 +392,9 @@ impl Cols<'_> {
         self.opt_f64s(name)?
             .into_iter()
             .enumerate()
-            .map(|(i, v)| v.ok_or_else(|| self.bad(name, format!("row {}: empty, a number is required", i + 1))))
+            .map(|(i, v)| {
+                v.ok_or_else(|| self.bad(name, format!("row {}: empty, a number is required", i + 1)))
+            })
             .collect()
     }
 }
@@ -425,7 +450,11 @@ fn scenarios_from(path: &Path, df: &DataFrame) -> Result<Vec<ScenarioRow>, Repor
     let (suite, scenario, scene) = (c.strings("suite")?, c.strings("scenario")?, c.strings("scene")?);
     let (seed, width, height) = (c.u64s("seed")?, c.u64s("width")?, c.u64s("height")?);
     let (fps, frames, hfov) = (c.f64s("fps")?, c.u64s("frames")?, c.f64s("hfov_deg")?);
-    let (alt, alt_err, tilt) = (c.f64s("altitude_m")?, c.f64s("altitude_error_m")?, c.f64s("tilt_deg")?);
+    let (alt, alt_err, tilt) = (
+        c.f64s("altitude_m")?,
+        c.f64s("altitude_error_m")?,
+        c.f64s("tilt_deg")?,
+    );
     let (speed, distance) = (c.f64s("speed_mps")?, c.f64s("distance_m")?);
     let (sweep, spec_hash) = (c.strings("sweep")?, c.strings("spec_hash")?);
     Ok((0..df.height())
@@ -490,7 +519,11 @@ pub fn read_results(dir: &Path) -> Result<RunResults, ReportError> {
         .first()
         .map(|r| r.suite.clone())
         .or_else(|| scenarios.first().map(|r| r.suite.clone()))
-        .unwrap_or_else(|| dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default());
+        .unwrap_or_else(|| {
+            dir.file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default()
+        });
     Ok(RunResults {
         suite,
         frames,

@@ -68,7 +68,11 @@ pub fn flow_color(u: f32, v: f32, wheel: &[[f32; 3]]) -> [u8; 3] {
     let mut out = [0u8; 3];
     for c in 0..3 {
         let col = ((1.0 - f) * wheel[k0][c] + f * wheel[k1][c]) / 255.0;
-        let col = if rad <= 1.0 { 1.0 - rad * (1.0 - col) } else { col * 0.75 };
+        let col = if rad <= 1.0 {
+            1.0 - rad * (1.0 - col)
+        } else {
+            col * 0.75
+        };
         out[c] = (255.0 * col).round().clamp(0.0, 255.0) as u8;
     }
     out
@@ -109,7 +113,9 @@ pub fn error_heat_map(estimate: &FlowField, truth: &FlowField) -> Vec<[u8; 3]> {
     for y in 0..h {
         for x in 0..w {
             out.push(match (truth.get(x, y), estimate.get(x, y)) {
-                (Some((tu, tv)), Some((eu, ev))) => heat_color(((eu - tu).powi(2) + (ev - tv).powi(2)).sqrt()),
+                (Some((tu, tv)), Some((eu, ev))) => {
+                    heat_color(((eu - tu).powi(2) + (ev - tv).powi(2)).sqrt())
+                }
                 (Some(_), None) => [0, 0, 255],
                 _ => [128, 128, 128],
             });
@@ -127,7 +133,12 @@ pub fn compose(image: &GrayImage, truth: &FlowField, estimate: &FlowField) -> (u
         .map(|(_, _, u, v)| (u * u + v * v).sqrt())
         .fold(0.0f32, f32::max);
     let gray: Vec<[u8; 3]> = image.as_slice().iter().map(|&g| [g, g, g]).collect();
-    let panels = [gray, flow_to_rgb(truth, max_rad), flow_to_rgb(estimate, max_rad), error_heat_map(estimate, truth)];
+    let panels = [
+        gray,
+        flow_to_rgb(truth, max_rad),
+        flow_to_rgb(estimate, max_rad),
+        error_heat_map(estimate, truth),
+    ];
     let gap = 4;
     let total_w = 4 * w + 3 * gap;
     let mut buf = vec![255u8; total_w * h * 3];
@@ -144,10 +155,17 @@ pub fn compose(image: &GrayImage, truth: &FlowField, estimate: &FlowField) -> (u
 
 /// Renders the sample pair of `scene` with the parameters of a results scenario.
 fn render_pair(row: &harness::results::ScenarioRow) -> Result<(GrayImage, FlowField, FlowField), String> {
-    let kind: SceneKind = row.scene.parse().map_err(|e: datasets::DatasetError| e.to_string())?;
+    let kind: SceneKind = row
+        .scene
+        .parse()
+        .map_err(|e: datasets::DatasetError| e.to_string())?;
     let mut s = Scenario::for_scene(kind);
     s.seed = row.seed;
-    let aspect = if row.width > 0 { row.height as f64 / row.width as f64 } else { 0.75 };
+    let aspect = if row.width > 0 {
+        row.height as f64 / row.width as f64
+    } else {
+        0.75
+    };
     s.width = SAMPLE_WIDTH;
     s.height = ((SAMPLE_WIDTH as f64 * aspect).round() as usize).max(16);
     s.frames = 2;
@@ -164,11 +182,20 @@ fn render_pair(row: &harness::results::ScenarioRow) -> Result<(GrayImage, FlowFi
     s.speed_mps = row.speed_mps;
     s.distance_m = row.distance_m;
     let mut seq = generators::build_sequence(&s).map_err(|e| e.to_string())?;
-    let first = seq.next_frame().ok_or("no first frame")?.map_err(|e| e.to_string())?;
-    let second = seq.next_frame().ok_or("no second frame")?.map_err(|e| e.to_string())?;
+    let first = seq
+        .next_frame()
+        .ok_or("no first frame")?
+        .map_err(|e| e.to_string())?;
+    let second = seq
+        .next_frame()
+        .ok_or("no second frame")?
+        .map_err(|e| e.to_string())?;
     let truth = first.pair.ok_or("no truth flow")?.flow;
-    let method = harness::flow::registry::build_dense("farneback", &ParamMap::new()).map_err(|e| e.to_string())?;
-    let estimate = method.compute(&first.image, &second.image).map_err(|e| e.to_string())?;
+    let method =
+        harness::flow::registry::build_dense("farneback", &ParamMap::new()).map_err(|e| e.to_string())?;
+    let estimate = method
+        .compute(&first.image, &second.image)
+        .map_err(|e| e.to_string())?;
     Ok((first.image, truth, estimate))
 }
 
@@ -211,12 +238,14 @@ mod tests {
     fn wheel_has_55_colours_and_codes_directions_like_middlebury() {
         let w = color_wheel();
         assert_eq!(w.len(), 55);
-        // Zero flow is white; full-magnitude flow to the left (u < 0) is red (wheel index 0).
+        // Zero flow is white. As in Middlebury's computeColor, a = atan2(-v, -u) / pi: flow to
+        // the right (a = -1) takes wheel index 0, pure red; flow to the left (a = 0) index 27,
+        // the third colour of the cyan-blue run, [0, 255 - 255*2/11, 255].
         assert_eq!(flow_color(0.0, 0.0, &w), [255, 255, 255]);
-        assert_eq!(flow_color(-1.0, 0.0, &w), [255, 0, 0]);
-        // To the right: the opposite side of the wheel, index 27 (cyan-blue).
-        let right = flow_color(1.0, 0.0, &w);
-        assert!(right[0] < 10 && right[2] == 255, "{right:?}");
+        assert_eq!(flow_color(1.0, 0.0, &w), [255, 0, 0]);
+        assert_eq!(flow_color(-1.0, 0.0, &w), [0, 209, 255]);
+        // Half magnitude is halfway to white.
+        assert_eq!(flow_color(0.5, 0.0, &w), [255, 128, 128]);
     }
 
     #[test]

@@ -125,8 +125,11 @@ impl Table {
                 self.display
                     .iter()
                     .map(|d| {
-                        let parts: Vec<String> =
-                            d.columns.iter().map(|c| cell(&self.df, c, row, d.decimals)).collect();
+                        let parts: Vec<String> = d
+                            .columns
+                            .iter()
+                            .map(|c| cell(&self.df, c, row, d.decimals))
+                            .collect();
                         if parts.len() == 1 {
                             parts[0].clone()
                         } else {
@@ -160,7 +163,11 @@ impl Table {
         let n = self.display.len();
         let align: String = (0..n).map(|i| if i == 0 { 'l' } else { 'r' }).collect();
         let mut out = String::from("\\begin{table}[ht]\n\\centering\n");
-        out += &format!("\\caption{{{}. {}}}\n", latex_escape(&self.title), latex_escape(&self.caption));
+        out += &format!(
+            "\\caption{{{}. {}}}\n",
+            latex_escape(&self.title),
+            latex_escape(&self.caption)
+        );
         out += &format!("\\label{{tab:{}}}\n", self.name.replace('_', "-"));
         out += &format!("\\begin{{tabular}}{{{align}}}\n\\hline\n");
         let headers: Vec<String> = self.display.iter().map(|d| latex_escape(&d.header)).collect();

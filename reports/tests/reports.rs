@@ -6,7 +6,7 @@ mod fixture;
 use std::fs;
 use std::path::Path;
 
-use reports::gate::{self, Better, BaselineRow, Verdict};
+use reports::gate::{self, BaselineRow, Better, Verdict};
 use reports::lookup::Lookup;
 use reports::paper_tables;
 use reports::plots::{Mark, Series, XyChart};
@@ -41,7 +41,10 @@ fn results_round_trip_exactly_and_write_the_same_bytes_twice() {
         "scenarios.csv",
         "timings.csv",
     ] {
-        let (x, y) = (fs::read(a.path().join(f)).unwrap(), fs::read(b.path().join(f)).unwrap());
+        let (x, y) = (
+            fs::read(a.path().join(f)).unwrap(),
+            fs::read(b.path().join(f)).unwrap(),
+        );
         assert!(!x.is_empty(), "{f}");
         assert_eq!(x, y, "{f} differs between two writes of the same rows");
     }
@@ -49,7 +52,11 @@ fn results_round_trip_exactly_and_write_the_same_bytes_twice() {
     assert_eq!(back, results);
     // The header is the contract's field order.
     let summary = fs::read_to_string(a.path().join("summary.csv")).unwrap();
-    assert!(summary.starts_with("suite,scenario,scene,method,metric,version,aggregation,value,count,status,message\n"));
+    assert!(
+        summary.starts_with(
+            "suite,scenario,scene,method,metric,version,aggregation,value,count,status,message\n"
+        )
+    );
 }
 
 #[test]
@@ -73,7 +80,11 @@ fn corrupt_results_files_are_errors_naming_the_file() {
 
     let dir = written_fixture();
     let text = fs::read_to_string(dir.path().join("timings.csv")).unwrap();
-    fs::write(dir.path().join("timings.csv"), text.replacen(",12.5,", ",fast,", 1)).unwrap();
+    fs::write(
+        dir.path().join("timings.csv"),
+        text.replacen(",12.5,", ",fast,", 1),
+    )
+    .unwrap();
     let e = read_results(dir.path()).unwrap_err().to_string();
     assert!(e.contains("timings.csv"), "{e}");
 
@@ -107,22 +118,55 @@ fn golden_markdown_tables() {
 fn speed_table_cells_come_from_the_right_method_and_published_row() {
     let t = table("speed-table-ii");
     let col = |name: &str| -> Vec<Option<f64>> {
-        t.df.column(name).unwrap().as_materialized_series().f64().unwrap().iter().collect()
+        t.df.column(name)
+            .unwrap()
+            .as_materialized_series()
+            .f64()
+            .unwrap()
+            .iter()
+            .collect()
     };
     // Rows: forest median, forest mean, city median, city mean, water median, water mean.
     // Fixture: V_N mean = base + k, scenario k = 0 forest, 1 city, 2 water.
-    assert_eq!(col("estimator_vn_mean"), [0.5, -7.0, 1.5, -6.0, 2.5, -5.0].map(Some));
-    assert_eq!(col("analytic_vn_mean"), [0.01, -0.02, 1.01, 0.98, 2.01, 1.98].map(Some));
-    assert_eq!(col("geometric_vn_mean"), [0.05, 0.05, 1.05, 1.05, 2.05, 2.05].map(Some));
-    assert_eq!(col("published_vn_mean"), [0.6, -7.3, -0.3, -4.2, -25.0, -21.5].map(Some));
+    assert_eq!(
+        col("estimator_vn_mean"),
+        [0.5, -7.0, 1.5, -6.0, 2.5, -5.0].map(Some)
+    );
+    assert_eq!(
+        col("analytic_vn_mean"),
+        [0.01, -0.02, 1.01, 0.98, 2.01, 1.98].map(Some)
+    );
+    assert_eq!(
+        col("geometric_vn_mean"),
+        [0.05, 0.05, 1.05, 1.05, 2.05, 2.05].map(Some)
+    );
+    assert_eq!(
+        col("published_vn_mean"),
+        [0.6, -7.3, -0.3, -4.2, -25.0, -21.5].map(Some)
+    );
     let delta = col("delta_estimator_vn_mean");
-    for (d, want) in delta.iter().zip([0.5 - 0.6, -7.0 + 7.3, 1.5 + 0.3, -6.0 + 4.2, 2.5 + 25.0, -5.0 + 21.5]) {
+    for (d, want) in delta.iter().zip([
+        0.5 - 0.6,
+        -7.0 + 7.3,
+        1.5 + 0.3,
+        -6.0 + 4.2,
+        2.5 + 25.0,
+        -5.0 + 21.5,
+    ]) {
         assert!((d.unwrap() - want).abs() < 1e-12);
     }
     assert!(t.caption.contains("f = 1109 px") && t.caption.contains("f = 1109 px at 1280x720"));
 
     let iv = table("speed-table-iv");
-    let f: Vec<Option<f64>> = iv.df.column("formula_vn_mean").unwrap().as_materialized_series().f64().unwrap().iter().collect();
+    let f: Vec<Option<f64>> = iv
+        .df
+        .column("formula_vn_mean")
+        .unwrap()
+        .as_materialized_series()
+        .f64()
+        .unwrap()
+        .iter()
+        .collect();
     assert!((f[0].unwrap() - 6.25).abs() < 1e-12, "25*100/80 - 25");
     assert!((f[2].unwrap() + 25.0 / 6.0).abs() < 1e-12, "25*100/120 - 25");
 }
@@ -146,7 +190,11 @@ fn latex_and_csv_tables_are_written_for_every_table() {
     for md in &s.tables {
         let tex = fs::read_to_string(md.with_extension("tex")).unwrap();
         assert!(tex.contains("\\begin{tabular}") && tex.contains("\\end{table}"));
-        assert!(!tex.contains("_mps") || tex.contains("\\_mps"), "unescaped underscore in {}", md.display());
+        assert!(
+            !tex.contains("_mps") || tex.contains("\\_mps"),
+            "unescaped underscore in {}",
+            md.display()
+        );
         let csv = fs::read_to_string(md.with_extension("csv")).unwrap();
         assert!(csv.lines().count() >= 2, "{}", md.display());
     }
@@ -169,13 +217,22 @@ fn baseline_row(metric: &str, value: f64, tolerance: f64, better: Better) -> Bas
 #[test]
 fn gate_flags_a_worsened_metric_and_passes_one_within_tolerance() {
     let current = fixture::results().summary; // forest farneback epe_mean_px = 0.25
-    let within = gate::compare(&[baseline_row("epe_mean_px", 0.24, 0.02, Better::Lower)], &current);
+    let within = gate::compare(
+        &[baseline_row("epe_mean_px", 0.24, 0.02, Better::Lower)],
+        &current,
+    );
     assert_eq!(within.rows[0].verdict, Verdict::Within);
     assert!(within.passed());
-    let worse = gate::compare(&[baseline_row("epe_mean_px", 0.20, 0.02, Better::Lower)], &current);
+    let worse = gate::compare(
+        &[baseline_row("epe_mean_px", 0.20, 0.02, Better::Lower)],
+        &current,
+    );
     assert_eq!(worse.rows[0].verdict, Verdict::Regressed);
     assert!(!worse.passed());
-    let better = gate::compare(&[baseline_row("epe_mean_px", 0.50, 0.02, Better::Lower)], &current);
+    let better = gate::compare(
+        &[baseline_row("epe_mean_px", 0.50, 0.02, Better::Lower)],
+        &current,
+    );
     assert_eq!(better.rows[0].verdict, Verdict::Improved);
     assert!(better.passed());
     // `higher`: fl_all_pct = 1.5 against 2.0 is a regression when higher is better.
@@ -193,7 +250,10 @@ fn gate_flags_a_worsened_metric_and_passes_one_within_tolerance() {
     assert_eq!(missing.count(Verdict::Missing), 2);
     assert!(!missing.passed());
     let md = missing.to_markdown();
-    assert!(md.contains("| missing | fixture | scene=forest | farneback | no_such_metric |"), "{md}");
+    assert!(
+        md.contains("| missing | fixture | scene=forest | farneback | no_such_metric |"),
+        "{md}"
+    );
 }
 
 #[test]
@@ -223,7 +283,10 @@ fn updated_baseline_round_trips_and_passes_against_the_same_run() {
     let count = rows.iter().find(|r| r.metric == "obstacles_detected").unwrap();
     let epe = rows.iter().find(|r| r.metric == "epe_mean_px").unwrap();
     assert_eq!((epe.tolerance, epe.better), (0.05, Better::Lower));
-    assert_eq!(rows.iter().find(|r| r.metric == "detection_rate").unwrap().better, Better::Higher);
+    assert_eq!(
+        rows.iter().find(|r| r.metric == "detection_rate").unwrap().better,
+        Better::Higher
+    );
     let _ = count;
     let path = dir.path().join("baselines/nightly.csv");
     gate::write_baseline(&path, &rows).unwrap();
@@ -240,10 +303,22 @@ fn corrupt_baselines_are_errors_naming_file_line_and_field() {
     let cases = [
         ("suite,scenario,method\n", "header"),
         ("", "empty"),
-        (format!("{}\na,b,c,d,1.0,0.1,sideways\n", gate::BASELINE_HEADER).leak() as &str, "line 2, better"),
-        (format!("{}\na,b,c,d,one,0.1,lower\n", gate::BASELINE_HEADER).leak(), "line 2, value"),
-        (format!("{}\na,b,c,d,1,-0.1,lower\n", gate::BASELINE_HEADER).leak(), "line 2, tolerance"),
-        (format!("{}\na,b,c,d,1,0.1\n", gate::BASELINE_HEADER).leak(), "line 2, row"),
+        (
+            format!("{}\na,b,c,d,1.0,0.1,sideways\n", gate::BASELINE_HEADER).leak() as &str,
+            "line 2, better",
+        ),
+        (
+            format!("{}\na,b,c,d,one,0.1,lower\n", gate::BASELINE_HEADER).leak(),
+            "line 2, value",
+        ),
+        (
+            format!("{}\na,b,c,d,1,-0.1,lower\n", gate::BASELINE_HEADER).leak(),
+            "line 2, tolerance",
+        ),
+        (
+            format!("{}\na,b,c,d,1,0.1\n", gate::BASELINE_HEADER).leak(),
+            "line 2, row",
+        ),
     ];
     for (text, want) in cases {
         fs::write(&p, text).unwrap();
@@ -253,7 +328,9 @@ fn corrupt_baselines_are_errors_naming_file_line_and_field() {
 }
 
 fn decode_png(bytes: &[u8]) -> image::RgbImage {
-    image::load_from_memory_with_format(bytes, image::ImageFormat::Png).unwrap().to_rgb8()
+    image::load_from_memory_with_format(bytes, image::ImageFormat::Png)
+        .unwrap()
+        .to_rgb8()
 }
 
 fn sample_chart() -> XyChart {
@@ -263,7 +340,11 @@ fn sample_chart() -> XyChart {
         x_label: "x (m)".into(),
         y_label: "y (m/s)".into(),
         series: vec![
-            Series::new("line", (0..20).map(|i| (f64::from(i), f64::from(i * i))).collect(), Mark::Line),
+            Series::new(
+                "line",
+                (0..20).map(|i| (f64::from(i), f64::from(i * i))).collect(),
+                Mark::Line,
+            ),
             Series::new("points", vec![(2.0, 50.0), (10.0, 300.0)], Mark::Points),
         ],
         size: (640, 400),
@@ -280,14 +361,24 @@ fn plots_are_valid_png_and_svg_of_the_expected_size_and_not_blank() {
     assert!(white < total * 99 / 100, "almost blank: {white} of {total} white");
     assert!(white > total / 2, "the background should be white");
     // Coloured series pixels exist (the first two palette colours: black and orange).
-    assert!(png.pixels().any(|p| p.0 == [230, 159, 0]), "no orange marker drawn");
+    assert!(
+        png.pixels().any(|p| p.0 == [230, 159, 0]),
+        "no orange marker drawn"
+    );
     // The title is rendered: dark pixels in the top band where the caption sits.
-    let dark_top = (0..640).flat_map(|x| (0..30).map(move |y| (x, y))).filter(|&(x, y)| png.get_pixel(x, y).0[0] < 100).count();
+    let dark_top = (0..640)
+        .flat_map(|x| (0..30).map(move |y| (x, y)))
+        .filter(|&(x, y)| png.get_pixel(x, y).0[0] < 100)
+        .count();
     assert!(dark_top > 50, "no title text drawn ({dark_top} dark pixels)");
 
     let svg = chart.to_svg().unwrap();
     assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
-    assert!(svg.contains("width=\"640\"") && svg.contains("height=\"400\""), "{}", &svg[..200]);
+    assert!(
+        svg.contains("width=\"640\"") && svg.contains("height=\"400\""),
+        "{}",
+        &svg[..200]
+    );
     assert!(svg.contains("Sample chart") && svg.contains("polyline"));
 }
 
@@ -297,7 +388,10 @@ fn report_writes_tables_plots_and_an_offline_index() {
     let summary = build_report(dir.path()).unwrap();
     let s = &summary.suites[0];
     let html = fs::read_to_string(&s.index).unwrap();
-    assert!(!html.contains("http://") && !html.contains("https://"), "index.html must work offline");
+    assert!(
+        !html.contains("http://") && !html.contains("https://"),
+        "index.html must work offline"
+    );
     assert!(html.contains("No <code>manifest.json</code>"));
     // Every local link and image of the page exists.
     for part in html.split("href=\"").skip(1).chain(html.split("src=\"").skip(1)) {
@@ -317,7 +411,10 @@ fn report_writes_tables_plots_and_an_offline_index() {
     ] {
         let png = decode_png(&fs::read(dir.path().join(format!("plots/{name}.png"))).unwrap());
         assert_eq!(png.dimensions(), reports::plots::DEFAULT_SIZE, "{name}");
-        assert!(html.contains(&format!("plots/{name}.svg")), "{name} not on the page");
+        assert!(
+            html.contains(&format!("plots/{name}.svg")),
+            "{name} not on the page"
+        );
     }
     assert!(html.contains("Speed paper, Table II"));
     // Sample frames: four 160-px panels with 4-px gaps, height in the scenario's proportion.
@@ -352,7 +449,10 @@ fn run_dir_with_several_suites_gets_a_top_index_and_manifest_is_shown() {
     let first = fs::read_to_string(run.path().join("fixture/index.html")).unwrap();
     assert!(first.contains("abc123") && first.contains("git_revision"));
     assert!(first.contains("no-such-table") && first.contains("unknown table name"));
-    assert_eq!(summary.suites[0].not_drawn, ["table `no-such-table`: unknown table name"]);
+    assert_eq!(
+        summary.suites[0].not_drawn,
+        ["table `no-such-table`: unknown table name"]
+    );
 
     fs::write(run.path().join("second/manifest.json"), "{ not json").unwrap();
     let e = build_report(run.path()).unwrap_err().to_string();
@@ -363,6 +463,9 @@ fn run_dir_with_several_suites_gets_a_top_index_and_manifest_is_shown() {
 fn empty_directory_is_an_error_naming_it() {
     let d = tempfile::tempdir().unwrap();
     let e = build_report(d.path()).unwrap_err().to_string();
-    assert!(e.contains(&d.path().display().to_string()) && e.contains("summary.csv"), "{e}");
+    assert!(
+        e.contains(&d.path().display().to_string()) && e.contains("summary.csv"),
+        "{e}"
+    );
     let _ = Path::new("");
 }

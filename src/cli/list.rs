@@ -74,7 +74,9 @@ fn list_scenes() {
                 "                        --vibration-frequency (default {} Hz) --vibration-pitch --vibration-heave; \\",
                 d.vibration.frequency_hz
             );
-            println!("                        scenario file: waypoints, velocity_profile, obstacles (cylinder/box)");
+            println!(
+                "                        scenario file: waypoints, velocity_profile, obstacles (cylinder/box)"
+            );
         }
         match kind {
             SceneKind::Trees => println!(

@@ -31,10 +31,18 @@ pub fn run(args: &RegressArgs) -> Result<Outcome> {
     if args.update {
         let rows = gate::baseline_from(&gate::current_summary(&args.current)?);
         gate::write_baseline(&args.baseline, &rows)?;
-        eprintln!("uavflow: wrote {} baseline rows to {}", rows.len(), args.baseline.display());
+        eprintln!(
+            "uavflow: wrote {} baseline rows to {}",
+            rows.len(),
+            args.baseline.display()
+        );
         return Ok(Outcome::Success);
     }
     let report = gate::run_gate(&args.baseline, &args.current)?;
     print!("{}", report.to_markdown());
-    Ok(if report.passed() { Outcome::Success } else { Outcome::Regression })
+    Ok(if report.passed() {
+        Outcome::Success
+    } else {
+        Outcome::Regression
+    })
 }

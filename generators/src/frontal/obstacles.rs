@@ -7,7 +7,7 @@
 //!   obstacle's surface (for a cylinder whose axis is e from the line, e < r: s - sqrt(r^2 - e^2)
 //!   with s the along-track distance of the axis; for a box, the line's entry into the
 //!   footprint). An obstacle the line misses gets the along-track distance of its closest
-//!   approach (the axis for a cylinder, the nearest corner for a box).
+//!   approach (the axis for a cylinder, the nearest corner along the track for a box).
 //! - `bearing_deg`: atan2(X, Z) of the obstacle's centre at camera height in camera axes,
 //!   positive to the right.
 //! - `angular_width_deg`: the angle between the silhouette's extreme horizontal rays (the two
@@ -115,12 +115,12 @@ fn along_track(shape: &Shape, o: &Vector3<f64>, m: [f64; 2]) -> (f64, f64) {
                 }
                 (enter, 0.0)
             } else {
-                let nearest = corners
+                let front = corners
                     .iter()
-                    .min_by(|a, b| across(a[0], a[1]).abs().total_cmp(&across(b[0], b[1]).abs()))
-                    .expect("four corners");
+                    .map(|&[n, e]| along(n, e))
+                    .fold(f64::INFINITY, f64::min);
                 let clearance = sides.iter().map(|p| p.abs()).fold(f64::INFINITY, f64::min);
-                (along(nearest[0], nearest[1]), clearance)
+                (front, clearance)
             }
         }
     }

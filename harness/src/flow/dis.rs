@@ -695,6 +695,13 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
                 + fy * ((1.0 - fx) * px(y1, x0) + fx * px(y1, x1));
         }
     });
+    // Pixels whose match lies outside the second frame carry no data term (OF_DIS's mask).
+    let inside: Vec<f32> = (0..w * h)
+        .map(|k| {
+            let (sx, sy) = ((k % w) as f32 + u[k], (k / w) as f32 + v[k]);
+            f32::from(u8::from(sx >= 0.0 && sx <= (w - 1) as f32 && sy >= 0.0 && sy <= (h - 1) as f32))
+        })
+        .collect();
     let (i0x, i0y) = (central_diff(&i0, w, h, true), central_diff(&i0, w, h, false));
     let (i1x, i1y) = (central_diff(&i1w, w, h, true), central_diff(&i1w, w, h, false));
     let ix: Vec<f32> = i0x.iter().zip(&i1x).map(|(a, b)| 0.5 * (a + b)).collect();
@@ -759,7 +766,7 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
                 let (gx, gy, gz) = (ix[k], iy[k], iz[k]);
                 let norm = gx * gx + gy * gy + ZETA_SQ;
                 let r = gz + gx * duk + gy * dvk;
-                let wc = (p.delta / (r * r / norm + EPS_SQ).sqrt()) / norm;
+                let wc = inside[k] * (p.delta / (r * r / norm + EPS_SQ).sqrt()) / norm;
                 let mut m = [
                     wc * gx * gx + ZETA_SQ,
                     wc * gx * gy,
@@ -772,7 +779,7 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
                 let n2 = yy * yy + xy * xy + ZETA_SQ;
                 let rx = xz + xx * duk + xy * dvk;
                 let ry = yz + xy * duk + yy * dvk;
-                let wg = p.gamma / (rx * rx / n1 + ry * ry / n2 + EPS_SQ).sqrt();
+                let wg = inside[k] * p.gamma / (rx * rx / n1 + ry * ry / n2 + EPS_SQ).sqrt();
                 m[0] += wg * (xx * xx / n1 + xy * xy / n2);
                 m[1] += wg * (xx * xy / n1 + xy * yy / n2);
                 m[2] += wg * (xy * xy / n1 + yy * yy / n2);

@@ -79,7 +79,7 @@ mod tests {
             let img = noise_image(w, h, 9);
             let fast = pyr_down(&img);
             let slow = pyr_down_reference(&img);
-            assert_eq!(fast.dimensions(), ((w + 1) / 2, (h + 1) / 2));
+            assert_eq!(fast.dimensions(), (w.div_ceil(2), h.div_ceil(2)));
             for (a, b) in fast.as_slice().iter().zip(slow.as_slice()) {
                 assert!((a - b).abs() < 1e-3, "{w}x{h}: {a} vs {b}");
             }

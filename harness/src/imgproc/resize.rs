@@ -51,6 +51,14 @@ pub fn resize_linear(
     let c = channels;
     let horizontal = |y: usize, buf: &mut [f32]| {
         let row = &src[y * src_w * c..(y + 1) * src_w * c];
+        if c == 1 {
+            // The common single-channel case without the channel loop.
+            for (b, &(s, f)) in buf.iter_mut().zip(&xt) {
+                let s1 = (s + 1).min(src_w - 1);
+                *b = row[s] * (1.0 - f) + row[s1] * f;
+            }
+            return;
+        }
         for (d, &(s, f)) in xt.iter().enumerate() {
             let s1 = (s + 1).min(src_w - 1);
             for ch in 0..c {
