@@ -237,15 +237,11 @@ fn a_failing_method_keeps_the_other_methods_rows_and_exits_2() {
         "{broken:?}"
     );
     for label in ["truth-median", "farneback"] {
-        assert_eq!(
-            summary
-                .lines()
-                .filter(|l| l.contains(&format!(",{label},")) && l.contains(",ok,"))
-                .count()
-                >= 3,
-            true,
-            "{label} lost rows: {summary}"
-        );
+        let ok_rows = summary
+            .lines()
+            .filter(|l| l.contains(&format!(",{label},")) && l.contains(",ok,"))
+            .count();
+        assert!(ok_rows >= 3, "{label} lost rows: {summary}");
     }
 }
 

@@ -3,8 +3,9 @@
 
 Renders a forest pair at each size with the release binary (or takes --prev/--next), then for
 each method times OpenCV single-threaded (cv2.setNumThreads(1)), median of --repeat calls, and
-`uavflow flow --method ... --repeat N --json` (its median_ms: the method's compute time alone)
-with RAYON_NUM_THREADS=1 and 2. Prints one line per method and size:
+`uavflow flow --method ... --json` (its median_ms: the method's compute time alone) with
+RAYON_NUM_THREADS=1 and 2, interleaving the three round by round (one call each per round, so
+a shared machine's load drifts hit all three alike) and taking medians over --repeat rounds. Prints one line per method and size:
 
     method size opencv_ms ours_1t_ms ours_2t_ms ours/opencv(1t) speedup(2t/1t)
 
@@ -89,13 +90,23 @@ def main():
             for name, fn, extra in opencv_methods():
                 if name not in wanted:
                     continue
-                cv_ms = time_opencv(fn, a, b, args.repeat)
+                # Interleave the three timings round by round so that a busy machine's load
+                # drifts affect them alike; each round's uavflow figure is its own median.
                 out = os.path.join(tmp, "out.flo")
-                one, err = time_ours(args.binary, name, extra, prev, nxt, args.repeat, 1, out)
-                if one is None:
+                cv_t, one_t, two_t, err = [], [], [], None
+                for _ in range(args.repeat):
+                    cv_t.append(time_opencv(fn, a, b, 1))
+                    one, err = time_ours(args.binary, name, extra, prev, nxt, 1, 1, out)
+                    two, _ = time_ours(args.binary, name, extra, prev, nxt, 1, 2, out)
+                    if one is None or two is None:
+                        break
+                    one_t.append(one)
+                    two_t.append(two)
+                cv_ms = statistics.median(cv_t)
+                if not one_t:
                     print(f"{name:<14} {size:<10} {cv_ms:>10.2f}   uavflow failed: {err}")
                     continue
-                two, _ = time_ours(args.binary, name, extra, prev, nxt, args.repeat, 2, out)
+                one, two = statistics.median(one_t), statistics.median(two_t)
                 print(f"{name:<14} {size:<10} {cv_ms:>10.2f} {one:>9.2f} {two:>9.2f} {one / cv_ms:>8.2f} "
                       f"{one / two:>6.2f}")
     return 0

@@ -514,13 +514,14 @@ impl Scenario {
                 });
             }
         };
-        let mut merged = Self::for_scene(scene).to_table();
-        overlay(&mut merged, table);
+        let defaults = Self::for_scene(scene).to_table();
+        let mut merged = defaults.clone();
+        overlay(&mut merged, table.clone());
         let scenario: Scenario = toml::Value::Table(merged)
             .try_into()
             .map_err(|e: toml::de::Error| DatasetError::Parse {
                 path: origin.into(),
-                message: e.message().to_string(),
+                message: culprit_message(&defaults, &table, e.message()),
             })?;
         scenario.validate().map_err(|e| DatasetError::Parse {
             path: origin.into(),
@@ -675,6 +676,21 @@ fn finite_in(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), DatasetError> 
     }
 }
 
+/// Names the key behind a deserialisation error: serde's message for a wrong type does not
+/// say which field it was, so each of the user's keys is tried alone over the defaults.
+fn culprit_message(defaults: &toml::Table, user: &toml::Table, message: &str) -> String {
+    for (key, value) in user {
+        let mut single = defaults.clone();
+        let mut one = toml::Table::new();
+        one.insert(key.clone(), value.clone());
+        overlay(&mut single, one);
+        if toml::Value::Table(single).try_into::<Scenario>().is_err() {
+            return format!("{key}: {message}");
+        }
+    }
+    message.to_string()
+}
+
 /// Lays `top` over `base`: sub-tables merge key by key, everything else replaces.
 pub fn overlay(base: &mut toml::Table, top: toml::Table) {
     for (key, value) in top {
@@ -719,6 +735,10 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("frames"), "{e}");
+        let e = Scenario::from_toml_str("seed = 2\naltitude_m = \"high\"\n", "s.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("altitude_m: invalid type"), "{e}");
         let e = Scenario::from_toml_str("scene = \"moon\"\n", "s.toml")
             .unwrap_err()
             .to_string();

@@ -48,6 +48,8 @@ pub const MIN_DEPRESSION_DEG: f64 = 5.0;
 pub struct GroundScene {
     cache: MipTextureCache,
     glints: Option<Glints>,
+    /// The glint sums of the last attitude rendered (see [`GroundScene::glint_sums`]).
+    glint_cache: std::sync::Mutex<Option<GlintImage>>,
 }
 
 impl GroundScene {
@@ -69,6 +71,7 @@ impl GroundScene {
         Self {
             cache: MipTextureCache::new(texture),
             glints,
+            glint_cache: std::sync::Mutex::new(None),
         }
     }
 
@@ -130,19 +133,112 @@ impl RayGeometry {
     }
 }
 
+impl RayGeometry {
+    /// The world ray through (0, y) and the ray's change per pixel along x: the ray through
+    /// (x, y) is `row_start + x * step` (it is linear in the pixel, so no per-pixel matrix).
+    #[inline]
+    fn row(&self, y: f64) -> (Vector3<f64>, Vector3<f64>) {
+        let step = self.c0 / self.f;
+        (self.ray(0.0, y), step)
+    }
+
+    /// The world-ray offsets of sub-pixel offsets (the ray through (x + o0, y + o1) is the
+    /// ray through (x, y) plus the offset's ray).
+    fn sample_rays(&self, offsets: &[[f64; 2]]) -> Vec<Vector3<f64>> {
+        offsets
+            .iter()
+            .map(|o| self.c0 * (o[0] / self.f) + self.c1 * (o[1] / self.f))
+            .collect()
+    }
+}
+
+/// The per-pixel sum of the glints over a pixel's samples, for one camera attitude.
+struct GlintImage {
+    rotation: Matrix3<f64>,
+    intrinsics: [f64; 4],
+    size: (usize, usize),
+    samples: usize,
+    sums: std::sync::Arc<[f32]>,
+}
+
+impl GroundScene {
+    /// The glint sums of every pixel for this attitude: the glints depend only on the ray
+    /// direction, so a flight without rotation computes them once. The cached image is a
+    /// pure function of its key, so reuse never changes the bytes.
+    fn glint_sums(
+        &self,
+        glints: &Glints,
+        cam: &Intrinsics,
+        pose: &CameraPose,
+        samples: usize,
+    ) -> std::sync::Arc<[f32]> {
+        let key_intrinsics = [cam.fx, cam.fy, cam.cx, cam.cy];
+        let size = (cam.width, cam.height);
+        {
+            let cached = self
+                .glint_cache
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+            if let Some(g) = cached.as_ref()
+                && g.rotation == pose.rotation
+                && g.intrinsics == key_intrinsics
+                && g.size == size
+                && g.samples == samples
+            {
+                return std::sync::Arc::clone(&g.sums);
+            }
+        }
+        let geo = RayGeometry::new(cam, pose);
+        let rays = geo.sample_rays(&sample_offsets(samples));
+        let slope_fp = 1.0 / geo.f;
+        let mut sums = vec![0.0f32; cam.width * cam.height];
+        sums.par_chunks_mut(cam.width.max(1))
+            .enumerate()
+            .for_each(|(y, row)| {
+                let (start, step) = geo.row(y as f64);
+                for (x, px) in row.iter_mut().enumerate() {
+                    let centre = start + step * x as f64;
+                    *px = rays
+                        .iter()
+                        .map(|r| glints.brightness(&(centre + r), slope_fp))
+                        .sum();
+                }
+            });
+        let sums: std::sync::Arc<[f32]> = sums.into();
+        *self
+            .glint_cache
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(GlintImage {
+            rotation: pose.rotation,
+            intrinsics: key_intrinsics,
+            size,
+            samples,
+            sums: std::sync::Arc::clone(&sums),
+        });
+        sums
+    }
+}
+
 impl Scene for GroundScene {
     fn render(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: &mut ImageF32) {
         let geo = RayGeometry::new(cam, pose);
-        let offsets = sample_offsets(samples);
-        let inv_n = 1.0 / offsets.len() as f32;
-        let slope_fp = 1.0 / geo.f;
+        let rays = geo.sample_rays(&sample_offsets(samples));
+        let inv_n = 1.0 / rays.len() as f32;
         let width = cam.width;
+        let glint_sums = self
+            .glints
+            .as_ref()
+            .map(|g| self.glint_sums(g, cam, pose, samples));
         out.as_mut_slice()
             .par_chunks_mut(width.max(1))
             .enumerate()
             .for_each_init(TileMemo::default, |memo, (y, row)| {
+                let (start, step) = geo.row(y as f64);
+                let glint_row = glint_sums
+                    .as_ref()
+                    .and_then(|g| g.get(y * width..(y + 1) * width));
                 for (x, px) in row.iter_mut().enumerate() {
-                    let centre = geo.ray(x as f64, y as f64);
+                    let centre = start + step * x as f64;
                     let Some(t_centre) = geo.depth(&centre) else {
                         // Sky cannot be in view of a validated scene; keep a neutral value.
                         *px = 128.0;
@@ -150,16 +246,15 @@ impl Scene for GroundScene {
                     };
                     let lod = MipTextureCache::level_of(geo.footprint(&centre, t_centre));
                     let mut sum = 0.0f32;
-                    for o in &offsets {
-                        let d = geo.ray(x as f64 + o[0], y as f64 + o[1]);
+                    for r in &rays {
+                        let d = centre + r;
                         let t = geo.depth(&d).unwrap_or(t_centre);
                         let north = geo.position.x + t * d.x;
                         let east = geo.position.y + t * d.y;
-                        let mut v = self.cache.sample_lod(north, east, lod, memo);
-                        if let Some(g) = &self.glints {
-                            v += g.brightness(&d, slope_fp);
-                        }
-                        sum += v;
+                        sum += self.cache.sample_lod(north, east, lod, memo);
+                    }
+                    if let Some(g) = glint_row {
+                        sum += g[x];
                     }
                     *px = sum * inv_n;
                 }
@@ -183,6 +278,7 @@ pub fn ground_truth(cam: &Intrinsics, from: &CameraPose, to: &CameraPose) -> Pai
     let (w, h) = (cam.width, cam.height);
     let geo = RayGeometry::new(cam, from);
     let to_camera = to.rotation.transpose();
+    let offset = to_camera * (geo.position - to.position);
     let mut flow = FlowField::new(w, h);
     let mut depth = DepthMap::filled(w, h, f32::INFINITY);
     {
@@ -194,17 +290,23 @@ pub fn ground_truth(cam: &Intrinsics, from: &CameraPose, to: &CameraPose) -> Pai
             .zip(depth.as_mut_slice().par_chunks_mut(row))
             .enumerate()
             .for_each(|(y, (((ur, vr), okr), dr))| {
+                let (start, step) = geo.row(y as f64);
+                // Scaled by d_down / h, the target-camera point of the ground hit of ray d is
+                // A d + b d_down / h (A = R_to^T, b = A (p_from - p_to)): linear in x, so the
+                // flow is a ratio of linear forms and needs no per-pixel matrix product.
+                let lift = |d: &Vector3<f64>| to_camera * d + offset * (d.z / geo.height);
+                let (m_start, m_step) = (lift(&start), lift(&step));
                 for x in 0..w {
-                    let d = geo.ray(x as f64, y as f64);
+                    let xf = x as f64;
+                    let d = start + step * xf;
                     let Some(t) = geo.depth(&d) else { continue };
                     dr[x] = t as f32;
-                    let p = geo.position + d * t;
-                    let q = to_camera * (p - to.position);
-                    let Some([px, py]) = cam.project([q.x, q.y, q.z]) else {
+                    let m = m_start + m_step * xf;
+                    let Some([px, py]) = cam.project([m.x, m.y, m.z]) else {
                         continue;
                     };
                     if cam.contains(px, py) {
-                        ur[x] = (px - x as f64) as f32;
+                        ur[x] = (px - xf) as f32;
                         vr[x] = (py - y as f64) as f32;
                         okr[x] = true;
                     }

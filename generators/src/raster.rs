@@ -69,11 +69,12 @@ pub struct MipTextureCache {
     capacity_per_shard: usize,
 }
 
-/// A per-thread memo of the most recently used tiles (lock-free fast path).
+/// A per-thread memo of recently used tiles (lock-free fast path). It is direct-mapped on the
+/// parities of (level, tile north, tile east): the two levels of a trilinear lookup and the
+/// up to four tiles around a tile corner never evict each other, and a hit costs one compare.
 #[derive(Default)]
 pub struct TileMemo {
     entries: [Option<(TileKey, Tile)>; 8],
-    next: usize,
 }
 
 impl MipTextureCache {
@@ -136,28 +137,16 @@ impl MipTextureCache {
 
     /// The tile for `key`, from the memo, the shared cache, or built now. The memo keeps the
     /// tile alive, so the slice is borrowed from it (no reference-count traffic per lookup).
+    #[inline]
     fn tile<'m>(&self, key: TileKey, memo: &'m mut TileMemo) -> &'m [f32] {
-        let slots = memo.entries.len();
-        // Most lookups hit the tile used last; then scan the rest.
-        let last = memo.next.wrapping_add(slots - 1) % slots;
-        let hit = if matches!(&memo.entries[last], Some((k, _)) if *k == key) {
-            Some(last)
-        } else {
-            memo.entries
-                .iter()
-                .position(|e| matches!(e, Some((k, _)) if *k == key))
-        };
-        let slot = match hit {
-            Some(i) => i,
-            None => {
-                let tile = self.shared_tile(key);
-                let i = memo.next % slots;
-                memo.entries[i] = Some((key, tile));
-                memo.next = memo.next.wrapping_add(1);
-                i
-            }
-        };
-        match &memo.entries[slot] {
+        let slot = usize::from(key.level & 1)
+            | ((key.tile_east & 1) as usize) << 1
+            | ((key.tile_north & 1) as usize) << 2;
+        let entry = &mut memo.entries[slot];
+        if !matches!(entry, Some((k, _)) if *k == key) {
+            *entry = Some((key, self.shared_tile(key)));
+        }
+        match entry {
             Some((_, t)) => t,
             None => &[],
         }
@@ -202,24 +191,28 @@ impl MipTextureCache {
     /// Bilinear sample of one level at world (north, east).
     #[inline]
     fn sample_level(&self, level: usize, north: f64, east: f64, memo: &mut TileMemo) -> f32 {
-        let inv = 1.0 / Self::texel_size(level);
+        // 1 / texel size, exact: both are powers of two.
+        let inv = (1.0 / BASE_TEXEL_M) / (1u64 << level) as f64;
         let (u, v) = (north * inv, east * inv);
         let (i, j) = (crate::noise::floor_i64(u), crate::noise::floor_i64(v));
         let (fu, fv) = (i as f64, j as f64);
         let (wu, wv) = ((u - fu) as f32, (v - fv) as f32);
+        // TILE is a power of two: the Euclidean quotient and remainder are a shift and a mask.
+        const SHIFT: u32 = TILE.trailing_zeros();
+        const MASK: i64 = TILE as i64 - 1;
         let key = TileKey {
             level: level as u8,
-            tile_north: i.div_euclid(TILE as i64),
-            tile_east: j.div_euclid(TILE as i64),
+            tile_north: i >> SHIFT,
+            tile_east: j >> SHIFT,
         };
-        let (li, lj) = (
-            i.rem_euclid(TILE as i64) as usize,
-            j.rem_euclid(TILE as i64) as usize,
-        );
+        let (li, lj) = ((i & MASK) as usize, (j & MASK) as usize);
         let tile = self.tile(key, memo);
         let at = li * STRIDE + lj;
-        let (a, b) = (tile[at], tile[at + 1]);
-        let (c, d) = (tile[at + STRIDE], tile[at + STRIDE + 1]);
+        let Some(quad) = tile.get(at..at + STRIDE + 2) else {
+            return 0.0;
+        };
+        let (a, b) = (quad[0], quad[1]);
+        let (c, d) = (quad[STRIDE], quad[STRIDE + 1]);
         let top = a + (b - a) * wv;
         let bottom = c + (d - c) * wv;
         top + (bottom - top) * wu

@@ -232,16 +232,42 @@ fn water_gives_finite_estimates_or_reasons_never_nan() {
     eprintln!("water, speed-median (farneback): V_N errors {report:?}");
     assert_eq!(report.len(), 3);
 }
+/// The pole scene: a textured trunk straight ahead from 3 m at 1.2 m/s, 10 Hz, 320x240 (hfov
+/// 92), heading 2 degrees right of it so that it lies left of the image centre and the avoidance
+/// side is `right`; the trunk still lies on the path (miss 0.1 m < radius 0.15 m).
+fn pole(speed_mps: f64, distance_m: f64) -> Scenario {
+    Scenario {
+        frames: 25,
+        yaw_deg: 2.0,
+        speed_mps,
+        distance_m,
+        ..Scenario::for_scene(SceneKind::Pole)
+    }
+}
+
+/// (distance, side) at each frame the obstacle is reported.
+fn detections(params: &[&str], scenario: &Scenario) -> Vec<(f64, String, f64)> {
+    let rows = run("scale-expansion", params, scenario);
+    let (obstacle, count) = (column("scale-expansion", "obstacle"), column("scale-expansion", "keypoints"));
+    rows.iter()
+        .filter_map(|(t, e)| {
+            let e = e.as_ref()?;
+            (e.values[obstacle].value() == Some(1.0)).then(|| {
+                let d = t.obstacles.first().map_or(0.0, |o| o.distance_m);
+                (d, e.labels[0].1.clone(), e.values[count].value().unwrap())
+            })
+        })
+        .collect()
+}
+
 #[test]
 fn explore_pole() {
     let cfg: Vec<String> = std::env::var("CFG").unwrap().split(' ').map(String::from).collect();
-    for (n_skip, speed) in [(1, 0.0), (3, 0.0), (1, -1.2), (3, -1.2)] {
-        let scenario = Scenario { frames: 25, yaw_deg: 2.0, speed_mps: speed, distance_m: 1.0, ..Scenario::for_scene(SceneKind::Pole) };
+    for n_skip in [1, 3] {
         let mut params: Vec<String> = cfg.clone();
         params.push(format!("n_skip={n_skip}"));
         let refs: Vec<&str> = params.iter().map(String::as_str).collect();
-        let rows = run("scale-expansion", &refs, &scenario);
-        let alarms = rows.iter().filter(|(_, e)| e.as_ref().and_then(|e| e.values[0].value()) == Some(1.0)).count();
-        eprintln!("n_skip {n_skip} speed {speed}: {alarms} alarms of {}", rows.len());
+        let d = detections(&refs, &pole(1.2, 3.0));
+        eprintln!("n_skip {n_skip}: {d:?}");
     }
 }

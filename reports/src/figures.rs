@@ -69,22 +69,20 @@ fn speed_sweep(lk: &Lookup, tilt: bool) -> Option<XyChart> {
         pubs.iter().map(|(x, e)| (*x, e.mean[0])).collect(),
         Mark::Points,
     ));
-    if !tilt {
-        if let Some(s) = forest.first() {
-            let (lo, hi) = (xs[0], xs[xs.len() - 1]);
-            let n = 60;
-            let pts = (0..=n)
-                .map(|i| lo + (hi - lo) * i as f64 / n as f64)
-                .filter(|dh| s.altitude_m + dh > 0.0)
-                .map(|dh| {
-                    (
-                        dh,
-                        published::analytic_altitude_error_mps(s.speed_mps, s.altitude_m, dh),
-                    )
-                })
-                .collect();
-            series.push(Series::new("analytic V h/(h+dh) - V", pts, Mark::Dashed));
-        }
+    if !tilt && let Some(s) = forest.first() {
+        let (lo, hi) = (xs[0], xs[xs.len() - 1]);
+        let n = 60;
+        let pts = (0..=n)
+            .map(|i| lo + (hi - lo) * i as f64 / n as f64)
+            .filter(|dh| s.altitude_m + dh > 0.0)
+            .map(|dh| {
+                (
+                    dh,
+                    published::analytic_altitude_error_mps(s.speed_mps, s.altitude_m, dh),
+                )
+            })
+            .collect();
+        series.push(Series::new("analytic V h/(h+dh) - V", pts, Mark::Dashed));
     }
     let rule = published::Rule::Median;
     for (role, name) in [

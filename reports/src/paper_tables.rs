@@ -723,9 +723,12 @@ pub fn obstacle_ids(lk: &Lookup) -> Vec<String> {
     ids
 }
 
+/// A table builder: `None` when the suite has no data for the table.
+type TableFn = fn(&Lookup) -> Result<Option<Table>, ReportError>;
+
 /// Every table the data supports, in report order.
 pub fn all_tables(lk: &Lookup) -> Result<Vec<Table>, ReportError> {
-    let builders: [fn(&Lookup) -> Result<Option<Table>, ReportError>; 8] = [
+    let builders: [TableFn; 8] = [
         speed_table_ii,
         speed_table_iii,
         speed_table_iv,

@@ -19,6 +19,7 @@
 //!    iterations of a Brox-style energy with a normalised colour-constancy term (`delta`), a
 //!    normalised gradient-constancy term (`gamma`) and a robust smoothness term (`alpha`), each
 //!    solved by 5 red-black SOR sweeps with relaxation 1.6 (OpenCV's `VariationalRefinement`).
+//!
 //! The dense flow is bilinearly upsampled (OpenCV `INTER_LINEAR`) and doubled for the next
 //! scale, and finally resized to the frame and multiplied by `2^finest_scale`.
 //!
@@ -473,6 +474,7 @@ fn sample_at(l: &DisLevel, psz: usize, i: usize, j: usize, ux: f32, uy: f32) -> 
 /// SSD (or mean-normalised SSD) of the patch at (i, j) against the sample; with `grad`, also
 /// the steepest-descent vector. Returns (ssd, dux, duy).
 #[inline]
+#[allow(clippy::too_many_arguments)] // the hot loop's inputs, kept flat for speed
 fn patch_distance(
     l0: &DisLevel,
     l1: &DisLevel,
@@ -695,13 +697,6 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
                 + fy * ((1.0 - fx) * px(y1, x0) + fx * px(y1, x1));
         }
     });
-    // Pixels whose match lies outside the second frame carry no data term (OF_DIS's mask).
-    let inside: Vec<f32> = (0..w * h)
-        .map(|k| {
-            let (sx, sy) = ((k % w) as f32 + u[k], (k / w) as f32 + v[k]);
-            f32::from(u8::from(sx >= 0.0 && sx <= (w - 1) as f32 && sy >= 0.0 && sy <= (h - 1) as f32))
-        })
-        .collect();
     let (i0x, i0y) = (central_diff(&i0, w, h, true), central_diff(&i0, w, h, false));
     let (i1x, i1y) = (central_diff(&i1w, w, h, true), central_diff(&i1w, w, h, false));
     let ix: Vec<f32> = i0x.iter().zip(&i1x).map(|(a, b)| 0.5 * (a + b)).collect();
@@ -766,7 +761,7 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
                 let (gx, gy, gz) = (ix[k], iy[k], iz[k]);
                 let norm = gx * gx + gy * gy + ZETA_SQ;
                 let r = gz + gx * duk + gy * dvk;
-                let wc = inside[k] * (p.delta / (r * r / norm + EPS_SQ).sqrt()) / norm;
+                let wc = (p.delta / (r * r / norm + EPS_SQ).sqrt()) / norm;
                 let mut m = [
                     wc * gx * gx + ZETA_SQ,
                     wc * gx * gy,
@@ -779,7 +774,7 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
                 let n2 = yy * yy + xy * xy + ZETA_SQ;
                 let rx = xz + xx * duk + xy * dvk;
                 let ry = yz + xy * duk + yy * dvk;
-                let wg = inside[k] * p.gamma / (rx * rx / n1 + ry * ry / n2 + EPS_SQ).sqrt();
+                let wg = p.gamma / (rx * rx / n1 + ry * ry / n2 + EPS_SQ).sqrt();
                 m[0] += wg * (xx * xx / n1 + xy * xy / n2);
                 m[1] += wg * (xx * xy / n1 + xy * yy / n2);
                 m[2] += wg * (xy * xy / n1 + yy * yy / n2);

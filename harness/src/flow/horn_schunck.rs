@@ -346,6 +346,23 @@ fn local_average(f: &[f32], w: usize, up: usize, mid: usize, down: usize, x: usi
         + (f[up + l] + f[up + r] + f[down + l] + f[down + r]) * (1.0 / 12.0)
 }
 
+/// Horn and Schunck's average of one whole row into `out`: the interior in a loop the
+/// compiler vectorises, the two edge pixels with [`local_average`] (the same arithmetic).
+fn average_row(f: &[f32], w: usize, up: usize, mid: usize, down: usize, out: &mut [f32]) {
+    let out = &mut out[..w];
+    out[0] = local_average(f, w, up, mid, down, 0);
+    if w > 1 {
+        out[w - 1] = local_average(f, w, up, mid, down, w - 1);
+    }
+    if w > 2 {
+        let (a, b, c) = (&f[up..up + w], &f[mid..mid + w], &f[down..down + w]);
+        for x in 1..w - 1 {
+            out[x] = (a[x] + c[x] + b[x - 1] + b[x + 1]) * (1.0 / 6.0)
+                + (a[x - 1] + a[x + 1] + c[x - 1] + c[x + 1]) * (1.0 / 12.0);
+        }
+    }
+}
+
 /// `iterations` Jacobi steps from `(u0, v0)`, the linearisation point.
 fn iterate(d: &Derivatives, u0: &[f32], v0: &[f32], iterations: usize) -> (Vec<f32>, Vec<f32>) {
     let (w, h) = (d.width, d.height);
@@ -357,20 +374,26 @@ fn iterate(d: &Derivatives, u0: &[f32], v0: &[f32], iterations: usize) -> (Vec<f
         nu.par_chunks_mut(w)
             .zip(nv.par_chunks_mut(w))
             .enumerate()
-            .for_each(|(y, (ru, rv))| {
-                let up = y.saturating_sub(1) * w;
-                let mid = y * w;
-                let down = (y + 1).min(h - 1) * w;
-                for x in 0..w {
-                    let i = mid + x;
-                    let ub = local_average(&u, w, up, mid, down, x);
-                    let vb = local_average(&v, w, up, mid, down, x);
-                    let (ex, ey) = (d.ex[i], d.ey[i]);
-                    let t = (ex * (ub - u0[i]) + ey * (vb - v0[i]) + d.et[i]) * d.inv_denominator[i];
-                    ru[x] = ub - ex * t;
-                    rv[x] = vb - ey * t;
-                }
-            });
+            .for_each_init(
+                || (vec![0.0f32; w], vec![0.0f32; w]),
+                |(ubar, vbar), (y, (ru, rv))| {
+                    let up = y.saturating_sub(1) * w;
+                    let mid = y * w;
+                    let down = (y + 1).min(h - 1) * w;
+                    average_row(&u, w, up, mid, down, ubar);
+                    average_row(&v, w, up, mid, down, vbar);
+                    let (ex, ey, et) = (&d.ex[mid..mid + w], &d.ey[mid..mid + w], &d.et[mid..mid + w]);
+                    let inv = &d.inv_denominator[mid..mid + w];
+                    let (u0, v0) = (&u0[mid..mid + w], &v0[mid..mid + w]);
+                    let (ru, rv, ubar, vbar) = (&mut ru[..w], &mut rv[..w], &ubar[..w], &vbar[..w]);
+                    for x in 0..w {
+                        let (ub, vb) = (ubar[x], vbar[x]);
+                        let t = (ex[x] * (ub - u0[x]) + ey[x] * (vb - v0[x]) + et[x]) * inv[x];
+                        ru[x] = ub - ex[x] * t;
+                        rv[x] = vb - ey[x] * t;
+                    }
+                },
+            );
         std::mem::swap(&mut u, &mut nu);
         std::mem::swap(&mut v, &mut nv);
     }
@@ -400,6 +423,26 @@ mod tests {
             }
         }
         sum / n as f32
+    }
+
+    #[test]
+    fn row_iteration_matches_the_per_pixel_formula() {
+        let prev = smooth(23, 17, 0.0, 0.0).to_f32();
+        let next = smooth(23, 17, 0.5, 0.3).to_f32();
+        let d = Derivatives::new(&prev, &next, 100.0);
+        let u0: Vec<f32> = (0..23 * 17).map(|i| (i % 7) as f32 * 0.1).collect();
+        let v0: Vec<f32> = (0..23 * 17).map(|i| (i % 5) as f32 * -0.1).collect();
+        let (u, v) = iterate(&d, &u0, &v0, 1);
+        for y in 0..17usize {
+            let (up, mid, down) = (y.saturating_sub(1) * 23, y * 23, (y + 1).min(16) * 23);
+            for x in 0..23 {
+                let i = mid + x;
+                let ub = local_average(&u0, 23, up, mid, down, x);
+                let vb = local_average(&v0, 23, up, mid, down, x);
+                let t = (d.ex[i] * (ub - u0[i]) + d.ey[i] * (vb - v0[i]) + d.et[i]) * d.inv_denominator[i];
+                assert_eq!((u[i], v[i]), (ub - d.ex[i] * t, vb - d.ey[i] * t), "({x}, {y})");
+            }
+        }
     }
 
     #[test]

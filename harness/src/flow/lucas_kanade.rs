@@ -377,7 +377,8 @@ fn track_point(
         );
         let det = a11 * a22 - a12 * a12;
         let min_eig = (a22 + a11 - ((a11 - a22) * (a11 - a22) + 4.0 * a12 * a12).sqrt()) / (2.0 * area);
-        if !(min_eig >= params.min_eig_threshold) || !(det >= f32::EPSILON) {
+        // Written so that NaN also counts as too small.
+        if min_eig.is_nan() || min_eig < params.min_eig_threshold || det.is_nan() || det < f32::EPSILON {
             if level == 0 {
                 return (point, TrackStatus::Lost, 0.0);
             }
@@ -539,7 +540,7 @@ pub fn track_pyramids(
                 if t.status == TrackStatus::Tracked {
                     let (back, status, _) = track_point(next, prev, levels, t.next, params, s);
                     let d = (back[0] - t.point[0]).hypot(back[1] - t.point[1]);
-                    if status != TrackStatus::Tracked || !(d <= params.fb_threshold) {
+                    if status != TrackStatus::Tracked || d.is_nan() || d > params.fb_threshold {
                         t.status = TrackStatus::Rejected;
                         t.next = t.point;
                     }

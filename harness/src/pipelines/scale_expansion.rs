@@ -73,6 +73,10 @@ pub struct ScaleExpansionParams {
     pub tm_ratio: f64,
     /// Samples per side of the template grid at most.
     pub tm_samples: usize,
+    /// Reject a minimum at the end of the search range (s = 1.5): TM still falling there is not
+    /// a located expansion, and on rendered scenes most false confirmations sit there (beyond
+    /// the paper, which accepts it; `false` restores the paper's test).
+    pub interior_min: bool,
     /// Template side as a multiple of the paper's size * 1.2/9 * 20 (1 = the paper).
     pub template_frac: f64,
     /// Frontal gate, fractions of the image width and height, centred (the paper's white
@@ -95,6 +99,7 @@ impl Default for ScaleExpansionParams {
             tm_ratio: 0.8,
             tm_samples: 24,
             template_frac: 1.0,
+            interior_min: true,
             gate_width_frac: 0.5,
             gate_height_frac: 0.5,
             min_keypoints: 1,
@@ -142,6 +147,7 @@ pub fn specs() -> Vec<PipelineSpec> {
                 ParamSpec::new("min_scale", d.min_scale, "expansion threshold (paper: 1.2)"),
                 ParamSpec::new("tm_ratio", d.tm_ratio, "TM(s_min) < tm_ratio TM(1.0) (paper: 0.8)"),
                 ParamSpec::new("tm_samples", d.tm_samples, "template grid samples per side at most"),
+                ParamSpec::new("interior_min", d.interior_min, "reject a TM minimum at s = 1.5 (beyond the paper)"),
                 ParamSpec::new("template_frac", d.template_frac, "template side / the paper's size*1.2/9*20"),
                 ParamSpec::new("gate_width_frac", d.gate_width_frac, "frontal gate width, fraction of the image"),
                 ParamSpec::new("gate_height_frac", d.gate_height_frac, "frontal gate height, fraction of the image"),
@@ -172,6 +178,7 @@ pub fn build(name: &'static str, params: &ParamMap) -> Result<Box<dyn Pipeline>,
         min_scale: r.float("min_scale", d.min_scale, 1.0..=1.5)?,
         tm_ratio: r.float("tm_ratio", d.tm_ratio, 0.0..=1.0)?,
         tm_samples: r.usize("tm_samples", d.tm_samples, 4..=256)?,
+        interior_min: r.bool("interior_min", d.interior_min)?,
         template_frac: r.float("template_frac", d.template_frac, 0.05..=4.0)?,
         gate_width_frac: r.float("gate_width_frac", d.gate_width_frac, 0.01..=1.0)?,
         gate_height_frac: r.float("gate_height_frac", d.gate_height_frac, 0.01..=1.0)?,
@@ -213,6 +220,7 @@ impl Pipeline for ScaleExpansion {
         m.insert("min_scale".into(), ParamValue::Float(p.min_scale));
         m.insert("tm_ratio".into(), ParamValue::Float(p.tm_ratio));
         m.insert("tm_samples".into(), ParamValue::Int(p.tm_samples as i64));
+        m.insert("interior_min".into(), ParamValue::Bool(p.interior_min));
         m.insert("template_frac".into(), ParamValue::Float(p.template_frac));
         m.insert("gate_width_frac".into(), ParamValue::Float(p.gate_width_frac));
         m.insert("gate_height_frac".into(), ParamValue::Float(p.gate_height_frac));
@@ -442,6 +450,9 @@ pub fn confirm_by_template(
     let (i_min, &tm_min) = tm.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1))?;
     let s_min = scales[i_min];
     if !(s_min > p.min_scale + 1e-9 && tm_min < p.tm_ratio * tm[0]) {
+        return None;
+    }
+    if p.interior_min && i_min + 1 == tm.len() {
         return None;
     }
     // Parabolic refinement of the minimum for the TTC.
