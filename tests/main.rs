@@ -1,4 +1,5 @@
 //! End-to-end tests of the `uavflow` binary.
+mod estimate_cli;
 mod flow_cli;
 mod frontal_cli;
 mod render_cli;

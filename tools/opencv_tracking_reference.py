@@ -8,7 +8,8 @@ calcOpticalFlowPyrLK(winSize=(21, 21), maxLevel=3, criteria=(COUNT|EPS, 30, 0.01
 DISOpticalFlow presets ultrafast, fast and medium. Prints the median of N runs per method in
 milliseconds, and the EPE of each against the known translation.
 
-With --fixtures DIR it instead writes the accuracy fixtures of harness/tests/tracking.rs:
+With --fixtures DIR it instead writes synthetic accuracy fixtures (not committed: the tests use
+the rendered scenes of tools/opencv_reference.py; kept for checking new texture cases):
 PNG pairs of a band-limited texture (a translation and a zoom, exact analytic motion) and
 `opencv_tracking.json` with OpenCV's mean end-point errors against that motion: Lucas-Kanade
 on its own Shi-Tomasi corners, DIS ultrafast/fast/medium over pixels 16 from the edge.

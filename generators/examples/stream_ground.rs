@@ -1,6 +1,8 @@
 //! Streams a ground-plane flight without writing it, for timing and peak-memory measurements:
 //! `stream_ground SCENE FRAMES WIDTHxHEIGHT [SEED] [FIRST_PNG]`. Prints the mean wall time per
-//! frame (image and truth) and, when FIRST_PNG is given, writes frame 0 there.
+//! frame (image and truth), the process CPU time per frame (on a shared machine the wall time
+//! includes waiting for a core; run with `RAYON_NUM_THREADS=1` for the single-thread figure) and,
+//! when FIRST_PNG is given, writes frame 0 there.
 
 use std::time::Instant;
 
@@ -26,6 +28,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let mut seq = generators::build_sequence(&scenario)?;
     let start = Instant::now();
+    let cpu_start = process_cpu_seconds();
     let mut n = 0;
     while let Some(frame) = seq.next_frame() {
         let frame = frame?;
@@ -37,7 +40,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         n += 1;
     }
     let ms = start.elapsed().as_secs_f64() * 1e3 / n as f64;
-    println!("{scene} {width}x{height}: {n} frames, {ms:.1} ms per frame (image + truth)");
+    let cpu = match (cpu_start, process_cpu_seconds()) {
+        (Some(a), Some(b)) => format!(", {:.1} ms CPU per frame", (b - a) * 1e3 / n as f64),
+        _ => String::new(),
+    };
+    println!("{scene} {width}x{height}: {n} frames, {ms:.1} ms per frame (image + truth){cpu}");
     // The split of a warm frame: image alone, then truth alone (frame 1 again, cache warm).
     let seq = generators::build_sequence(&scenario)?;
     let cam = seq.sequence_info().intrinsics;
@@ -59,4 +66,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         truth.flow.valid_count()
     );
     Ok(())
+}
+
+/// User + system CPU time of this process, seconds, from `/proc/self/stat` (Linux; the clock
+/// tick is taken as the usual 100 Hz); `None` elsewhere.
+fn process_cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let rest = stat.rsplit_once(')')?.1;
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let utime: f64 = fields.get(11)?.parse().ok()?;
+    let stime: f64 = fields.get(12)?.parse().ok()?;
+    Some((utime + stime) / 100.0)
 }

@@ -188,12 +188,9 @@ impl MipTextureCache {
         Arc::clone(&entry.0)
     }
 
-    /// Bilinear sample of one level at world (north, east).
+    /// Bilinear sample of one level at texel coordinates (u, v) of that level.
     #[inline]
-    fn sample_level(&self, level: usize, north: f64, east: f64, memo: &mut TileMemo) -> f32 {
-        // 1 / texel size, exact: both are powers of two.
-        let inv = (1.0 / BASE_TEXEL_M) / (1u64 << level) as f64;
-        let (u, v) = (north * inv, east * inv);
+    fn sample_level(&self, level: usize, u: f64, v: f64, memo: &mut TileMemo) -> f32 {
         let (i, j) = (crate::noise::floor_i64(u), crate::noise::floor_i64(v));
         let (fu, fv) = (i as f64, j as f64);
         let (wu, wv) = ((u - fu) as f32, (v - fv) as f32);
@@ -237,11 +234,14 @@ impl MipTextureCache {
     #[must_use]
     #[inline]
     pub fn sample_lod(&self, north: f64, east: f64, lod: Lod, memo: &mut TileMemo) -> f32 {
-        let a = self.sample_level(lod.level, north, east, memo);
+        // Texel coordinates of the level; the next level's are exactly half (powers of two).
+        let inv = (1.0 / BASE_TEXEL_M) / (1u64 << lod.level) as f64;
+        let (u, v) = (north * inv, east * inv);
+        let a = self.sample_level(lod.level, u, v, memo);
         if lod.frac <= 1e-4 || lod.level + 1 >= LEVELS {
             return a;
         }
-        let b = self.sample_level(lod.level + 1, north, east, memo);
+        let b = self.sample_level(lod.level + 1, u * 0.5, v * 0.5, memo);
         a + (b - a) * lod.frac
     }
 

@@ -31,9 +31,12 @@ fn run(pipeline: &str, params: &[&str], scenario: &Scenario) -> Vec<(FrameTruth,
 }
 
 fn column(pipeline: &str, name: &str) -> usize {
-    let p = build_pipeline(pipeline, &parse_key_values(&["flow=truth".into()]).unwrap_or_default())
-        .or_else(|_| build_pipeline(pipeline, &Default::default()))
-        .unwrap();
+    let p = build_pipeline(
+        pipeline,
+        &parse_key_values(&["flow=truth".into()]).unwrap_or_default(),
+    )
+    .or_else(|_| build_pipeline(pipeline, &Default::default()))
+    .unwrap();
     p.columns().iter().position(|c| *c == name).unwrap()
 }
 
@@ -45,7 +48,11 @@ fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     let n = v.len();
     assert!(n > 0);
-    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
 }
 
 fn mean(v: &[f64]) -> f64 {
@@ -90,7 +97,9 @@ fn ttc_foe_with_lucas_kanade_is_within_ten_percent_on_a_wall_approach() {
 fn ttc_divergence_with_lucas_kanade_is_within_ten_percent_on_a_wall_approach() {
     let rows = run("ttc-divergence", &[], &wall());
     let (err, n) = ttc_error(&rows, column("ttc-divergence", "ttc_s"));
-    eprintln!("ttc-divergence (lucas-kanade) on the wall: median relative TTC error {err:.4} over {n} frames");
+    eprintln!(
+        "ttc-divergence (lucas-kanade) on the wall: median relative TTC error {err:.4} over {n} frames"
+    );
     assert!(n >= 10, "{n}");
     assert!(err <= 0.10, "{err}");
 }
@@ -116,7 +125,10 @@ fn the_ttc_filter_lags_the_rendered_ramp_by_n_minus_one_frames() {
     let decay = (n as f64 - 1.0) / n as f64;
     for (k, (z, f)) in estimates.iter().enumerate() {
         let lag = (n as f64 - 1.0) * dt * (1.0 - decay.powi(k as i32));
-        assert!((f - z - lag).abs() < 0.01, "frame {k}: filtered {f} raw {z} expected lag {lag}");
+        assert!(
+            (f - z - lag).abs() < 0.01,
+            "frame {k}: filtered {f} raw {z} expected lag {lag}"
+        );
     }
 }
 
@@ -154,7 +166,9 @@ fn speed_errors(pipeline: &str, params: &[&str], scenario: &Scenario) -> ([f64; 
 #[test]
 fn speed_median_with_farneback_is_within_point_three_in_level_flight_over_forest() {
     let ([en, ee], n) = speed_errors("speed-median", &[], &ground(SceneKind::Forest, 6));
-    eprintln!("speed-median (farneback, paper settings), forest: mean error V_N {en:.3} V_E {ee:.3} m/s over {n} frames");
+    eprintln!(
+        "speed-median (farneback, paper settings), forest: mean error V_N {en:.3} V_E {ee:.3} m/s over {n} frames"
+    );
     assert_eq!(n, 5);
     assert!(en.abs() <= 0.3 && ee.abs() <= 0.3, "{en} {ee}");
 }
@@ -175,7 +189,10 @@ fn tilt_biases_the_median_low_while_the_geometric_estimator_stays_within_point_t
         assert!(n == 4 && m == 4);
         // The paper (Table III) reports -5.5 and -5.2 m/s at -20 and +20 degrees.
         assert!(median_err < -2.0, "tilt {tilt}: {median_err}");
-        assert!(geo_n.abs() <= 0.3 && geo_e.abs() <= 0.3, "tilt {tilt}: {geo_n} {geo_e}");
+        assert!(
+            geo_n.abs() <= 0.3 && geo_e.abs() <= 0.3,
+            "tilt {tilt}: {geo_n} {geo_e}"
+        );
     }
 }
 
@@ -191,7 +208,9 @@ fn geometric_speed_with_dis_flow_stays_within_point_three_at_twenty_degrees_tilt
     };
     let ([median_err, _], _) = speed_errors("speed-median", &[], &scenario);
     let ([geo_n, geo_e], n) = speed_errors("speed-geometric", &["tilt_deg=20", "flow=dis"], &scenario);
-    eprintln!("tilt 20: speed-median (farneback) V_N error {median_err:.3}; speed-geometric (dis) {geo_n:.3}, {geo_e:.3} m/s");
+    eprintln!(
+        "tilt 20: speed-median (farneback) V_N error {median_err:.3}; speed-geometric (dis) {geo_n:.3}, {geo_e:.3} m/s"
+    );
     assert_eq!(n, 3);
     assert!(median_err < -2.0, "{median_err}");
     assert!(geo_n.abs() <= 0.3 && geo_e.abs() <= 0.3, "{geo_n} {geo_e}");
@@ -248,7 +267,10 @@ fn pole(speed_mps: f64, distance_m: f64) -> Scenario {
 /// (distance, side) at each frame the obstacle is reported.
 fn detections(params: &[&str], scenario: &Scenario) -> Vec<(f64, String, f64)> {
     let rows = run("scale-expansion", params, scenario);
-    let (obstacle, count) = (column("scale-expansion", "obstacle"), column("scale-expansion", "keypoints"));
+    let (obstacle, count) = (
+        column("scale-expansion", "obstacle"),
+        column("scale-expansion", "keypoints"),
+    );
     rows.iter()
         .filter_map(|(t, e)| {
             let e = e.as_ref()?;
@@ -261,13 +283,15 @@ fn detections(params: &[&str], scenario: &Scenario) -> Vec<(f64, String, f64)> {
 }
 
 #[test]
-fn explore_pole() {
-    let cfg: Vec<String> = std::env::var("CFG").unwrap().split(' ').map(String::from).collect();
+fn scale_expansion_raises_no_alarm_while_hovering_before_the_trunk() {
     for n_skip in [1, 3] {
-        let mut params: Vec<String> = cfg.clone();
-        params.push(format!("n_skip={n_skip}"));
-        let refs: Vec<&str> = params.iter().map(String::as_str).collect();
-        let d = detections(&refs, &pole(1.2, 3.0));
-        eprintln!("n_skip {n_skip}: {d:?}");
+        let d = detections(&[&format!("n_skip={n_skip}")], &pole(0.0, 1.0));
+        assert!(d.is_empty(), "n_skip {n_skip}: {d:?}");
     }
+}
+
+#[test]
+fn scale_expansion_raises_no_alarm_moving_away_from_the_trunk() {
+    let d = detections(&["n_skip=1"], &pole(-1.2, 1.0));
+    assert!(d.is_empty(), "{d:?}");
 }

@@ -68,7 +68,10 @@ pub fn run(args: &EstimateArgs) -> Result<Outcome> {
         index += 1;
     }
     if index < 2 {
-        bail!("--sequence {}: {index} frame(s) read; at least 2 are needed", args.sequence.display());
+        bail!(
+            "--sequence {}: {index} frame(s) read; at least 2 are needed",
+            args.sequence.display()
+        );
     }
     write_file(&args.out, &csv)?;
     Ok(Outcome::Success)

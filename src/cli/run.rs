@@ -104,7 +104,10 @@ pub fn run(args: &RunArgs) -> Result<Outcome> {
     let writing = std::time::Instant::now();
     write_outcome(&outcome, &args.out, shard.is_none())?;
     print_outcome(&outcome, &args.out);
-    eprintln!("uavflow: writing tables and report took {:.2} s", writing.elapsed().as_secs_f64());
+    eprintln!(
+        "uavflow: writing tables and report took {:.2} s",
+        writing.elapsed().as_secs_f64()
+    );
     if outcome.failures > 0 {
         bail!(
             "{} method run(s) failed; their error rows (status = error) are in summary.csv",

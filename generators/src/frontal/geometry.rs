@@ -141,11 +141,65 @@ fn slab(o: f64, d: f64, lo: f64, hi: f64) -> Option<(f64, f64)> {
     Some(if t0 < t1 { (t0, t1) } else { (t1, t0) })
 }
 
+/// Which face of a solid a ray entered by: enough to derive the surface coordinates and the
+/// incidence later, so rays that are never shaded (truth rays, samples merged into a
+/// pixel's group) skip the atan2 and the square roots.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Entry {
+    /// A cylinder's side.
+    CylinderSide,
+    /// A box face facing north or south (normal along north).
+    NorthFace,
+    /// A box face facing east or west (normal along east).
+    EastFace,
+    /// A horizontal face: a box top or a cylinder cap.
+    Top,
+}
+
+impl Entry {
+    /// Surface coordinates and |cos incidence| of the entry at `t` along `o + t d` into `shape`.
+    #[must_use]
+    #[inline]
+    pub fn surface(self, shape: &Shape, o: &Vector3<f64>, d: &Vector3<f64>, t: f64) -> (Surface, f64) {
+        let p = o + d * t;
+        let dn = d.norm();
+        match (self, shape) {
+            (Self::CylinderSide, Shape::Cylinder(c)) => {
+                let (nx, ny) = ((p.x - c.north_m) / c.radius_m, (p.y - c.east_m) / c.radius_m);
+                let cos = ((nx * d.x + ny * d.y) / dn).abs();
+                (
+                    Surface::CylinderSide {
+                        arc_m: ny.atan2(nx) * c.radius_m,
+                        up_m: -p.z,
+                    },
+                    cos,
+                )
+            }
+            (Self::NorthFace, _) => (Surface::Face { a_m: p.y, b_m: -p.z }, (d.x / dn).abs()),
+            (Self::EastFace, _) => (Surface::Face { a_m: p.x, b_m: -p.z }, (d.y / dn).abs()),
+            _ => (Surface::Face { a_m: p.x, b_m: p.y }, (d.z / dn).abs()),
+        }
+    }
+}
+
 impl Cylinder {
     /// The ray's entry, `None` for a miss or a ray starting inside.
     #[must_use]
     #[inline]
     pub fn intersect(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<SolidHit> {
+        let (t, entry) = self.entry(o, d)?;
+        let (surface, cos_incidence) = entry.surface(&Shape::Cylinder(*self), o, d, t);
+        Some(SolidHit {
+            t,
+            surface,
+            cos_incidence,
+        })
+    }
+
+    /// The ray parameter and face of the entry, `None` for a miss or a ray starting inside.
+    #[must_use]
+    #[inline]
+    pub fn entry(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<(f64, Entry)> {
         let (px, py) = (o.x - self.north_m, o.y - self.east_m);
         let a = d.x * d.x + d.y * d.y;
         let c0 = px * px + py * py - self.radius_m * self.radius_m;
@@ -169,29 +223,14 @@ impl Cylinder {
         if !(enter > MIN_HIT_T && enter < exit) {
             return None;
         }
-        let p = o + d * enter;
-        let dn = d.norm();
-        if side_in >= z_in {
-            let (nx, ny) = (
-                (p.x - self.north_m) / self.radius_m,
-                (p.y - self.east_m) / self.radius_m,
-            );
-            let cos = ((nx * d.x + ny * d.y) / dn).abs();
-            Some(SolidHit {
-                t: enter,
-                surface: Surface::CylinderSide {
-                    arc_m: ny.atan2(nx) * self.radius_m,
-                    up_m: -p.z,
-                },
-                cos_incidence: cos,
-            })
-        } else {
-            Some(SolidHit {
-                t: enter,
-                surface: Surface::Face { a_m: p.x, b_m: p.y },
-                cos_incidence: (d.z / dn).abs(),
-            })
-        }
+        Some((
+            enter,
+            if side_in >= z_in {
+                Entry::CylinderSide
+            } else {
+                Entry::Top
+            },
+        ))
     }
 }
 
@@ -200,6 +239,19 @@ impl AaBox {
     #[must_use]
     #[inline]
     pub fn intersect(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<SolidHit> {
+        let (t, entry) = self.entry(o, d)?;
+        let (surface, cos_incidence) = entry.surface(&Shape::Box(*self), o, d, t);
+        Some(SolidHit {
+            t,
+            surface,
+            cos_incidence,
+        })
+    }
+
+    /// The ray parameter and face of the entry, `None` for a miss or a ray starting inside.
+    #[must_use]
+    #[inline]
+    pub fn entry(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<(f64, Entry)> {
         let (n0, n1) = slab(o.x, d.x, self.min.x, self.max.x)?;
         let (e0, e1) = slab(o.y, d.y, self.min.y, self.max.y)?;
         let (z0, z1) = slab(o.z, d.z, self.min.z, self.max.z)?;
@@ -208,20 +260,14 @@ impl AaBox {
         if !(enter > MIN_HIT_T && enter < exit) {
             return None;
         }
-        let p = o + d * enter;
-        let dn = d.norm();
-        let (surface, cos) = if enter == n0 {
-            (Surface::Face { a_m: p.y, b_m: -p.z }, d.x / dn)
+        let entry = if enter == n0 {
+            Entry::NorthFace
         } else if enter == e0 {
-            (Surface::Face { a_m: p.x, b_m: -p.z }, d.y / dn)
+            Entry::EastFace
         } else {
-            (Surface::Face { a_m: p.x, b_m: p.y }, d.z / dn)
+            Entry::Top
         };
-        Some(SolidHit {
-            t: enter,
-            surface,
-            cos_incidence: cos.abs(),
-        })
+        Some((enter, entry))
     }
 }
 
@@ -235,6 +281,16 @@ impl Shape {
             Self::Box(b) => b.intersect(o, d),
         }
     }
+
+    /// The ray parameter and face of the entry into the solid.
+    #[must_use]
+    #[inline]
+    pub fn entry(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<(f64, Entry)> {
+        match self {
+            Self::Cylinder(c) => c.entry(o, d),
+            Self::Box(b) => b.entry(o, d),
+        }
+    }
 }
 
 /// What a traced ray met.
@@ -244,8 +300,8 @@ pub enum HitTarget {
     Sky,
     /// The ground plane down = 0.
     Ground,
-    /// Solid number `index` of the world.
-    Solid { index: u32, surface: Surface },
+    /// Solid number `index` of the world, entered by `entry` (see [`Hit::shading`]).
+    Solid { index: u32, entry: Entry },
 }
 
 /// The nearest hit of a ray.
@@ -254,8 +310,23 @@ pub struct Hit {
     /// Ray parameter (infinite for the sky).
     pub t: f64,
     pub target: HitTarget,
-    /// |cos| between the ray and the surface normal (1 for the sky).
-    pub cos_incidence: f64,
+}
+
+impl Hit {
+    /// Surface coordinates (`None` off the solids) and |cos| between the ray `o + t d` and the
+    /// surface normal (1 for the sky), computed on demand: only shaded rays need them.
+    #[must_use]
+    #[inline]
+    pub fn shading(&self, world: &World, o: &Vector3<f64>, d: &Vector3<f64>) -> (Option<Surface>, f64) {
+        match self.target {
+            HitTarget::Sky => (None, 1.0),
+            HitTarget::Ground => (None, d.z / d.norm()),
+            HitTarget::Solid { index, entry } => {
+                let (surface, cos) = entry.surface(&world.solids[index as usize], o, d, self.t);
+                (Some(surface), cos)
+            }
+        }
+    }
 }
 
 /// The solids of a scene, with the ground plane and the sky.
@@ -394,7 +465,7 @@ impl AzimuthIndex {
             f64::INFINITY
         };
         let mut best_t = ground_t;
-        let mut best: Option<(u32, SolidHit)> = None;
+        let mut best: Option<(u32, Entry)> = None;
         let horizontal = (d.x * d.x + d.y * d.y).sqrt();
         if horizontal > 0.0 {
             let b = azimuth_bin(pseudo_angle(d.x, d.y));
@@ -403,42 +474,208 @@ impl AzimuthIndex {
                 if self.near_m[i as usize] > best_t * horizontal {
                     break;
                 }
-                if let Some(h) = world.solids[i as usize].intersect(o, d)
-                    && h.t < best_t
+                if let Some((t, entry)) = world.solids[i as usize].entry(o, d)
+                    && t < best_t
                 {
-                    best_t = h.t;
-                    best = Some((i, h));
+                    best_t = t;
+                    best = Some((i, entry));
                 }
             }
         } else {
             for (i, s) in world.solids.iter().enumerate() {
                 if self.near_m[i] > 0.0
-                    && let Some(h) = s.intersect(o, d)
-                    && h.t < best_t
+                    && let Some((t, entry)) = s.entry(o, d)
+                    && t < best_t
                 {
-                    best_t = h.t;
-                    best = Some((i as u32, h));
+                    best_t = t;
+                    best = Some((i as u32, entry));
                 }
             }
         }
         match best {
-            Some((index, h)) => Hit {
-                t: h.t,
-                target: HitTarget::Solid {
-                    index,
-                    surface: h.surface,
-                },
-                cos_incidence: h.cos_incidence,
+            Some((index, entry)) => Hit {
+                t: best_t,
+                target: HitTarget::Solid { index, entry },
             },
             None if ground_t.is_finite() => Hit {
                 t: ground_t,
                 target: HitTarget::Ground,
-                cos_incidence: d.z / d.norm(),
             },
             None => Hit {
                 t: f64::INFINITY,
                 target: HitTarget::Sky,
-                cos_incidence: 1.0,
+            },
+        }
+    }
+}
+
+/// One solid's part of a column: its horizontal entry and exit along the column's rays,
+/// which depend on the horizontal direction only (every solid is a vertical prism).
+#[derive(Clone, Copy, Debug)]
+struct ColumnCandidate {
+    index: u32,
+    near_m: f64,
+    /// Ray parameters of the horizontal entry and exit (a cylinder's side, a box's footprint).
+    h_in: f64,
+    h_out: f64,
+    /// The face entered when the horizontal entry is the entry.
+    h_entry: Entry,
+    /// The solid's vertical slab, down in [z_lo, z_hi].
+    z_lo: f64,
+    z_hi: f64,
+}
+
+/// Per-column candidates for rays that share their horizontal direction: with no roll or
+/// pitch every ray of an image column does, so the azimuth lookup and the horizontal half of
+/// each intersection are done once per column and a ray only intersects the vertical slabs.
+/// It computes the same expressions on the same values as [`AzimuthIndex::trace`], so the
+/// hits are the same.
+#[derive(Clone, Debug)]
+pub struct ColumnIndex {
+    /// Per column: candidates `cands[start..end]` (nearest first) and the horizontal norm.
+    columns: Vec<(u32, u32, f64)>,
+    cands: Vec<ColumnCandidate>,
+}
+
+impl AzimuthIndex {
+    /// Column candidates for horizontal directions (north, east), one per column; `None` when
+    /// a direction is vertical (such rays go through [`AzimuthIndex::trace`]).
+    #[must_use]
+    pub fn columns(&self, world: &World, directions: &[(f64, f64)]) -> Option<ColumnIndex> {
+        let o = &self.origin;
+        let mut columns = Vec::with_capacity(directions.len());
+        let mut cands = Vec::new();
+        for &(dx, dy) in directions {
+            let horizontal = (dx * dx + dy * dy).sqrt();
+            if !(horizontal > 0.0) {
+                return None;
+            }
+            let start = cands.len() as u32;
+            let b = azimuth_bin(pseudo_angle(dx, dy));
+            for &i in &self.items[self.offsets[b] as usize..self.offsets[b + 1] as usize] {
+                let near_m = self.near_m[i as usize];
+                let cand = match &world.solids[i as usize] {
+                    Shape::Cylinder(c) => {
+                        let (px, py) = (o.x - c.north_m, o.y - c.east_m);
+                        let a = dx * dx + dy * dy;
+                        let c0 = px * px + py * py - c.radius_m * c.radius_m;
+                        let bq = px * dx + py * dy;
+                        let disc = bq * bq - a * c0;
+                        if disc < 0.0 {
+                            // A horizontal miss, but it still bounds the search like a
+                            // candidate does: keep it with an empty interval.
+                            (
+                                f64::INFINITY,
+                                f64::NEG_INFINITY,
+                                Entry::CylinderSide,
+                                -c.height_m,
+                                0.0,
+                            )
+                        } else {
+                            let sq = disc.sqrt();
+                            (
+                                (-bq - sq) / a,
+                                (-bq + sq) / a,
+                                Entry::CylinderSide,
+                                -c.height_m,
+                                0.0,
+                            )
+                        }
+                    }
+                    Shape::Box(bx) => {
+                        match (
+                            slab(o.x, dx, bx.min.x, bx.max.x),
+                            slab(o.y, dy, bx.min.y, bx.max.y),
+                        ) {
+                            (Some((n0, n1)), Some((e0, e1))) => (
+                                n0.max(e0),
+                                n1.min(e1),
+                                if n0 >= e0 {
+                                    Entry::NorthFace
+                                } else {
+                                    Entry::EastFace
+                                },
+                                bx.min.z,
+                                bx.max.z,
+                            ),
+                            _ => (
+                                f64::INFINITY,
+                                f64::NEG_INFINITY,
+                                Entry::NorthFace,
+                                bx.min.z,
+                                bx.max.z,
+                            ),
+                        }
+                    }
+                };
+                cands.push(ColumnCandidate {
+                    index: i,
+                    near_m,
+                    h_in: cand.0,
+                    h_out: cand.1,
+                    h_entry: cand.2,
+                    z_lo: cand.3,
+                    z_hi: cand.4,
+                });
+            }
+            columns.push((start, cands.len() as u32, horizontal));
+        }
+        Some(ColumnIndex { columns, cands })
+    }
+}
+
+impl ColumnIndex {
+    /// The nearest hit of the ray `origin + t d` whose horizontal direction is that of
+    /// `column` (the origin of the index the columns were built from).
+    #[must_use]
+    #[inline]
+    pub fn trace(&self, world: &World, origin: &Vector3<f64>, column: usize, d: &Vector3<f64>) -> Hit {
+        let o = origin;
+        let ground_t = if world.ground && d.z > 0.0 && o.z < 0.0 {
+            -o.z / d.z
+        } else {
+            f64::INFINITY
+        };
+        let mut best_t = ground_t;
+        let mut best: Option<(u32, Entry)> = None;
+        let (start, end, horizontal) = self.columns[column];
+        // The vertical slab of `slab`, with its one division hoisted out of the loop.
+        let inv_dz = 1.0 / d.z;
+        for c in &self.cands[start as usize..end as usize] {
+            if c.near_m > best_t * horizontal {
+                break;
+            }
+            if !(c.h_in <= c.h_out) {
+                continue;
+            }
+            let (z_in, z_out) = if d.z == 0.0 {
+                if !(o.z >= c.z_lo && o.z <= c.z_hi) {
+                    continue;
+                }
+                (f64::NEG_INFINITY, f64::INFINITY)
+            } else {
+                let (t0, t1) = ((c.z_lo - o.z) * inv_dz, (c.z_hi - o.z) * inv_dz);
+                if t0 < t1 { (t0, t1) } else { (t1, t0) }
+            };
+            let enter = c.h_in.max(z_in);
+            let exit = c.h_out.min(z_out);
+            if enter > MIN_HIT_T && enter < exit && enter < best_t {
+                best_t = enter;
+                best = Some((c.index, if c.h_in >= z_in { c.h_entry } else { Entry::Top }));
+            }
+        }
+        match best {
+            Some((index, entry)) => Hit {
+                t: best_t,
+                target: HitTarget::Solid { index, entry },
+            },
+            None if ground_t.is_finite() => Hit {
+                t: ground_t,
+                target: HitTarget::Ground,
+            },
+            None => Hit {
+                t: f64::INFINITY,
+                target: HitTarget::Sky,
             },
         }
     }
@@ -448,41 +685,35 @@ impl World {
     /// The nearest hit by testing every solid (the slow, obvious reference for the index).
     #[must_use]
     pub fn trace_brute_force(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Hit {
-        let mut best: Option<(u32, SolidHit)> = None;
+        let mut best: Option<(u32, f64, Entry)> = None;
         for (i, s) in self.solids.iter().enumerate() {
             if s.horizontal_distance(o.x, o.y) <= 0.0 {
                 continue;
             }
-            if let Some(h) = s.intersect(o, d)
-                && best.is_none_or(|(_, b)| h.t < b.t)
+            if let Some((t, entry)) = s.entry(o, d)
+                && best.is_none_or(|(_, b, _)| t < b)
             {
-                best = Some((i as u32, h));
+                best = Some((i as u32, t, entry));
             }
         }
-        let best_t = best.map_or(f64::INFINITY, |(_, h)| h.t);
+        let best_t = best.map_or(f64::INFINITY, |(_, t, _)| t);
         if self.ground && d.z > 0.0 && o.z < 0.0 {
             let t = -o.z / d.z;
             if t < best_t {
                 return Hit {
                     t,
                     target: HitTarget::Ground,
-                    cos_incidence: d.z / d.norm(),
                 };
             }
         }
         match best {
-            Some((index, h)) => Hit {
-                t: h.t,
-                target: HitTarget::Solid {
-                    index,
-                    surface: h.surface,
-                },
-                cos_incidence: h.cos_incidence,
+            Some((index, t, entry)) => Hit {
+                t,
+                target: HitTarget::Solid { index, entry },
             },
             None => Hit {
                 t: f64::INFINITY,
                 target: HitTarget::Sky,
-                cos_incidence: 1.0,
             },
         }
     }
@@ -546,5 +777,49 @@ mod tests {
             let slow = world.trace_brute_force(&o, &d);
             assert_eq!(fast, slow, "ray {k}");
         }
+    }
+
+    #[test]
+    fn columns_agree_with_the_index() {
+        let mut world = World {
+            solids: Vec::new(),
+            ground: true,
+        };
+        for i in 0..40 {
+            let f = f64::from(i);
+            world.solids.push(Shape::Cylinder(Cylinder {
+                north_m: 3.0 + (f * 7.3) % 20.0,
+                east_m: ((f * 3.7) % 16.0) - 8.0,
+                radius_m: 0.1 + (f * 0.37) % 0.3,
+                height_m: 3.0 + f % 5.0,
+            }));
+        }
+        world
+            .solids
+            .push(Shape::Box(AaBox::standing(6.0, 1.0, 0.4, 0.6, 1.5)));
+        world
+            .solids
+            .push(Shape::Box(AaBox::standing(-6.0, 1.0, 0.4, 0.6, 1.5)));
+        let o = Vector3::new(0.0, 0.3, -1.0);
+        let index = AzimuthIndex::new(&world, &o);
+        let directions: Vec<(f64, f64)> = (0..2000)
+            .map(|k| {
+                let a = f64::from(k) * 0.003_141_59;
+                (a.cos(), a.sin())
+            })
+            .collect();
+        let columns = index.columns(&world, &directions).unwrap();
+        for (c, &(dx, dy)) in directions.iter().enumerate() {
+            for j in 0..20 {
+                // Rays up to the sky, level (d.z = 0) and down to the ground.
+                let d = Vector3::new(dx, dy, (f64::from(j) - 8.0) * 0.05);
+                assert_eq!(
+                    columns.trace(&world, &o, c, &d),
+                    index.trace(&world, &d),
+                    "column {c} ray {j}"
+                );
+            }
+        }
+        assert!(index.columns(&world, &[(0.0, 0.0)]).is_none());
     }
 }

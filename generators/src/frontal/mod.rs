@@ -46,7 +46,7 @@ use datasets::{DepthMap, FlowField, FrameTruth, ImageF32, Intrinsics, PairTruth,
 use crate::error::GenError;
 use crate::pose::{BodyState, CameraMount, CameraPose};
 use crate::scene::{Scene, SceneSequence};
-use geometry::{AzimuthIndex, Hit, HitTarget, Surface, World};
+use geometry::{AzimuthIndex, ColumnIndex, Hit, HitTarget, Surface, World};
 use layouts::build_layout;
 use texture::{Material, Textures};
 
@@ -100,20 +100,21 @@ impl FrontalScene {
     /// Intensity of one traced ray.
     #[inline]
     fn shade(&self, origin: &Vector3<f64>, d: &Vector3<f64>, hit: &Hit, footprint_per_t: f64) -> f32 {
-        let footprint = hit.t * footprint_per_t / hit.cos_incidence.max(MIN_FOOTPRINT_COS);
-        match hit.target {
-            HitTarget::Sky => Textures::shade_sky(d.x, d.y, d.z),
-            HitTarget::Ground => {
-                let p = origin + d * hit.t;
-                self.textures.shade_ground(p.x, p.y, footprint)
-            }
-            HitTarget::Solid { index, surface } => {
+        let (surface, cos_incidence) = hit.shading(&self.world, origin, d);
+        let footprint = hit.t * footprint_per_t / cos_incidence.max(MIN_FOOTPRINT_COS);
+        match (hit.target, surface) {
+            (HitTarget::Sky, _) => Textures::shade_sky(d.x, d.y, d.z),
+            (HitTarget::Solid { index, .. }, Some(surface)) => {
                 let (a, b) = match surface {
                     Surface::CylinderSide { arc_m, up_m } => (arc_m, up_m),
                     Surface::Face { a_m, b_m } => (a_m, b_m),
                 };
                 self.textures
                     .shade_solid(self.materials[index as usize], index, a, b, footprint)
+            }
+            _ => {
+                let p = origin + d * hit.t;
+                self.textures.shade_ground(p.x, p.y, footprint)
             }
         }
     }
@@ -184,15 +185,67 @@ pub fn sample_offsets(samples: usize) -> Vec<(f64, f64)> {
     }
 }
 
+/// Column candidates for the rays through image columns `xs` from `pose`, when every ray of
+/// a column shares its horizontal direction: the camera's y axis (image down) is vertical in
+/// the world, i.e. no roll or pitch. `None` otherwise (rays are traced one by one).
+fn column_index(
+    world: &World,
+    index: &AzimuthIndex,
+    cam: &Intrinsics,
+    pose: &CameraPose,
+    xs: impl Iterator<Item = f64>,
+) -> Option<ColumnIndex> {
+    if pose.rotation[(0, 1)] != 0.0 || pose.rotation[(1, 1)] != 0.0 {
+        return None;
+    }
+    let directions: Vec<(f64, f64)> = xs
+        .map(|x| {
+            let d = pose.ray_world(cam, x, cam.cy);
+            (d.x, d.y)
+        })
+        .collect();
+    index.columns(world, &directions)
+}
+
 impl Scene for FrontalScene {
     fn render(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: &mut ImageF32) {
         let index = AzimuthIndex::new(&self.world, &pose.position);
         let offsets = sample_offsets(samples);
+        // Sub-columns: the distinct horizontal sample offsets, then the pixel centre.
+        let mut sub_x: Vec<f64> = Vec::new();
+        let mut slot_of: Vec<usize> = Vec::with_capacity(offsets.len());
+        for &(ox, _) in offsets.iter().chain(std::iter::once(&(0.0, 0.0))) {
+            let slot = match sub_x.iter().position(|&s| s.to_bits() == ox.to_bits()) {
+                Some(k) => k,
+                None => {
+                    sub_x.push(ox);
+                    sub_x.len() - 1
+                }
+            };
+            slot_of.push(slot);
+        }
+        let slots = sub_x.len();
+        let w = cam.width;
+        let columns = column_index(
+            &self.world,
+            &index,
+            cam,
+            pose,
+            (0..w).flat_map(|x| sub_x.iter().map(move |&ox| x as f64 + ox)),
+        );
+        let origin = pose.position;
+        let trace = |x: usize, slot: usize, xf: f64, yf: f64| -> (Vector3<f64>, Hit) {
+            let d = pose.ray_world(cam, xf, yf);
+            let hit = match &columns {
+                Some(c) => c.trace(&self.world, &origin, x * slots + slot, &d),
+                None => index.trace(&self.world, &d),
+            };
+            (d, hit)
+        };
         // Textures are band-limited by the whole pixel's footprint (see the module docs).
         let footprint_per_t = 1.0 / cam.fx;
         let inv = 1.0 / offsets.len() as f32;
-        let w = cam.width;
-        let origin = pose.position;
+        let centre_slot = slot_of[offsets.len()];
         out.as_mut_slice()
             .par_chunks_mut(w)
             .enumerate()
@@ -200,8 +253,8 @@ impl Scene for FrontalScene {
                 let mut groups: Vec<(u32, u32, Vector3<f64>, Hit)> = Vec::with_capacity(offsets.len());
                 for (x, px) in row.iter_mut().enumerate() {
                     groups.clear();
-                    for &(ox, oy) in &offsets {
-                        let (d, hit) = self.trace_pixel(cam, pose, &index, x as f64 + ox, y as f64 + oy);
+                    for (&(ox, oy), &slot) in offsets.iter().zip(&slot_of) {
+                        let (d, hit) = trace(x, slot, x as f64 + ox, y as f64 + oy);
                         let key = target_key(&hit);
                         match groups.iter_mut().find(|g| g.0 == key) {
                             Some(g) => g.1 += 1,
@@ -211,7 +264,7 @@ impl Scene for FrontalScene {
                     if groups.len() == 1 {
                         // One surface under the whole pixel: shade it once, at the pixel centre
                         // when the centre ray sees the same surface.
-                        let (d, hit) = self.trace_pixel(cam, pose, &index, x as f64, y as f64);
+                        let (d, hit) = trace(x, centre_slot, x as f64, y as f64);
                         let (d, hit) = if target_key(&hit) == groups[0].0 {
                             (d, hit)
                         } else {
@@ -238,6 +291,13 @@ impl Scene for FrontalScene {
     ) -> PairTruth {
         let index_from = AzimuthIndex::new(&self.world, &from.position);
         let index_to = AzimuthIndex::new(&self.world, &to.position);
+        let columns = column_index(
+            &self.world,
+            &index_from,
+            cam,
+            from,
+            (0..cam.width).map(|x| x as f64),
+        );
         let vz = (from.rotation.transpose() * state.velocity_world()).z;
         let (w, h) = (cam.width, cam.height);
         struct Px {
@@ -252,7 +312,11 @@ impl Scene for FrontalScene {
                 (0..w)
                     .map(|x| {
                         let (xf, yf) = (x as f64, y as f64);
-                        let (d, hit) = self.trace_pixel(cam, from, &index_from, xf, yf);
+                        let d = from.ray_world(cam, xf, yf);
+                        let hit = match &columns {
+                            Some(c) => c.trace(&self.world, &from.position, x, &d),
+                            None => index_from.trace(&self.world, &d),
+                        };
                         let flow = self.flow_of(cam, from, to, &index_to, &d, &hit, xf, yf);
                         let ttc = if hit.t.is_finite() && vz > 0.0 {
                             (hit.t / vz) as f32

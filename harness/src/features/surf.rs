@@ -95,8 +95,10 @@ fn hessian_at(ii: &IntegralImage, cx: usize, cy: usize, size: usize) -> (f32, i8
     let mid = (l - 1) / 2;
     let b = |x0: usize, y0: usize, x1: usize, y1: usize| ii.box_sum(x0, y0, x1, y1) as f64;
     // Dxx: rows cy-(l-1)..=cy+(l-1), columns across the whole side, minus 3 x the middle lobe.
-    let dxx = b(cx - half, cy + 1 - l, cx + half + 1, cy + l) - 3.0 * b(cx - mid, cy + 1 - l, cx + mid + 1, cy + l);
-    let dyy = b(cx + 1 - l, cy - half, cx + l, cy + half + 1) - 3.0 * b(cx + 1 - l, cy - mid, cx + l, cy + mid + 1);
+    let dxx =
+        b(cx - half, cy + 1 - l, cx + half + 1, cy + l) - 3.0 * b(cx - mid, cy + 1 - l, cx + mid + 1, cy + l);
+    let dyy =
+        b(cx + 1 - l, cy - half, cx + l, cy + half + 1) - 3.0 * b(cx + 1 - l, cy - mid, cx + l, cy + mid + 1);
     let dxy = b(cx - l, cy - l, cx, cy) + b(cx + 1, cy + 1, cx + l + 1, cy + l + 1)
         - b(cx + 1, cy - l, cx + l + 1, cy)
         - b(cx - l, cy + 1, cx, cy + l + 1);
@@ -298,7 +300,11 @@ pub struct SurfMatch {
 /// the distance is at most `max_distance` (as a brute-force matcher followed by the paper's
 /// `distance > 0.25` discard).
 #[must_use]
-pub fn match_nearest(query: &[SurfDescriptor], train: &[SurfDescriptor], max_distance: f32) -> Vec<SurfMatch> {
+pub fn match_nearest(
+    query: &[SurfDescriptor],
+    train: &[SurfDescriptor],
+    max_distance: f32,
+) -> Vec<SurfMatch> {
     let max_sq = max_distance * max_distance;
     let mut out = Vec::new();
     for (qi, q) in query.iter().enumerate() {
@@ -343,7 +349,10 @@ pub(crate) mod tests {
             let mut inside = 0;
             for sy in 0..4 {
                 for sx in 0..4 {
-                    let (px, py) = (x as f64 + (sx as f64 + 0.5) / 4.0 - 0.5, y as f64 + (sy as f64 + 0.5) / 4.0 - 0.5);
+                    let (px, py) = (
+                        x as f64 + (sx as f64 + 0.5) / 4.0 - 0.5,
+                        y as f64 + (sy as f64 + 0.5) / 4.0 - 0.5,
+                    );
                     if (px - cx).hypot(py - cy) < r {
                         inside += 1;
                     }
@@ -364,7 +373,10 @@ pub(crate) mod tests {
             let img = blob(96, 96, 47.3, 45.8, r);
             let (kps, _) = detect_and_describe(&img, &p);
             let best = kps[0];
-            assert!((best.x - 47.3).abs() < 1.0 && (best.y - 45.8).abs() < 1.0, "r {r}: {best:?}");
+            assert!(
+                (best.x - 47.3).abs() < 1.0 && (best.y - 45.8).abs() < 1.0,
+                "r {r}: {best:?}"
+            );
             assert_eq!(best.laplacian, 1, "a dark blob has a positive trace");
             sizes.push(best.size);
         }
@@ -377,7 +389,9 @@ pub(crate) mod tests {
     /// Smooth value noise: a hashed lattice every `cell` pixels, bilinearly interpolated.
     pub(crate) fn value_noise(w: usize, h: usize, cell: f64, seed: u64) -> GrayImage {
         let lattice = |i: i64, j: i64| -> f64 {
-            let mut z = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F) ^ seed;
+            let mut z = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                ^ (j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
+                ^ seed;
             z ^= z >> 29;
             z = z.wrapping_mul(0xBF58_476D_1CE4_E5B9);
             z ^= z >> 32;
@@ -408,7 +422,12 @@ pub(crate) mod tests {
             assert!((n - 1.0).abs() < 1e-4);
         }
         let matches = match_nearest(&db, &da, 0.25);
-        assert!(matches.len() * 2 > kb.len().min(ka.len()), "{} of {}", matches.len(), kb.len());
+        assert!(
+            matches.len() * 2 > kb.len().min(ka.len()),
+            "{} of {}",
+            matches.len(),
+            kb.len()
+        );
         let good = matches
             .iter()
             .filter(|m| {

@@ -244,10 +244,10 @@ mod tests {
             obstacles,
         };
         let frames = vec![
-            // Obstacle 1 (right, 2.4 m) detected on the right at once.
+            // Obstacle 1 (right, 2.4 m) detected at once; avoiding to the left is correct.
             frame(
                 0.0,
-                report(6.0, "right"),
+                report(6.0, "left"),
                 vec![obstacle(1, 2.4, 5.0), obstacle(2, 5.0, -5.0)],
             ),
             frame(0.5, None, vec![obstacle(1, 1.8, 6.0), obstacle(2, 4.4, -5.0)]),

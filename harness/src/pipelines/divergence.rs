@@ -35,12 +35,28 @@ pub fn spec() -> PipelineSpec {
         columns: COLUMNS.to_vec(),
         labels: Vec::new(),
         params: vec![
-            ParamSpec::new("flow", "lucas-kanade", "flow method by name (or `truth`), with flow.KEY params"),
+            ParamSpec::new(
+                "flow",
+                "lucas-kanade",
+                "flow method by name (or `truth`), with flow.KEY params",
+            ),
             ParamSpec::new("flow_step", d.flow_step, "grid stride for dense flow, pixels"),
-            ParamSpec::new("min_flow_px", d.min_flow_px, "shorter vectors are dropped, pixels"),
-            ParamSpec::new("min_vectors", d.min_vectors, "fewer usable vectors: missing estimate"),
+            ParamSpec::new(
+                "min_flow_px",
+                d.min_flow_px,
+                "shorter vectors are dropped, pixels",
+            ),
+            ParamSpec::new(
+                "min_vectors",
+                d.min_vectors,
+                "fewer usable vectors: missing estimate",
+            ),
             ParamSpec::new("filter_n", d.filter_n, "moving-average length N (as ttc-foe)"),
-            ParamSpec::new("alarm_ttc_s", d.alarm_ttc_s, "alarm when the filtered TTC is below, s"),
+            ParamSpec::new(
+                "alarm_ttc_s",
+                d.alarm_ttc_s,
+                "alarm when the filtered TTC is below, s",
+            ),
         ],
     }
 }
@@ -118,9 +134,16 @@ impl PipelineRun for DivergenceRun<'_> {
             return Ok(None);
         };
         let p = self.pipeline;
-        let usable: Vec<FlowVector> = vectors.into_iter().filter(|s| s.length() >= p.min_flow_px).collect();
+        let usable: Vec<FlowVector> = vectors
+            .into_iter()
+            .filter(|s| s.length() >= p.min_flow_px)
+            .collect();
         let divergence = if usable.len() < p.min_vectors {
-            Err(format!("no usable vectors: {} usable, {} needed", usable.len(), p.min_vectors))
+            Err(format!(
+                "no usable vectors: {} usable, {} needed",
+                usable.len(),
+                p.min_vectors
+            ))
         } else {
             affine_divergence(&usable, self.centre)
         };
@@ -211,6 +234,10 @@ mod tests {
                 v: 0.0,
             })
             .collect();
-        assert!(affine_divergence(&vectors, [0.0, 0.0]).unwrap_err().contains("degenerate"));
+        assert!(
+            affine_divergence(&vectors, [0.0, 0.0])
+                .unwrap_err()
+                .contains("degenerate")
+        );
     }
 }

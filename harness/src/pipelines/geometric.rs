@@ -25,7 +25,9 @@ use generators::pose::{CameraMount, rotation_body_to_world};
 use nalgebra::{Matrix3, Vector3};
 
 use super::flow_input::{FlowChoice, FlowSampler, FlowVector};
-use super::speed::{PAPER_ALTITUDE_M, PositionIntegrator, SPEED_COLUMNS, paper_farneback_params, speed_columns};
+use super::speed::{
+    PAPER_ALTITUDE_M, PositionIntegrator, SPEED_COLUMNS, paper_farneback_params, speed_columns,
+};
 use super::{FrameEstimate, ParamSpec, Pipeline, PipelineRun, PipelineSpec};
 use crate::error::MethodError;
 use crate::params::{ParamMap, ParamReader, ParamValue};
@@ -84,16 +86,48 @@ pub fn spec() -> PipelineSpec {
         columns: SPEED_COLUMNS.to_vec(),
         labels: Vec::new(),
         params: vec![
-            ParamSpec::new("flow", "farneback", "dense flow method (default: the paper's settings), or `truth`"),
-            ParamSpec::new("altitude_m", ParamValue::Float(d.altitude_m), "reference altitude above the ground, m"),
-            ParamSpec::new("tilt_deg", ParamValue::Float(d.tilt_deg), "known camera tilt about body y, degrees"),
-            ParamSpec::new("use_attitude", d.use_attitude, "use the IMU attitude (frame truth) or assume level"),
+            ParamSpec::new(
+                "flow",
+                "farneback",
+                "dense flow method (default: the paper's settings), or `truth`",
+            ),
+            ParamSpec::new(
+                "altitude_m",
+                ParamValue::Float(d.altitude_m),
+                "reference altitude above the ground, m",
+            ),
+            ParamSpec::new(
+                "tilt_deg",
+                ParamValue::Float(d.tilt_deg),
+                "known camera tilt about body y, degrees",
+            ),
+            ParamSpec::new(
+                "use_attitude",
+                d.use_attitude,
+                "use the IMU attitude (frame truth) or assume level",
+            ),
             ParamSpec::new("derotate", d.derotate, "subtract the flow of the IMU body rates"),
-            ParamSpec::new("flow_step", d.flow_step, "grid stride over the dense field, pixels"),
-            ParamSpec::new("huber_px", d.huber_px, "Huber threshold on the flow residual, pixels"),
+            ParamSpec::new(
+                "flow_step",
+                d.flow_step,
+                "grid stride over the dense field, pixels",
+            ),
+            ParamSpec::new(
+                "huber_px",
+                d.huber_px,
+                "Huber threshold on the flow residual, pixels",
+            ),
             ParamSpec::new("irls_iterations", d.irls_iterations, "reweighting rounds"),
-            ParamSpec::new("min_vectors", d.min_vectors, "fewer usable vectors: missing estimate"),
-            ParamSpec::new("margin_px", d.margin_px, "vectors this close to the border are not used, pixels"),
+            ParamSpec::new(
+                "min_vectors",
+                d.min_vectors,
+                "fewer usable vectors: missing estimate",
+            ),
+            ParamSpec::new(
+                "margin_px",
+                d.margin_px,
+                "vectors this close to the border are not used, pixels",
+            ),
         ],
     }
 }
@@ -139,7 +173,10 @@ impl Pipeline for GeometricSpeed {
         m.insert("derotate".into(), ParamValue::Bool(p.derotate));
         m.insert("flow_step".into(), ParamValue::Int(p.flow_step as i64));
         m.insert("huber_px".into(), ParamValue::Float(p.huber_px));
-        m.insert("irls_iterations".into(), ParamValue::Int(p.irls_iterations as i64));
+        m.insert(
+            "irls_iterations".into(),
+            ParamValue::Int(p.irls_iterations as i64),
+        );
         m.insert("min_vectors".into(), ParamValue::Int(p.min_vectors as i64));
         m.insert("margin_px".into(), ParamValue::Int(p.margin_px as i64));
         m
@@ -245,7 +282,11 @@ pub fn ground_velocity(
     for _ in 0..p.irls_iterations {
         for (w, (a, b)) in weights.iter_mut().zip(&rows) {
             let residual = (a[0] * t.x + a[1] * t.y + a[2] * t.z - b).abs();
-            *w = if residual <= p.huber_px { 1.0 } else { p.huber_px / residual };
+            *w = if residual <= p.huber_px {
+                1.0
+            } else {
+                p.huber_px / residual
+            };
         }
         t = solve_weighted(&rows, &weights)?;
     }
@@ -262,7 +303,7 @@ fn solve_weighted(rows: &[([f64; 3], f64)], weights: &[f64]) -> Result<Vector3<f
         rhs += *w * *b * a;
     }
     let scale = m.abs().max();
-    if !(scale > 0.0) {
+    if scale.is_nan() || scale <= 0.0 {
         return Err("degenerate velocity fit: no weight".into());
     }
     let chol = (m / scale)
@@ -282,7 +323,13 @@ mod tests {
 
     /// The exact motion field of a camera at altitude h over flat ground, by projecting ground
     /// points at the two instants (no small-motion approximation).
-    fn exact_ground_flow(cam: &Intrinsics, r_wc: &Matrix3<f64>, h: f64, v_world: Vector3<f64>, dt: f64) -> Vec<FlowVector> {
+    fn exact_ground_flow(
+        cam: &Intrinsics,
+        r_wc: &Matrix3<f64>,
+        h: f64,
+        v_world: Vector3<f64>,
+        dt: f64,
+    ) -> Vec<FlowVector> {
         let c0 = Vector3::new(0.0, 0.0, -h);
         let c1 = c0 + v_world * dt;
         let mut out = Vec::new();
@@ -296,7 +343,12 @@ mod tests {
                 let ground = c0 + ray * (h / ray.z);
                 let pc = r_wc.transpose() * (ground - c1);
                 let [x1, y1] = cam.project([pc.x, pc.y, pc.z]).unwrap();
-                out.push(FlowVector { x, y, u: x1 - x, v: y1 - y });
+                out.push(FlowVector {
+                    x,
+                    y,
+                    u: x1 - x,
+                    v: y1 - y,
+                });
             }
         }
         out
@@ -316,7 +368,10 @@ mod tests {
             let flow = exact_ground_flow(&cam, &r_wc, h, v, dt);
             let imu = FrameTruth::default();
             let [vn, ve] = ground_velocity(&flow, &p, &cam, &imu, dt).unwrap();
-            assert!((vn - 25.0).abs() < 0.05 && (ve - 3.0).abs() < 0.05, "tilt {tilt}: {vn} {ve}");
+            assert!(
+                (vn - 25.0).abs() < 0.05 && (ve - 3.0).abs() < 0.05,
+                "tilt {tilt}: {vn} {ve}"
+            );
         }
     }
 
@@ -324,7 +379,13 @@ mod tests {
     fn a_wrong_altitude_reference_scales_the_speed() {
         let cam = Intrinsics::from_hfov(160, 90, 60.0).unwrap();
         let dt = 1.0 / 30.0;
-        let flow = exact_ground_flow(&cam, &Matrix3::identity(), 120.0, Vector3::new(25.0, 0.0, 0.0), dt);
+        let flow = exact_ground_flow(
+            &cam,
+            &Matrix3::identity(),
+            120.0,
+            Vector3::new(25.0, 0.0, 0.0),
+            dt,
+        );
         let p = GeometricParams::default();
         let [vn, _] = ground_velocity(&flow, &p, &cam, &FrameTruth::default(), dt).unwrap();
         assert!((vn - 25.0 * 100.0 / 120.0).abs() < 0.05, "{vn}");
@@ -334,7 +395,13 @@ mod tests {
     fn body_rates_are_derotated() {
         let cam = Intrinsics::from_hfov(160, 90, 60.0).unwrap();
         let dt = 1.0 / 30.0;
-        let mut flow = exact_ground_flow(&cam, &Matrix3::identity(), 100.0, Vector3::new(20.0, 0.0, 0.0), dt);
+        let mut flow = exact_ground_flow(
+            &cam,
+            &Matrix3::identity(),
+            100.0,
+            Vector3::new(20.0, 0.0, 0.0),
+            dt,
+        );
         // Add the flow of a pitch rate q = 10 deg/s (camera y axis = body y).
         let q = 10f64.to_radians();
         for s in &mut flow {

@@ -3,7 +3,7 @@
 //! pipelines the same way. Parameters are read with [`crate::params::ParamReader`]: unknown
 //! names, wrong types and out-of-range values are errors naming the parameter.
 
-use super::{Pipeline, ParamSpec};
+use super::{ParamSpec, Pipeline};
 use crate::error::MethodError;
 use crate::params::{ParamMap, suggest};
 
@@ -85,7 +85,9 @@ mod tests {
             assert_eq!(p.columns(), spec.columns, "{}", spec.name);
             let used = p.params();
             for ps in &spec.params {
-                let v = used.get(ps.name).unwrap_or_else(|| panic!("{} lacks {}", spec.name, ps.name));
+                let v = used
+                    .get(ps.name)
+                    .unwrap_or_else(|| panic!("{} lacks {}", spec.name, ps.name));
                 if ps.name != "flow" {
                     assert_eq!(v.to_string(), ps.default, "{}.{}", spec.name, ps.name);
                 }
@@ -96,7 +98,10 @@ mod tests {
 
     #[test]
     fn unknown_pipeline_suggests_a_near_miss() {
-        let e = build_pipeline("ttc-fo", &ParamMap::new()).err().unwrap().to_string();
+        let e = build_pipeline("ttc-fo", &ParamMap::new())
+            .err()
+            .unwrap()
+            .to_string();
         assert!(e.contains("ttc-fo") && e.contains("`ttc-foe`"), "{e}");
     }
 
@@ -107,15 +112,21 @@ mod tests {
             .unwrap()
             .to_string();
         assert!(e.contains("filter_m") && e.contains("filter_n"), "{e}");
-        let e = build_pipeline("speed-median", &parse_key_values(&["altitude_m=-5".into()]).unwrap())
-            .err()
-            .unwrap()
-            .to_string();
+        let e = build_pipeline(
+            "speed-median",
+            &parse_key_values(&["altitude_m=-5".into()]).unwrap(),
+        )
+        .err()
+        .unwrap()
+        .to_string();
         assert!(e.contains("altitude_m"), "{e}");
-        let e = build_pipeline("scale-expansion", &parse_key_values(&["n_skip=0".into()]).unwrap())
-            .err()
-            .unwrap()
-            .to_string();
+        let e = build_pipeline(
+            "scale-expansion",
+            &parse_key_values(&["n_skip=0".into()]).unwrap(),
+        )
+        .err()
+        .unwrap()
+        .to_string();
         assert!(e.contains("n_skip"), "{e}");
     }
 }

@@ -121,8 +121,14 @@ fn variant_defaults(name: &str) -> ScaleExpansionParams {
 #[must_use]
 pub fn specs() -> Vec<PipelineSpec> {
     [
-        ("scale-expansion", "frontal obstacle from SURF matches confirmed by template expansion (Mori, Scherer)"),
-        ("scale-expansion-ratio", "ablation: scale-expansion with the SURF size ratio alone, no template"),
+        (
+            "scale-expansion",
+            "frontal obstacle from SURF matches confirmed by template expansion (Mori, Scherer)",
+        ),
+        (
+            "scale-expansion-ratio",
+            "ablation: scale-expansion with the SURF size ratio alone, no template",
+        ),
     ]
     .iter()
     .map(|&(name, summary)| {
@@ -133,25 +139,69 @@ pub fn specs() -> Vec<PipelineSpec> {
             columns: COLUMNS.to_vec(),
             labels: vec!["side"],
             params: vec![
-                ParamSpec::new("n_skip", d.n_skip, "compare frame k with frame k - n_skip (paper: 1)"),
+                ParamSpec::new(
+                    "n_skip",
+                    d.n_skip,
+                    "compare frame k with frame k - n_skip (paper: 1)",
+                ),
                 ParamSpec::new(
                     "hessian_threshold",
                     ParamValue::Float(d.surf.hessian_threshold),
                     "SURF det(H) threshold (OpenCV 2.x default)",
                 ),
                 ParamSpec::new("octaves", d.surf.octaves, "SURF octaves (OpenCV default 4)"),
-                ParamSpec::new("init_step", d.surf.init_step, "first-octave sampling step, px (Bay: 2)"),
-                ParamSpec::new("max_distance", d.max_distance, "largest descriptor distance kept (paper: 0.25)"),
-                ParamSpec::new("confirm", d.confirm.name(), "template (Algorithm 2) or size-ratio (ablation)"),
+                ParamSpec::new(
+                    "init_step",
+                    d.surf.init_step,
+                    "first-octave sampling step, px (Bay: 2)",
+                ),
+                ParamSpec::new(
+                    "max_distance",
+                    d.max_distance,
+                    "largest descriptor distance kept (paper: 0.25)",
+                ),
+                ParamSpec::new(
+                    "confirm",
+                    d.confirm.name(),
+                    "template (Algorithm 2) or size-ratio (ablation)",
+                ),
                 ParamSpec::new("tm_step", d.tm_step, "template scale step from 1.0 to 1.5"),
                 ParamSpec::new("min_scale", d.min_scale, "expansion threshold (paper: 1.2)"),
-                ParamSpec::new("tm_ratio", d.tm_ratio, "TM(s_min) < tm_ratio TM(1.0) (paper: 0.8)"),
-                ParamSpec::new("tm_samples", d.tm_samples, "template grid samples per side at most"),
-                ParamSpec::new("interior_min", d.interior_min, "reject a TM minimum at s = 1.5 (beyond the paper)"),
-                ParamSpec::new("template_frac", d.template_frac, "template side / the paper's size*1.2/9*20"),
-                ParamSpec::new("gate_width_frac", d.gate_width_frac, "frontal gate width, fraction of the image"),
-                ParamSpec::new("gate_height_frac", d.gate_height_frac, "frontal gate height, fraction of the image"),
-                ParamSpec::new("min_keypoints", d.min_keypoints, "obstacle keypoints in the gate needed"),
+                ParamSpec::new(
+                    "tm_ratio",
+                    d.tm_ratio,
+                    "TM(s_min) < tm_ratio TM(1.0) (paper: 0.8)",
+                ),
+                ParamSpec::new(
+                    "tm_samples",
+                    d.tm_samples,
+                    "template grid samples per side at most",
+                ),
+                ParamSpec::new(
+                    "interior_min",
+                    d.interior_min,
+                    "reject a TM minimum at s = 1.5 (beyond the paper)",
+                ),
+                ParamSpec::new(
+                    "template_frac",
+                    d.template_frac,
+                    "template side / the paper's size*1.2/9*20",
+                ),
+                ParamSpec::new(
+                    "gate_width_frac",
+                    d.gate_width_frac,
+                    "frontal gate width, fraction of the image",
+                ),
+                ParamSpec::new(
+                    "gate_height_frac",
+                    d.gate_height_frac,
+                    "frontal gate height, fraction of the image",
+                ),
+                ParamSpec::new(
+                    "min_keypoints",
+                    d.min_keypoints,
+                    "obstacle keypoints in the gate needed",
+                ),
             ],
         }
     })
@@ -211,7 +261,10 @@ impl Pipeline for ScaleExpansion {
         let p = &self.params;
         let mut m = ParamMap::new();
         m.insert("n_skip".into(), ParamValue::Int(p.n_skip as i64));
-        m.insert("hessian_threshold".into(), ParamValue::Float(p.surf.hessian_threshold));
+        m.insert(
+            "hessian_threshold".into(),
+            ParamValue::Float(p.surf.hessian_threshold),
+        );
         m.insert("octaves".into(), ParamValue::Int(p.surf.octaves as i64));
         m.insert("init_step".into(), ParamValue::Int(p.surf.init_step as i64));
         m.insert("max_distance".into(), ParamValue::Float(p.max_distance));
@@ -306,7 +359,10 @@ impl PipelineRun for ScaleExpansionRun<'_> {
 impl ScaleExpansionRun<'_> {
     fn obstacle_columns(&self, d: &Detection, (w, h): (usize, usize)) -> (Vec<Estimate>, String) {
         let p = self.params;
-        let (gw, gh) = (p.gate_width_frac * w as f64 / 2.0, p.gate_height_frac * h as f64 / 2.0);
+        let (gw, gh) = (
+            p.gate_width_frac * w as f64 / 2.0,
+            p.gate_height_frac * h as f64 / 2.0,
+        );
         let (cx, cy) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
         let inside: Vec<&ExpandingKeypoint> = d
             .confirmed
@@ -345,7 +401,14 @@ impl ScaleExpansionRun<'_> {
         };
         let side = if x < self.centre[0] { "right" } else { "left" };
         (
-            vec![Estimate::Value(1.0), Estimate::Value(x), Estimate::Value(y), ttc, count, Estimate::Value(s)],
+            vec![
+                Estimate::Value(1.0),
+                Estimate::Value(x),
+                Estimate::Value(y),
+                ttc,
+                count,
+                Estimate::Value(s),
+            ],
             side.into(),
         )
     }

@@ -47,8 +47,16 @@ pub const PAPER_ALTITUDE_M: f64 = 100.0;
 #[must_use]
 pub fn specs() -> Vec<PipelineSpec> {
     [
-        ("speed-median", "median", "V_N, V_E = -(h/f) median flow * fps, integrated (Fathurrahman et al.)"),
-        ("speed-mean", "mean", "speed-median with the mean of the flow field"),
+        (
+            "speed-median",
+            "median",
+            "V_N, V_E = -(h/f) median flow * fps, integrated (Fathurrahman et al.)",
+        ),
+        (
+            "speed-mean",
+            "mean",
+            "speed-median with the mean of the flow field",
+        ),
     ]
     .iter()
     .map(|&(name, aggregate, summary)| PipelineSpec {
@@ -63,7 +71,11 @@ pub fn specs() -> Vec<PipelineSpec> {
                 "dense flow method (default: the paper's MATLAB settings), or `truth`",
             ),
             ParamSpec::new("aggregate", aggregate, "global flow: median or mean of the field"),
-            ParamSpec::new("altitude_m", ParamValue::Float(PAPER_ALTITUDE_M), "reference altitude h told to the estimator, m"),
+            ParamSpec::new(
+                "altitude_m",
+                ParamValue::Float(PAPER_ALTITUDE_M),
+                "reference altitude h told to the estimator, m",
+            ),
             ParamSpec::new("flow_step", 1, "grid stride over the dense field, pixels"),
         ],
     })
@@ -237,15 +249,24 @@ mod tests {
         let of_x = -(cam.fx * 25.0 / 100.0 / fps) as f32;
         let p = build("speed-median", &parse_key_values(&["flow=truth".into()]).unwrap()).unwrap();
         let mut run = p.start(&info).unwrap();
-        assert!(run.push(&frame(0, fps, Some(FlowField::uniform(64, 36, of_x, 0.0)))).unwrap().is_none());
+        assert!(
+            run.push(&frame(0, fps, Some(FlowField::uniform(64, 36, of_x, 0.0))))
+                .unwrap()
+                .is_none()
+        );
         let mut last = None;
         for k in 1..4 {
-            last = run.push(&frame(k, fps, Some(FlowField::uniform(64, 36, of_x, 0.0)))).unwrap();
+            last = run
+                .push(&frame(k, fps, Some(FlowField::uniform(64, 36, of_x, 0.0))))
+                .unwrap();
         }
         let est = last.unwrap();
         assert!((est.values[0].value().unwrap() - 25.0).abs() < 1e-4, "{est:?}");
         assert!(est.values[1].value().unwrap().abs() < 1e-9);
-        assert!((est.values[2].value().unwrap() - 3.0 * 25.0 / fps).abs() < 1e-4, "{est:?}");
+        assert!(
+            (est.values[2].value().unwrap() - 3.0 * 25.0 / fps).abs() < 1e-4,
+            "{est:?}"
+        );
     }
 
     #[test]

@@ -31,7 +31,7 @@
 use datasets::{Frame, SequenceInfo};
 
 use super::flow_input::{FlowChoice, FlowSampler, FlowVector};
-use super::{Estimate, FrameEstimate, Pipeline, PipelineRun, PipelineSpec, ParamSpec, missing_row};
+use super::{Estimate, FrameEstimate, ParamSpec, Pipeline, PipelineRun, PipelineSpec, missing_row};
 use crate::error::MethodError;
 use crate::params::{ParamMap, ParamReader, ParamValue};
 
@@ -171,15 +171,28 @@ impl Default for TtcFoeParams {
 /// The output columns shared by `ttc-foe` and `ttc-divergence` (first two as DESIGN section 7).
 pub const TTC_COLUMNS: [&str; 3] = ["ttc_s", "ttc_filtered_s", "alarm"];
 
-const FOE_COLUMNS: [&str; 6] = ["ttc_s", "ttc_filtered_s", "alarm", "foe_x_px", "foe_y_px", "vectors"];
+const FOE_COLUMNS: [&str; 6] = [
+    "ttc_s",
+    "ttc_filtered_s",
+    "alarm",
+    "foe_x_px",
+    "foe_y_px",
+    "vectors",
+];
 
 /// Registry entries of the three FOE variants.
 #[must_use]
 pub fn specs() -> Vec<PipelineSpec> {
     let variants = [
-        ("ttc-foe", "TTC from the FOE (least squares) and flow length, median, filtered (Ryu et al.)"),
+        (
+            "ttc-foe",
+            "TTC from the FOE (least squares) and flow length, median, filtered (Ryu et al.)",
+        ),
         ("ttc-foe-robust", "ttc-foe with an IRLS (Huber) FOE fit"),
-        ("ttc-foe-mean", "ttc-foe aggregating per-vector TTCs by their mean"),
+        (
+            "ttc-foe-mean",
+            "ttc-foe aggregating per-vector TTCs by their mean",
+        ),
     ];
     variants
         .iter()
@@ -191,16 +204,44 @@ pub fn specs() -> Vec<PipelineSpec> {
                 columns: FOE_COLUMNS.to_vec(),
                 labels: Vec::new(),
                 params: vec![
-                    ParamSpec::new("flow", "lucas-kanade", "flow method by name (or `truth`), with flow.KEY params"),
+                    ParamSpec::new(
+                        "flow",
+                        "lucas-kanade",
+                        "flow method by name (or `truth`), with flow.KEY params",
+                    ),
                     ParamSpec::new("foe", d.foe.name(), "FOE fit: least-squares (the paper) or irls"),
                     ParamSpec::new("huber_px", d.huber_px, "Huber threshold of the irls fit, pixels"),
-                    ParamSpec::new("irls_iterations", d.irls_iterations, "reweighting rounds of the irls fit"),
-                    ParamSpec::new("aggregate", d.aggregate.name(), "median (the paper) or mean of per-vector TTCs"),
+                    ParamSpec::new(
+                        "irls_iterations",
+                        d.irls_iterations,
+                        "reweighting rounds of the irls fit",
+                    ),
+                    ParamSpec::new(
+                        "aggregate",
+                        d.aggregate.name(),
+                        "median (the paper) or mean of per-vector TTCs",
+                    ),
                     ParamSpec::new("flow_step", d.flow_step, "grid stride for dense flow, pixels"),
-                    ParamSpec::new("min_flow_px", d.min_flow_px, "shorter vectors are dropped, pixels"),
-                    ParamSpec::new("min_vectors", d.min_vectors, "fewer usable vectors: missing estimate"),
-                    ParamSpec::new("filter_n", d.filter_n, "moving-average length N (paper: unstated)"),
-                    ParamSpec::new("alarm_ttc_s", d.alarm_ttc_s, "alarm when the filtered TTC is below, s"),
+                    ParamSpec::new(
+                        "min_flow_px",
+                        d.min_flow_px,
+                        "shorter vectors are dropped, pixels",
+                    ),
+                    ParamSpec::new(
+                        "min_vectors",
+                        d.min_vectors,
+                        "fewer usable vectors: missing estimate",
+                    ),
+                    ParamSpec::new(
+                        "filter_n",
+                        d.filter_n,
+                        "moving-average length N (paper: unstated)",
+                    ),
+                    ParamSpec::new(
+                        "alarm_ttc_s",
+                        d.alarm_ttc_s,
+                        "alarm when the filtered TTC is below, s",
+                    ),
                 ],
             }
         })
@@ -282,7 +323,10 @@ impl Pipeline for TtcFoe {
         m.insert("flow".into(), self.flow.param_value());
         m.insert("foe".into(), ParamValue::Str(p.foe.name().into()));
         m.insert("huber_px".into(), ParamValue::Float(p.huber_px));
-        m.insert("irls_iterations".into(), ParamValue::Int(p.irls_iterations as i64));
+        m.insert(
+            "irls_iterations".into(),
+            ParamValue::Int(p.irls_iterations as i64),
+        );
         m.insert("aggregate".into(), ParamValue::Str(p.aggregate.name().into()));
         m.insert("flow_step".into(), ParamValue::Int(p.flow_step as i64));
         m.insert("min_flow_px".into(), ParamValue::Float(p.min_flow_px));
@@ -351,7 +395,10 @@ impl PipelineRun for TtcFoeRun<'_> {
 pub(super) fn filtered_columns(filter: &mut TtcFilter, ttc: Estimate, alarm_ttc_s: f64) -> Vec<Estimate> {
     let filtered = filter.update(ttc.value());
     let (filtered, alarm) = match filtered {
-        Some(f) => (Estimate::Value(f), Estimate::Value(f64::from(u8::from(f < alarm_ttc_s)))),
+        Some(f) => (
+            Estimate::Value(f),
+            Estimate::Value(f64::from(u8::from(f < alarm_ttc_s))),
+        ),
         None => {
             let reason = missing_row(&ttc);
             (Estimate::Missing(reason.clone()), Estimate::Missing(reason))
@@ -434,7 +481,7 @@ pub fn foe_least_squares(vectors: &[FlowVector], weights: Option<&[f64]>) -> Res
     let det = s11 * s22 - s12 * s12;
     let trace = s11 + s22;
     // Ratio of the eigenvalues' product to the squared sum: 0 for parallel flow, 1/4 at best.
-    if !(trace > 0.0) || det <= 1e-6 * trace * trace {
+    if trace.is_nan() || trace <= 0.0 || det <= 1e-6 * trace * trace {
         return Err("degenerate FOE: the flow vectors are (nearly) parallel".into());
     }
     let fx = (s22 * t1 - s12 * t2) / det + cx;
@@ -461,7 +508,11 @@ pub fn foe_irls(vectors: &[FlowVector], huber_px: f64, iterations: usize) -> Res
     for _ in 0..iterations {
         for (i, s) in vectors.iter().enumerate() {
             let distance = ((foe[0] - s.x) * s.v - (foe[1] - s.y) * s.u).abs() / s.length().max(1e-12);
-            let huber = if distance <= huber_px { 1.0 } else { huber_px / distance };
+            let huber = if distance <= huber_px {
+                1.0
+            } else {
+                huber_px / distance
+            };
             weights[i] = base[i] * huber;
         }
         let next = foe_least_squares(vectors, Some(&weights))?;
@@ -502,7 +553,10 @@ mod tests {
         let vectors = radial(foe, 25.0);
         let p = TtcFoeParams::default();
         let m = ttc_from_foe(&vectors, &p, 0.1).unwrap();
-        assert!((m.foe[0] - foe[0]).abs() < 1e-6 && (m.foe[1] - foe[1]).abs() < 1e-6, "{m:?}");
+        assert!(
+            (m.foe[0] - foe[0]).abs() < 1e-6 && (m.foe[1] - foe[1]).abs() < 1e-6,
+            "{m:?}"
+        );
         assert!((m.ttc_s - 2.5).abs() < 1e-9, "{m:?}");
     }
 
