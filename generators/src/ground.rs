@@ -14,7 +14,10 @@
 //! x and y axes in world coordinates). Every sample of a pixel reads the texture band-limited
 //! by the pixel's footprint, so the supersampling only removes what the prefilter leaves (edges,
 //! the texture's own residual aliasing) and 4 and 16 samples agree closely. Water adds its
-//! view-dependent [`Glints`] per ray.
+//! view-dependent [`Glints`] per ray; they depend only on the ray direction, so their per-pixel
+//! sums are computed once per camera attitude and reused while it does not change.
+//! The ray is linear in the pixel (d(x, y) = d(0, y) + x c0 / f), so each row starts from one
+//! ray and steps by a constant vector instead of a matrix product per sample.
 //! Rows are rendered in parallel with rayon; every value is a pure function of the pixel, so
 //! the bytes do not depend on the thread count.
 //!
@@ -22,6 +25,8 @@
 //! Forward flow at pixel centres: the ground point P of pixel (x, y) at frame t is projected
 //! with the pose of frame t+1; the flow is that projection minus (x, y). It is invalid where P
 //! is behind the t+1 camera or projects outside [`Intrinsics::contains`]. Depth is t at frame t.
+//! Scaled by d_down / h, the t+1 camera point of P is linear in x along a row, so the flow is a
+//! ratio of linear forms (a plane-induced homography) evaluated incrementally.
 //! The ground has no obstacles and no per-pixel TTC (`ttc`, `obstacle_ids` are `None`).
 //!
 //! # Validity of the view

@@ -182,11 +182,15 @@ pub fn scenario_from_args(args: &RenderArgs) -> Result<Scenario> {
         }
         None => toml::Table::new(),
     };
+    // Keys whose value comes from the file and not from a flag: errors in them name --scenario.
+    let mut from_file: std::collections::BTreeSet<String> = table.keys().cloned().collect();
     if let Some(scene) = &args.scene {
         let kind: SceneKind = scene.parse().map_err(|e: DatasetError| anyhow!("--{e}"))?;
         table.insert("scene".into(), toml::Value::String(kind.name().into()));
+        from_file.remove("scene");
     }
     let mut set = |key: &str, v: toml::Value| {
+        from_file.remove(key);
         table.insert(key.into(), v);
     };
     let float = toml::Value::Float;
@@ -236,7 +240,7 @@ pub fn scenario_from_args(args: &RenderArgs) -> Result<Scenario> {
         .scenario
         .as_ref()
         .map_or_else(|| "render flags".to_string(), |p| p.display().to_string());
-    Scenario::from_table(table, &origin).map_err(|e| explain(e, args))
+    Scenario::from_table(table, &origin).map_err(|e| explain(e, &from_file))
 }
 
 /// Sets the frontal-motion fields and appends the degradations the flags ask for: those of
@@ -400,16 +404,20 @@ pub fn parse_degradation(spec: &str) -> Result<Degradation> {
 }
 
 /// Rewrites a field error into one naming the flag, when a flag set that field.
-fn explain(e: DatasetError, args: &RenderArgs) -> anyhow::Error {
+fn explain(e: DatasetError, from_file: &std::collections::BTreeSet<String>) -> anyhow::Error {
     let text = e.to_string();
     let field = match &e {
         DatasetError::InvalidParameter { field, .. } => Some(field.clone()),
         DatasetError::Parse { message, .. } => message.split(':').next().map(str::to_string),
         _ => None,
     };
+    let top_key = field.as_deref().map(|f| f.split(['.', '[']).next().unwrap_or(f));
+    if top_key.is_some_and(|k| from_file.contains(k)) || (field.is_none() && !from_file.is_empty()) {
+        return anyhow!("--scenario: {text}");
+    }
     match field.as_deref().and_then(flag_of) {
         Some(flag) => anyhow!("{flag}: {text}"),
-        None if args.scenario.is_some() => anyhow!("--scenario: {text}"),
+        None if !from_file.is_empty() => anyhow!("--scenario: {text}"),
         None => anyhow!("{text}"),
     }
 }

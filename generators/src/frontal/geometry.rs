@@ -13,6 +13,11 @@
 //! azimuth interval they subtend from one origin (a camera position), sorted by horizontal
 //! distance, so a ray tests the one or two solids of its bin and stops at the first hit that is
 //! nearer than the next candidate. The bins are conservative, so the index changes speed only.
+//! With no roll or pitch every ray of an image column shares its horizontal direction, so
+//! [`ColumnIndex`] does the bin lookup and the horizontal half of each intersection (a cylinder's
+//! quadratic, a box's north and east slabs) once per column; a ray then only meets the vertical
+//! slabs. Hits record the face entered ([`Entry`]); surface coordinates and incidence (an atan2
+//! and square roots) are derived only for shaded rays ([`Hit::shading`]).
 //!
 //! # Conventions
 //! World NED in metres (down = 0 is the ground; solids stand on it, `height` metres tall, so

@@ -10,6 +10,8 @@
 //! band-limited supersamples, [`texture`]), at the pixel centre when one surface covers the
 //! pixel and at its first sample otherwise, and weighted by its share of the samples. The
 //! procedural texture is the cost of rendering, so this shades about one sample per pixel.
+//! Level cameras trace through per-column candidates ([`geometry::ColumnIndex`]), which give
+//! the same hits as the per-ray azimuth index.
 //! Rows are rendered in parallel and every pixel depends on its own rays only, so the bytes
 //! are the same for any thread count.
 //!
