@@ -38,7 +38,11 @@ fn list_suites() -> Result<()> {
     for (name, _) in datasets::suite::BUILTIN_SUITES {
         let suite = datasets::suite::Suite::resolve(name)?;
         let what = if suite.include.is_empty() {
-            format!("{} scenarios, {} methods", suite.expand(Default::default())?.len(), suite.methods.len())
+            format!(
+                "{} scenarios, {} methods",
+                suite.expand(Default::default())?.len(),
+                suite.methods.len()
+            )
         } else {
             format!("includes {}", suite.include.join(", "))
         };
