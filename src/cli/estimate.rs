@@ -156,7 +156,8 @@ pub fn list_pipelines() {
         }
         println!("{:<22} columns: frame,t_s,{cols},reason", "");
         for p in &spec.params {
-            println!("{:<24} --param {}={:<16} {}", "", p.name, p.default, p.help);
+            let assignment = format!("{}={}", p.name, p.default);
+            println!("{:<24} --param {assignment:<28} {}", "", p.help);
         }
     }
 }
