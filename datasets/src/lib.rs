@@ -34,6 +34,7 @@ pub mod flo;
 pub mod flow;
 pub mod image;
 pub mod kitti;
+pub mod names;
 pub mod png_io;
 pub mod scenario;
 pub mod seqdir;

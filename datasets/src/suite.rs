@@ -70,6 +70,7 @@ use std::collections::BTreeSet;
 use std::path::Path;
 
 use crate::error::DatasetError;
+use crate::names::suggest_name;
 use crate::scenario::Scenario;
 
 /// The built-in suites, embedded so that a shard needs only the binary and (optionally) a
@@ -273,41 +274,6 @@ pub fn fnv1a64(bytes: &[u8]) -> u64 {
         h = h.wrapping_mul(0x0000_0100_0000_01b3);
     }
     h
-}
-
-/// Levenshtein distance (for near-miss suggestions).
-#[must_use]
-fn edit_distance(a: &str, b: &str) -> usize {
-    let b: Vec<char> = b.chars().collect();
-    let mut prev: Vec<usize> = (0..=b.len()).collect();
-    for (i, ca) in a.chars().enumerate() {
-        let mut cur = vec![i + 1; b.len() + 1];
-        for (j, cb) in b.iter().enumerate() {
-            cur[j + 1] = (prev[j] + usize::from(ca != *cb))
-                .min(prev[j + 1] + 1)
-                .min(cur[j] + 1);
-        }
-        prev = cur;
-    }
-    prev[b.len()]
-}
-
-/// The closest of `candidates` to `name`, when close enough to be a typo.
-#[must_use]
-pub fn suggest_name<'a>(name: &str, candidates: impl IntoIterator<Item = &'a str>) -> Option<String> {
-    let candidates: Vec<&str> = candidates.into_iter().collect();
-    candidates
-        .iter()
-        .map(|c| (edit_distance(name, c), *c))
-        .filter(|(d, c)| *d <= 2.max(c.len() / 3))
-        .min_by_key(|(d, _)| *d)
-        // A truncated name (`pitch_amp`) is a near miss too.
-        .or_else(|| {
-            (name.len() >= 3)
-                .then(|| candidates.iter().find(|c| c.starts_with(name)).map(|c| (0, *c)))
-                .flatten()
-        })
-        .map(|(_, c)| c.to_string())
 }
 
 fn did_you_mean(s: Option<String>) -> String {

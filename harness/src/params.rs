@@ -331,32 +331,11 @@ impl<'a> ParamReader<'a> {
     }
 }
 
-/// The closest candidate to `name` by edit distance, if it is close enough to be a typo.
+/// The closest candidate to `name`, if it is close enough to be a typo
+/// (see [`datasets::names::suggest_name`]).
 #[must_use]
 pub fn suggest(name: &str, candidates: &[&str]) -> Option<String> {
-    candidates
-        .iter()
-        .map(|c| (edit_distance(&name.to_lowercase(), &c.to_lowercase()), *c))
-        .filter(|(d, c)| *d <= 2.max(c.len() / 3))
-        .min_by_key(|(d, _)| *d)
-        .map(|(_, c)| c.to_string())
-}
-
-/// Levenshtein distance.
-#[must_use]
-pub fn edit_distance(a: &str, b: &str) -> usize {
-    let b: Vec<char> = b.chars().collect();
-    let mut prev: Vec<usize> = (0..=b.len()).collect();
-    for (i, ca) in a.chars().enumerate() {
-        let mut cur = vec![i + 1; b.len() + 1];
-        for (j, cb) in b.iter().enumerate() {
-            cur[j + 1] = (prev[j] + usize::from(ca != *cb))
-                .min(prev[j + 1] + 1)
-                .min(cur[j] + 1);
-        }
-        prev = cur;
-    }
-    prev[b.len()]
+    datasets::names::suggest_name(name, candidates.iter().copied())
 }
 
 #[cfg(test)]
