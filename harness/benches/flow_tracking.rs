@@ -10,23 +10,12 @@
 use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use datasets::GrayImage;
 use harness::flow::dis::{Dis, DisParams, DisPreset};
 use harness::flow::lucas_kanade::LucasKanade;
 use harness::flow::{DenseFlow, SparseFlow};
 
-/// A textured frame: a sum of sinusoids at several scales, translated by (dx, dy).
-fn frame(w: usize, h: usize, dx: f64, dy: f64) -> GrayImage {
-    GrayImage::from_fn(w, h, |x, y| {
-        let (x, y) = (x as f64 - dx, y as f64 - dy);
-        let v = 128.0
-            + 40.0 * (x * 0.23 + 0.4).sin() * (y * 0.19).cos()
-            + 30.0 * (0.051 * x - 0.037 * y).sin()
-            + 20.0 * (0.61 * x + 0.17 * y + 1.0).cos()
-            + 15.0 * (0.013 * x * y.sqrt()).sin();
-        v.round().clamp(0.0, 255.0) as u8
-    })
-}
+mod common;
+use common::frame;
 
 fn bench_trackers(c: &mut Criterion) {
     let lk = LucasKanade::default();
