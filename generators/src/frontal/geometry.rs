@@ -752,8 +752,8 @@ mod tests {
         assert!((cap.t - 2.0).abs() < 1e-12 && matches!(cap.surface, Surface::Face { .. }));
     }
 
-    #[test]
-    fn index_agrees_with_brute_force() {
+    /// 40 trunks and two boxes scattered ahead, for comparing fast tracing paths with brute force.
+    fn scattered_world() -> World {
         let mut world = World {
             solids: Vec::new(),
             ground: true,
@@ -773,6 +773,12 @@ mod tests {
         world
             .solids
             .push(Shape::Box(AaBox::standing(-6.0, 1.0, 0.4, 0.6, 1.5)));
+        world
+    }
+
+    #[test]
+    fn index_agrees_with_brute_force() {
+        let world = scattered_world();
         let o = Vector3::new(0.0, 0.3, -1.0);
         let index = AzimuthIndex::new(&world, &o);
         for k in 0..20_000 {
@@ -786,25 +792,7 @@ mod tests {
 
     #[test]
     fn columns_agree_with_the_index() {
-        let mut world = World {
-            solids: Vec::new(),
-            ground: true,
-        };
-        for i in 0..40 {
-            let f = f64::from(i);
-            world.solids.push(Shape::Cylinder(Cylinder {
-                north_m: 3.0 + (f * 7.3) % 20.0,
-                east_m: ((f * 3.7) % 16.0) - 8.0,
-                radius_m: 0.1 + (f * 0.37) % 0.3,
-                height_m: 3.0 + f % 5.0,
-            }));
-        }
-        world
-            .solids
-            .push(Shape::Box(AaBox::standing(6.0, 1.0, 0.4, 0.6, 1.5)));
-        world
-            .solids
-            .push(Shape::Box(AaBox::standing(-6.0, 1.0, 0.4, 0.6, 1.5)));
+        let world = scattered_world();
         let o = Vector3::new(0.0, 0.3, -1.0);
         let index = AzimuthIndex::new(&world, &o);
         let directions: Vec<(f64, f64)> = (0..2000)
