@@ -197,23 +197,29 @@ fn tilt_biases_the_median_low_while_the_geometric_estimator_stays_within_point_t
 }
 
 #[test]
-fn geometric_speed_with_dis_flow_stays_within_point_three_at_twenty_degrees_tilt() {
-    // With the paper's Farneback the median is biased low as the paper reports; the geometric
-    // estimator is run on DIS flow, because Farneback with FilterSize 60 itself underestimates
-    // the far (small-flow) part of a tilted view by about 2% (-0.4 m/s through this estimator
-    // with the border margin; the truth-flow test above shows the estimator exact).
-    let scenario = Scenario {
-        tilt_deg: 20.0,
-        ..ground(SceneKind::Forest, 4)
-    };
-    let ([median_err, _], _) = speed_errors("speed-median", &[], &scenario);
-    let ([geo_n, geo_e], n) = speed_errors("speed-geometric", &["tilt_deg=20", "flow=dis"], &scenario);
-    eprintln!(
-        "tilt 20: speed-median (farneback) V_N error {median_err:.3}; speed-geometric (dis) {geo_n:.3}, {geo_e:.3} m/s"
-    );
-    assert_eq!(n, 3);
-    assert!(median_err < -2.0, "{median_err}");
-    assert!(geo_n.abs() <= 0.3 && geo_e.abs() <= 0.3, "{geo_n} {geo_e}");
+fn geometric_speed_with_the_papers_farneback_stays_within_point_three_at_both_tilts() {
+    // The same flow field feeds both: the paper's Farneback. The median is biased low as the
+    // paper reports; the geometric estimator models the tilt away (its biweight rounds also
+    // drop the vectors Farneback smooths toward zero over uniform clearings, which with Huber
+    // alone cost -0.43 m/s at +20 degrees).
+    for tilt in [-20.0, 20.0] {
+        let scenario = Scenario {
+            tilt_deg: tilt,
+            ..ground(SceneKind::Forest, 4)
+        };
+        let ([median_err, _], _) = speed_errors("speed-median", &[], &scenario);
+        let tilt_param = format!("tilt_deg={tilt}");
+        let ([geo_n, geo_e], n) = speed_errors("speed-geometric", &[&tilt_param], &scenario);
+        eprintln!(
+            "tilt {tilt}: speed-median (farneback) V_N error {median_err:.3}; speed-geometric (farneback) {geo_n:.3}, {geo_e:.3} m/s"
+        );
+        assert_eq!(n, 3);
+        assert!(median_err < -2.0, "tilt {tilt}: {median_err}");
+        assert!(
+            geo_n.abs() <= 0.3 && geo_e.abs() <= 0.3,
+            "tilt {tilt}: {geo_n} {geo_e}"
+        );
+    }
 }
 
 #[test]

@@ -99,10 +99,12 @@ pub fn build_layout(s: &Scenario) -> Result<Layout, GenError> {
             } else {
                 Material::PaintedBark
             };
+            // The pole stands on the path's centre line (east 0): `lateral_offset_m` moves the
+            // camera off it, so the pole appears to one side.
             layout.push(
                 Shape::Cylinder(Cylinder {
                     north_m: s.distance_m + POLE_RADIUS_M,
-                    east_m: start_east,
+                    east_m: 0.0,
                     radius_m: POLE_RADIUS_M,
                     height_m: 8.0,
                 }),
@@ -115,7 +117,7 @@ pub fn build_layout(s: &Scenario) -> Result<Layout, GenError> {
                 layout.push(
                     Shape::Cylinder(Cylinder {
                         north_m: s.distance_m + rng.random_range(20.0..45.0),
-                        east_m: start_east + side * rng.random_range(3.0..25.0),
+                        east_m: side * rng.random_range(3.0..25.0),
                         radius_m: rng.random_range(0.15..0.4),
                         height_m: rng.random_range(8.0..14.0),
                     }),

@@ -14,7 +14,11 @@
 //!    normalised coordinates), which is subtracted.
 //! 3. The translational field is linear in the camera velocity T: u/(f_x dt) = (-Tx + x' Tz)/Z,
 //!    v/(f_y dt) = (-Ty + y' Tz)/Z. T is fitted by least squares with Huber reweighting on the
-//!    pixel residual (`huber_px`, `irls_iterations`), then V_world = R_wc T gives V_N, V_E.
+//!    pixel residual (`huber_px`, `irls_iterations`), then Tukey-biweight rounds
+//!    (`tukey_iterations`, cut-off 4.685 x 1.4826 x the median absolute residual, at least
+//!    `tukey_min_px` and at most `huber_px`) give zero weight to coherent groups of wrong vectors, such as a dense
+//!    method's field smoothed toward zero over a uniform clearing; V_world = R_wc T gives
+//!    V_N, V_E.
 //!
 //! The altitude bias is removed only when `altitude_m` is the true altitude: every depth scales
 //! with the reference, so with a wrong one the speed scales by h_ref / h exactly as the median
@@ -52,6 +56,14 @@ pub struct GeometricParams {
     pub huber_px: f64,
     /// Reweighting rounds.
     pub irls_iterations: usize,
+    /// Tukey-biweight rounds after the Huber rounds. Huber still pulls the fit toward a
+    /// coherent group of wrong vectors: a dense method's field in a uniform patch (a forest
+    /// clearing, a city plaza) is smoothed toward zero and biased the tilted forest estimate
+    /// by -0.43 m/s. The biweight gives such vectors zero weight.
+    pub tukey_iterations: usize,
+    /// Floor of the biweight's cut-off, pixels: with near-exact flow the residual scale
+    /// collapses and the cut-off would reject rounding noise.
+    pub tukey_min_px: f64,
     /// Fewer usable vectors than this is a missing estimate.
     pub min_vectors: usize,
     /// Vectors anchored closer than this to the image border are not used, pixels: dense
@@ -70,6 +82,8 @@ impl Default for GeometricParams {
             flow_step: 4,
             huber_px: 0.5,
             irls_iterations: 5,
+            tukey_iterations: 5,
+            tukey_min_px: 0.1,
             min_vectors: 16,
             margin_px: 32,
         }
@@ -119,6 +133,16 @@ pub fn spec() -> PipelineSpec {
             ),
             ParamSpec::new("irls_iterations", d.irls_iterations, "reweighting rounds"),
             ParamSpec::new(
+                "tukey_iterations",
+                d.tukey_iterations,
+                "Tukey-biweight rounds after Huber (cut-off 6.9 MAD, at most huber_px)",
+            ),
+            ParamSpec::new(
+                "tukey_min_px",
+                d.tukey_min_px,
+                "floor of the biweight cut-off, pixels",
+            ),
+            ParamSpec::new(
                 "min_vectors",
                 d.min_vectors,
                 "fewer usable vectors: missing estimate",
@@ -145,6 +169,8 @@ pub fn build(params: &ParamMap) -> Result<Box<dyn Pipeline>, MethodError> {
         flow_step: r.usize("flow_step", d.flow_step, 1..=256)?,
         huber_px: r.float("huber_px", d.huber_px, 1e-3..=1e3)?,
         irls_iterations: r.usize("irls_iterations", d.irls_iterations, 0..=100)?,
+        tukey_iterations: r.usize("tukey_iterations", d.tukey_iterations, 0..=100)?,
+        tukey_min_px: r.float("tukey_min_px", d.tukey_min_px, 1e-4..=1e3)?,
         min_vectors: r.usize("min_vectors", d.min_vectors, 3..=10_000_000)?,
         margin_px: r.usize("margin_px", d.margin_px, 0..=10_000)?,
     };
@@ -177,6 +203,11 @@ impl Pipeline for GeometricSpeed {
             "irls_iterations".into(),
             ParamValue::Int(p.irls_iterations as i64),
         );
+        m.insert(
+            "tukey_iterations".into(),
+            ParamValue::Int(p.tukey_iterations as i64),
+        );
+        m.insert("tukey_min_px".into(), ParamValue::Float(p.tukey_min_px));
         m.insert("min_vectors".into(), ParamValue::Int(p.min_vectors as i64));
         m.insert("margin_px".into(), ParamValue::Int(p.margin_px as i64));
         m
@@ -290,6 +321,24 @@ pub fn ground_velocity(
         }
         t = solve_weighted(&rows, &weights)?;
     }
+    let mut abs_residuals = vec![0.0; rows.len()];
+    for _ in 0..p.tukey_iterations {
+        for (r, (a, b)) in abs_residuals.iter_mut().zip(&rows) {
+            *r = (a[0] * t.x + a[1] * t.y + a[2] * t.z - b).abs();
+        }
+        let mut sorted = abs_residuals.clone();
+        sorted.sort_by(f64::total_cmp);
+        let mad = sorted[sorted.len() / 2];
+        // 4.685 sigma gives 95% efficiency under Gaussian noise; 1.4826 MAD estimates sigma.
+        // Capped at the Huber threshold: a residual the Huber stage already called an outlier
+        // is not let back in because a biased start inflated the scale.
+        let cut = (4.685 * 1.4826 * mad).clamp(p.tukey_min_px, p.huber_px.max(p.tukey_min_px));
+        for (w, r) in weights.iter_mut().zip(&abs_residuals) {
+            let q = r / cut;
+            *w = if q < 1.0 { (1.0 - q * q).powi(2) } else { 0.0 };
+        }
+        t = solve_weighted(&rows, &weights)?;
+    }
     let v_world = r_wc * t;
     Ok([v_world.x, v_world.y])
 }
@@ -373,6 +422,37 @@ mod tests {
                 "tilt {tilt}: {vn} {ve}"
             );
         }
+    }
+
+    /// A quarter of the usable field smoothed to zero (a dense method over a uniform clearing) biases
+    /// the Huber fit; the biweight rounds reject it.
+    #[test]
+    fn the_biweight_rejects_a_coherent_patch_of_zero_flow() {
+        let cam = Intrinsics::from_hfov(160, 90, 60.0).unwrap();
+        let (h, dt) = (100.0, 1.0 / 30.0);
+        let r_wc = CameraMount::Downward { tilt_deg: 20.0 }.camera_to_body();
+        let mut flow = exact_ground_flow(&cam, &r_wc, h, Vector3::new(25.0, 0.0, 0.0), dt);
+        for f in flow.iter_mut().filter(|f| f.x < 80.0 && f.y > 44.0) {
+            (f.u, f.v) = (0.3 * f.u, 0.3 * f.v);
+        }
+        let imu = FrameTruth::default();
+        let huber_only = GeometricParams {
+            tilt_deg: 20.0,
+            tukey_iterations: 0,
+            ..GeometricParams::default()
+        };
+        let with_biweight = GeometricParams {
+            tukey_iterations: 5,
+            ..huber_only.clone()
+        };
+        let [vn_huber, _] = ground_velocity(&flow, &huber_only, &cam, &imu, dt).unwrap();
+        let [vn, ve] = ground_velocity(&flow, &with_biweight, &cam, &imu, dt).unwrap();
+        // Huber alone lands near 14.5 m/s; the rest is the model error of the exact field.
+        assert!(vn_huber < 20.0, "{vn_huber}");
+        assert!(
+            (vn - 25.0).abs() < 0.1 && ve.abs() < 0.1,
+            "{vn} {ve} (huber {vn_huber})"
+        );
     }
 
     #[test]

@@ -6,7 +6,10 @@
 //!    frame is processed once and kept for `n_skip` frames).
 //! 2. Nearest-neighbour matches from frame k to frame k - n_skip; matches with descriptor
 //!    distance above `max_distance` (the paper's 0.25, on unit-length descriptors) are dropped.
-//! 3. Only matches whose keypoint size grew are kept.
+//! 3. Only matches whose keypoint size grew are kept, and (beyond the paper) only those whose
+//!    keypoint moved at most `max_shift_frac` of the image width: on rendered scenes most
+//!    false alarms were repeated structure along the horizon matched 100-200 px away (moving
+//!    away from the pole, 6 seeds x 24 frames: 26 -> 11 alarms at n_skip 1, 32 -> 13 at 3).
 //! 4. Algorithm 2 confirms each: a template of side T = size_prev * 1.2/9 * 20 (20 sigma, the
 //!    descriptor window) around the previous keypoint is expanded by s = 1.0, 1.0 + `tm_step`,
 //!    ..., 1.5 and compared with the region of side T s around the current keypoint;
@@ -14,6 +17,12 @@
 //!    scaled by s, at most `tm_samples` per side, bilinear samples), so its mean over the grid
 //!    equals the paper's SSD over (T s)^2 pixels divided by s^2 up to a constant. A keypoint is an
 //!    obstacle keypoint if s_min > 1.2 and TM(s_min) < 0.8 TM(1.0).
+//!    Optionally (beyond the paper), TM(s) is the least SSD over whole-pixel shifts of the
+//!    expanded region up to `tm_shift_px` each way, because the two keypoints are detected
+//!    independently and a pixel of jitter in their positions mimics an expansion. Off by
+//!    default: on rendered pole scenes it removed few false alarms (moving away, 6 seeds:
+//!    11 -> 9 at n_skip 1) for 25 times the template cost. `max_shift_frac = 1` restores the
+//!    paper's matching.
 //!    The ablation (`confirm = "size-ratio"`) takes s = size_cur / size_prev and keeps s > 1.2.
 //! 5. Obstacle: the mean position of the obstacle keypoints inside the frontal gate (a centred
 //!    rectangle `gate_width_frac` x `gate_height_frac` of the image), reported when there are at
@@ -73,10 +82,21 @@ pub struct ScaleExpansionParams {
     pub tm_ratio: f64,
     /// Samples per side of the template grid at most.
     pub tm_samples: usize,
+    /// TM(s) is the best SSD over whole-pixel shifts of the expanded region up to this many
+    /// pixels each way: the two keypoints are detected independently and their positions
+    /// jitter by a pixel or two, and a template centred off its match mimics an expansion
+    /// (beyond the paper; the default 0 is the paper's unshifted comparison).
+    pub tm_shift_px: usize,
     /// Reject a minimum at the end of the search range (s = 1.5): TM still falling there is not
     /// a located expansion, and on rendered scenes most false confirmations sit there (beyond
     /// the paper, which accepts it; `false` restores the paper's test).
     pub interior_min: bool,
+    /// Largest keypoint displacement between the compared frames, as a fraction of the image
+    /// width: descriptor matches that jump further are repeated structure (the horizon, a row
+    /// of trunks) matched to the wrong instance, and their template test compares unrelated
+    /// patches (beyond the paper, which relies on the descriptor distance alone; 1 turns the
+    /// gate off).
+    pub max_shift_frac: f64,
     /// Template side as a multiple of the paper's size * 1.2/9 * 20 (1 = the paper).
     pub template_frac: f64,
     /// Frontal gate, fractions of the image width and height, centred (the paper's white
@@ -98,7 +118,9 @@ impl Default for ScaleExpansionParams {
             min_scale: 1.2,
             tm_ratio: 0.8,
             tm_samples: 24,
+            tm_shift_px: 0,
             template_frac: 1.0,
+            max_shift_frac: 0.15,
             interior_min: true,
             gate_width_frac: 0.5,
             gate_height_frac: 0.5,
@@ -178,9 +200,19 @@ pub fn specs() -> Vec<PipelineSpec> {
                     "template grid samples per side at most",
                 ),
                 ParamSpec::new(
+                    "tm_shift_px",
+                    d.tm_shift_px,
+                    "template shift search each way, px (beyond the paper; 0 = paper)",
+                ),
+                ParamSpec::new(
                     "interior_min",
                     d.interior_min,
                     "reject a TM minimum at s = 1.5 (beyond the paper)",
+                ),
+                ParamSpec::new(
+                    "max_shift_frac",
+                    d.max_shift_frac,
+                    "largest match displacement / image width (beyond the paper)",
                 ),
                 ParamSpec::new(
                     "template_frac",
@@ -228,8 +260,10 @@ pub fn build(name: &'static str, params: &ParamMap) -> Result<Box<dyn Pipeline>,
         min_scale: r.float("min_scale", d.min_scale, 1.0..=1.5)?,
         tm_ratio: r.float("tm_ratio", d.tm_ratio, 0.0..=1.0)?,
         tm_samples: r.usize("tm_samples", d.tm_samples, 4..=256)?,
+        tm_shift_px: r.usize("tm_shift_px", d.tm_shift_px, 0..=8)?,
         interior_min: r.bool("interior_min", d.interior_min)?,
         template_frac: r.float("template_frac", d.template_frac, 0.05..=4.0)?,
+        max_shift_frac: r.float("max_shift_frac", d.max_shift_frac, 0.0..=1.0)?,
         gate_width_frac: r.float("gate_width_frac", d.gate_width_frac, 0.01..=1.0)?,
         gate_height_frac: r.float("gate_height_frac", d.gate_height_frac, 0.01..=1.0)?,
         min_keypoints: r.usize("min_keypoints", d.min_keypoints, 1..=10_000)?,
@@ -273,8 +307,10 @@ impl Pipeline for ScaleExpansion {
         m.insert("min_scale".into(), ParamValue::Float(p.min_scale));
         m.insert("tm_ratio".into(), ParamValue::Float(p.tm_ratio));
         m.insert("tm_samples".into(), ParamValue::Int(p.tm_samples as i64));
+        m.insert("tm_shift_px".into(), ParamValue::Int(p.tm_shift_px as i64));
         m.insert("interior_min".into(), ParamValue::Bool(p.interior_min));
         m.insert("template_frac".into(), ParamValue::Float(p.template_frac));
+        m.insert("max_shift_frac".into(), ParamValue::Float(p.max_shift_frac));
         m.insert("gate_width_frac".into(), ParamValue::Float(p.gate_width_frac));
         m.insert("gate_height_frac".into(), ParamValue::Float(p.gate_height_frac));
         m.insert("min_keypoints".into(), ParamValue::Int(p.min_keypoints as i64));
@@ -418,9 +454,10 @@ fn detect_expansion(prev: &Processed, cur: &Processed, p: &ScaleExpansionParams)
     let matches = match_nearest(&cur.descriptors, &prev.descriptors, p.max_distance as f32);
     let mut confirmed = Vec::new();
     let mut growing = 0;
+    let max_shift = p.max_shift_frac * cur.image.width() as f64;
     for m in &matches {
         let (kc, kp) = (cur.keypoints[m.query], prev.keypoints[m.train]);
-        if kc.size <= kp.size {
+        if kc.size <= kp.size || f64::from((kc.x - kp.x).hypot(kc.y - kp.y)) > max_shift {
             continue;
         }
         growing += 1;
@@ -461,21 +498,24 @@ fn sample(img: &GrayImage, x: f64, y: f64) -> Option<f64> {
     Some(top * (1.0 - ty) + bottom * ty)
 }
 
-/// The paper's Algorithm 2 for one match: the refined expansion if confirmed.
+/// TM(s) of Algorithm 2 for one match at the scales 1.0, 1.0 + `tm_step`, ..., 1.5, with the
+/// template's gray-level variance; `None` when less than half the template grid lies inside
+/// both images.
 #[must_use]
-pub fn confirm_by_template(
+pub fn template_scores(
     prev: &GrayImage,
     cur: &GrayImage,
     kp: &SurfKeypoint,
     kc: &SurfKeypoint,
     p: &ScaleExpansionParams,
-) -> Option<f64> {
+) -> Option<(Vec<f64>, Vec<f64>, f64)> {
     let side = f64::from(kp.size) * 1.2 / 9.0 * 20.0 * p.template_frac;
     let n = (side.round() as usize).clamp(4, p.tm_samples);
     let spacing = side / n as f64;
     let max_scale = 1.5;
     let steps = ((max_scale - 1.0) / p.tm_step + 1e-9).floor() as usize;
     let scales: Vec<f64> = (0..=steps).map(|i| 1.0 + i as f64 * p.tm_step).collect();
+    let shift = p.tm_shift_px as f64;
     // Template 1 and the grid offsets; only samples inside both images at every scale count,
     // so that all TM(s) are means over the same set.
     let mut offsets = Vec::with_capacity(n * n);
@@ -489,7 +529,10 @@ pub fn confirm_by_template(
             };
             let far = (f64::from(kc.x) + ox * max_scale, f64::from(kc.y) + oy * max_scale);
             let near = (f64::from(kc.x) + ox, f64::from(kc.y) + oy);
-            if sample(cur, far.0, far.1).is_none() || sample(cur, near.0, near.1).is_none() {
+            let inside = |(x, y): (f64, f64)| {
+                sample(cur, x - shift, y - shift).is_some() && sample(cur, x + shift, y + shift).is_some()
+            };
+            if !inside(far) || !inside(near) {
                 continue;
             }
             offsets.push((ox, oy));
@@ -499,17 +542,41 @@ pub fn confirm_by_template(
     if offsets.len() * 2 < n * n {
         return None;
     }
+    let count = template.len() as f64;
+    let mean = template.iter().sum::<f64>() / count;
+    let variance = template.iter().map(|a| (a - mean) * (a - mean)).sum::<f64>() / count;
+    let k = p.tm_shift_px as i64;
     let tm: Vec<f64> = scales
         .iter()
         .map(|&s| {
-            let mut ssd = 0.0;
-            for (&(ox, oy), &a) in offsets.iter().zip(&template) {
-                let b = sample(cur, f64::from(kc.x) + ox * s, f64::from(kc.y) + oy * s).unwrap_or(a);
-                ssd += (a - b) * (a - b);
+            let mut best = f64::INFINITY;
+            for dy in -k..=k {
+                for dx in -k..=k {
+                    let (cx, cy) = (f64::from(kc.x) + dx as f64, f64::from(kc.y) + dy as f64);
+                    let mut ssd = 0.0;
+                    for (&(ox, oy), &a) in offsets.iter().zip(&template) {
+                        let b = sample(cur, cx + ox * s, cy + oy * s).unwrap_or(a);
+                        ssd += (a - b) * (a - b);
+                    }
+                    best = best.min(ssd);
+                }
             }
-            ssd / offsets.len() as f64
+            best / count
         })
         .collect();
+    Some((scales, tm, variance))
+}
+
+/// The paper's Algorithm 2 for one match: the refined expansion if confirmed.
+#[must_use]
+pub fn confirm_by_template(
+    prev: &GrayImage,
+    cur: &GrayImage,
+    kp: &SurfKeypoint,
+    kc: &SurfKeypoint,
+    p: &ScaleExpansionParams,
+) -> Option<f64> {
+    let (scales, tm, _variance) = template_scores(prev, cur, kp, kc, p)?;
     let (i_min, &tm_min) = tm.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1))?;
     let s_min = scales[i_min];
     if !(s_min > p.min_scale + 1e-9 && tm_min < p.tm_ratio * tm[0]) {
@@ -568,5 +635,43 @@ mod tests {
                 assert!(d.confirmed.is_empty(), "s {s}: {d:?}");
             }
         }
+    }
+
+    /// A keypoint found two pixels off its true match (detection jitter) makes the unshifted
+    /// template test see an expansion in an unmagnified copy; the shift search does not, and
+    /// still confirms a real magnification at its scale.
+    #[test]
+    fn the_shift_search_absorbs_keypoint_jitter() {
+        let base = value_noise(160, 160, 5.0, 11);
+        let kp = SurfKeypoint {
+            x: 80.0,
+            y: 80.0,
+            size: 15.0,
+            response: 1.0,
+            laplacian: 1,
+        };
+        let jittered = SurfKeypoint {
+            x: 82.0,
+            y: 79.0,
+            ..kp
+        };
+        let paper = ScaleExpansionParams {
+            tm_shift_px: 0,
+            ..ScaleExpansionParams::default()
+        };
+        let shifted = ScaleExpansionParams {
+            tm_shift_px: 2,
+            ..ScaleExpansionParams::default()
+        };
+        let copy = base.clone();
+        let (_, tm0, _) = template_scores(&base, &copy, &kp, &jittered, &paper).unwrap();
+        let (_, tm2, _) = template_scores(&base, &copy, &kp, &jittered, &shifted).unwrap();
+        // Unshifted, the jitter costs SSD at s = 1; with the search the copy matches exactly.
+        assert!(tm0[0] > 100.0, "{tm0:?}");
+        assert!(tm2[0] < 1e-9, "{tm2:?}");
+        assert_eq!(confirm_by_template(&base, &copy, &kp, &jittered, &shifted), None);
+        let magnified = magnify(&base, 1.3, 80.0, 80.0);
+        let s = confirm_by_template(&base, &magnified, &kp, &jittered, &shifted);
+        assert!(s.is_some_and(|s| (s - 1.3).abs() < 0.06), "{s:?}");
     }
 }
