@@ -24,8 +24,12 @@ fn bench_pipelines(c: &mut Criterion) {
         .num_threads(1)
         .build()
         .expect("thread pool");
+    // The trunk from 1.5 m, beside the camera's axis: near enough that many matches grow
+    // and go through the template test (the costly case).
     let pole = Scenario {
         frames: 4,
+        distance_m: 1.5,
+        lateral_offset_m: 0.12,
         ..Scenario::for_scene(SceneKind::Pole)
     };
     let wall = Scenario {

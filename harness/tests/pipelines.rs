@@ -298,6 +298,81 @@ fn scale_expansion_raises_no_alarm_while_hovering_before_the_trunk() {
 
 #[test]
 fn scale_expansion_raises_no_alarm_moving_away_from_the_trunk() {
-    let d = detections(&["n_skip=1"], &pole(-1.2, 1.0));
-    assert!(d.is_empty(), "{d:?}");
+    for n_skip in [1, 3] {
+        let d = detections(&[&format!("n_skip={n_skip}")], &pole(-1.2, 1.0));
+        assert!(d.is_empty(), "n_skip {n_skip}: {d:?}");
+    }
+}
+
+/// The pole approach from 3 m at 1.2 m/s, 10 Hz, heading straight along the path, with the
+/// camera `offset_m` east of the trunk's axis (inside its 0.15 m radius: still a collision).
+fn pole_approach(offset_m: f64) -> Scenario {
+    Scenario {
+        yaw_deg: 0.0,
+        lateral_offset_m: offset_m,
+        ..pole(1.2, 3.0)
+    }
+}
+
+/// One comparison of frame k with frame k - n_skip.
+#[derive(Debug)]
+struct Report {
+    /// Distance to the trunk at frame k - n_skip, the d of the geometric threshold.
+    earlier_m: f64,
+    /// Distance at frame k.
+    current_m: f64,
+    obstacle: bool,
+    side: String,
+}
+
+fn approach_reports(n_skip: usize, scenario: &Scenario) -> Vec<Report> {
+    let rows = run("scale-expansion", &[&format!("n_skip={n_skip}")], scenario);
+    let obstacle = column("scale-expansion", "obstacle");
+    let distance = |t: &FrameTruth| t.obstacles.iter().find(|o| o.id == 1).unwrap().distance_m;
+    rows.iter()
+        .enumerate()
+        .filter_map(|(k, (t, e))| {
+            let e = e.as_ref()?;
+            Some(Report {
+                earlier_m: distance(&rows[k - n_skip].0),
+                current_m: distance(t),
+                obstacle: e.values[obstacle].value() == Some(1.0),
+                side: e.labels[0].1.clone(),
+            })
+        })
+        .collect()
+}
+
+/// The geometry: frames n_skip apart show the expansion s = d / (d - n_skip V / fps),
+/// which passes 1.2 once the earlier distance d < (n_skip V / fps) 1.2 / 0.2: 0.72 m for
+/// n_skip 1 and 2.16 m for n_skip 3. The first report must fall within 25% of that, before
+/// contact, and every report must steer away from the side the trunk is on.
+#[test]
+fn scale_expansion_detects_an_approaching_trunk_near_the_geometric_distance_and_steers_away() {
+    for n_skip in [1usize, 3] {
+        let predicted = n_skip as f64 * 1.2 / 10.0 * 1.2 / 0.2;
+        // East of the trunk, the camera sees it left of centre: avoid to the right.
+        for (offset, away) in [(0.12, "right"), (-0.12, "left")] {
+            let reports = approach_reports(n_skip, &pole_approach(offset));
+            let alarms: Vec<&Report> = reports.iter().filter(|r| r.obstacle).collect();
+            eprintln!(
+                "n_skip {n_skip}, offset {offset}: predicted {predicted:.2} m; alarms at {:?}",
+                alarms
+                    .iter()
+                    .map(|r| (format!("{:.2}", r.earlier_m), r.side.as_str()))
+                    .collect::<Vec<_>>()
+            );
+            let first = alarms
+                .first()
+                .unwrap_or_else(|| panic!("n_skip {n_skip}, offset {offset}: no alarm"));
+            assert!(
+                (first.earlier_m - predicted).abs() <= 0.25 * predicted && first.current_m > 0.0,
+                "n_skip {n_skip}, offset {offset}: first alarm at {first:?}, predicted {predicted}"
+            );
+            assert!(
+                alarms.iter().all(|r| r.side == away),
+                "n_skip {n_skip}, offset {offset}: {alarms:?}"
+            );
+        }
+    }
 }

@@ -257,22 +257,60 @@ fn interpolate(oct: &Octave, l: usize, gx: usize, gy: usize) -> Option<SurfKeypo
 /// Upright 64-d descriptors of `keypoints` (see the module docs).
 #[must_use]
 pub fn describe_upright(ii: &IntegralImage, keypoints: &[SurfKeypoint]) -> Vec<SurfDescriptor> {
-    keypoints.iter().map(|kp| describe_one(ii, kp)).collect()
+    let weights = gaussian_weights();
+    keypoints
+        .iter()
+        .map(|kp| describe_one(ii, kp, &weights))
+        .collect()
 }
 
-fn describe_one(ii: &IntegralImage, kp: &SurfKeypoint) -> SurfDescriptor {
+/// The descriptor's Gaussian weights over the 20 x 20 sample grid. Offsets are (i - 9.5) sigma
+/// and the Gaussian's deviation is 3.3 sigma, so sigma cancels and one table serves every
+/// keypoint (it was an `exp` per sample).
+fn gaussian_weights() -> [[f64; 20]; 20] {
+    let inv_two_var = 1.0 / (2.0 * 3.3 * 3.3);
+    std::array::from_fn(|j| {
+        std::array::from_fn(|i| {
+            let (a, b) = (i as f64 - 9.5, j as f64 - 9.5);
+            (-(a * a + b * b) * inv_two_var).exp()
+        })
+    })
+}
+
+/// Nearest integer, halves up: `f64::round` is a library call on baseline x86-64 (no SSE4.1),
+/// and this runs 800 times per keypoint.
+#[inline]
+fn round_to_i64(v: f64) -> i64 {
+    let t = v + 0.5;
+    let i = t as i64;
+    if (i as f64) > t { i - 1 } else { i }
+}
+
+fn describe_one(ii: &IntegralImage, kp: &SurfKeypoint, weights: &[[f64; 20]; 20]) -> SurfDescriptor {
     let sigma = f64::from(kp.sigma());
-    let half = (sigma.round() as i64).max(1);
-    let inv_two_var = 1.0 / (2.0 * (3.3 * sigma) * (3.3 * sigma));
+    let half = round_to_i64(sigma).max(1);
     let mut desc = [0.0f64; 64];
-    for j in 0..20 {
+    // When every Haar box lies inside the image (the usual case) the clamping of
+    // `box_sum_clipped` is skipped; both give the same sums there.
+    let reach = round_to_i64(10.0 * sigma) + half + 1;
+    let (kx, ky) = (round_to_i64(f64::from(kp.x)), round_to_i64(f64::from(kp.y)));
+    let inside = kx - reach >= 0
+        && ky - reach >= 0
+        && kx + reach <= ii.width() as i64
+        && ky + reach <= ii.height() as i64;
+    for (j, weight_row) in weights.iter().enumerate() {
         let oy = (j as f64 - 9.5) * sigma;
-        let y = (f64::from(kp.y) + oy).round() as i64;
-        for i in 0..20 {
+        let y = round_to_i64(f64::from(kp.y) + oy);
+        for (i, &weight) in weight_row.iter().enumerate() {
             let ox = (i as f64 - 9.5) * sigma;
-            let x = (f64::from(kp.x) + ox).round() as i64;
-            let weight = (-(ox * ox + oy * oy) * inv_two_var).exp();
-            let b = |x0: i64, y0: i64, x1: i64, y1: i64| ii.box_sum_clipped(x0, y0, x1, y1) as f64;
+            let x = round_to_i64(f64::from(kp.x) + ox);
+            let b = |x0: i64, y0: i64, x1: i64, y1: i64| {
+                if inside {
+                    ii.box_sum(x0 as usize, y0 as usize, x1 as usize, y1 as usize) as f64
+                } else {
+                    ii.box_sum_clipped(x0, y0, x1, y1) as f64
+                }
+            };
             let dx = b(x, y - half, x + half, y + half) - b(x - half, y - half, x, y + half);
             let dy = b(x - half, y, x + half, y + half) - b(x - half, y - half, x + half, y);
             let (dx, dy) = (dx * weight, dy * weight);
@@ -436,5 +474,66 @@ pub(crate) mod tests {
             })
             .count();
         assert!(good * 10 >= matches.len() * 9, "{good} of {}", matches.len());
+    }
+
+    /// The descriptor as first written: an `exp` per sample, `f64::round`, clipped boxes.
+    fn reference_descriptor(ii: &IntegralImage, kp: &SurfKeypoint) -> SurfDescriptor {
+        let sigma = f64::from(kp.sigma());
+        let half = (sigma.round() as i64).max(1);
+        let inv_two_var = 1.0 / (2.0 * (3.3 * sigma) * (3.3 * sigma));
+        let mut desc = [0.0f64; 64];
+        for j in 0..20 {
+            let oy = (j as f64 - 9.5) * sigma;
+            let y = (f64::from(kp.y) + oy).round() as i64;
+            for i in 0..20 {
+                let ox = (i as f64 - 9.5) * sigma;
+                let x = (f64::from(kp.x) + ox).round() as i64;
+                let weight = (-(ox * ox + oy * oy) * inv_two_var).exp();
+                let b = |x0: i64, y0: i64, x1: i64, y1: i64| ii.box_sum_clipped(x0, y0, x1, y1) as f64;
+                let dx = b(x, y - half, x + half, y + half) - b(x - half, y - half, x, y + half);
+                let dy = b(x - half, y, x + half, y + half) - b(x - half, y - half, x + half, y);
+                let cell = 4 * ((j / 5) * 4 + i / 5);
+                desc[cell] += dx * weight;
+                desc[cell + 1] += (dx * weight).abs();
+                desc[cell + 2] += dy * weight;
+                desc[cell + 3] += (dy * weight).abs();
+            }
+        }
+        let norm = desc.iter().map(|d| d * d).sum::<f64>().sqrt();
+        let inv = if norm > 0.0 { 1.0 / norm } else { 0.0 };
+        desc.map(|d| (d * inv) as f32)
+    }
+
+    /// The table of weights, the fast rounding and the unclipped path agree with the plain
+    /// version, inside the image and across its borders (the keypoints at x = 3 and y = 118).
+    #[test]
+    fn the_descriptor_matches_its_reference_version() {
+        let image = value_noise(160, 120, 4.0, 5);
+        let ii = IntegralImage::new(&image);
+        let kps: Vec<SurfKeypoint> = [
+            (80.3, 60.7, 15.0),
+            (3.0, 50.2, 21.0),
+            (120.6, 118.0, 27.0),
+            (40.5, 30.5, 9.0),
+        ]
+        .iter()
+        .map(|&(x, y, size)| SurfKeypoint {
+            x,
+            y,
+            size,
+            response: 1.0,
+            laplacian: 1,
+        })
+        .collect();
+        let fast = describe_upright(&ii, &kps);
+        for (kp, d) in kps.iter().zip(&fast) {
+            let r = reference_descriptor(&ii, kp);
+            let err = d
+                .iter()
+                .zip(r.iter())
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0f32, f32::max);
+            assert!(err < 1e-5, "{kp:?}: {err}");
+        }
     }
 }

@@ -103,7 +103,11 @@ pub struct ScaleExpansionParams {
     /// rectangle in figure 14 has no stated size; half the image here).
     pub gate_width_frac: f64,
     pub gate_height_frac: f64,
-    /// Obstacle keypoints in the gate needed to report an obstacle (the paper: any, 1).
+    /// Obstacle keypoints in the gate needed to report an obstacle. The paper states none (any
+    /// one, 1); a single confirmed keypoint is too often a chance minimum of TM: on rendered
+    /// pole scenes (3 seeds, both sides, n_skip 1 and 3) 4 removed every alarm while hovering
+    /// and moving away and put every first detection within 25% of the geometric distance,
+    /// where 1 raised 11-14 alarms moving away and detected at 2-3 m.
     pub min_keypoints: usize,
 }
 
@@ -111,7 +115,14 @@ impl Default for ScaleExpansionParams {
     fn default() -> Self {
         Self {
             n_skip: 1,
-            surf: SurfParams::default(),
+            // The paper does not state its SURF threshold. At OpenCV 2.x's default of 100 a
+            // rendered 30 cm trunk gets 1-5 keypoints at 320x240 (the AR.Drone's noisy,
+            // sharpened frames carry more contrast than 4-sample anti-aliased renders); at 5 it
+            // gets 15-35, enough for the minimum count below.
+            surf: SurfParams {
+                hessian_threshold: 5.0,
+                ..SurfParams::default()
+            },
             max_distance: 0.25,
             confirm: Confirm::Template,
             tm_step: 0.1,
@@ -124,7 +135,7 @@ impl Default for ScaleExpansionParams {
             interior_min: true,
             gate_width_frac: 0.5,
             gate_height_frac: 0.5,
-            min_keypoints: 1,
+            min_keypoints: 4,
         }
     }
 }
@@ -169,7 +180,7 @@ pub fn specs() -> Vec<PipelineSpec> {
                 ParamSpec::new(
                     "hessian_threshold",
                     ParamValue::Float(d.surf.hessian_threshold),
-                    "SURF det(H) threshold (OpenCV 2.x default)",
+                    "SURF det(H) threshold (paper: unstated; OpenCV 2.x: 100)",
                 ),
                 ParamSpec::new("octaves", d.surf.octaves, "SURF octaves (OpenCV default 4)"),
                 ParamSpec::new(
@@ -358,9 +369,9 @@ pub struct ExpandingKeypoint {
 /// The result of one frame comparison.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Detection {
-    /// Every confirmed keypoint (inside the gate or not).
+    /// Every confirmed keypoint (all inside the gate).
     pub confirmed: Vec<ExpandingKeypoint>,
-    /// Matches that survived the distance and growth filters.
+    /// Matches that survived the distance, displacement, growth and gate filters.
     pub growing_matches: usize,
 }
 
@@ -395,15 +406,10 @@ impl PipelineRun for ScaleExpansionRun<'_> {
 impl ScaleExpansionRun<'_> {
     fn obstacle_columns(&self, d: &Detection, (w, h): (usize, usize)) -> (Vec<Estimate>, String) {
         let p = self.params;
-        let (gw, gh) = (
-            p.gate_width_frac * w as f64 / 2.0,
-            p.gate_height_frac * h as f64 / 2.0,
-        );
-        let (cx, cy) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
         let inside: Vec<&ExpandingKeypoint> = d
             .confirmed
             .iter()
-            .filter(|k| (k.x - cx).abs() <= gw && (k.y - cy).abs() <= gh)
+            .filter(|k| in_gate(p, (w, h), k.x, k.y))
             .collect();
         let count = Estimate::Value(inside.len() as f64);
         if inside.len() < p.min_keypoints {
@@ -450,14 +456,30 @@ impl ScaleExpansionRun<'_> {
     }
 }
 
+/// Whether (x, y) lies in the centred frontal gate of a `w` x `h` image.
+fn in_gate(p: &ScaleExpansionParams, (w, h): (usize, usize), x: f64, y: f64) -> bool {
+    let (gw, gh) = (
+        p.gate_width_frac * w as f64 / 2.0,
+        p.gate_height_frac * h as f64 / 2.0,
+    );
+    let (cx, cy) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
+    (x - cx).abs() <= gw && (y - cy).abs() <= gh
+}
+
 fn detect_expansion(prev: &Processed, cur: &Processed, p: &ScaleExpansionParams) -> Detection {
     let matches = match_nearest(&cur.descriptors, &prev.descriptors, p.max_distance as f32);
+    let size = cur.image.dimensions();
     let mut confirmed = Vec::new();
     let mut growing = 0;
     let max_shift = p.max_shift_frac * cur.image.width() as f64;
     for m in &matches {
         let (kc, kp) = (cur.keypoints[m.query], prev.keypoints[m.train]);
         if kc.size <= kp.size || f64::from((kc.x - kp.x).hypot(kc.y - kp.y)) > max_shift {
+            continue;
+        }
+        // Only keypoints in the gate can make an obstacle; the template test is most of the
+        // cost, so the others are not confirmed.
+        if !in_gate(p, size, f64::from(kc.x), f64::from(kc.y)) {
             continue;
         }
         growing += 1;
@@ -489,7 +511,9 @@ fn sample(img: &GrayImage, x: f64, y: f64) -> Option<f64> {
     if !(x >= 0.0 && y >= 0.0 && x <= (w - 1) as f64 && y <= (h - 1) as f64) {
         return None;
     }
-    let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+    // Truncation is the floor here (x, y >= 0), and `f64::floor` is a library call on
+    // baseline x86-64.
+    let (x0, y0) = (x as usize, y as usize);
     let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
     let (tx, ty) = (x - x0 as f64, y - y0 as f64);
     let (r0, r1) = (img.row(y0), img.row(y1));
@@ -516,14 +540,18 @@ pub fn template_scores(
     let steps = ((max_scale - 1.0) / p.tm_step + 1e-9).floor() as usize;
     let scales: Vec<f64> = (0..=steps).map(|i| 1.0 + i as f64 * p.tm_step).collect();
     let shift = p.tm_shift_px as f64;
-    // Template 1 and the grid offsets; only samples inside both images at every scale count,
-    // so that all TM(s) are means over the same set.
-    let mut offsets = Vec::with_capacity(n * n);
-    let mut template = Vec::with_capacity(n * n);
-    for j in 0..n {
-        let oy = (j as f64 - (n as f64 - 1.0) / 2.0) * spacing;
-        for i in 0..n {
-            let ox = (i as f64 - (n as f64 - 1.0) / 2.0) * spacing;
+    // The grid offsets (the same along both axes) and template 1, with a mask: only samples
+    // inside both images at every scale and shift count, so that all TM(s) are means over the
+    // same set. A sample inside at s = 1 and s = 1.5 is inside at every s between (the image is
+    // convex), so the expanded samples need no further checks.
+    let offsets: Vec<f64> = (0..n)
+        .map(|i| (i as f64 - (n as f64 - 1.0) / 2.0) * spacing)
+        .collect();
+    let mut template = vec![0.0; n * n];
+    let mut mask = vec![0.0; n * n];
+    let mut count = 0usize;
+    for (j, &oy) in offsets.iter().enumerate() {
+        for (i, &ox) in offsets.iter().enumerate() {
             let Some(a) = sample(prev, f64::from(kp.x) + ox, f64::from(kp.y) + oy) else {
                 continue;
             };
@@ -535,16 +563,22 @@ pub fn template_scores(
             if !inside(far) || !inside(near) {
                 continue;
             }
-            offsets.push((ox, oy));
-            template.push(a);
+            template[j * n + i] = a;
+            mask[j * n + i] = 1.0;
+            count += 1;
         }
     }
-    if offsets.len() * 2 < n * n {
+    if count * 2 < n * n {
         return None;
     }
-    let count = template.len() as f64;
+    let count = count as f64;
     let mean = template.iter().sum::<f64>() / count;
-    let variance = template.iter().map(|a| (a - mean) * (a - mean)).sum::<f64>() / count;
+    let variance = template
+        .iter()
+        .zip(&mask)
+        .map(|(a, m)| m * (a - mean) * (a - mean))
+        .sum::<f64>()
+        / count;
     let k = p.tm_shift_px as i64;
     let tm: Vec<f64> = scales
         .iter()
@@ -552,19 +586,58 @@ pub fn template_scores(
             let mut best = f64::INFINITY;
             for dy in -k..=k {
                 for dx in -k..=k {
-                    let (cx, cy) = (f64::from(kc.x) + dx as f64, f64::from(kc.y) + dy as f64);
-                    let mut ssd = 0.0;
-                    for (&(ox, oy), &a) in offsets.iter().zip(&template) {
-                        let b = sample(cur, cx + ox * s, cy + oy * s).unwrap_or(a);
-                        ssd += (a - b) * (a - b);
-                    }
-                    best = best.min(ssd);
+                    let centre = (f64::from(kc.x) + dx as f64, f64::from(kc.y) + dy as f64);
+                    best = best.min(masked_ssd(cur, &template, &mask, &offsets, centre, s));
                 }
             }
             best / count
         })
         .collect();
     Some((scales, tm, variance))
+}
+
+/// Bilinear taps of the grid coordinates `centre + offset * s` along one axis of length
+/// `len`: (first index, second index, weight of the second). Coordinates outside are clamped:
+/// they belong to masked samples.
+fn axis_taps(offsets: &[f64], centre: f64, s: f64, len: usize) -> Vec<(usize, usize, f64)> {
+    let last = (len - 1) as f64;
+    offsets
+        .iter()
+        .map(|&o| {
+            let c = (centre + o * s).clamp(0.0, last);
+            // Truncation is the floor for c >= 0 (`f64::floor` is a library call here).
+            let i0 = c as usize;
+            (i0, (i0 + 1).min(len - 1), c - i0 as f64)
+        })
+        .collect()
+}
+
+/// Sum over the grid of mask * (template - cur(centre + offset * s))^2, the grid being
+/// separable (x taps per column, y taps per row).
+fn masked_ssd(
+    cur: &GrayImage,
+    template: &[f64],
+    mask: &[f64],
+    offsets: &[f64],
+    centre: (f64, f64),
+    s: f64,
+) -> f64 {
+    let (w, h) = cur.dimensions();
+    let n = offsets.len();
+    let xs = axis_taps(offsets, centre.0, s, w);
+    let ys = axis_taps(offsets, centre.1, s, h);
+    let mut ssd = 0.0;
+    for (j, &(y0, y1, ty)) in ys.iter().enumerate() {
+        let (r0, r1) = (cur.row(y0), cur.row(y1));
+        let (t_row, m_row) = (&template[j * n..(j + 1) * n], &mask[j * n..(j + 1) * n]);
+        for ((&(x0, x1, tx), &a), &m) in xs.iter().zip(t_row).zip(m_row) {
+            let top = f64::from(r0[x0]) + (f64::from(r0[x1]) - f64::from(r0[x0])) * tx;
+            let bottom = f64::from(r1[x0]) + (f64::from(r1[x1]) - f64::from(r1[x0])) * tx;
+            let b = top + (bottom - top) * ty;
+            ssd += m * (a - b) * (a - b);
+        }
+    }
+    ssd
 }
 
 /// The paper's Algorithm 2 for one match: the refined expansion if confirmed.
@@ -673,5 +746,92 @@ mod tests {
         let magnified = magnify(&base, 1.3, 80.0, 80.0);
         let s = confirm_by_template(&base, &magnified, &kp, &jittered, &shifted);
         assert!(s.is_some_and(|s| (s - 1.3).abs() < 0.06), "{s:?}");
+    }
+
+    /// TM(s) straight from the definition: a bilinear sample per grid point, `None` outside.
+    fn reference_scores(
+        prev: &GrayImage,
+        cur: &GrayImage,
+        kp: &SurfKeypoint,
+        kc: &SurfKeypoint,
+        p: &ScaleExpansionParams,
+    ) -> Vec<f64> {
+        let side = f64::from(kp.size) * 1.2 / 9.0 * 20.0 * p.template_frac;
+        let n = (side.round() as usize).clamp(4, p.tm_samples);
+        let spacing = side / n as f64;
+        let offset = |i: usize| (i as f64 - (n as f64 - 1.0) / 2.0) * spacing;
+        let k = p.tm_shift_px as i64;
+        let mut points = Vec::new();
+        for j in 0..n {
+            for i in 0..n {
+                let (ox, oy) = (offset(i), offset(j));
+                let a = sample(prev, f64::from(kp.x) + ox, f64::from(kp.y) + oy);
+                let ok = [1.0, 1.5].iter().all(|&s| {
+                    [-k, k].iter().all(|&d| {
+                        let d = d as f64;
+                        sample(cur, f64::from(kc.x) + ox * s + d, f64::from(kc.y) + oy * s + d).is_some()
+                    })
+                });
+                if let (Some(a), true) = (a, ok) {
+                    points.push((ox, oy, a));
+                }
+            }
+        }
+        let steps = (0.5 / p.tm_step + 1e-9).floor() as usize;
+        (0..=steps)
+            .map(|i| {
+                let s = 1.0 + i as f64 * p.tm_step;
+                let mut best = f64::INFINITY;
+                for dy in -k..=k {
+                    for dx in -k..=k {
+                        let ssd: f64 = points
+                            .iter()
+                            .map(|&(ox, oy, a)| {
+                                let x = f64::from(kc.x) + dx as f64 + ox * s;
+                                let y = f64::from(kc.y) + dy as f64 + oy * s;
+                                let b = sample(cur, x, y).unwrap();
+                                (a - b) * (a - b)
+                            })
+                            .sum();
+                        best = best.min(ssd);
+                    }
+                }
+                best / points.len() as f64
+            })
+            .collect()
+    }
+
+    /// The separable, masked TM agrees with the definition, also where the grid is cut by the
+    /// image border and with the shift search.
+    #[test]
+    fn template_scores_match_their_reference_version() {
+        let base = value_noise(200, 150, 5.0, 7);
+        let magnified = magnify(&base, 1.25, 90.0, 70.0);
+        let keypoint = |x: f32, y: f32, size: f32| SurfKeypoint {
+            x,
+            y,
+            size,
+            response: 1.0,
+            laplacian: 1,
+        };
+        for shift in [0, 2] {
+            let p = ScaleExpansionParams {
+                tm_shift_px: shift,
+                ..ScaleExpansionParams::default()
+            };
+            for (kp, kc) in [
+                (keypoint(90.0, 70.0, 15.0), keypoint(90.4, 69.7, 18.0)),
+                (keypoint(40.0, 126.0, 15.0), keypoint(39.0, 127.5, 18.0)),
+            ] {
+                let (_, fast, _) = template_scores(&base, &magnified, &kp, &kc, &p).unwrap();
+                let reference = reference_scores(&base, &magnified, &kp, &kc, &p);
+                for (a, b) in fast.iter().zip(&reference) {
+                    assert!(
+                        (a - b).abs() <= 1e-9 * b.max(1.0),
+                        "shift {shift}: {fast:?} vs {reference:?}"
+                    );
+                }
+            }
+        }
     }
 }
