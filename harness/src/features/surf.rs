@@ -87,8 +87,9 @@ pub fn filter_size(octave: usize, layer: usize) -> usize {
 }
 
 /// The Hessian determinant and trace sign at pixel (cx, cy) for filter side `size`; the filter
-/// must fit: cx, cy >= (size-1)/2 and cx + (size-1)/2 < w (checked by the caller).
-#[inline]
+/// must fit: cx, cy >= (size-1)/2 and cx + (size-1)/2 < w (checked by the caller). The plain
+/// version of [`HessianBands::at`], kept as its test reference.
+#[cfg(test)]
 fn hessian_at(ii: &IntegralImage, cx: usize, cy: usize, size: usize) -> (f32, i8) {
     let l = size / 3;
     let half = (size - 1) / 2;
@@ -106,6 +107,54 @@ fn hessian_at(ii: &IntegralImage, cx: usize, cy: usize, size: usize) -> (f32, i8
     let (dxx, dyy, dxy) = (dxx * inv_area, dyy * inv_area, dxy * inv_area);
     let det = dxx * dyy - 0.81 * dxy * dxy;
     (det as f32, if dxx + dyy >= 0.0 { 1 } else { -1 })
+}
+
+/// The five row bands of the box filters of side `size` centred on row `cy`, as pairs of
+/// integral-table rows, so that a box over a band is four reads of two short rows instead of
+/// four 2-D lookups: the same integer sums as [`hessian_at`], hence the same responses.
+struct HessianBands<'a> {
+    size: usize,
+    /// (top row, bottom row) of: the Dxx lobes, the Dyy outer box, the Dyy middle lobe, the Dxy
+    /// squares above, the Dxy squares below.
+    rows: [(&'a [u64], &'a [u64]); 5],
+}
+
+impl<'a> HessianBands<'a> {
+    fn new(ii: &'a IntegralImage, cy: usize, size: usize) -> Self {
+        let l = size / 3;
+        let half = (size - 1) / 2;
+        let mid = (l - 1) / 2;
+        let band = |y0: usize, y1: usize| (ii.table_row(y0), ii.table_row(y1));
+        Self {
+            size,
+            rows: [
+                band(cy + 1 - l, cy + l),
+                band(cy - half, cy + half + 1),
+                band(cy - mid, cy + mid + 1),
+                band(cy - l, cy),
+                band(cy + 1, cy + l + 1),
+            ],
+        }
+    }
+
+    #[inline]
+    fn at(&self, cx: usize) -> (f32, i8) {
+        let size = self.size;
+        let l = size / 3;
+        let half = (size - 1) / 2;
+        let mid = (l - 1) / 2;
+        let b = |band: usize, x0: usize, x1: usize| {
+            let (top, bottom) = self.rows[band];
+            ((bottom[x1] - top[x1]) - (bottom[x0] - top[x0])) as f64
+        };
+        let dxx = b(0, cx - half, cx + half + 1) - 3.0 * b(0, cx - mid, cx + mid + 1);
+        let dyy = b(1, cx + 1 - l, cx + l) - 3.0 * b(2, cx + 1 - l, cx + l);
+        let dxy = b(3, cx - l, cx) + b(4, cx + 1, cx + l + 1) - b(3, cx + 1, cx + l + 1) - b(4, cx - l, cx);
+        let inv_area = 1.0 / (size * size) as f64;
+        let (dxx, dyy, dxy) = (dxx * inv_area, dyy * inv_area, dxy * inv_area);
+        let det = dxx * dyy - 0.81 * dxy * dxy;
+        (det as f32, if dxx + dyy >= 0.0 { 1 } else { -1 })
+    }
 }
 
 /// One octave's response layers on its sampling grid.
@@ -141,12 +190,13 @@ pub fn detect_fast_hessian(ii: &IntegralImage, p: &SurfParams) -> Vec<SurfKeypoi
                 if cy < half || cy + half >= h {
                     continue;
                 }
+                let bands = HessianBands::new(ii, cy, sizes[l]);
                 for gx in 0..cols {
                     let cx = gx * step;
                     if cx < half || cx + half >= w {
                         continue;
                     }
-                    let (d, s) = hessian_at(ii, cx, cy, sizes[l]);
+                    let (d, s) = bands.at(cx);
                     det[l][gy * cols + gx] = d;
                     sign[l][gy * cols + gx] = s;
                 }
@@ -290,35 +340,45 @@ fn describe_one(ii: &IntegralImage, kp: &SurfKeypoint, weights: &[[f64; 20]; 20]
     let sigma = f64::from(kp.sigma());
     let half = round_to_i64(sigma).max(1);
     let mut desc = [0.0f64; 64];
-    // When every Haar box lies inside the image (the usual case) the clamping of
-    // `box_sum_clipped` is skipped; both give the same sums there.
+    // When every Haar box lies inside the image (the usual case) the boxes are read from row
+    // bands without clamping; `box_sum_clipped` gives the same sums there.
     let reach = round_to_i64(10.0 * sigma) + half + 1;
     let (kx, ky) = (round_to_i64(f64::from(kp.x)), round_to_i64(f64::from(kp.y)));
     let inside = kx - reach >= 0
         && ky - reach >= 0
         && kx + reach <= ii.width() as i64
         && ky + reach <= ii.height() as i64;
+    // Sample columns depend on i alone, rows on j alone.
+    let xs: [i64; 20] = std::array::from_fn(|i| round_to_i64(f64::from(kp.x) + (i as f64 - 9.5) * sigma));
     for (j, weight_row) in weights.iter().enumerate() {
-        let oy = (j as f64 - 9.5) * sigma;
-        let y = round_to_i64(f64::from(kp.y) + oy);
-        for (i, &weight) in weight_row.iter().enumerate() {
-            let ox = (i as f64 - 9.5) * sigma;
-            let x = round_to_i64(f64::from(kp.x) + ox);
-            let b = |x0: i64, y0: i64, x1: i64, y1: i64| {
-                if inside {
-                    ii.box_sum(x0 as usize, y0 as usize, x1 as usize, y1 as usize) as f64
-                } else {
-                    ii.box_sum_clipped(x0, y0, x1, y1) as f64
-                }
-            };
-            let dx = b(x, y - half, x + half, y + half) - b(x - half, y - half, x, y + half);
-            let dy = b(x - half, y, x + half, y + half) - b(x - half, y - half, x + half, y);
-            let (dx, dy) = (dx * weight, dy * weight);
+        let y = round_to_i64(f64::from(kp.y) + (j as f64 - 9.5) * sigma);
+        let mut add = |i: usize, dx: f64, dy: f64| {
+            let (dx, dy) = (dx * weight_row[i], dy * weight_row[i]);
             let cell = 4 * ((j / 5) * 4 + i / 5);
             desc[cell] += dx;
             desc[cell + 1] += dx.abs();
             desc[cell + 2] += dy;
             desc[cell + 3] += dy.abs();
+        };
+        if inside {
+            // Three row bands serve every box of this sample row (see `HessianBands`).
+            let (y, hf) = (y as usize, half as usize);
+            let (top, centre, bottom) = (ii.table_row(y - hf), ii.table_row(y), ii.table_row(y + hf));
+            let band =
+                |r0: &[u64], r1: &[u64], x0: usize, x1: usize| ((r1[x1] - r0[x1]) - (r1[x0] - r0[x0])) as f64;
+            for (i, &x) in xs.iter().enumerate() {
+                let x = x as usize;
+                let dx = band(top, bottom, x, x + hf) - band(top, bottom, x - hf, x);
+                let dy = band(centre, bottom, x - hf, x + hf) - band(top, centre, x - hf, x + hf);
+                add(i, dx, dy);
+            }
+        } else {
+            for (i, &x) in xs.iter().enumerate() {
+                let b = |x0: i64, y0: i64, x1: i64, y1: i64| ii.box_sum_clipped(x0, y0, x1, y1) as f64;
+                let dx = b(x, y - half, x + half, y + half) - b(x - half, y - half, x, y + half);
+                let dy = b(x - half, y, x + half, y + half) - b(x - half, y - half, x + half, y);
+                add(i, dx, dy);
+            }
         }
     }
     let norm = desc.iter().map(|d| d * d).sum::<f64>().sqrt();
@@ -534,6 +594,27 @@ pub(crate) mod tests {
                 .map(|(a, b)| (a - b).abs())
                 .fold(0.0f32, f32::max);
             assert!(err < 1e-5, "{kp:?}: {err}");
+        }
+    }
+
+    /// The banded responses are the plain box-sum responses, bit for bit, at every position
+    /// and filter size the detector evaluates.
+    #[test]
+    fn banded_hessian_responses_equal_the_plain_ones() {
+        let image = value_noise(120, 100, 3.0, 9);
+        let ii = IntegralImage::new(&image);
+        for size in [9, 15, 21, 27, 39, 51] {
+            let half = (size - 1) / 2;
+            for cy in half..100 - half {
+                let bands = HessianBands::new(&ii, cy, size);
+                for cx in half..120 - half {
+                    assert_eq!(
+                        bands.at(cx),
+                        hessian_at(&ii, cx, cy, size),
+                        "size {size} at ({cx}, {cy})"
+                    );
+                }
+            }
         }
     }
 }

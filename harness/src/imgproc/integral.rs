@@ -54,6 +54,17 @@ impl IntegralImage {
         self.height
     }
 
+    /// Row `y` (0..=height) of the table: entry x is the sum over [0, x) x [0, y).
+    ///
+    /// # Panics
+    /// When y > height.
+    #[must_use]
+    #[inline]
+    pub fn table_row(&self, y: usize) -> &[u64] {
+        let s = self.width + 1;
+        &self.table[y * s..(y + 1) * s]
+    }
+
     /// The sum over [x0, x1) x [y0, y1); the box must lie inside the image (x1 <= w, y1 <= h,
     /// x0 <= x1, y0 <= y1).
     ///

@@ -549,6 +549,8 @@ pub fn template_scores(
         .collect();
     let mut template = vec![0.0; n * n];
     let mut mask = vec![0.0; n * n];
+    // `sample`'s domain: the pixel-centre rectangle.
+    let (last_x, last_y) = ((cur.width() - 1) as f64, (cur.height() - 1) as f64);
     let mut count = 0usize;
     for (j, &oy) in offsets.iter().enumerate() {
         for (i, &ox) in offsets.iter().enumerate() {
@@ -558,7 +560,7 @@ pub fn template_scores(
             let far = (f64::from(kc.x) + ox * max_scale, f64::from(kc.y) + oy * max_scale);
             let near = (f64::from(kc.x) + ox, f64::from(kc.y) + oy);
             let inside = |(x, y): (f64, f64)| {
-                sample(cur, x - shift, y - shift).is_some() && sample(cur, x + shift, y + shift).is_some()
+                x - shift >= 0.0 && y - shift >= 0.0 && x + shift <= last_x && y + shift <= last_y
             };
             if !inside(far) || !inside(near) {
                 continue;
