@@ -146,17 +146,10 @@ impl ImageF32 {
         GrayImage {
             width: self.width,
             height: self.height,
-            data: self
-                .data
-                .iter()
-                .map(|&p| {
-                    if p.is_nan() {
-                        0
-                    } else {
-                        p.round().clamp(0.0, 255.0) as u8
-                    }
-                })
-                .collect(),
+            // Half up by truncation: `f32::round` is a library call on baseline x86-64 and
+            // this runs once per rendered pixel. A NaN stays NaN through the clamp and casts
+            // to 0.
+            data: self.data.iter().map(|&p| (p.clamp(0.0, 255.0) + 0.5) as u8).collect(),
         }
     }
 
@@ -206,5 +199,12 @@ mod tests {
     fn gray_round_trip_through_float() {
         let img = GrayImage::from_fn(7, 3, |x, y| (x * 30 + y) as u8);
         assert_eq!(img.to_f32().to_gray(), img);
+    }
+
+    #[test]
+    fn to_gray_rounds_clamps_and_zeroes_nan() {
+        let values = [-3.0, 0.49, 0.5, 1.5, 2.51, 254.4, 254.5, 300.0, f32::NAN, f32::INFINITY];
+        let img = ImageF32::from_fn(values.len(), 1, |x, _| values[x]);
+        assert_eq!(img.to_gray().row(0), &[0, 0, 1, 2, 3, 254, 255, 255, 0, 255]);
     }
 }
