@@ -1,10 +1,12 @@
 //! Frontal rendering speed: one 640x480 frame of the `trees` scene (about 20 visible trunks)
 //! at 4 samples a pixel, with its truth (depth, flow with occlusion re-tracing, TTC, id mask,
-//! per-obstacle truth), on a one-thread rayon pool. Goal (issue 3): at most 15 ms.
+//! per-obstacle truth), on a one-thread rayon pool. Goal (issue 3): at most 15 ms. The
+//! texture tiles persist in the scene across frames, so `frame_with_truth` is the steady state of
+//! a sequence and `frame_with_truth_cold_textures` its first frame.
 
 use std::hint::black_box;
 
-use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use criterion::{BatchSize, BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use datasets::{Scenario, SceneKind};
 use generators::build_sequence;
 
@@ -49,6 +51,19 @@ fn bench_trees(c: &mut Criterion) {
     group.bench_with_input(BenchmarkId::new("image_only", &size), &seq, |b, seq| {
         b.iter(|| pool.install(|| black_box(seq.render_exposure(black_box(0)))));
     });
+    // The scene's texture tiles are cached across frames; a fresh sequence builds them all,
+    // the cost of a sequence's first frame.
+    group.bench_with_input(
+        BenchmarkId::new("frame_with_truth_cold_textures", &size),
+        &s,
+        |b, s| {
+            b.iter_batched(
+                || build_sequence(s).expect("the trees scenario builds"),
+                |seq| pool.install(|| black_box(seq.render_frame(0).expect("renders"))),
+                BatchSize::LargeInput,
+            );
+        },
+    );
     group.finish();
 }
 

@@ -2,7 +2,9 @@
 //! `stream_ground SCENE FRAMES WIDTHxHEIGHT [SEED] [FIRST_PNG]`. Prints the mean wall time per
 //! frame (image and truth), the process CPU time per frame (on a shared machine the wall time
 //! includes waiting for a core; run with `RAYON_NUM_THREADS=1` for the single-thread figure) and,
-//! when FIRST_PNG is given, writes frame 0 there.
+//! when FIRST_PNG is given, writes frame 0 there. Then it times a warm frame: the image alone
+//! (wall and CPU, mean of 5) and the truth alone. With `WARM_ONLY=1` in the environment it skips
+//! the flight and times only the warm frame (for profiling the renderer under callgrind).
 
 use std::time::Instant;
 
@@ -27,10 +29,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ..Scenario::for_scene(scene)
     };
     let mut seq = generators::build_sequence(&scenario)?;
+    let warm_only = std::env::var_os("WARM_ONLY").is_some();
     let start = Instant::now();
     let cpu_start = process_cpu_seconds();
     let mut n = 0;
-    while let Some(frame) = seq.next_frame() {
+    while let Some(frame) = if warm_only { None } else { seq.next_frame() } {
         let frame = frame?;
         if n == 0
             && let Some(path) = args.get(5)
@@ -39,7 +42,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         n += 1;
     }
-    let ms = start.elapsed().as_secs_f64() * 1e3 / n as f64;
+    let ms = start.elapsed().as_secs_f64() * 1e3 / n.max(1) as f64;
     let cpu = match (cpu_start, process_cpu_seconds()) {
         (Some(a), Some(b)) => format!(", {:.1} ms CPU per frame", (b - a) * 1e3 / n as f64),
         _ => String::new(),
@@ -53,16 +56,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut img = datasets::ImageF32::new(width, height);
     seq.scene().render(&cam, &pose, scenario.samples, &mut img);
     let repeats = 5;
+    let cpu_warm = process_cpu_seconds();
     let t = Instant::now();
     for _ in 0..repeats {
         seq.scene().render(&cam, &pose, scenario.samples, &mut img);
     }
     let render_ms = t.elapsed().as_secs_f64() * 1e3 / f64::from(repeats);
+    let render_cpu = match (cpu_warm, process_cpu_seconds()) {
+        (Some(a), Some(b)) => format!(" ({:.1} ms CPU)", (b - a) * 1e3 / f64::from(repeats)),
+        _ => String::new(),
+    };
     let t = Instant::now();
     let truth = seq.scene().pair_truth(&cam, &pose, &next, &state);
     let truth_ms = t.elapsed().as_secs_f64() * 1e3;
     println!(
-        "warm frame: image {render_ms:.1} ms, truth {truth_ms:.1} ms ({} valid)",
+        "warm frame: image {render_ms:.1} ms{render_cpu}, truth {truth_ms:.1} ms ({} valid)",
         truth.flow.valid_count()
     );
     Ok(())

@@ -9,24 +9,39 @@
 //!
 //! # Rendering
 //! Each pixel averages `samples` rays ([`sample_offsets`]); each ray reads the albedo from a
-//! [`MipTextureCache`] through the ray's ground footprint. The footprint of a pixel is the
-//! larger of |dP/dx| and |dP/dy|, with dP/dx = (t/f)(c0 - d c0_down/d_down) (c0, c1 the camera
-//! x and y axes in world coordinates). Every sample of a pixel reads the texture band-limited
-//! by the pixel's footprint, so the supersampling only removes what the prefilter leaves (edges,
-//! the texture's own residual aliasing) and 4 and 16 samples agree closely. Water adds its
-//! view-dependent [`Glints`] per ray; they depend only on the ray direction, so their per-pixel
-//! sums are computed once per camera attitude and reused while it does not change.
-//! The ray is linear in the pixel (d(x, y) = d(0, y) + x c0 / f), so each row starts from one
-//! ray and steps by a constant vector instead of a matrix product per sample.
-//! Rows are rendered in parallel with rayon; every value is a pure function of the pixel, so
-//! the bytes do not depend on the thread count.
+//! [`MipTextureCache`] through the pixel's ground footprint. The footprint of a pixel is the
+//! larger of |dP/dx| and |dP/dy| at its centre ray, with dP/dx = (t/f)(c0 - d c0_down/d_down)
+//! (c0, c1 the camera x and y axes in world coordinates). It picks the pixel's mip level L =
+//! floor(log2(footprint / texel_0)) and a blend fraction ([`lod_of_ratio`]); every sample of
+//! the pixel is one bilinear lookup in level L, and the average is blended with one bilinear
+//! lookup of level L + 1 at the pixel centre (level L + 1 is at least twice as coarse as the
+//! pixel, so its average over the pixel's samples is its value at the centre to first order).
+//! So the supersampling only removes what the prefilter leaves (edges, the texture's own
+//! residual aliasing) and 4 and 16 samples agree closely. Water adds its view-dependent
+//! [`Glints`] per ray; they depend only on the ray direction, so their per-pixel sums are
+//! computed once per camera attitude and reused while it does not change.
+//!
+//! The fast path works a row at a time. The ray is linear in the pixel (d(x, y) = d(0, y) +
+//! x c0 / f), so the ground point of a ray, p + h (d_north, d_east) / d_down, is a ratio of
+//! linear forms along the row (the plane-induced homography): each sample's slopes need adds
+//! and one reciprocal, in `f32`, relative to a per-frame texel origin near the camera
+//! (`TexelFrame`), which keeps the numbers small. A first, vectorisable pass computes every
+//! pixel's level and every sample's tile, texel index and bilinear weights; a second pass does the
+//! lookups, keeping the current tile at hand so a lookup costs one compare (with the default 4
+//! samples, the four lookups of a pixel run side by side when they share a tile).
+//! [`GroundScene::render_reference`] is the same rule evaluated plainly, per sample in `f64`,
+//! and the tests hold the two together.
+//! Rows are rendered in parallel with rayon; every value is a pure function of the pixel and
+//! tiles are pure functions of their key, so the bytes do not depend on the thread count.
 //!
 //! # Truth
 //! Forward flow at pixel centres: the ground point P of pixel (x, y) at frame t is projected
 //! with the pose of frame t+1; the flow is that projection minus (x, y). It is invalid where P
 //! is behind the t+1 camera or projects outside [`Intrinsics::contains`]. Depth is t at frame t.
 //! Scaled by d_down / h, the t+1 camera point of P is linear in x along a row, so the flow is a
-//! ratio of linear forms (a plane-induced homography) evaluated incrementally.
+//! ratio of linear forms (a plane-induced homography) evaluated per pixel from the row's start
+//! and step, branch-free so it vectorises (flow in `f64`, depth in `f32`);
+//! [`ground_truth_reference`] is the plain per-pixel intersection and projection.
 //! The ground has no obstacles and no per-pixel TTC (`ttc`, `obstacle_ids` are `None`).
 //!
 //! # Validity of the view
@@ -34,14 +49,20 @@
 //! the horizon; otherwise the horizon (or ground so far away that a pixel covers hundreds of
 //! metres) is in view, and [`build`] fails naming `tilt_deg` (the CLI's `--tilt`).
 
+use std::sync::Arc;
+
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
 use datasets::{DepthMap, FlowField, ImageF32, Intrinsics, PairTruth, Scenario, SceneKind, SequenceInfo};
 
 use crate::error::GenError;
+use crate::noise::floor_i64;
 use crate::pose::{BodyState, CameraMount, CameraPose, ConstantRateMotion, Motion, rotation_body_to_world};
-use crate::raster::{GroundTexture, MipTextureCache, TileMemo, sample_offsets};
+use crate::raster::{
+    BASE_TEXEL_M, GroundTexture, LEVELS, MipTextureCache, TILE, TILE_TEXELS, TileData, TileKey, TileMemo,
+    lod_of_ratio, sample_offsets,
+};
 use crate::scene::{Scene, SceneSequence};
 use crate::texture::{City, Forest, Glints, Water};
 
@@ -119,13 +140,6 @@ impl RayGeometry {
     #[inline]
     fn ray(&self, x: f64, y: f64) -> Vector3<f64> {
         self.c0 * ((x - self.cx) / self.f) + self.c1 * ((y - self.cy) / self.f) + self.c2
-    }
-
-    /// Ray parameter (= depth along the optical axis) at the ground, `None` when the ray
-    /// does not go down.
-    #[inline]
-    fn depth(&self, d: &Vector3<f64>) -> Option<f64> {
-        (d.z > 1e-12 && self.height > 0.0).then(|| self.height / d.z)
     }
 
     /// Ground footprint of one pixel along ray `d` with depth `t`, metres.
@@ -224,12 +238,475 @@ impl GroundScene {
     }
 }
 
+/// The frame's texel origin, shared by all levels. The ground point of a ray with slopes
+/// (q_n, q_e) = (d_north / d_down, d_east / d_down) is p + h q; its level-0 texel coordinates
+/// relative to the origin tile corner `(tile_north, tile_east) * TILE` are
+/// `(a_north + scale q_n, a_east + scale q_e)`, and level L's are those times 2^-L (exactly:
+/// the origin tile indices are multiples of 2^`max_level`, so level L's origin is
+/// `tile >> L`). The origin lies far enough back that every coordinate in view is positive,
+/// and the numbers stay small enough for `f32`.
+#[derive(Clone, Copy, Debug)]
+struct TexelFrame {
+    tile_north: i64,
+    tile_east: i64,
+    a_north: f32,
+    a_east: f32,
+    scale: f32,
+    /// The coarsest level any pixel of the frame uses (pixel levels are clamped below it).
+    max_level: u32,
+}
+
+impl TexelFrame {
+    fn new(geo: &RayGeometry, cam: &Intrinsics) -> Self {
+        let corners = [
+            (-0.5, -0.5),
+            (cam.width as f64, -0.5),
+            (-0.5, cam.height as f64),
+            (cam.width as f64, cam.height as f64),
+        ];
+        // Slopes and footprints are largest at the image corners (the ground distance is a
+        // ratio of linear forms in the pixel); one level of slack covers rounding.
+        let (mut max_slope, mut max_ratio) = (0.0f64, 1.0f64);
+        for &(x, y) in &corners {
+            let d = geo.ray(x, y);
+            if d.z > 1e-9 {
+                max_slope = max_slope.max(d.x.abs().max(d.y.abs()) / d.z);
+                max_ratio = max_ratio.max(geo.footprint(&d, geo.height / d.z) / BASE_TEXEL_M);
+            }
+        }
+        let max_slope = max_slope.min(1e6);
+        let (corner_level, _) = lod_of_ratio(max_ratio as f32);
+        let max_level = (corner_level + 2).min(LEVELS as u32 - 1);
+        let align = (1i64 << max_level) as f64;
+        let tile = TILE as f64;
+        let margin = geo.height * max_slope / BASE_TEXEL_M + tile * align;
+        let origin = |p: f64| {
+            let u = p / BASE_TEXEL_M;
+            let t = floor_i64((u - margin) / (tile * align)) * (1i64 << max_level);
+            (t, (u - (t as f64) * tile) as f32)
+        };
+        let (tile_north, a_north) = origin(geo.position.x);
+        let (tile_east, a_east) = origin(geo.position.y);
+        Self {
+            tile_north,
+            tile_east,
+            a_north,
+            a_east,
+            scale: (geo.height / BASE_TEXEL_M) as f32,
+            max_level,
+        }
+    }
+}
+
+/// The tile a run of lookups reads, kept across samples so a lookup costs one compare.
+/// `code` packs the tile indices relative to the level's origin (`(north << 16) | east`;
+/// coordinates are below 2^22, so indices below 2^16); `level` is the level it holds.
+struct TileSlot {
+    level: u32,
+    code: u32,
+    tile: Arc<TileData>,
+}
+
+impl Default for TileSlot {
+    fn default() -> Self {
+        Self {
+            level: 0,
+            // No lookup packs to this code, so the first one fetches.
+            code: u32::MAX,
+            tile: Arc::new([0.0; TILE_TEXELS]),
+        }
+    }
+}
+
+/// A located sample: its tile code, the index of its texel in the tile, and the bilinear
+/// weights.
+#[derive(Clone, Copy, Debug, Default)]
+struct Texel {
+    code: u32,
+    at: u32,
+    wu: f32,
+    wv: f32,
+}
+
+/// Located samples of one row, one array per field (so the locating pass vectorises).
+#[derive(Default)]
+struct TexelRows {
+    code: Vec<u32>,
+    at: Vec<u32>,
+    wu: Vec<f32>,
+    wv: Vec<f32>,
+}
+
+/// The four located samples of a pixel (the default 4 samples a pixel), side by side.
+#[derive(Clone, Copy, Debug, Default)]
+struct Quad {
+    code: [u32; 4],
+    at: [u32; 4],
+    wu: [f32; 4],
+    wv: [f32; 4],
+}
+
+/// Per-thread buffers of the row renderer.
+#[derive(Default)]
+struct RowScratch {
+    /// With 4 samples, the located samples per pixel (instead of `texels`).
+    quads: Vec<Quad>,
+    memo: TileMemo,
+    fine: TileSlot,
+    coarse: TileSlot,
+    /// Per sample, the located texels of the row's pixels (sample-major).
+    texels: TexelRows,
+    /// The pixel centres' slopes q_n and q_e.
+    centre_n: Vec<f32>,
+    centre_e: Vec<f32>,
+    level: Vec<u32>,
+    frac: Vec<f32>,
+    /// Whether every ray of the pixel points down.
+    ground: Vec<bool>,
+    /// 0, 1, 2, ... as floats (a float counter would be a loop-carried dependency that keeps
+    /// the passes from vectorising).
+    xs: Vec<f32>,
+}
+
+/// 2^23: adding it to a float in [0, 2^22) leaves the integer part, rounded, in the mantissa.
+const MANTISSA_SHIFTER: f32 = 8_388_608.0;
+
+/// The texel index and bilinear weight of a texel coordinate `u` in [0, 2^22): i = floor(u)
+/// (or u - 1 at an exact integer, where the weight is then 1: the same bilinear value) and
+/// u - i, with float adds and a mask instead of a saturating float-to-int conversion.
+/// Coordinates in view are in range (see [`TexelFrame`]); others give garbage, not a panic.
+#[inline(always)]
+fn split_texel(u: f32) -> (u32, f32) {
+    let t = (u - 0.5) + MANTISSA_SHIFTER;
+    let i = t.to_bits() & 0x007F_FFFF;
+    (i, u - (t - MANTISSA_SHIFTER))
+}
+
+const SHIFT: u32 = TILE.trailing_zeros();
+const MASK: u32 = TILE as u32 - 1;
+const STRIDE: usize = TILE + 1;
+
+/// Locates level-L texel coordinates (u, v) relative to the frame origin of that level.
+#[inline(always)]
+fn locate(u: f32, v: f32) -> Texel {
+    let ((i, wu), (j, wv)) = (split_texel(u), split_texel(v));
+    Texel {
+        code: (i >> SHIFT) << 16 | (j >> SHIFT),
+        // (i mod TILE) * (TILE + 1) + j mod TILE, as shifts (no vector multiply on SSE2).
+        at: ((i & MASK) << SHIFT) + (i & MASK) + (j & MASK),
+        wu,
+        wv,
+    }
+}
+
+/// 2^-level as a float, from its bits.
+#[inline(always)]
+fn pow2_neg(level: u32) -> f32 {
+    f32::from_bits(0x3F80_0000 - (level << 23))
+}
+
+/// Bilinear lookup of a located texel of `level`, through `slot` (refilled from the cache
+/// when the lookup leaves its tile).
+#[inline(always)]
+fn bilinear(
+    cache: &MipTextureCache,
+    memo: &mut TileMemo,
+    slot: &mut TileSlot,
+    frame: &TexelFrame,
+    level: u32,
+    t: Texel,
+) -> f32 {
+    if slot.code != t.code || slot.level != level {
+        let key = TileKey {
+            level: level as u8,
+            tile_north: (frame.tile_north >> level) + i64::from(t.code >> 16),
+            tile_east: (frame.tile_east >> level) + i64::from(t.code & 0xFFFF),
+        };
+        slot.tile = cache.tile_handle(key, memo);
+        slot.code = t.code;
+        slot.level = level;
+    }
+    quad_lerp(&slot.tile, t.at, t.wu, t.wv)
+}
+
+/// The largest texel index of a bilinear quad's first corner (TILE - 1 in both axes).
+const MAX_AT: usize = (TILE - 1) * STRIDE + TILE - 1;
+
+/// Bilinear interpolation in `tile` at texel index `at` with weights (wu, wv). The index is
+/// clamped (a no-op for located texels), which lets the compiler drop the bounds checks.
+#[inline(always)]
+fn quad_lerp(tile: &TileData, at: u32, wu: f32, wv: f32) -> f32 {
+    let at = (at as usize).min(MAX_AT);
+    let (a, b) = (tile[at], tile[at + 1]);
+    let (c, d) = (tile[at + STRIDE], tile[at + STRIDE + 1]);
+    let top = a + (b - a) * wv;
+    let bottom = c + (d - c) * wv;
+    top + (bottom - top) * wu
+}
+
+/// Below this blend fraction the coarser level is skipped (its weight is negligible).
+const MIN_BLEND: f32 = 1e-4;
+
+impl GroundScene {
+    /// One image row (see the module docs, "Rendering"). Vectorisable passes first: the
+    /// level of detail of every pixel from its centre ray's footprint, then for every sample
+    /// the ray's slopes, its texel coordinates in the pixel's level and their tile, texel and
+    /// weights. Then one bilinear lookup per sample, and one at the centre in the next level,
+    /// blended by the level's fraction.
+    #[allow(clippy::too_many_arguments)]
+    fn render_row(
+        &self,
+        geo: &RayGeometry,
+        frame: &TexelFrame,
+        offsets: &[[f64; 2]],
+        y: usize,
+        glint_row: Option<&[f32]>,
+        scratch: &mut RowScratch,
+        row: &mut [f32],
+    ) {
+        let w = row.len();
+        let n = offsets.len();
+        let RowScratch {
+            quads,
+            memo,
+            fine,
+            coarse,
+            texels,
+            centre_n,
+            centre_e,
+            level,
+            frac,
+            ground,
+            xs,
+        } = scratch;
+        if xs.len() != w {
+            *xs = (0..w).map(|x| x as f32).collect();
+        }
+        let xs = &xs[..w];
+        for v in [&mut texels.code, &mut texels.at] {
+            v.resize(n * w, 0);
+        }
+        for v in [&mut texels.wu, &mut texels.wv] {
+            v.resize(n * w, 0.0);
+        }
+        centre_n.resize(w, 0.0);
+        centre_e.resize(w, 0.0);
+        level.resize(w, 0);
+        frac.resize(w, 0.0);
+        ground.clear();
+        ground.resize(w, true);
+        let step = geo.c0 / geo.f;
+        let (sx, sy, sz) = (step.x as f32, step.y as f32, step.z as f32);
+        // The ray's down component is linear along the row, so a ray family points down over
+        // the whole row when it does at both ends (always, in a validated scene); otherwise the
+        // pixels whose ray does not are marked.
+        let mut mark_sky = |d0: &Vector3<f64>| {
+            let last = d0.z + step.z * (w as f64 - 1.0);
+            if d0.z <= 1e-6 || last <= 1e-6 {
+                for (x, ok) in ground.iter_mut().enumerate() {
+                    *ok &= d0.z + step.z * x as f64 > 1e-6;
+                }
+            }
+        };
+        let centre_ray = geo.ray(0.0, y as f64);
+        mark_sky(&centre_ray);
+        let sample_rays: Vec<Vector3<f64>> = offsets.iter().map(|o| geo.ray(o[0], y as f64 + o[1])).collect();
+        for d in &sample_rays {
+            mark_sky(d);
+        }
+        // Centre rays d(x) = d0 + x step: slopes, and the footprint as a ratio to level 0's
+        // texel (RayGeometry::footprint): |dP/dx| = (h / (f d_down)) |c0_h - q c0_down|
+        // (horizontal parts), likewise for y.
+        let (c0, c1) = (geo.c0, geo.c1);
+        let (c0n, c0e, c0d) = (c0.x as f32, c0.y as f32, c0.z as f32);
+        let (c1n, c1e, c1d) = (c1.x as f32, c1.y as f32, c1.z as f32);
+        let k = (geo.height / (geo.f * BASE_TEXEL_M)) as f32;
+        let top_level = frame.max_level - 1;
+        {
+            let (dx0, dy0, dz0) = (centre_ray.x as f32, centre_ray.y as f32, centre_ray.z as f32);
+            let (qn, qe) = (&mut centre_n[..w], &mut centre_e[..w]);
+            let (lv, fr) = (&mut level[..w], &mut frac[..w]);
+            for x in 0..w {
+                let xf = xs[x];
+                let dz = dz0 + xf * sz;
+                let inv = 1.0 / dz;
+                let (n_, e_) = ((dx0 + xf * sx) * inv, (dy0 + xf * sy) * inv);
+                qn[x] = n_;
+                qe[x] = e_;
+                let (gxn, gxe) = (c0n - n_ * c0d, c0e - e_ * c0d);
+                let (gyn, gye) = (c1n - n_ * c1d, c1e - e_ * c1d);
+                let g2 = (gxn * gxn + gxe * gxe).max(gyn * gyn + gye * gye);
+                let (l, f) = lod_of_ratio(k * inv * g2.sqrt());
+                // Clamped below the frame's coarsest level, so the blend level exists.
+                lv[x] = l.min(top_level);
+                fr[x] = if l > top_level { 1.0 } else { f };
+            }
+        }
+        let (an, ae, scale) = (frame.a_north, frame.a_east, frame.scale);
+        if n == 4 {
+            quads.resize(w, Quad::default());
+            let dx0: [f32; 4] = std::array::from_fn(|k| sample_rays[k].x as f32);
+            let dy0: [f32; 4] = std::array::from_fn(|k| sample_rays[k].y as f32);
+            let dz0: [f32; 4] = std::array::from_fn(|k| sample_rays[k].z as f32);
+            for ((q, &xf), &l) in quads.iter_mut().zip(xs.iter()).zip(level.iter()) {
+                let p = pow2_neg(l);
+                for k in 0..4 {
+                    let dz = dz0[k] + xf * sz;
+                    let inv = 1.0 / dz;
+                    let u = (an + scale * ((dx0[k] + xf * sx) * inv)) * p;
+                    let v = (ae + scale * ((dy0[k] + xf * sy) * inv)) * p;
+                    let t = locate(u, v);
+                    q.code[k] = t.code;
+                    q.at[k] = t.at;
+                    q.wu[k] = t.wu;
+                    q.wv[k] = t.wv;
+                }
+            }
+        }
+        for (s_i, d0) in sample_rays.iter().enumerate().filter(|_| n != 4) {
+            let (dx0, dy0, dz0) = (d0.x as f32, d0.y as f32, d0.z as f32);
+            let range = s_i * w..(s_i + 1) * w;
+            let code = &mut texels.code[range.clone()];
+            let at = &mut texels.at[range.clone()];
+            let wu = &mut texels.wu[range.clone()];
+            let wv = &mut texels.wv[range];
+            let lv = &level[..w];
+            for x in 0..w {
+                let xf = xs[x];
+                let dz = dz0 + xf * sz;
+                let inv = 1.0 / dz;
+                let p = pow2_neg(lv[x]);
+                let u = (an + scale * ((dx0 + xf * sx) * inv)) * p;
+                let v = (ae + scale * ((dy0 + xf * sy) * inv)) * p;
+                let t = locate(u, v);
+                code[x] = t.code;
+                at[x] = t.at;
+                wu[x] = t.wu;
+                wv[x] = t.wv;
+            }
+        }
+        row.fill(0.0);
+        if n == 4 {
+            // The default 4 samples: when all four lie in the slot's tile (nearly always), the
+            // four lookups run side by side without further tile checks.
+            for ((acc, &l), q) in row.iter_mut().zip(level.iter()).zip(quads.iter()) {
+                let k = fine.code;
+                let same = ((q.code[0] ^ k) | (q.code[1] ^ k) | (q.code[2] ^ k) | (q.code[3] ^ k)) == 0;
+                let v: [f32; 4] = if same && fine.level == l {
+                    let tile: &TileData = &fine.tile;
+                    std::array::from_fn(|k| quad_lerp(tile, q.at[k], q.wu[k], q.wv[k]))
+                } else {
+                    std::array::from_fn(|k| {
+                        let t = Texel {
+                            code: q.code[k],
+                            at: q.at[k],
+                            wu: q.wu[k],
+                            wv: q.wv[k],
+                        };
+                        bilinear(&self.cache, memo, fine, frame, l, t)
+                    })
+                };
+                *acc = ((v[0] + v[1]) + v[2]) + v[3];
+            }
+        }
+        // Other sample counts, sample-major: consecutive lookups of one sample stay in one tile
+        // for long runs, and zipped slices need no bounds checks.
+        for s_i in (0..n).filter(|_| n != 4) {
+            let range = s_i * w..(s_i + 1) * w;
+            let lookups = texels.code[range.clone()]
+                .iter()
+                .zip(&texels.at[range.clone()])
+                .zip(&texels.wu[range.clone()])
+                .zip(&texels.wv[range]);
+            for ((acc, &l), (((&code, &at), &wu), &wv)) in row.iter_mut().zip(level.iter()).zip(lookups) {
+                let t = Texel { code, at, wu, wv };
+                *acc += bilinear(&self.cache, memo, fine, frame, l, t);
+            }
+        }
+        let inv_n = 1.0 / n as f32;
+        for x in 0..w {
+            if !ground[x] {
+                // Sky cannot be in view of a validated scene; keep a neutral value.
+                row[x] = 128.0;
+                continue;
+            }
+            let mut value = row[x] * inv_n;
+            let f = frac[x];
+            if f > MIN_BLEND {
+                let l = level[x];
+                let p = pow2_neg(l + 1);
+                let t = locate((an + scale * centre_n[x]) * p, (ae + scale * centre_e[x]) * p);
+                let c = bilinear(&self.cache, memo, coarse, frame, l + 1, t);
+                value += (c - value) * f;
+            }
+            if let Some(g) = glint_row {
+                value += g[x] * inv_n;
+            }
+            row[x] = value;
+        }
+    }
+
+    /// The plain reference of [`Scene::render`]: the same sampling rule (per-pixel level of
+    /// detail from the centre ray's footprint, [`lod_of_ratio`]; one bilinear lookup per sample
+    /// in that level; the next level at the centre, blended), evaluated per sample in `f64` by
+    /// intersecting each ray with the ground. Slow; for tests of the fast path.
+    pub fn render_reference(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: &mut ImageF32) {
+        let geo = RayGeometry::new(cam, pose);
+        let offsets = sample_offsets(samples);
+        let inv_n = 1.0 / offsets.len() as f32;
+        let width = cam.width;
+        let glint_sums = self
+            .glints
+            .as_ref()
+            .map(|g| self.glint_sums(g, cam, pose, samples));
+        let mut memo = TileMemo::default();
+        for (y, row) in out.as_mut_slice().chunks_mut(width.max(1)).enumerate() {
+            for (x, px) in row.iter_mut().enumerate() {
+                let (xf, yf) = (x as f64, y as f64);
+                let centre = geo.ray(xf, yf);
+                let rays: Vec<Vector3<f64>> = offsets.iter().map(|o| geo.ray(xf + o[0], yf + o[1])).collect();
+                if geo.height <= 0.0 || centre.z <= 1e-6 || rays.iter().any(|d| d.z <= 1e-6) {
+                    *px = 128.0;
+                    continue;
+                }
+                let t = geo.height / centre.z;
+                let (level, frac) = lod_of_ratio((geo.footprint(&centre, t) / BASE_TEXEL_M) as f32);
+                let level = level as usize;
+                let ground = |d: &Vector3<f64>| {
+                    let t = geo.height / d.z;
+                    (geo.position.x + t * d.x, geo.position.y + t * d.y)
+                };
+                let mut sum = 0.0f32;
+                for d in &rays {
+                    let (north, east) = ground(d);
+                    sum += self.cache.sample_level_at(level, north, east, &mut memo);
+                }
+                let mut value = sum * inv_n;
+                if frac > MIN_BLEND && level + 1 < LEVELS {
+                    let (north, east) = ground(&centre);
+                    let c = self.cache.sample_level_at(level + 1, north, east, &mut memo);
+                    value += (c - value) * frac;
+                }
+                if let Some(g) = &glint_sums {
+                    value += g[y * width + x] * inv_n;
+                }
+                *px = value;
+            }
+        }
+    }
+}
+
 impl Scene for GroundScene {
     fn render(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: &mut ImageF32) {
         let geo = RayGeometry::new(cam, pose);
-        let rays = geo.sample_rays(&sample_offsets(samples));
-        let inv_n = 1.0 / rays.len() as f32;
+        if !(geo.height > 0.0) {
+            // A camera on or under the ground sees no texture (a validated scene never does).
+            out.as_mut_slice().fill(128.0);
+            return;
+        }
+        let offsets = sample_offsets(samples);
         let width = cam.width;
+        let frame = TexelFrame::new(&geo, cam);
         let glint_sums = self
             .glints
             .as_ref()
@@ -237,32 +714,11 @@ impl Scene for GroundScene {
         out.as_mut_slice()
             .par_chunks_mut(width.max(1))
             .enumerate()
-            .for_each_init(TileMemo::default, |memo, (y, row)| {
-                let (start, step) = geo.row(y as f64);
+            .for_each_init(RowScratch::default, |scratch, (y, row)| {
                 let glint_row = glint_sums
                     .as_ref()
                     .and_then(|g| g.get(y * width..(y + 1) * width));
-                for (x, px) in row.iter_mut().enumerate() {
-                    let centre = start + step * x as f64;
-                    let Some(t_centre) = geo.depth(&centre) else {
-                        // Sky cannot be in view of a validated scene; keep a neutral value.
-                        *px = 128.0;
-                        continue;
-                    };
-                    let lod = MipTextureCache::level_of(geo.footprint(&centre, t_centre));
-                    let mut sum = 0.0f32;
-                    for r in &rays {
-                        let d = centre + r;
-                        let t = geo.depth(&d).unwrap_or(t_centre);
-                        let north = geo.position.x + t * d.x;
-                        let east = geo.position.y + t * d.y;
-                        sum += self.cache.sample_lod(north, east, lod, memo);
-                    }
-                    if let Some(g) = glint_row {
-                        sum += g[x];
-                    }
-                    *px = sum * inv_n;
-                }
+                self.render_row(&geo, &frame, &offsets, y, glint_row, scratch, row);
             });
     }
 
@@ -286,6 +742,7 @@ pub fn ground_truth(cam: &Intrinsics, from: &CameraPose, to: &CameraPose) -> Pai
     let offset = to_camera * (geo.position - to.position);
     let mut flow = FlowField::new(w, h);
     let mut depth = DepthMap::filled(w, h, f32::INFINITY);
+    let (x_max, y_max) = (w as f64 - 0.5, h as f64 - 0.5);
     {
         let (u, v, valid) = flow.planes_mut();
         let row = w.max(1);
@@ -300,23 +757,73 @@ pub fn ground_truth(cam: &Intrinsics, from: &CameraPose, to: &CameraPose) -> Pai
                 // A d + b d_down / h (A = R_to^T, b = A (p_from - p_to)): linear in x, so the
                 // flow is a ratio of linear forms and needs no per-pixel matrix product.
                 let lift = |d: &Vector3<f64>| to_camera * d + offset * (d.z / geo.height);
-                let (m_start, m_step) = (lift(&start), lift(&step));
+                let (m0, ms) = (lift(&start), lift(&step));
+                let (dz0, dzs) = (start.z, step.z);
+                let yf = y as f64;
+                let (fx, fy, cx, cy, height) = (cam.fx, cam.fy, cam.cx, cam.cy, geo.height);
+                let height_f32 = height as f32;
+                let (ur, vr, okr, dr) = (&mut ur[..w], &mut vr[..w], &mut okr[..w], &mut dr[..w]);
+                // Branch-free (non-short-circuit `&`, selects) so the loop vectorises.
                 for x in 0..w {
-                    let xf = x as f64;
-                    let d = start + step * xf;
-                    let Some(t) = geo.depth(&d) else { continue };
-                    dr[x] = t as f32;
-                    let m = m_start + m_step * xf;
-                    let Some([px, py]) = cam.project([m.x, m.y, m.z]) else {
-                        continue;
+                    let xf = x as i32 as f64;
+                    let dz = dz0 + dzs * xf;
+                    let on_ground = (dz > 1e-12) & (height > 0.0);
+                    let (mx, my, mz) = (m0.x + ms.x * xf, m0.y + ms.y * xf, m0.z + ms.z * xf);
+                    let inv = 1.0 / mz;
+                    let (px, py) = (cx + fx * mx * inv, cy + fy * my * inv);
+                    let inside =
+                        on_ground & (mz > 0.0) & (px >= -0.5) & (py >= -0.5) & (px < x_max) & (py < y_max);
+                    // Depth needs only f32 precision: an f32 division (four a vector).
+                    dr[x] = if on_ground {
+                        height_f32 / dz as f32
+                    } else {
+                        f32::INFINITY
                     };
-                    if cam.contains(px, py) {
-                        ur[x] = (px - xf) as f32;
-                        vr[x] = (py - y as f64) as f32;
-                        okr[x] = true;
-                    }
+                    ur[x] = if inside { (px - xf) as f32 } else { 0.0 };
+                    vr[x] = if inside { (py - yf) as f32 } else { 0.0 };
+                    okr[x] = inside;
                 }
             });
+    }
+    PairTruth {
+        flow,
+        depth: Some(depth),
+        ttc: None,
+        obstacle_ids: None,
+    }
+}
+
+/// The plain reference of [`ground_truth`]: per pixel, intersect the ray with the ground and
+/// project the hit with the target pose. Slow; for tests of the fast path.
+#[must_use]
+pub fn ground_truth_reference(cam: &Intrinsics, from: &CameraPose, to: &CameraPose) -> PairTruth {
+    let (w, h) = (cam.width, cam.height);
+    let mut flow = FlowField::new(w, h);
+    let mut depth = DepthMap::filled(w, h, f32::INFINITY);
+    let height = -from.position.z;
+    {
+        let (u, v, valid) = flow.planes_mut();
+        for y in 0..h {
+            for x in 0..w {
+                let (xf, yf) = (x as f64, y as f64);
+                let d = from.ray_world(cam, xf, yf);
+                if d.z <= 1e-12 || height <= 0.0 {
+                    continue;
+                }
+                let t = height / d.z;
+                depth.as_mut_slice()[y * w + x] = t as f32;
+                let p = from.position + d * t;
+                let pc = to.rotation.transpose() * (p - to.position);
+                if let Some([px, py]) = cam.project([pc.x, pc.y, pc.z])
+                    && cam.contains(px, py)
+                {
+                    let i = y * w + x;
+                    u[i] = (px - xf) as f32;
+                    v[i] = (py - yf) as f32;
+                    valid[i] = true;
+                }
+            }
+        }
     }
     PairTruth {
         flow,

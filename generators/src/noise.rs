@@ -19,6 +19,12 @@
 //! This is the "clamping" antialiasing of procedural textures (Ebert et al., *Texturing and
 //! Modeling*, ch. 2, "Antialiasing procedural textures").
 //!
+//! # Grids
+//! [`Fbm::sample_grid`] evaluates an fBm over a regular grid (a texture tile) with the same
+//! values as [`Fbm::sample`] at each point, bit for bit: each octave's lattice gradients are
+//! hashed once per lattice point and the per-axis cell, offset and fade once per row or
+//! column, instead of four hashes per point.
+//!
 //! # Conventions
 //! Coordinates are in world metres (or any unit, as long as wavelengths and footprints use the
 //! same one). Outputs are `f32`; inputs are `f64` so that positions kilometres from the origin
@@ -215,9 +221,164 @@ impl Fbm {
     }
 }
 
+/// A rectangular grid of sample points: x = `x0 + i * step` for i in 0..`rows`, y = `y0 + j *
+/// step` for j in 0..`cols`, stored row-major (index `i * cols + j`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Grid {
+    pub x0: f64,
+    pub y0: f64,
+    pub step: f64,
+    pub rows: usize,
+    pub cols: usize,
+}
+
+impl Grid {
+    /// The x coordinate of row `i` (computed as every caller of the grid must, so grid
+    /// evaluations and point evaluations see the same numbers).
+    #[must_use]
+    #[inline]
+    pub fn x(&self, i: usize) -> f64 {
+        self.x0 + i as f64 * self.step
+    }
+
+    /// The y coordinate of column `j`.
+    #[must_use]
+    #[inline]
+    pub fn y(&self, j: usize) -> f64 {
+        self.y0 + j as f64 * self.step
+    }
+}
+
+/// The lattice cell, offset and fade of one coordinate of [`gradient`] noise.
+#[derive(Clone, Copy, Default)]
+struct Axis {
+    cell: i64,
+    offset: f64,
+    fade: f64,
+}
+
+impl Axis {
+    fn of(t: f64) -> Self {
+        let cell = floor_i64(t);
+        let offset = t - cell as f64;
+        Self {
+            cell,
+            offset,
+            fade: fade(offset),
+        }
+    }
+}
+
+impl Fbm {
+    /// [`Fbm::sample`] at every point of `grid`, into `out` (length `rows * cols`), with the
+    /// same value at every point: the same octaves and arithmetic, but each octave's lattice
+    /// gradients are hashed once per lattice point instead of four times per sample, and the
+    /// per-axis cell, offset and fade once per row or column.
+    pub fn sample_grid(&self, seed: u64, grid: &Grid, footprint: f64, out: &mut [f32]) {
+        let (rows, cols) = (grid.rows, grid.cols);
+        let out = &mut out[..rows * cols];
+        out.fill(0.0);
+        if rows == 0 || cols == 0 {
+            return;
+        }
+        let mut amplitude = 1.0f32;
+        let mut norm = 0.0f32;
+        let mut wavelength = self.base_wavelength;
+        let mut xs = vec![Axis::default(); rows];
+        let mut ys = vec![Axis::default(); cols];
+        let mut table: Vec<(f64, f64)> = Vec::new();
+        for k in 0..self.octaves {
+            norm += amplitude;
+            let w = band_weight(wavelength, footprint);
+            if w == 0.0 {
+                let mut a = amplitude * self.gain;
+                for _ in k + 1..self.octaves {
+                    norm += a;
+                    a *= self.gain;
+                }
+                break;
+            }
+            let octave_seed = sub_seed(seed, u64::from(k));
+            let inv = 1.0 / wavelength;
+            for (i, a) in xs.iter_mut().enumerate() {
+                *a = Axis::of(grid.x(i) * inv + 0.31 * f64::from(k));
+            }
+            for (j, a) in ys.iter_mut().enumerate() {
+                *a = Axis::of(grid.y(j) * inv - 0.17 * f64::from(k));
+            }
+            // Lattice points from the first row's and column's cell to one past the last's
+            // (coordinates grow along the grid, so these bound every cell).
+            let (cx0, cy0) = (xs[0].cell, ys[0].cell);
+            let nx = (xs[rows - 1].cell - cx0 + 2) as usize;
+            let ny = (ys[cols - 1].cell - cy0 + 2) as usize;
+            table.clear();
+            for a in 0..nx {
+                for b in 0..ny {
+                    table.push(lattice_gradient(octave_seed, cx0 + a as i64, cy0 + b as i64));
+                }
+            }
+            let weight = w * amplitude;
+            for (i, ax) in xs.iter().enumerate() {
+                let row_at = (ax.cell - cx0) as usize * ny;
+                let (dx, sx) = (ax.offset, ax.fade);
+                for (j, ay) in ys.iter().enumerate() {
+                    let at = row_at + (ay.cell - cy0) as usize;
+                    let (dy, sy) = (ay.offset, ay.fade);
+                    let corner = |g: (f64, f64), ox: f64, oy: f64| g.0 * ox + g.1 * oy;
+                    let n00 = corner(table[at], dx, dy);
+                    let n10 = corner(table[at + ny], dx - 1.0, dy);
+                    let n01 = corner(table[at + 1], dx, dy - 1.0);
+                    let n11 = corner(table[at + ny + 1], dx - 1.0, dy - 1.0);
+                    let a = n00 + (n10 - n00) * sx;
+                    let b = n01 + (n11 - n01) * sx;
+                    let g = ((a + (b - a) * sy) * std::f64::consts::SQRT_2) as f32;
+                    out[i * cols + j] += weight * g;
+                }
+            }
+            amplitude *= self.gain;
+            wavelength /= self.lacunarity;
+        }
+        if norm > 0.0 {
+            for v in out.iter_mut() {
+                *v /= norm;
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn grid_fbm_equals_point_fbm_bit_for_bit() {
+        let fbm = Fbm::new(4.0, 6);
+        for (x0, y0, step, fp) in [
+            (-3.0, 7.5, 0.125, 0.125),
+            (1000.0, -250.25, 0.5, 0.5),
+            (0.0, 0.0, 0.0625, 0.0),
+        ] {
+            let grid = Grid {
+                x0,
+                y0,
+                step,
+                rows: 37,
+                cols: 29,
+            };
+            let mut out = vec![0.0; grid.rows * grid.cols];
+            fbm.sample_grid(17, &grid, fp, &mut out);
+            for i in 0..grid.rows {
+                for j in 0..grid.cols {
+                    let want = fbm.sample(17, grid.x(i), grid.y(j), fp);
+                    assert_eq!(
+                        out[i * grid.cols + j].to_bits(),
+                        want.to_bits(),
+                        "({i}, {j}) at {x0}, {y0}"
+                    );
+                }
+            }
+        }
+    }
 
     #[test]
     fn gradient_noise_is_zero_on_the_lattice_and_bounded() {

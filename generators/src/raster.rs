@@ -11,9 +11,13 @@
 //! `TILE` x `TILE` texels plus a one-texel apron, so a bilinear lookup never crosses a tile.
 //! A lookup through footprint `fp` blends bilinear samples of levels floor(l) and floor(l)+1
 //! with l = log2(fp / BASE_TEXEL_M) (trilinear filtering, Williams, "Pyramidal Parametrics",
-//! SIGGRAPH 1983).
+//! SIGGRAPH 1983). The ground renderer picks its levels itself ([`lod_of_ratio`]) and reads
+//! whole tiles ([`MipTextureCache::tile_handle`]).
 //!
-//! Tiles are built on demand. Tile content is a pure function of (texture, level, tile index),
+//! Tiles are built on demand, a whole tile at once through [`GroundTexture::fill`] (which a
+//! texture may override to share work between the texels of a tile, with the same values as
+//! its per-point [`GroundTexture::albedo`]). Tile content is a pure function of (texture,
+//! level, tile index),
 //! so the rendered bytes never depend on which thread built a tile first or on what was
 //! evicted. The cache is bounded: at most `capacity_tiles` tiles (default
 //! [`DEFAULT_CAPACITY_TILES`], about 69 MB of `f32`), evicting the least recently used tile of
@@ -27,21 +31,40 @@
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
+pub use crate::noise::Grid;
+
 /// An albedo defined in world metres (north, east), intensities 0..=255.
 pub trait GroundTexture: Send + Sync {
     /// The albedo at world (north, east) metres as seen through a footprint of `footprint_m`
     /// metres: detail finer than about two footprints must be filtered out.
     fn albedo(&self, north: f64, east: f64, footprint_m: f64) -> f32;
+
+    /// The albedo at every point of `grid` (row i at north `grid.x(i)`, column j at east
+    /// `grid.y(j)`) through `footprint_m`, into `out` (row-major, `rows * cols`): the same
+    /// values as [`GroundTexture::albedo`]. Textures override it to share work between the
+    /// points of a tile.
+    fn fill(&self, grid: &Grid, footprint_m: f64, out: &mut [f32]) {
+        for (i, row) in out.chunks_exact_mut(grid.cols.max(1)).take(grid.rows).enumerate() {
+            let north = grid.x(i);
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = self.albedo(north, grid.y(j), footprint_m);
+            }
+        }
+    }
 }
 
 /// Texels per tile side (the stored tile has one more texel on each axis, the apron).
 pub const TILE: usize = 64;
-/// Texel spacing of mip level 0, metres (6.25 cm: finer than a 100 m / 60 deg / 1280 px
-/// pixel, which sees about 9 cm).
-pub const BASE_TEXEL_M: f64 = 1.0 / 16.0;
-/// Number of mip levels; the coarsest texel is `BASE_TEXEL_M * 2^(LEVELS-1)` = 2 km.
+/// Texel spacing of mip level 0, metres. 12.5 cm: a 640x360 pixel of the paper's view (100 m,
+/// 60 deg) sees 18 cm and uses levels 0 and 1; a 1280x720 pixel sees 9 cm and reads level 0
+/// magnified (by 1.4), so ground detail finer than about 25 cm is not drawn at that size. The
+/// cost of building the texture grows as the inverse square of this spacing (6.25 cm cost four
+/// times as much per frame of flight), which is what sets it.
+pub const BASE_TEXEL_M: f64 = 1.0 / 8.0;
+/// Number of mip levels; the coarsest texel is `BASE_TEXEL_M * 2^(LEVELS-1)` = 4 km.
 pub const LEVELS: usize = 16;
-/// Default bound of the cache in tiles: 4096 tiles x 65 x 65 x 4 bytes = 69 MB.
+/// Default bound of the cache in tiles: 4096 tiles x 65 x 65 x 4 bytes = 69 MB (a 1280x720
+/// view at 100 m needs about 200 tiles of 8 m).
 pub const DEFAULT_CAPACITY_TILES: usize = 4096;
 const SHARDS: usize = 64;
 const STRIDE: usize = TILE + 1;
@@ -54,7 +77,14 @@ pub struct TileKey {
     pub tile_east: i64,
 }
 
-type Tile = Arc<[f32]>;
+/// Texels of a stored tile (with its apron): `(TILE + 1)^2`.
+pub const TILE_TEXELS: usize = STRIDE * STRIDE;
+
+/// The texels of one tile, row-major with stride `TILE + 1` (a fixed size, so indexing with a
+/// clamped index needs no bounds check).
+pub type TileData = [f32; TILE_TEXELS];
+
+type Tile = Arc<TileData>;
 
 #[derive(Default)]
 struct Shard {
@@ -123,16 +153,17 @@ impl MipTextureCache {
     /// Builds a tile: a pure function of (texture, key).
     fn build_tile(&self, key: TileKey) -> Tile {
         let s = Self::texel_size(usize::from(key.level));
-        let i0 = key.tile_north * TILE as i64;
-        let j0 = key.tile_east * TILE as i64;
-        let mut data = Vec::with_capacity(STRIDE * STRIDE);
-        for di in 0..STRIDE as i64 {
-            let north = (i0 + di) as f64 * s;
-            for dj in 0..STRIDE as i64 {
-                data.push(self.texture.albedo(north, (j0 + dj) as f64 * s, s));
-            }
-        }
-        data.into()
+        // Texel positions are integers times a power of two: exact, however they are summed.
+        let grid = Grid {
+            x0: (key.tile_north * TILE as i64) as f64 * s,
+            y0: (key.tile_east * TILE as i64) as f64 * s,
+            step: s,
+            rows: STRIDE,
+            cols: STRIDE,
+        };
+        let mut data = Box::new([0.0f32; TILE_TEXELS]);
+        self.texture.fill(&grid, s, &mut data[..]);
+        Arc::from(data)
     }
 
     /// The tile for `key`, from the memo, the shared cache, or built now. The memo keeps the
@@ -147,8 +178,27 @@ impl MipTextureCache {
             *entry = Some((key, self.shared_tile(key)));
         }
         match entry {
-            Some((_, t)) => t,
+            Some((_, t)) => &t[..],
             None => &[],
+        }
+    }
+
+    /// The tile for `key` as a shared handle (memo, shared cache, or built now), for callers
+    /// that keep a tile across many lookups: texel (i, j) of the tile (i along north, j along
+    /// east, both in 0..=TILE) is at index `i * (TILE + 1) + j`.
+    #[must_use]
+    pub fn tile_handle(&self, key: TileKey, memo: &mut TileMemo) -> Arc<TileData> {
+        let slot = usize::from(key.level & 1)
+            | ((key.tile_east & 1) as usize) << 1
+            | ((key.tile_north & 1) as usize) << 2;
+        let entry = &mut memo.entries[slot];
+        match entry {
+            Some((k, t)) if *k == key => Arc::clone(t),
+            _ => {
+                let t = self.shared_tile(key);
+                *entry = Some((key, Arc::clone(&t)));
+                t
+            }
         }
     }
 
@@ -215,6 +265,14 @@ impl MipTextureCache {
         top + (bottom - top) * wu
     }
 
+    /// Bilinear sample of level `level` at world (north, east) metres (the plain reference of
+    /// the renderer's per-sample lookup).
+    #[must_use]
+    pub fn sample_level_at(&self, level: usize, north: f64, east: f64, memo: &mut TileMemo) -> f32 {
+        let inv = (1.0 / BASE_TEXEL_M) / (1u64 << level) as f64;
+        self.sample_level(level, north * inv, east * inv, memo)
+    }
+
     /// The mip level (integer part and blend fraction) for a footprint of `footprint_m`.
     #[must_use]
     #[inline]
@@ -250,6 +308,20 @@ impl MipTextureCache {
     pub fn sample(&self, north: f64, east: f64, footprint_m: f64, memo: &mut TileMemo) -> f32 {
         self.sample_lod(north, east, Self::level_of(footprint_m), memo)
     }
+}
+
+/// The level of detail for a footprint of `ratio` level-0 texels, in `f32` without a libm
+/// call: the level is floor(log2 ratio) (the float's exponent, exact), the blend fraction the
+/// mantissa minus one, a piecewise-linear log2 that is continuous and monotone across levels
+/// (it differs from the exact fraction by at most 0.086). Ratios below 1 give level 0, frac 0.
+#[must_use]
+#[inline]
+pub fn lod_of_ratio(ratio: f32) -> (u32, f32) {
+    let r = ratio.clamp(1.0, (1u32 << (LEVELS - 1)) as f32);
+    let bits = r.to_bits();
+    let level = (bits >> 23).saturating_sub(127);
+    let mantissa = f32::from_bits((bits & 0x007F_FFFF) | 0x3F80_0000);
+    (level, mantissa - 1.0)
 }
 
 /// A level of detail: blend `frac` of level `level + 1` into level `level`.
@@ -323,6 +395,27 @@ mod tests {
             let want = (2.0 * n + 3.0 * e) as f32;
             assert!((got - want).abs() < 1e-3, "{got} vs {want} at ({n}, {e}) fp {fp}");
         }
+    }
+
+    #[test]
+    fn fast_lod_matches_the_exact_level_and_is_continuous() {
+        for k in 0..4000 {
+            let ratio = 0.5 + k as f32 * 0.37;
+            let (level, frac) = lod_of_ratio(ratio);
+            let exact = MipTextureCache::level_of(f64::from(ratio) * BASE_TEXEL_M);
+            assert_eq!(level as usize, exact.level, "ratio {ratio}");
+            assert!(
+                (frac - exact.frac).abs() < 0.09,
+                "ratio {ratio}: {frac} vs {}",
+                exact.frac
+            );
+        }
+        // Approaching a power of two from below the blend reaches the next level.
+        let (l, f) = lod_of_ratio(3.999_99);
+        assert_eq!(l, 1);
+        assert!(f > 0.999);
+        assert_eq!(lod_of_ratio(4.0), (2, 0.0));
+        assert_eq!(lod_of_ratio(0.2), (0, 0.0));
     }
 
     #[test]

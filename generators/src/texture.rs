@@ -11,7 +11,14 @@
 //!   understory; low-frequency clearings of grass where crowns are absent.
 //! - [`City`] (moderate texture): a street grid of 100 x 80 m blocks with 14 m streets, lane
 //!   marks and parked or moving cars; blocks split into lots with uniform roofs, parapets,
-//!   roof units and cast shadows; parks and paved plazas give large uniform areas.
+//!   roof units and cast shadows; parks and paved plazas give large uniform areas. A fine grain
+//!   (0.4-1.6 m, about +-6 gray levels) lies over everything, as asphalt aggregate, roof
+//!   gravel and paving do: the uniform areas keep their tone but are not blank, so dense flow
+//!   (Farneback) is not zero over most of a 640x360 view.
+//!
+//! Each texture's [`GroundTexture::fill`] gives the same values as its `albedo` for a whole
+//! tile at once: noise through [`Fbm::sample_grid`] and, for the forest, each crown computed
+//! once per tile rather than once for each of the nine cells around every texel.
 //! - [`Water`] (poor texture): a faint swell; the sun glints are view-dependent and live in
 //!   [`Glints`], applied by the renderer per ray, not in the cached albedo.
 //!
@@ -21,7 +28,7 @@
 use nalgebra::Vector3;
 
 use crate::noise::{
-    Fbm, band_weight, edge_coverage, floor_i64, gradient, hash2, sub_seed, unit_from_hash, value,
+    Fbm, Grid, band_weight, edge_coverage, floor_i64, gradient, hash2, sub_seed, unit_from_hash, value,
 };
 use crate::raster::GroundTexture;
 
@@ -113,7 +120,35 @@ impl Forest {
         smoothstep(0.55, 0.7, v)
     }
 
-    /// Colour of a layer over `below` at (n, e): crowns, their shadows, or the mean.
+    /// The crown of cell (i, j) of a layer: a pure function of the seed, the layer and the
+    /// cell, shared by point evaluation and the tile fill.
+    fn crown(&self, layer: &CrownLayer, i: i64, j: i64) -> Crown {
+        let seed = sub_seed(self.seed, layer.salt);
+        let c = layer.cell_m;
+        let h = hash2(seed, i, j);
+        let cn = (i as f64 + 0.1 + 0.8 * unit_from_hash(h)) * c;
+        let ce = (j as f64 + 0.1 + 0.8 * unit_from_hash(h.rotate_left(21))) * c;
+        let h2 = hash2(seed ^ 0xC0FFEE, i, j);
+        let r = layer.radius_min + (layer.radius_max - layer.radius_min) * unit_from_hash(h2);
+        // Height grows with the crown; its shadow is the crown disc moved along the sun's
+        // horizontal direction.
+        let height = 1.8 * r;
+        let presence = layer.presence * (1.0 - self.clearing(cn, ce));
+        Crown {
+            cn,
+            ce,
+            r,
+            sn: cn + self.shadow.0 * height,
+            se: ce + self.shadow.1 * height,
+            present: unit_from_hash(h.rotate_left(42)) < presence,
+            base: 75.0 + 60.0 * unit_from_hash(h2.rotate_left(17)) as f32,
+        }
+    }
+
+    /// Colour of a layer over `below` at (n, e): crowns, their shadows, or the mean. `crown`
+    /// gives the crown of a cell, `leaves` the leaf noise at (n, e) (asked for only under a
+    /// crown).
+    #[allow(clippy::too_many_arguments)]
     fn composite_layer(
         &self,
         layer: &CrownLayer,
@@ -122,8 +157,9 @@ impl Forest {
         fp: f64,
         below: f32,
         clearing_here: f64,
+        crown: impl Fn(i64, i64) -> Crown,
+        leaves: impl FnOnce() -> f32,
     ) -> f32 {
-        let seed = sub_seed(self.seed, layer.salt);
         let c = layer.cell_m;
         let r_mean = 0.5 * (layer.radius_min + layer.radius_max);
         let detail = band_weight(2.0 * r_mean, fp);
@@ -144,68 +180,152 @@ impl Forest {
         let mut shadow_cov = 0.0f32;
         for di in -1..=1 {
             for dj in -1..=1 {
-                let (i, j) = (ci + di, cj + dj);
-                let h = hash2(seed, i, j);
-                let cn = (i as f64 + 0.1 + 0.8 * unit_from_hash(h)) * c;
-                let ce = (j as f64 + 0.1 + 0.8 * unit_from_hash(h.rotate_left(21))) * c;
-                let h2 = hash2(seed ^ 0xC0FFEE, i, j);
-                let r = layer.radius_min + (layer.radius_max - layer.radius_min) * unit_from_hash(h2);
-                // Height grows with the crown; its shadow is the crown disc moved along the
-                // sun's horizontal direction.
-                let height = 1.8 * r;
-                let (sn, se) = (cn + self.shadow.0 * height, ce + self.shadow.1 * height);
-                let ds = ((n - sn).powi(2) + (e - se).powi(2)).sqrt();
-                let d = ((n - cn).powi(2) + (e - ce).powi(2)).sqrt();
+                let k = crown(ci + di, cj + dj);
+                if !k.present {
+                    continue;
+                }
+                let r = k.r;
+                let ds = ((n - k.sn).powi(2) + (e - k.se).powi(2)).sqrt();
+                let d = ((n - k.cn).powi(2) + (e - k.ce).powi(2)).sqrt();
                 let reach = r + fp;
                 if d > reach && ds > reach {
                     continue;
                 }
-                // Only a crown that can touch this point pays for its clearing test.
-                let presence = layer.presence * (1.0 - self.clearing(cn, ce));
-                if unit_from_hash(h.rotate_left(42)) >= presence {
-                    continue;
-                }
                 shadow_cov = shadow_cov.max(edge_coverage(r - ds, fp));
-                let (dn, de) = (n - cn, e - ce);
+                let (dn, de) = (n - k.cn, e - k.ce);
                 let cov = edge_coverage(r - d, fp);
                 if cov > crown_cov {
                     // A dome: the normal tilts outward with the distance from the centre.
                     let (nn, ne) = (0.8 * dn / r, 0.8 * de / r);
                     let nz = (1.0 - (nn * nn + ne * ne)).max(0.0).sqrt();
                     let lambert = (nn * self.sun.x + ne * self.sun.y - nz * self.sun.z).max(0.0);
-                    let base = 75.0 + 60.0 * unit_from_hash(h2.rotate_left(17)) as f32;
-                    crown_col = base * (0.3 + 0.85 * lambert as f32);
+                    crown_col = k.base * (0.3 + 0.85 * lambert as f32);
                     crown_cov = cov;
                 }
             }
         }
         if crown_cov > 0.0 {
-            crown_col += 30.0 * self.leaves.sample(sub_seed(seed, 7), n, e, fp);
+            crown_col += 30.0 * leaves();
         }
         let shaded = below * (1.0 - 0.55 * shadow_cov);
         let detailed = lerp(shaded, crown_col, crown_cov);
         lerp(mean, detailed, detail)
     }
+
+    /// The ground under the crowns at (n, e) from its clearing amount and noise values.
+    #[inline]
+    fn floor_colour(clearing: f64, under_noise: f32, grass_noise: f32) -> f32 {
+        let under = if clearing < 1.0 {
+            38.0 + 16.0 * under_noise
+        } else {
+            0.0
+        };
+        let grass = if clearing > 0.0 {
+            125.0 + 40.0 * grass_noise
+        } else {
+            0.0
+        };
+        lerp(under, grass, clearing as f32)
+    }
+}
+
+/// One crown of a [`CrownLayer`] cell (see [`Forest::crown`]).
+#[derive(Clone, Copy, Debug)]
+struct Crown {
+    cn: f64,
+    ce: f64,
+    r: f64,
+    sn: f64,
+    se: f64,
+    present: bool,
+    base: f32,
 }
 
 impl GroundTexture for Forest {
     fn albedo(&self, n: f64, e: f64, fp: f64) -> f32 {
         let clearing = self.clearing(n, e);
         let under = if clearing < 1.0 {
-            38.0 + 16.0 * self.understory.sample(sub_seed(self.seed, 3), n, e, fp)
+            self.understory.sample(sub_seed(self.seed, 3), n, e, fp)
         } else {
             0.0
         };
         let grass = if clearing > 0.0 {
-            125.0 + 40.0 * self.grass.sample(sub_seed(self.seed, 4), n, e, fp)
+            self.grass.sample(sub_seed(self.seed, 4), n, e, fp)
         } else {
             0.0
         };
-        let mut colour = lerp(under, grass, clearing as f32);
+        let mut colour = Self::floor_colour(clearing, under, grass);
         for layer in &self.layers {
-            colour = self.composite_layer(layer, n, e, fp, colour, clearing);
+            let leaves_seed = sub_seed(sub_seed(self.seed, layer.salt), 7);
+            colour = self.composite_layer(
+                layer,
+                n,
+                e,
+                fp,
+                colour,
+                clearing,
+                |i, j| self.crown(layer, i, j),
+                || self.leaves.sample(leaves_seed, n, e, fp),
+            );
         }
         colour
+    }
+
+    /// The same values as `albedo`, with the work shared across the grid: noise through
+    /// [`Fbm::sample_grid`], and each crown computed once per tile instead of once for each
+    /// of the nine cells around every point.
+    fn fill(&self, grid: &Grid, fp: f64, out: &mut [f32]) {
+        let (rows, cols) = (grid.rows, grid.cols);
+        let count = rows * cols;
+        if count == 0 {
+            return;
+        }
+        let out = &mut out[..count];
+        let mut clearing = vec![0.0f64; count];
+        for (i, row) in clearing.chunks_exact_mut(cols).enumerate() {
+            for (j, c) in row.iter_mut().enumerate() {
+                *c = self.clearing(grid.x(i), grid.y(j));
+            }
+        }
+        let mut under = vec![0.0f32; count];
+        if clearing.iter().any(|&c| c < 1.0) {
+            self.understory
+                .sample_grid(sub_seed(self.seed, 3), grid, fp, &mut under);
+        }
+        let mut grass = vec![0.0f32; count];
+        if clearing.iter().any(|&c| c > 0.0) {
+            self.grass
+                .sample_grid(sub_seed(self.seed, 4), grid, fp, &mut grass);
+        }
+        for (k, o) in out.iter_mut().enumerate() {
+            *o = Self::floor_colour(clearing[k], under[k], grass[k]);
+        }
+        let (n_last, e_last) = (grid.x(rows - 1), grid.y(cols - 1));
+        let mut leaves = vec![0.0f32; count];
+        for layer in &self.layers {
+            let c = layer.cell_m;
+            // Every cell a point of the grid can look at (its own and the eight around it).
+            let (i0, j0) = (floor_i64(grid.x0 / c) - 1, floor_i64(grid.y0 / c) - 1);
+            let (i1, j1) = (floor_i64(n_last / c) + 1, floor_i64(e_last / c) + 1);
+            let span = (j1 - j0 + 1) as usize;
+            let crowns: Vec<Crown> = (i0..=i1)
+                .flat_map(|i| (j0..=j1).map(move |j| (i, j)))
+                .map(|(i, j)| self.crown(layer, i, j))
+                .collect();
+            let lookup = |i: i64, j: i64| crowns[(i - i0) as usize * span + (j - j0) as usize];
+            let leaves_seed = sub_seed(sub_seed(self.seed, layer.salt), 7);
+            self.leaves.sample_grid(leaves_seed, grid, fp, &mut leaves);
+            for i in 0..rows {
+                let n = grid.x(i);
+                for j in 0..cols {
+                    let k = i * cols + j;
+                    out[k] =
+                        self.composite_layer(layer, n, grid.y(j), fp, out[k], clearing[k], lookup, || {
+                            leaves[k]
+                        });
+                }
+            }
+        }
     }
 }
 
@@ -219,8 +339,15 @@ pub struct City {
     asphalt: Fbm,
     pavement: Fbm,
     roof: Fbm,
+    grain: Fbm,
     shadow: (f64, f64),
 }
+
+/// Amplitude of the city's fine grain, gray levels (see [`City::new`]); the normalised noise
+/// lies mostly within +-0.4, so about +-6 gray levels. Chosen by the speed-scenes suite: at 6
+/// the Farneback median estimate over the city was still 7 m/s off, at 16 it is about 1 m/s,
+/// while the city's texture richness stays far below the forest's.
+const CITY_GRAIN: f32 = 16.0;
 
 impl City {
     /// A city from a seed.
@@ -234,8 +361,25 @@ impl City {
             asphalt: Fbm::new(6.0, 6),
             pavement: Fbm::new(3.0, 5),
             roof: Fbm::new(8.0, 4),
+            // Fine grain over everything (asphalt aggregate, roof gravel, paving joints) at
+            // 0.4-1.6 m, so the large uniform areas are faint but not blank and dense flow
+            // (Farneback) finds structure on most of a 640x360 view, while the city stays far
+            // less textured than the forest.
+            grain: Fbm {
+                base_wavelength: 1.6,
+                octaves: 3,
+                lacunarity: 2.0,
+                gain: 0.7,
+            },
             shadow: shadow_per_height(),
         }
+    }
+
+    /// The city's albedo with its grain: the layout's colour plus [`CITY_GRAIN`] times the
+    /// grain noise, kept in 0..=255.
+    #[inline]
+    fn with_grain(layout: f32, grain: f32) -> f32 {
+        (layout + CITY_GRAIN * grain).clamp(0.0, 255.0)
     }
 
     /// A street running along `along` (the other axis is `across`, measured from the
@@ -363,6 +507,32 @@ impl City {
 
 impl GroundTexture for City {
     fn albedo(&self, n: f64, e: f64, fp: f64) -> f32 {
+        let grain = self.grain.sample(sub_seed(self.seed, 35), n, e, fp);
+        Self::with_grain(self.layout(n, e, fp), grain)
+    }
+
+    /// The same values as `albedo`, with the grain through [`Fbm::sample_grid`].
+    fn fill(&self, grid: &Grid, fp: f64, out: &mut [f32]) {
+        let count = grid.rows * grid.cols;
+        let mut grain = vec![0.0f32; count];
+        self.grain
+            .sample_grid(sub_seed(self.seed, 35), grid, fp, &mut grain);
+        for (i, (row, grain_row)) in out[..count]
+            .chunks_exact_mut(grid.cols.max(1))
+            .zip(grain.chunks_exact(grid.cols.max(1)))
+            .enumerate()
+        {
+            let n = grid.x(i);
+            for (j, (v, &g)) in row.iter_mut().zip(grain_row).enumerate() {
+                *v = Self::with_grain(self.layout(n, grid.y(j), fp), g);
+            }
+        }
+    }
+}
+
+impl City {
+    /// The street grid, blocks, roofs and cars at (n, e), without the grain.
+    fn layout(&self, n: f64, e: f64, fp: f64) -> f32 {
         let (pn, pe, w) = (self.block_north_m, self.block_east_m, self.street_m);
         // A seeded offset of the grid, so different seeds do not share street positions.
         let on = unit_from_hash(hash2(self.seed, 1, 0)) * pn;
@@ -410,8 +580,31 @@ impl Water {
 
 impl GroundTexture for Water {
     fn albedo(&self, n: f64, e: f64, fp: f64) -> f32 {
-        52.0 + 4.0 * self.swell.sample(sub_seed(self.seed, 40), n, e, fp)
-            + 1.5 * self.ripples.sample(sub_seed(self.seed, 41), n, e, fp)
+        Self::shade(
+            self.swell.sample(sub_seed(self.seed, 40), n, e, fp),
+            self.ripples.sample(sub_seed(self.seed, 41), n, e, fp),
+        )
+    }
+
+    /// The same values as `albedo`, with both noises through [`Fbm::sample_grid`].
+    fn fill(&self, grid: &Grid, fp: f64, out: &mut [f32]) {
+        let count = grid.rows * grid.cols;
+        let (mut swell, mut ripples) = (vec![0.0f32; count], vec![0.0f32; count]);
+        self.swell
+            .sample_grid(sub_seed(self.seed, 40), grid, fp, &mut swell);
+        self.ripples
+            .sample_grid(sub_seed(self.seed, 41), grid, fp, &mut ripples);
+        for ((o, &s), &r) in out[..count].iter_mut().zip(&swell).zip(&ripples) {
+            *o = Self::shade(s, r);
+        }
+    }
+}
+
+impl Water {
+    /// The albedo from the swell and ripple noise values.
+    #[inline]
+    fn shade(swell: f32, ripples: f32) -> f32 {
+        52.0 + 4.0 * swell + 1.5 * ripples
     }
 }
 
@@ -497,6 +690,45 @@ mod tests {
                 for fp in [0.0, 0.05, 0.5, 5.0, 50.0] {
                     let a = t.albedo(n, e, fp);
                     assert!((0.0..=255.0).contains(&a), "{a} at ({n}, {e}) fp {fp}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn tile_fills_equal_point_evaluation_bit_for_bit() {
+        let textures: [Box<dyn GroundTexture>; 3] = [
+            Box::new(Forest::new(5)),
+            Box::new(City::new(5)),
+            Box::new(Water::new(5)),
+        ];
+        // Level-0 and coarser tiles, one straddling a clearing edge and the grid origin.
+        for (x0, y0, step) in [
+            (-4.0, -4.0, 0.125),
+            (816.0, -1232.0, 0.125),
+            (-64.0, 128.0, 1.0),
+            (0.0, 0.0, 8.0),
+        ] {
+            let grid = Grid {
+                x0,
+                y0,
+                step,
+                rows: 23,
+                cols: 19,
+            };
+            for t in &textures {
+                let mut out = vec![0.0f32; grid.rows * grid.cols];
+                t.fill(&grid, step, &mut out);
+                for i in 0..grid.rows {
+                    for j in 0..grid.cols {
+                        let want = t.albedo(grid.x(i), grid.y(j), step);
+                        let got = out[i * grid.cols + j];
+                        assert_eq!(
+                            got.to_bits(),
+                            want.to_bits(),
+                            "({i}, {j}) of {grid:?}: {got} vs {want}"
+                        );
+                    }
                 }
             }
         }

@@ -378,3 +378,36 @@ fn bad_frontal_input_is_an_error_naming_the_field() {
             .contains("distance_m")
     );
 }
+
+/// The level-camera fast path (column spans, shading from span data) renders the image the
+/// plain ray-by-ray trace does: equal to rounding except where rounding moves a silhouette.
+#[test]
+fn level_fast_path_matches_the_per_ray_trace() {
+    for kind in [SceneKind::Trees, SceneKind::Course, SceneKind::Wall] {
+        let s = Scenario {
+            samples: 4,
+            lateral_mps: 0.3,
+            ..scenario(kind, 96, 64)
+        };
+        let seq = build_sequence(&s).unwrap();
+        let scene = generators::frontal::FrontalScene::from_scenario(&s).unwrap();
+        let cam = seq.sequence_info().intrinsics;
+        let (_, pose) = seq.pose_of_frame(1);
+        // A level camera (no roll or pitch), so `render` takes the fast path.
+        assert!(pose.rotation[(0, 1)] == 0.0 && pose.rotation[(1, 1)] == 0.0);
+        let (mut fast, mut slow) = (
+            datasets::ImageF32::new(cam.width, cam.height),
+            datasets::ImageF32::new(cam.width, cam.height),
+        );
+        generators::Scene::render(&scene, &cam, &pose, s.samples, &mut fast);
+        scene.render_per_ray(&cam, &pose, s.samples, &mut slow);
+        let differing = fast
+            .as_slice()
+            .iter()
+            .zip(slow.as_slice())
+            .filter(|(a, b)| (*a - *b).abs() > 1e-3)
+            .count();
+        assert!(differing <= 2, "{kind}: {differing} pixels differ");
+        assert!(fast.as_slice().iter().any(|&v| v != fast.as_slice()[0]));
+    }
+}

@@ -251,9 +251,10 @@ fn mean_abs_diff(a: &ImageF32, b: &ImageF32) -> f64 {
     sum / a.as_slice().len() as f64
 }
 
-/// 4 and 16 samples a pixel agree to within 0.5 gray levels on average (measured: 0.11 to 0.24): the band-limited
-/// texture leaves little for supersampling to remove. A point-sampled render (1 sample) of
-/// the same view is further away, so the bound is not vacuous.
+/// 4 and 16 samples a pixel agree to within 0.5 gray levels on average (measured: 0.01 to
+/// 0.23): the band-limited texture leaves little for supersampling to remove. A point-sampled
+/// render (1 sample) of the same view is further away (0.08 to 1.14), so the bound is not
+/// vacuous.
 #[test]
 fn four_and_sixteen_samples_differ_little() {
     for (kind, altitude, tilt) in [
@@ -428,4 +429,82 @@ fn water_glints_stay_fixed_in_the_image_while_the_surface_moves() {
     }
     assert!(same, "glints moved with a pure translation");
     assert!(peak > 50.0, "the glitter lobe must be in view: peak {peak}");
+}
+
+/// The fast renderer (f32 slopes along rows, located texels, tile slots) against its plain
+/// reference (per-sample f64 ray-ground intersection, the same sampling rule): they differ
+/// only by f32 rounding of the texel coordinates, far below a gray level. Views cover the
+/// blended levels (300 m, odd size), a tilt with several levels across the image, the glints,
+/// a rotated camera and the R2 (non-square) sample pattern.
+#[test]
+fn fast_render_matches_its_plain_reference() {
+    for (kind, altitude, tilt, yaw, samples, (w, h)) in [
+        (SceneKind::Forest, 100.0, 0.0, 0.0, 4, (160, 90)),
+        (SceneKind::Forest, 300.0, 0.0, 33.0, 4, (97, 61)),
+        (SceneKind::City, 100.0, 35.0, -20.0, 5, (128, 72)),
+        (SceneKind::Water, 80.0, 10.0, 0.0, 4, (120, 68)),
+    ] {
+        let s = Scenario {
+            altitude_m: altitude,
+            tilt_deg: tilt,
+            yaw_deg: yaw,
+            ..scenario(kind, w, h)
+        };
+        let seq = build(&s);
+        let cam = seq.info().intrinsics;
+        let (_, pose) = seq.pose_of_frame(1);
+        let scene = GroundScene::for_kind(kind, s.seed).unwrap();
+        let mut fast = ImageF32::new(w, h);
+        scene.render(&cam, &pose, samples, &mut fast);
+        let mut reference = ImageF32::new(w, h);
+        scene.render_reference(&cam, &pose, samples, &mut reference);
+        let worst = fast
+            .as_slice()
+            .iter()
+            .zip(reference.as_slice())
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        let mean = mean_abs_diff(&fast, &reference);
+        eprintln!("{kind:?} {altitude} m {tilt} deg: fast vs reference max {worst:.4}, mean {mean:.5}");
+        assert!(worst < 0.05 && mean < 0.002, "{kind:?}: max {worst}, mean {mean}");
+    }
+}
+
+/// The row-incremental truth against the per-pixel ray-ground intersection and projection.
+#[test]
+fn fast_truth_matches_its_plain_reference() {
+    let s = Scenario {
+        tilt_deg: 25.0,
+        lateral_mps: 4.0,
+        vertical_mps: 2.0,
+        roll_rate_dps: 20.0,
+        yaw_rate_dps: -30.0,
+        ..scenario(SceneKind::Forest, 161, 91)
+    };
+    let seq = build(&s);
+    let cam = seq.info().intrinsics;
+    let (from, to) = (seq.pose_of_frame(0).1, seq.pose_of_frame(1).1);
+    let fast = ground_truth(&cam, &from, &to);
+    let reference = generators::ground::ground_truth_reference(&cam, &from, &to);
+    let (fd, rd) = (fast.depth.unwrap(), reference.depth.unwrap());
+    let mut valid = 0;
+    for y in 0..cam.height {
+        for x in 0..cam.width {
+            let (a, b) = (fast.flow.get(x, y), reference.flow.get(x, y));
+            assert_eq!(a.is_some(), b.is_some(), "validity at ({x}, {y})");
+            if let (Some(a), Some(b)) = (a, b) {
+                assert!(
+                    (a.0 - b.0).abs() < 1e-4 && (a.1 - b.1).abs() < 1e-4,
+                    "({x}, {y}): {a:?} vs {b:?}"
+                );
+                valid += 1;
+            }
+            assert!((fd.get(x, y) - rd.get(x, y)).abs() < 1e-3 * rd.get(x, y));
+        }
+    }
+    assert!(valid > 10_000, "{valid}");
+    assert!(
+        valid < cam.width * cam.height,
+        "the test must see vectors leave the view"
+    );
 }

@@ -16,7 +16,10 @@
 //! With no roll or pitch every ray of an image column shares its horizontal direction, so
 //! [`ColumnIndex`] does the bin lookup and the horizontal half of each intersection (a cylinder's
 //! quadratic, a box's north and east slabs) once per column; a ray then only meets the vertical
-//! slabs. Hits record the face entered ([`Entry`]); surface coordinates and incidence (an atan2
+//! slabs. When the camera is between the ground and every candidate's top, [`ColumnSpans`]
+//! reduces a column further to open intervals of the ray's vertical slope, one per side
+//! entry, so a ray is a few comparisons. [`AzimuthIndex::solid_before`] is the occlusion
+//! (any-hit) query of the flow truth. Hits record the face entered ([`Entry`]); surface coordinates and incidence (an atan2
 //! and square roots) are derived only for shaded rays ([`Hit::shading`]).
 //!
 //! # Conventions
@@ -371,6 +374,8 @@ pub struct AzimuthIndex {
     items: Vec<u32>,
     /// Horizontal distance from the origin to each solid's footprint.
     near_m: Vec<f64>,
+    /// Down coordinate of each solid's top (-height).
+    top_z: Vec<f64>,
 }
 
 impl AzimuthIndex {
@@ -449,6 +454,7 @@ impl AzimuthIndex {
             offsets,
             items,
             near_m,
+            top_z: world.solids.iter().map(|shape| -shape.height_m()).collect(),
         }
     }
 
@@ -686,6 +692,199 @@ impl ColumnIndex {
     }
 }
 
+/// A side entry of one column: rays of the column whose vertical slope (the ray's down
+/// component, horizontal part fixed) lies strictly inside (`s_lo`, `s_hi`) enter solid `index`
+/// through its side at `t`.
+#[derive(Clone, Copy, Debug)]
+struct SideSpan {
+    s_lo: f64,
+    s_hi: f64,
+    t: f64,
+    index: u32,
+    entry: Entry,
+    /// The entry's first surface coordinate (arc length or face coordinate, the same for
+    /// every ray of the column) and |n . d| of the horizontal part (the incidence's numerator).
+    a_m: f64,
+    cos_numerator: f64,
+}
+
+/// Per-column hits as intervals of the vertical slope, for a camera inside every candidate's
+/// vertical slab (between the ground and the solid's top, as a UAV among trunks and walls is).
+///
+/// # Algorithm
+/// Along a column's rays `o + t (dx, dy, s)` a solid's horizontal entry `h_in` is fixed; the
+/// ray is still inside the vertical slab [z_lo, z_hi] there when z_lo < o.z + h_in s < z_hi, an
+/// open interval of s. Side hits are at the fixed t = `h_in`, so the nearest hit of a ray is
+/// the first interval (sorted by `h_in`) that contains its slope, else the ground (slope
+/// descending) or the sky. A column where the camera is outside some candidate's slab (above a
+/// crate, so tops are visible) keeps the exact [`ColumnIndex::trace`]. Hits equal the column
+/// index's except for slopes within rounding of an interval's end.
+#[derive(Clone, Debug)]
+pub struct ColumnSpans {
+    /// Per column: spans `spans[start..end]`, nearest first, and whether the column falls back
+    /// to the exact trace.
+    columns: Vec<(u32, u32, bool)>,
+    spans: Vec<SideSpan>,
+    exact: ColumnIndex,
+}
+
+impl ColumnIndex {
+    /// The slope intervals of every column, seen from `origin` (the index's origin);
+    /// `directions` are the columns' horizontal directions the index was built from.
+    #[must_use]
+    pub fn spans(&self, world: &World, origin: &Vector3<f64>, directions: &[(f64, f64)]) -> ColumnSpans {
+        let oz = origin.z;
+        let mut columns = Vec::with_capacity(self.columns.len());
+        let mut spans = Vec::new();
+        for (&(start, end, horizontal), &(dx, dy)) in self.columns.iter().zip(directions) {
+            let first = spans.len();
+            let level = Vector3::new(dx, dy, 0.0);
+            let mut exact = false;
+            for c in &self.cands[start as usize..end as usize] {
+                if !(c.z_lo < oz && oz < c.z_hi) {
+                    exact = true;
+                    break;
+                }
+                if !(c.h_in > MIN_HIT_T && c.h_in < c.h_out) {
+                    continue;
+                }
+                let (surface, cos) =
+                    c.h_entry
+                        .surface(&world.solids[c.index as usize], origin, &level, c.h_in);
+                let a_m = match surface {
+                    Surface::CylinderSide { arc_m, .. } => arc_m,
+                    Surface::Face { a_m, .. } => a_m,
+                };
+                spans.push(SideSpan {
+                    s_lo: (c.z_lo - oz) / c.h_in,
+                    s_hi: (c.z_hi - oz) / c.h_in,
+                    t: c.h_in,
+                    index: c.index,
+                    entry: c.h_entry,
+                    a_m,
+                    cos_numerator: cos * horizontal,
+                });
+            }
+            if exact {
+                spans.truncate(first);
+            } else {
+                // Nearest first; ties keep the candidates' order, as the exact trace does.
+                spans[first..].sort_by(|a, b| a.t.total_cmp(&b.t));
+            }
+            columns.push((first as u32, spans.len() as u32, exact));
+        }
+        ColumnSpans {
+            columns,
+            spans,
+            exact: self.clone(),
+        }
+    }
+}
+
+impl ColumnSpans {
+    /// The nearest hit of the ray `origin + t d` whose horizontal direction is that of
+    /// `column` (see [`ColumnIndex::trace`]).
+    #[must_use]
+    #[inline]
+    pub fn trace(&self, world: &World, origin: &Vector3<f64>, column: usize, d: &Vector3<f64>) -> Hit {
+        let (start, end, exact) = self.columns[column];
+        if exact {
+            return self.trace_exact(world, origin, column, d);
+        }
+        let s = d.z;
+        for span in &self.spans[start as usize..end as usize] {
+            if s > span.s_lo && s < span.s_hi {
+                return Hit {
+                    t: span.t,
+                    target: HitTarget::Solid {
+                        index: span.index,
+                        entry: span.entry,
+                    },
+                };
+            }
+        }
+        if world.ground && s > 0.0 && origin.z < 0.0 {
+            Hit {
+                t: -origin.z / s,
+                target: HitTarget::Ground,
+            }
+        } else {
+            Hit {
+                t: f64::INFINITY,
+                target: HitTarget::Sky,
+            }
+        }
+    }
+
+    /// The exact trace of a column that has no spans (kept out of line: it is rare).
+    #[cold]
+    #[inline(never)]
+    fn trace_exact(&self, world: &World, origin: &Vector3<f64>, column: usize, d: &Vector3<f64>) -> Hit {
+        self.exact.trace(world, origin, column, d)
+    }
+
+    /// For a side hit of solid `index` in `column`: the first surface coordinate and the
+    /// numerator of |cos incidence| (divide by |d|), both the same along the column.
+    #[must_use]
+    #[inline]
+    pub fn side_surface(&self, column: usize, index: u32) -> Option<(f64, f64)> {
+        let (start, end, _) = self.columns[column];
+        self.spans[start as usize..end as usize]
+            .iter()
+            .find(|span| span.index == index)
+            .map(|span| (span.a_m, span.cos_numerator))
+    }
+
+    /// Whether `column` has a slope `s` within `tol` (relative) of one of its interval ends,
+    /// where rounding may decide the hit differently from the exact trace.
+    #[must_use]
+    pub fn near_an_end(&self, column: usize, s: f64, tol: f64) -> bool {
+        let (start, end, _) = self.columns[column];
+        self.spans[start as usize..end as usize].iter().any(|span| {
+            (s - span.s_lo).abs() <= tol * span.s_lo.abs().max(1e-300)
+                || (s - span.s_hi).abs() <= tol * span.s_hi.abs().max(1e-300)
+        })
+    }
+}
+
+impl AzimuthIndex {
+    /// Whether a solid meets the ray `origin + t d` (the index's origin) at some t < `limit`:
+    /// the occlusion query of the flow truth, with the trace's nearest-first early exit. The
+    /// ground is not tested (it cannot hide a point above it from a camera above it).
+    #[must_use]
+    #[inline]
+    pub fn solid_before(&self, world: &World, d: &Vector3<f64>, limit: f64) -> bool {
+        let o = &self.origin;
+        let horizontal = (d.x * d.x + d.y * d.y).sqrt();
+        if horizontal > 0.0 {
+            let b = azimuth_bin(pseudo_angle(d.x, d.y));
+            for &i in &self.items[self.offsets[b] as usize..self.offsets[b + 1] as usize] {
+                let near = self.near_m[i as usize];
+                if near > limit * horizontal {
+                    return false;
+                }
+                // A rising ray already above the top where it reaches the footprint's distance
+                // stays above it (a 1 nm margin keeps the skip conservative under rounding).
+                if d.z < 0.0 && o.z * horizontal + near * d.z < (self.top_z[i as usize] - 1e-9) * horizontal {
+                    continue;
+                }
+                if let Some((t, _)) = world.solids[i as usize].entry(o, d)
+                    && t < limit
+                {
+                    return true;
+                }
+            }
+            false
+        } else {
+            world
+                .solids
+                .iter()
+                .enumerate()
+                .any(|(i, s)| self.near_m[i] > 0.0 && s.entry(o, d).is_some_and(|(t, _)| t < limit))
+        }
+    }
+}
+
 impl World {
     /// The nearest hit by testing every solid (the slow, obvious reference for the index).
     #[must_use]
@@ -814,5 +1013,72 @@ mod tests {
             }
         }
         assert!(index.columns(&world, &[(0.0, 0.0)]).is_none());
+    }
+
+    #[test]
+    fn spans_agree_with_the_columns() {
+        let world = scattered_world();
+        let o = Vector3::new(0.0, 0.3, -1.0);
+        let index = AzimuthIndex::new(&world, &o);
+        let directions: Vec<(f64, f64)> = (0..2000)
+            .map(|k| {
+                let a = f64::from(k) * 0.003_141_59;
+                (a.cos(), a.sin())
+            })
+            .collect();
+        let columns = index.columns(&world, &directions).unwrap();
+        let spans = columns.spans(&world, &o, &directions);
+        let (mut solid, mut boundary) = (0, 0);
+        for (c, &(dx, dy)) in directions.iter().enumerate() {
+            for j in 0..200 {
+                let d = Vector3::new(dx, dy, (f64::from(j) - 80.0) * 0.005);
+                let fast = spans.trace(&world, &o, c, &d);
+                let exact = columns.trace(&world, &o, c, &d);
+                if fast != exact {
+                    assert!(
+                        spans.near_an_end(c, d.z, 1e-12),
+                        "column {c} ray {j}: {fast:?} vs {exact:?}"
+                    );
+                    boundary += 1;
+                }
+                solid += usize::from(matches!(exact.target, HitTarget::Solid { .. }));
+            }
+        }
+        assert!(
+            solid > 20_000 && boundary < 10,
+            "{solid} solid hits, {boundary} at interval ends"
+        );
+        // Above a box top the exact trace is kept (tops are visible).
+        let high = Vector3::new(0.0, 0.3, -2.0);
+        let index = AzimuthIndex::new(&world, &high);
+        let columns = index.columns(&world, &directions).unwrap();
+        let spans = columns.spans(&world, &high, &directions);
+        for (c, &(dx, dy)) in directions.iter().enumerate().step_by(7) {
+            for j in 0..40 {
+                let d = Vector3::new(dx, dy, (f64::from(j) - 10.0) * 0.05);
+                assert_eq!(
+                    spans.trace(&world, &high, c, &d),
+                    columns.trace(&world, &high, c, &d)
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn occlusion_query_agrees_with_the_nearest_hit() {
+        let world = scattered_world();
+        let o = Vector3::new(0.0, 0.3, -1.0);
+        let index = AzimuthIndex::new(&world, &o);
+        let mut occluded = 0;
+        for k in 0..20_000 {
+            let a = f64::from(k) * 0.000_314_159 * 2.0;
+            let d = Vector3::new(a.cos(), a.sin(), ((f64::from(k) * 0.618).fract() - 0.7) * 0.6);
+            let limit = 2.0 + (f64::from(k) * 0.377).fract() * 20.0;
+            let nearest = world.trace_brute_force(&o, &d);
+            let solid_nearer = matches!(nearest.target, HitTarget::Solid { .. }) && nearest.t < limit;
+            assert_eq!(index.solid_before(&world, &d, limit), solid_nearer, "ray {k}");
+            occluded += usize::from(solid_nearer);
+        }
+        assert!(occluded > 1000 && occluded < 19_000, "{occluded}");
     }
 }

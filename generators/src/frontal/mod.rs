@@ -8,10 +8,14 @@
 //! follows multisample anti-aliasing: each surface under the pixel is shaded once, with the
 //! texture band-limited by the whole pixel's footprint (the prefiltered equivalent of averaging
 //! band-limited supersamples, [`texture`]), at the pixel centre when one surface covers the
-//! pixel and at its first sample otherwise, and weighted by its share of the samples. The
-//! procedural texture is the cost of rendering, so this shades about one sample per pixel.
-//! Level cameras trace through per-column candidates ([`geometry::ColumnIndex`]), which give
-//! the same hits as the per-ray azimuth index.
+//! pixel and at its first sample otherwise, and weighted by its share of the samples, so about
+//! one sample per pixel is shaded. Textures are looked up in mip-mapped tiles of the procedural
+//! texture that the scene caches across frames ([`texture::CachedTextures`]).
+//! Level cameras (no roll or pitch) trace through per-column slope intervals
+//! ([`geometry::ColumnSpans`]): every ray of a column shares its horizontal direction, so a ray
+//! only compares its vertical slope with the column's few intervals, and a side hit's surface
+//! coordinate and incidence come from the interval too. They give the hits of the per-ray
+//! azimuth index ([`FrontalScene::render_per_ray`] is that plain path) up to rounding.
 //! Rows are rendered in parallel and every pixel depends on its own rays only, so the bytes
 //! are the same for any thread count.
 //!
@@ -20,8 +24,10 @@
 //!   direction is scaled to camera-z 1); infinite for the sky.
 //! - flow: the hit point P projected into the camera at t+1, minus the pixel; the sky (points
 //!   at infinity) moves by the rotation alone. A vector is invalid when P leaves the view or is
-//!   behind the camera at t+1, or is occluded there: the ray from the t+1 camera through the
-//!   projection of P is re-traced and must meet P (depth equal within 1e-6 relative).
+//!   behind the camera at t+1, or is occluded there: no solid may lie on the ray from the t+1
+//!   camera to P before P (depth 1e-6 relative short of it), an any-hit query with the azimuth
+//!   index's nearest-first early exit ([`geometry::AzimuthIndex::solid_before`]); the ground
+//!   cannot hide a point above it from a camera above it.
 //! - per-pixel TTC: Z / V_z with Z the depth and V_z the camera's velocity along its optical
 //!   axis at t (DESIGN.md section 3); infinite when V_z <= 0 or for the sky.
 //! - obstacle ids (u16, 0 = ground, sky and background clutter).
@@ -48,9 +54,9 @@ use datasets::{DepthMap, FlowField, FrameTruth, ImageF32, Intrinsics, PairTruth,
 use crate::error::GenError;
 use crate::pose::{BodyState, CameraMount, CameraPose};
 use crate::scene::{Scene, SceneSequence};
-use geometry::{AzimuthIndex, ColumnIndex, Hit, HitTarget, Surface, World};
+use geometry::{AzimuthIndex, ColumnSpans, Hit, HitTarget, Surface, World};
 use layouts::build_layout;
-use texture::{Material, Textures};
+use texture::{CachedTextures, GROUND_SURFACE, Textures, TileCursor};
 
 pub use obstacles::FRONTAL_GATE_HALF_WIDTH_M;
 
@@ -63,9 +69,8 @@ const MIN_FOOTPRINT_COS: f64 = 0.2;
 #[derive(Clone, Debug)]
 pub struct FrontalScene {
     world: World,
-    materials: Vec<Material>,
     ids: Vec<u16>,
-    textures: Textures,
+    textures: CachedTextures,
 }
 
 impl FrontalScene {
@@ -74,9 +79,8 @@ impl FrontalScene {
         let layout = build_layout(s)?;
         Ok(Self {
             world: layout.world,
-            materials: layout.materials,
             ids: layout.ids,
-            textures: Textures::new(s.seed),
+            textures: CachedTextures::new(Textures::new(s.seed), layout.materials),
         })
     }
 
@@ -84,6 +88,12 @@ impl FrontalScene {
     #[must_use]
     pub fn world(&self) -> &World {
         &self.world
+    }
+
+    /// Number of texture tiles the scene holds in its cache (see [`texture::CachedTextures`]).
+    #[must_use]
+    pub fn cached_texture_tiles(&self) -> usize {
+        self.textures.cached_tiles()
     }
 
     /// Obstacle id of each solid (0 = background).
@@ -101,7 +111,14 @@ impl FrontalScene {
 
     /// Intensity of one traced ray.
     #[inline]
-    fn shade(&self, origin: &Vector3<f64>, d: &Vector3<f64>, hit: &Hit, footprint_per_t: f64) -> f32 {
+    fn shade(
+        &self,
+        origin: &Vector3<f64>,
+        d: &Vector3<f64>,
+        hit: &Hit,
+        footprint_per_t: f64,
+        cursor: &mut TileCursor,
+    ) -> f32 {
         let (surface, cos_incidence) = hit.shading(&self.world, origin, d);
         let footprint = hit.t * footprint_per_t / cos_incidence.max(MIN_FOOTPRINT_COS);
         match (hit.target, surface) {
@@ -111,12 +128,11 @@ impl FrontalScene {
                     Surface::CylinderSide { arc_m, up_m } => (arc_m, up_m),
                     Surface::Face { a_m, b_m } => (a_m, b_m),
                 };
-                self.textures
-                    .shade_solid(self.materials[index as usize], index, a, b, footprint)
+                self.textures.shade(index, a, b, footprint, cursor)
             }
             _ => {
                 let p = origin + d * hit.t;
-                self.textures.shade_ground(p.x, p.y, footprint)
+                self.textures.shade(GROUND_SURFACE, p.x, p.y, footprint, cursor)
             }
         }
     }
@@ -135,6 +151,145 @@ impl FrontalScene {
         (d, index.trace(&self.world, &d))
     }
 
+    /// One pixel's intensity from its sample rays (`rays`, then the centre ray), shading each
+    /// surface under it once (see the module docs).
+    #[inline]
+    fn shade_pixel(
+        &self,
+        view: &PixelView,
+        rays: &[(Vector3<f64>, Hit)],
+        groups: &mut Vec<(u32, u32, usize)>,
+        cursor: &mut TileCursor,
+    ) -> f32 {
+        let origin = &view.origin;
+        let (samples, centre) = rays.split_at(view.samples);
+        groups.clear();
+        for (i, (_, hit)) in samples.iter().enumerate() {
+            let key = target_key(hit);
+            match groups.iter_mut().find(|g| g.0 == key) {
+                Some(g) => g.1 += 1,
+                None => groups.push((key, 1, i)),
+            }
+        }
+        if let [(key, _, first)] = groups[..] {
+            // One surface under the whole pixel: shade it once, at the pixel centre when the
+            // centre ray sees the same surface.
+            let (d, hit) = match centre.first() {
+                Some(c) if target_key(&c.1) == key => c,
+                _ => &samples[first],
+            };
+            self.shade(origin, d, hit, view.footprint_per_t, cursor)
+        } else {
+            let mut sum = 0.0f32;
+            for &(_, count, i) in groups.iter() {
+                let (d, hit) = &samples[i];
+                sum += count as f32 * self.shade(origin, d, hit, view.footprint_per_t, cursor);
+            }
+            sum * view.inv_samples
+        }
+    }
+
+    /// One row of a level camera's image with `N` samples a pixel: the same pixels as
+    /// [`Self::shade_pixel`] with the rays taken from the column spans, and side hits shaded
+    /// from the spans' surface data. `N` is a constant so the per-pixel loops unroll.
+    fn render_level_row<const N: usize>(
+        &self,
+        view: &PixelView,
+        level: &LevelRays,
+        y: usize,
+        row: &mut [f32],
+        cursor: &mut TileCursor,
+    ) {
+        let origin = &view.origin;
+        let slope_of = |oy: f64| level.down_per_v * ((y as f64 + oy - level.cy) / level.fy);
+        let slopes: [f64; N] = std::array::from_fn(|i| slope_of(level.offsets_y[i]));
+        let slots: [usize; N] = std::array::from_fn(|i| level.slot_of[i]);
+        let (centre_slot, centre_slope) = (level.slot_of[N], slope_of(0.0));
+        let sky = Hit {
+            t: f64::INFINITY,
+            target: HitTarget::Sky,
+        };
+        for (x, px) in row.iter_mut().enumerate() {
+            let first_column = x * level.slots;
+            let ray = |slot: usize, slope: f64| {
+                let column = first_column + slot;
+                let base = &level.bases[column];
+                (column, Vector3::new(base.x, base.y, base.z + slope))
+            };
+            let mut keys = [0u32; N];
+            let mut hits = [sky; N];
+            for i in 0..N {
+                let (column, d) = ray(slots[i], slopes[i]);
+                hits[i] = level.spans.trace(&self.world, origin, column, &d);
+                keys[i] = target_key(&hits[i]);
+            }
+            *px = if keys.iter().all(|&k| k == keys[0]) {
+                // One surface under the whole pixel: shade it once, at the pixel centre when the
+                // centre ray sees the same surface.
+                let (column, d) = ray(centre_slot, centre_slope);
+                let centre = level.spans.trace(&self.world, origin, column, &d);
+                if target_key(&centre) == keys[0] {
+                    self.shade_level(view, level.spans, column, &d, &centre, cursor)
+                } else {
+                    let (column, d) = ray(slots[0], slopes[0]);
+                    self.shade_level(view, level.spans, column, &d, &hits[0], cursor)
+                }
+            } else {
+                let mut groups = [(0u32, 0u32, 0usize); N];
+                let mut count = 0;
+                for (i, &key) in keys.iter().enumerate() {
+                    match groups[..count].iter_mut().find(|g| g.0 == key) {
+                        Some(g) => g.1 += 1,
+                        None => {
+                            groups[count] = (key, 1, i);
+                            count += 1;
+                        }
+                    }
+                }
+                let mut sum = 0.0f32;
+                for &(_, times, i) in &groups[..count] {
+                    let (column, d) = ray(slots[i], slopes[i]);
+                    sum += times as f32 * self.shade_level(view, level.spans, column, &d, &hits[i], cursor);
+                }
+                sum * view.inv_samples
+            };
+        }
+    }
+
+    /// [`Self::shade`] for a ray of a level camera's `column`: side hits take their surface
+    /// coordinate and incidence from the spans (no atan2), the rest is the same expression.
+    #[inline]
+    fn shade_level(
+        &self,
+        view: &PixelView,
+        spans: &ColumnSpans,
+        column: usize,
+        d: &Vector3<f64>,
+        hit: &Hit,
+        cursor: &mut TileCursor,
+    ) -> f32 {
+        let origin = &view.origin;
+        match hit.target {
+            HitTarget::Sky => Textures::shade_sky(d.x, d.y, d.z),
+            HitTarget::Ground => {
+                let cos_incidence = d.z / d.norm();
+                let footprint = hit.t * view.footprint_per_t / cos_incidence.max(MIN_FOOTPRINT_COS);
+                let (north, east) = (origin.x + d.x * hit.t, origin.y + d.y * hit.t);
+                self.textures
+                    .shade(GROUND_SURFACE, north, east, footprint, cursor)
+            }
+            HitTarget::Solid { index, entry } => match spans.side_surface(column, index) {
+                Some((a_m, cos_numerator)) if entry != geometry::Entry::Top => {
+                    let up_m = -(origin.z + d.z * hit.t);
+                    let cos_incidence = cos_numerator / d.norm();
+                    let footprint = hit.t * view.footprint_per_t / cos_incidence.max(MIN_FOOTPRINT_COS);
+                    self.textures.shade(index, a_m, up_m, footprint, cursor)
+                }
+                _ => self.shade(origin, d, hit, view.footprint_per_t, cursor),
+            },
+        }
+    }
+
     /// Depth along the optical axis at the principal point divided by the closing speed.
     #[must_use]
     pub fn ttc_at_principal_point(
@@ -148,6 +303,30 @@ impl FrontalScene {
         let vz = (pose.rotation.transpose() * state.velocity_world()).z;
         (hit.t.is_finite() && vz > 0.0).then(|| hit.t / vz)
     }
+}
+
+/// What every pixel of one render shares.
+struct PixelView {
+    origin: Vector3<f64>,
+    /// Footprint in metres per unit of depth (1 / f).
+    footprint_per_t: f64,
+    samples: usize,
+    inv_samples: f32,
+}
+
+/// The rays of a level camera (see [`column_index`]), for 1, 4, 9 or 16 samples a pixel (the
+/// square grids; other counts take the general path): sub-column `x * slots + slot_of[i]` and
+/// vertical slope `down_per_v (y + offsets_y[i] - cy) / fy` for sample i of pixel (x, y), the
+/// last entry being the pixel centre.
+struct LevelRays<'a> {
+    spans: &'a ColumnSpans,
+    bases: &'a [Vector3<f64>],
+    slots: usize,
+    slot_of: &'a [usize],
+    offsets_y: Vec<f64>,
+    down_per_v: f64,
+    cy: f64,
+    fy: f64,
 }
 
 /// Which surface a ray met, as one number (solids by index, then the ground, then the sky).
@@ -189,14 +368,15 @@ pub fn sample_offsets(samples: usize) -> Vec<(f64, f64)> {
 
 /// Column candidates for the rays through image columns `xs` from `pose`, when every ray of
 /// a column shares its horizontal direction: the camera's y axis (image down) is vertical in
-/// the world, i.e. no roll or pitch. `None` otherwise (rays are traced one by one).
+/// the world, i.e. no roll or pitch, as slope intervals ([`ColumnSpans`]). `None` otherwise
+/// (rays are traced one by one).
 fn column_index(
     world: &World,
     index: &AzimuthIndex,
     cam: &Intrinsics,
     pose: &CameraPose,
     xs: impl Iterator<Item = f64>,
-) -> Option<ColumnIndex> {
+) -> Option<ColumnSpans> {
     if pose.rotation[(0, 1)] != 0.0 || pose.rotation[(1, 1)] != 0.0 {
         return None;
     }
@@ -206,11 +386,26 @@ fn column_index(
             (d.x, d.y)
         })
         .collect();
-    index.columns(world, &directions)
+    index
+        .columns(world, &directions)
+        .map(|c| c.spans(world, &pose.position, &directions))
 }
 
-impl Scene for FrontalScene {
-    fn render(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: &mut ImageF32) {
+impl FrontalScene {
+    /// The image traced ray by ray through the azimuth index, without the level-camera column
+    /// spans: the plain reference the fast path is tested against.
+    pub fn render_per_ray(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: &mut ImageF32) {
+        self.render_with(cam, pose, samples, out, false);
+    }
+
+    fn render_with(
+        &self,
+        cam: &Intrinsics,
+        pose: &CameraPose,
+        samples: usize,
+        out: &mut ImageF32,
+        use_columns: bool,
+    ) {
         let index = AzimuthIndex::new(&self.world, &pose.position);
         let offsets = sample_offsets(samples);
         // Sub-columns: the distinct horizontal sample offsets, then the pixel centre.
@@ -228,60 +423,101 @@ impl Scene for FrontalScene {
         }
         let slots = sub_x.len();
         let w = cam.width;
-        let columns = column_index(
-            &self.world,
-            &index,
-            cam,
-            pose,
-            (0..w).flat_map(|x| sub_x.iter().map(move |&ox| x as f64 + ox)),
-        );
-        let origin = pose.position;
-        let trace = |x: usize, slot: usize, xf: f64, yf: f64| -> (Vector3<f64>, Hit) {
-            let d = pose.ray_world(cam, xf, yf);
-            let hit = match &columns {
-                Some(c) => c.trace(&self.world, &origin, x * slots + slot, &d),
-                None => index.trace(&self.world, &d),
-            };
-            (d, hit)
+        let columns = if use_columns {
+            column_index(
+                &self.world,
+                &index,
+                cam,
+                pose,
+                (0..w).flat_map(|x| sub_x.iter().map(move |&ox| x as f64 + ox)),
+            )
+        } else {
+            None
         };
+        let origin = pose.position;
+        // With level columns every ray is its sub-column's horizontal direction plus a vertical
+        // slope that is linear in the row: d = R (u, 0, 1) + (y - cy) / fy * R e_y.
+        let bases: Vec<Vector3<f64>> = match &columns {
+            Some(_) => (0..w)
+                .flat_map(|x| sub_x.iter().map(move |&ox| x as f64 + ox))
+                .map(|xf| pose.ray_world(cam, xf, cam.cy))
+                .collect(),
+            None => Vec::new(),
+        };
+        let down_per_v = pose.rotation[(2, 1)];
         // Textures are band-limited by the whole pixel's footprint (see the module docs).
-        let footprint_per_t = 1.0 / cam.fx;
-        let inv = 1.0 / offsets.len() as f32;
-        let centre_slot = slot_of[offsets.len()];
+        let view = PixelView {
+            origin,
+            footprint_per_t: 1.0 / cam.fx,
+            samples: offsets.len(),
+            inv_samples: 1.0 / offsets.len() as f32,
+        };
+        if let Some(spans) = &columns
+            && matches!(offsets.len(), 1 | 4 | 9 | 16)
+        {
+            let level = LevelRays {
+                spans,
+                bases: &bases,
+                slots,
+                slot_of: &slot_of,
+                offsets_y: offsets.iter().map(|o| o.1).chain(std::iter::once(0.0)).collect(),
+                down_per_v,
+                cy: cam.cy,
+                fy: cam.fy,
+            };
+            out.as_mut_slice()
+                .par_chunks_mut(w)
+                .enumerate()
+                // One tile cursor per rayon job, shared by its rows (tiles are pure functions of
+                // their keys, so which cursor remembers a tile does not change a value).
+                .for_each_init(TileCursor::default, |cursor, (y, row)| match view.samples {
+                    1 => self.render_level_row::<1>(&view, &level, y, row, cursor),
+                    4 => self.render_level_row::<4>(&view, &level, y, row, cursor),
+                    9 => self.render_level_row::<9>(&view, &level, y, row, cursor),
+                    _ => self.render_level_row::<16>(&view, &level, y, row, cursor),
+                });
+            return;
+        }
         out.as_mut_slice()
             .par_chunks_mut(w)
             .enumerate()
             .for_each(|(y, row)| {
-                let mut groups: Vec<(u32, u32, Vector3<f64>, Hit)> = Vec::with_capacity(offsets.len());
+                let mut groups: Vec<(u32, u32, usize)> = Vec::with_capacity(offsets.len());
+                let mut cursor = TileCursor::default();
+                // Vertical slopes of the samples' rows and of the centre row.
+                let slopes: Vec<f64> = offsets
+                    .iter()
+                    .chain(std::iter::once(&(0.0, 0.0)))
+                    .map(|&(_, oy)| down_per_v * ((y as f64 + oy - cam.cy) / cam.fy))
+                    .collect();
+                let mut rays: Vec<(Vector3<f64>, Hit)> = Vec::with_capacity(offsets.len() + 1);
                 for (x, px) in row.iter_mut().enumerate() {
-                    groups.clear();
-                    for (&(ox, oy), &slot) in offsets.iter().zip(&slot_of) {
-                        let (d, hit) = trace(x, slot, x as f64 + ox, y as f64 + oy);
-                        let key = target_key(&hit);
-                        match groups.iter_mut().find(|g| g.0 == key) {
-                            Some(g) => g.1 += 1,
-                            None => groups.push((key, 1, d, hit)),
+                    rays.clear();
+                    match &columns {
+                        Some(c) => {
+                            for (&slot, &slope) in slot_of.iter().zip(&slopes) {
+                                let column = x * slots + slot;
+                                let base = &bases[column];
+                                let d = Vector3::new(base.x, base.y, base.z + slope);
+                                rays.push((d, c.trace(&self.world, &origin, column, &d)));
+                            }
+                        }
+                        None => {
+                            for &(ox, oy) in offsets.iter().chain(std::iter::once(&(0.0, 0.0))) {
+                                let d = pose.ray_world(cam, x as f64 + ox, y as f64 + oy);
+                                rays.push((d, index.trace(&self.world, &d)));
+                            }
                         }
                     }
-                    if groups.len() == 1 {
-                        // One surface under the whole pixel: shade it once, at the pixel centre
-                        // when the centre ray sees the same surface.
-                        let (d, hit) = trace(x, centre_slot, x as f64, y as f64);
-                        let (d, hit) = if target_key(&hit) == groups[0].0 {
-                            (d, hit)
-                        } else {
-                            (groups[0].2, groups[0].3)
-                        };
-                        *px = self.shade(&origin, &d, &hit, footprint_per_t);
-                    } else {
-                        let mut sum = 0.0f32;
-                        for (_, count, d, hit) in &groups {
-                            sum += *count as f32 * self.shade(&origin, d, hit, footprint_per_t);
-                        }
-                        *px = sum * inv;
-                    }
+                    *px = self.shade_pixel(&view, &rays, &mut groups, &mut cursor);
                 }
             });
+    }
+}
+
+impl Scene for FrontalScene {
+    fn render(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: &mut ImageF32) {
+        self.render_with(cam, pose, samples, out, true);
     }
 
     fn pair_truth(
@@ -300,55 +536,63 @@ impl Scene for FrontalScene {
             from,
             (0..cam.width).map(|x| x as f64),
         );
+        let bases: Vec<Vector3<f64>> = match &columns {
+            Some(_) => (0..cam.width)
+                .map(|x| from.ray_world(cam, x as f64, cam.cy))
+                .collect(),
+            None => Vec::new(),
+        };
+        let down_per_v = from.rotation[(2, 1)];
         let vz = (from.rotation.transpose() * state.velocity_world()).z;
         let (w, h) = (cam.width, cam.height);
-        struct Px {
-            flow: Option<(f32, f32)>,
-            depth: f32,
-            ttc: f32,
-            id: u16,
-        }
-        let rows: Vec<Vec<Px>> = (0..h)
-            .into_par_iter()
-            .map(|y| {
-                (0..w)
-                    .map(|x| {
-                        let (xf, yf) = (x as f64, y as f64);
+        let motion = PairMotion {
+            from,
+            to,
+            to_rotation_t: to.rotation.transpose(),
+            index_to: &index_to,
+        };
+        let mut pixels = vec![PixelTruth::default(); w * h];
+        pixels.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+            let slope = down_per_v * ((y as f64 - cam.cy) / cam.fy);
+            for (x, px) in row.iter_mut().enumerate() {
+                let (xf, yf) = (x as f64, y as f64);
+                let (d, hit) = match &columns {
+                    Some(c) => {
+                        let base = &bases[x];
+                        let d = Vector3::new(base.x, base.y, base.z + slope);
+                        (d, c.trace(&self.world, &from.position, x, &d))
+                    }
+                    None => {
                         let d = from.ray_world(cam, xf, yf);
-                        let hit = match &columns {
-                            Some(c) => c.trace(&self.world, &from.position, x, &d),
-                            None => index_from.trace(&self.world, &d),
-                        };
-                        let flow = self.flow_of(cam, from, to, &index_to, &d, &hit, xf, yf);
-                        let ttc = if hit.t.is_finite() && vz > 0.0 {
-                            (hit.t / vz) as f32
-                        } else {
-                            f32::INFINITY
-                        };
-                        Px {
-                            flow,
-                            depth: hit.t as f32,
-                            ttc,
-                            id: self.id_of(&hit),
-                        }
-                    })
-                    .collect()
-            })
-            .collect();
+                        (d, index_from.trace(&self.world, &d))
+                    }
+                };
+                *px = PixelTruth {
+                    flow: self.flow_of(cam, &motion, &d, &hit, xf, yf),
+                    depth: hit.t as f32,
+                    ttc: if hit.t.is_finite() && vz > 0.0 {
+                        (hit.t / vz) as f32
+                    } else {
+                        f32::INFINITY
+                    },
+                    id: self.id_of(&hit),
+                };
+            }
+        });
         let mut flow = FlowField::new(w, h);
         let mut depth = Vec::with_capacity(w * h);
         let mut ttc = Vec::with_capacity(w * h);
         let mut ids = Vec::with_capacity(w * h);
-        for (y, row) in rows.into_iter().enumerate() {
-            for (x, p) in row.into_iter().enumerate() {
+        for (y, row) in pixels.chunks_exact(w).enumerate() {
+            for (x, p) in row.iter().enumerate() {
                 if let Some((u, v)) = p.flow {
                     flow.set(x, y, u, v);
                 }
-                depth.push(p.depth);
-                ttc.push(p.ttc);
-                ids.push(p.id);
             }
         }
+        depth.extend(pixels.iter().map(|p| p.depth));
+        ttc.extend(pixels.iter().map(|p| p.ttc));
+        ids.extend(pixels.iter().map(|p| p.id));
         PairTruth {
             flow,
             depth: DepthMap::from_vec(w, h, depth).ok(),
@@ -372,36 +616,54 @@ impl Scene for FrontalScene {
 
 impl FrontalScene {
     /// Forward flow of one pixel centre, `None` when the point leaves the view or is occluded.
-    #[allow(clippy::too_many_arguments)]
+    #[inline]
     fn flow_of(
         &self,
         cam: &Intrinsics,
-        from: &CameraPose,
-        to: &CameraPose,
-        index_to: &AzimuthIndex,
+        motion: &PairMotion,
         d: &Vector3<f64>,
         hit: &Hit,
         x: f64,
         y: f64,
     ) -> Option<(f32, f32)> {
         let sky = !hit.t.is_finite();
-        let q = if sky {
-            to.rotation.transpose() * d
-        } else {
-            to.world_to_camera(&(from.position + d * hit.t))
-        };
+        let o = &motion.to.position;
+        let relative = motion.from.position + d * hit.t - o;
+        let q = motion.to_rotation_t * if sky { *d } else { relative };
         let [x1, y1] = cam.project([q.x, q.y, q.z])?;
         if !cam.contains(x1, y1) {
             return None;
         }
-        let (_, back) = self.trace_pixel(cam, to, index_to, x1, y1);
+        // Visible when no solid lies between the t+1 camera and P (the re-traced ray meets P
+        // itself); the sky is seen along the same direction from the t+1 camera.
         let visible = if sky {
-            !back.t.is_finite()
+            let ground = self.world.ground && d.z > 0.0 && o.z < 0.0;
+            !ground && !motion.index_to.solid_before(&self.world, d, f64::INFINITY)
         } else {
-            (back.t - q.z).abs() <= OCCLUSION_REL_TOL * q.z
+            let towards = relative * (1.0 / q.z);
+            !motion
+                .index_to
+                .solid_before(&self.world, &towards, q.z * (1.0 - OCCLUSION_REL_TOL))
         };
         visible.then_some(((x1 - x) as f32, (y1 - y) as f32))
     }
+}
+
+/// The two camera poses of a truth pair, with what every pixel's flow needs of them.
+struct PairMotion<'a> {
+    from: &'a CameraPose,
+    to: &'a CameraPose,
+    to_rotation_t: nalgebra::Matrix3<f64>,
+    index_to: &'a AzimuthIndex,
+}
+
+/// The truth of one pixel centre.
+#[derive(Clone, Copy, Debug, Default)]
+struct PixelTruth {
+    flow: Option<(f32, f32)>,
+    depth: f32,
+    ttc: f32,
+    id: u16,
 }
 
 /// Builds a frontal sequence from a validated scenario.
