@@ -3,14 +3,18 @@
 
 Renders a forest pair at each size with the release binary (or takes --prev/--next), then for
 each method times OpenCV single-threaded (cv2.setNumThreads(1)), median of --repeat calls, and
-`uavflow flow --method ... --json` (its median_ms: the method's compute time alone) with
-RAYON_NUM_THREADS=1 and 2, interleaving the three round by round (one call each per round, so
-a shared machine's load drifts hit all three alike) and taking medians over --repeat rounds. Prints one line per method and size:
+`uavflow flow --method ... --json` (its median_ms: the method's compute time alone, for
+Lucas-Kanade corners included, as the OpenCV side times goodFeaturesToTrack +
+calcOpticalFlowPyrLK) with RAYON_NUM_THREADS=1 and 2, interleaving the three round by round so
+that a shared machine's load drifts hit all three alike, and taking medians over --repeat
+rounds. Within a round each side is timed warm: OpenCV after one untimed call, uavflow as the
+median of --inner calls in one process (its first call pays the page faults of fresh buffers,
+which OpenCV's warm-up call also pays untimed). Prints one line per method and size:
 
     method size opencv_ms ours_1t_ms ours_2t_ms ours/opencv(1t) speedup(2t/1t)
 
 Run from the repository root after `cargo build --release`:
-    python3 tools/compare_opencv.py [--repeat 7] [--sizes 640x480,1280x720]
+    python3 tools/compare_opencv.py [--repeat 7] [--inner 5] [--sizes 640x480,1280x720]
 """
 
 import argparse
@@ -50,7 +54,7 @@ def opencv_methods():
 
 
 def time_opencv(fn, a, b, repeat):
-    fn(a, b)
+    fn(a, b)  # warm-up, untimed
     times = []
     for _ in range(repeat):
         t = time.perf_counter()
@@ -71,14 +75,15 @@ def time_ours(binary, method, extra, prev, nxt, repeat, threads, out):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--binary", default="target/release/uavflow")
-    ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--repeat", type=int, default=7, help="rounds; the medians are over these")
+    ap.add_argument("--inner", type=int, default=5, help="warm calls per round and side")
     ap.add_argument("--sizes", default="640x480,1280x720")
     ap.add_argument("--scene", default="forest")
     ap.add_argument("--methods", default="farneback,lucas-kanade,dis")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     wanted = set(args.methods.split(","))
-    print(f"OpenCV {cv2.__version__}; median of {args.repeat}; scene {args.scene}")
+    print(f"OpenCV {cv2.__version__}; median of {args.repeat} rounds x {args.inner} calls; scene {args.scene}")
     print(f"{'method':<14} {'size':<10} {'opencv_ms':>10} {'ours_1t':>9} {'ours_2t':>9} {'ours/cv':>8} {'2t/1t':>6}")
     with tempfile.TemporaryDirectory() as tmp:
         for size in args.sizes.split(","):
@@ -95,9 +100,9 @@ def main():
                 out = os.path.join(tmp, "out.flo")
                 cv_t, one_t, two_t, err = [], [], [], None
                 for _ in range(args.repeat):
-                    cv_t.append(time_opencv(fn, a, b, 1))
-                    one, err = time_ours(args.binary, name, extra, prev, nxt, 1, 1, out)
-                    two, _ = time_ours(args.binary, name, extra, prev, nxt, 1, 2, out)
+                    cv_t.append(time_opencv(fn, a, b, args.inner))
+                    one, err = time_ours(args.binary, name, extra, prev, nxt, args.inner, 1, out)
+                    two, _ = time_ours(args.binary, name, extra, prev, nxt, args.inner, 2, out)
                     if one is None or two is None:
                         break
                     one_t.append(one)

@@ -1,4 +1,6 @@
-//! Criterion benches of the dense flow methods at 640x480 and 1280x720, on 1 and 2 threads.
+//! Criterion benches of the flow methods at 640x480 and 1280x720, on 1 and 2 threads: the dense
+//! methods here, and Lucas-Kanade and DIS from `common::bench_trackers` (also the whole of
+//! `benches/flow_tracking.rs`), so `--bench flow -- 'lucas|dis'` selects those two.
 //!
 //! The frames are a deterministic band-limited texture and the same texture translated by
 //! (1.3, -0.7) px, so every method does its full work (no early exits on flat input).
@@ -11,7 +13,7 @@ use harness::flow::registry::build_dense;
 use harness::params::ParamMap;
 
 mod common;
-use common::frame;
+use common::{bench_trackers, frame};
 
 fn bench_methods(c: &mut Criterion) {
     let methods = [
@@ -64,5 +66,5 @@ fn bench_methods(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench_methods);
+criterion_group!(benches, bench_methods, bench_trackers);
 criterion_main!(benches);

@@ -7,50 +7,10 @@
 //! (1.3, -0.7) px. Run:
 //! `cargo bench -p uavflow-harness --bench flow_tracking -- --warm-up-time 1 --measurement-time 3`.
 
-use std::hint::black_box;
-
-use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use harness::flow::dis::{Dis, DisParams, DisPreset};
-use harness::flow::lucas_kanade::LucasKanade;
-use harness::flow::{DenseFlow, SparseFlow};
+use criterion::{criterion_group, criterion_main};
 
 mod common;
-use common::frame;
-
-fn bench_trackers(c: &mut Criterion) {
-    let lk = LucasKanade::default();
-    let dis: Vec<(&str, Dis)> = [DisPreset::UltraFast, DisPreset::Fast, DisPreset::Medium]
-        .into_iter()
-        .map(|p| (p.name(), Dis::new(DisParams::preset(p))))
-        .collect();
-    for (w, h) in [(640usize, 480usize), (1280, 720)] {
-        let prev = frame(w, h, 0.0, 0.0);
-        let next = frame(w, h, 1.3, -0.7);
-        for threads in [1usize, 2] {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .expect("thread pool");
-            let id = BenchmarkId::new(format!("{threads}t"), format!("{w}x{h}"));
-            let mut group = c.benchmark_group("lucas-kanade/detect_and_track");
-            group.sample_size(20);
-            group.throughput(Throughput::Elements((w * h) as u64));
-            group.bench_with_input(id.clone(), &(&prev, &next), |b, (p, n)| {
-                b.iter(|| pool.install(|| black_box(lk.detect_and_track(p, n).expect("tracks"))));
-            });
-            group.finish();
-            for (name, method) in &dis {
-                let mut group = c.benchmark_group(format!("dis/{name}"));
-                group.sample_size(20);
-                group.throughput(Throughput::Elements((w * h) as u64));
-                group.bench_with_input(id.clone(), &(&prev, &next), |b, (p, n)| {
-                    b.iter(|| pool.install(|| black_box(method.compute(p, n).expect("flow"))));
-                });
-                group.finish();
-            }
-        }
-    }
-}
+use common::bench_trackers;
 
 criterion_group!(benches, bench_trackers);
 criterion_main!(benches);

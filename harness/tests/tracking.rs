@@ -364,16 +364,16 @@ fn output_is_identical_with_one_and_two_threads() {
 
 /// Against OpenCV on the rendered forest, city and wall pairs of `tests/data/` (made by
 /// `tools/opencv_reference.py`, whose JSON holds OpenCV's EPE against the rendered truth): our
-/// mean EPE is at most 5% above OpenCV's (being better passes). Known shortfall: on the wall
-/// pair our variational refinement ends 18-21% above OpenCV's (fast 0.122 vs 0.101, medium
-/// 0.059 vs 0.050; without refinement, ultrafast, we are within 2%), so those two cases are
-/// held to 1.25x until the refinement's remaining deviation from OpenCV is found.
+/// mean EPE is at most 5% above OpenCV's (being better passes) for Lucas-Kanade and every DIS
+/// preset. (DIS now reproduces OpenCV's pyramid rounding and refinement, so the ratios are
+/// 1.000-1.001; the 5% is the goal, not slack for a known shortfall.)
 #[test]
 fn epe_is_within_five_percent_of_opencv_on_rendered_scenes() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data");
     let text = std::fs::read_to_string(dir.join("opencv_reference.json")).expect("fixture JSON");
     let json: serde_json::Value = serde_json::from_str(&text).unwrap();
     let mut report = Vec::new();
+    let mut failures = 0;
     for (scene, entry) in json["scenes"].as_object().unwrap() {
         let read = |key: &str| dir.join(entry[key].as_str().unwrap());
         let prev = datasets::png_io::read_gray(&read("prev")).unwrap();
@@ -395,7 +395,7 @@ fn epe_is_within_five_percent_of_opencv_on_rendered_scenes() {
         report.push(format!(
             "{scene} lucas-kanade: ours {ours:.4} ({n} pts) opencv {cv:.4}"
         ));
-        assert!(ours <= 1.05 * cv, "{}", report.last().unwrap());
+        failures += usize::from(ours > 1.05 * cv);
 
         for preset in [DisPreset::UltraFast, DisPreset::Fast, DisPreset::Medium] {
             let flow = Dis::new(DisParams::preset(preset)).compute(&prev, &next).unwrap();
@@ -409,10 +409,9 @@ fn epe_is_within_five_percent_of_opencv_on_rendered_scenes() {
             let key = format!("dis-{}", preset.name());
             let cv = methods[&key]["epe_mean"].as_f64().unwrap();
             report.push(format!("{scene} {key}: ours {ours:.4} opencv {cv:.4}"));
-            let known_shortfall = scene == "wall" && preset != DisPreset::UltraFast;
-            let bound = if known_shortfall { 1.25 } else { 1.05 };
-            assert!(ours <= bound * cv, "{}", report.join("\n"));
+            failures += usize::from(ours > 1.05 * cv);
         }
     }
     eprintln!("{}", report.join("\n"));
+    assert_eq!(failures, 0, "{}", report.join("\n"));
 }

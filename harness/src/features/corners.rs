@@ -82,10 +82,26 @@ fn sobel_row(image: &GrayImage, y: usize, dx: &mut [f32], dy: &mut [f32], scale:
     let r0 = image.row(reflect101(y as isize - 1, h));
     let r1 = image.row(y);
     let r2 = image.row(reflect101(y as isize + 1, h));
-    for x in 0..w {
+    let col = |r: &[u8], i: usize| i32::from(r[i]);
+    // Interior columns on contiguous slices (vectorisable); the integer sums are exact, so the
+    // result is the same as the per-pixel formula below, which handles the two edge columns.
+    if w >= 3 {
+        let n = w - 2;
+        let (a0, a1, a2) = (&r0[..n], &r1[..n], &r2[..n]);
+        let (b0, b2) = (&r0[1..=n], &r2[1..=n]);
+        let (c0, c1, c2) = (&r0[2..n + 2], &r1[2..n + 2], &r2[2..n + 2]);
+        let (ox, oy) = (&mut dx[1..=n], &mut dy[1..=n]);
+        for i in 0..n {
+            let p = |r: &[u8]| i32::from(r[i]);
+            let gx = (p(c0) - p(a0)) + 2 * (p(c1) - p(a1)) + (p(c2) - p(a2));
+            let gy = (p(a2) + 2 * p(b2) + p(c2)) - (p(a0) + 2 * p(b0) + p(c0));
+            ox[i] = gx as f32 * scale;
+            oy[i] = gy as f32 * scale;
+        }
+    }
+    for x in [0, w - 1] {
         let xl = reflect101(x as isize - 1, w);
         let xr = reflect101(x as isize + 1, w);
-        let col = |r: &[u8], i: usize| i32::from(r[i]);
         let gx = (col(r0, xr) - col(r0, xl)) + 2 * (col(r1, xr) - col(r1, xl)) + (col(r2, xr) - col(r2, xl));
         let gy = (col(r2, xl) + 2 * col(r2, x) + col(r2, xr)) - (col(r0, xl) + 2 * col(r0, x) + col(r0, xr));
         dx[x] = gx as f32 * scale;
@@ -123,31 +139,54 @@ pub fn corner_response(image: &GrayImage, block_size: usize, use_harris: bool, k
         );
     let half = (block_size / 2) as isize;
     let mut out = vec![0f32; w * h];
+    let bw = w + block_size - 1;
     out.par_chunks_mut(w).enumerate().for_each_init(
-        || (vec![0f32; w], vec![0f32; w], vec![0f32; w]),
-        |(sa, sb, sc), (y, row)| {
+        || {
+            (
+                vec![0f32; bw],
+                vec![0f32; bw],
+                vec![0f32; bw],
+                [vec![0f32; w], vec![0f32; w], vec![0f32; w]],
+            )
+        },
+        |(sa, sb, sc, acc), (y, row)| {
             // Vertical box sums, then horizontal ones; OpenCV's anchor is the box centre.
-            sa.fill(0.0);
-            sb.fill(0.0);
-            sc.fill(0.0);
+            // The vertical sums go to sa[half..half + w]; the margins then get the reflected
+            // columns, so the horizontal sums read contiguous slices (vectorisable). Each sum
+            // runs in a fixed order (rows, then columns, from 0.0), whatever the thread count.
+            let hb = half as usize;
+            for s in [&mut *sa, &mut *sb, &mut *sc] {
+                s[hb..hb + w].fill(0.0);
+            }
             for dy in 0..block_size as isize {
                 let yy_ = reflect101(y as isize + dy - half, h);
                 let (pa, pb, pc) = (&xx[yy_ * w..][..w], &xy[yy_ * w..][..w], &yy[yy_ * w..][..w]);
+                let (ta, tb, tc) = (&mut sa[hb..hb + w], &mut sb[hb..hb + w], &mut sc[hb..hb + w]);
                 for x in 0..w {
-                    sa[x] += pa[x];
-                    sb[x] += pb[x];
-                    sc[x] += pc[x];
+                    ta[x] += pa[x];
+                    tb[x] += pb[x];
+                    tc[x] += pc[x];
+                }
+            }
+            for s in [&mut *sa, &mut *sb, &mut *sc] {
+                for i in (0..hb).chain(hb + w..bw) {
+                    s[i] = s[hb + reflect101(i as isize - half, w)];
+                }
+            }
+            let [aa, ab, ac] = acc;
+            aa.fill(0.0);
+            ab.fill(0.0);
+            ac.fill(0.0);
+            for dx in 0..block_size {
+                let (pa, pb, pc) = (&sa[dx..dx + w], &sb[dx..dx + w], &sc[dx..dx + w]);
+                for x in 0..w {
+                    aa[x] += pa[x];
+                    ab[x] += pb[x];
+                    ac[x] += pc[x];
                 }
             }
             for (x, out) in row.iter_mut().enumerate() {
-                let (mut a, mut b, mut c) = (0f32, 0f32, 0f32);
-                for dx in 0..block_size as isize {
-                    let xi = reflect101(x as isize + dx - half, w);
-                    a += sa[xi];
-                    b += sb[xi];
-                    c += sc[xi];
-                }
-                *out = response(a, b, c, use_harris, k);
+                *out = response(aa[x], ab[x], ac[x], use_harris, k);
             }
         },
     );

@@ -19,6 +19,11 @@
 //!    iterations of a Brox-style energy with a normalised colour-constancy term (`delta`), a
 //!    normalised gradient-constancy term (`gamma`) and a robust smoothness term (`alpha`), each
 //!    solved by 5 red-black SOR sweeps with relaxation 1.6 (OpenCV's `VariationalRefinement`).
+//!    As OpenCV: derivatives are `[-1, 0, 1]` differences (`Sobel`, `ksize = 1`, no 1/2), every
+//!    weight enters halved (`alpha / 2`, ...), and DIS hands the refinement its own robust
+//!    epsilon, 0.01 since OpenCV 4.10 (`VariationalRefinement`'s own default is 0.001). With these
+//!    three the refinement matches cv2 5.1's `VariationalRefinement::calcUV` to ~1e-6 px and the
+//!    whole method its `DISOpticalFlow` on the test fixtures to the EPE's fourth digit.
 //!
 //! The dense flow is bilinearly upsampled (OpenCV `INTER_LINEAR`) and doubled for the next
 //! scale, and finally resized to the frame and multiplied by `2^finest_scale`.
@@ -28,11 +33,21 @@
 //! `min(round(log2(max(w, h) / (4 patch_size))), floor(log2(min(w, h) / patch_size)))`.
 //!
 //! Deviations from OpenCV, all small: (a) a level whose size is odd drops its last row or
-//! column when halved (OpenCV's `INTER_AREA` then uses fractional weights); (b) patch sums of the
+//! column when halved (OpenCV's `INTER_AREA` then uses fractional weights; even sizes are
+//! reproduced exactly, rounding included); (b) patch sums of the
 //! structure tensor are exact integer sums (OpenCV: running float sums); (c) the refinement's
 //! derivatives and smoothness weights follow OpenCV's equations but its SIMD loop order is not
 //! reproduced, so results differ in the last float bits; (d) an image too small for
-//! `finest_scale` is an error (OpenCV silently picks other parameters).
+//! `finest_scale` is an error (OpenCV silently picks other parameters). The inverse search sums
+//! its 8x8 patches in OpenCV's SIMD lane order. On the test fixtures (forest, city, wall at
+//! 256x192) every preset's EPE equals cv2 5.1's to four digits; the flows differ from cv2's by
+//! less than 1e-4 px on average.
+//!
+//! Speed: the inverse search reads f32 copies of the frames and Sobel planes (exact
+//! conversions, no per-pixel casts in the hot loop); the refinement's loops run on padded
+//! planes without edge branches, and its SOR on a red-black split of the system (as OpenCV's
+//! `RedBlackBuffer`), contiguous per colour so it vectorises. Each of these keeps a test
+//! against a plain reference version of itself.
 //!
 //! Conventions: flow from the first frame to the second, pixels, x right, y down. Every step
 //! runs on rayon over stripes or rows with order-preserving writes, so output is the same for
@@ -54,6 +69,12 @@ pub const NAME: &str = "dis";
 
 /// OpenCV's border of the second frame for the inverse search.
 const BORDER: usize = 16;
+/// Rows per rayon task for a plane `w` wide: about 16k pixels, so the many small per-row loops
+/// of the coarse levels and the refinement run on one thread instead of paying a wake-up each.
+fn rows_per_task(w: usize) -> usize {
+    (1usize << 14).div_ceil(w.max(1))
+}
+
 /// OpenCV's fixed stripe count of the inverse search with spatial propagation.
 const STRIPES: usize = 8;
 const EPS: f32 = 0.001;
@@ -95,6 +116,9 @@ pub struct DisParams {
     pub delta: f32,
     /// Gradient-constancy weight (OpenCV default 10).
     pub gamma: f32,
+    /// The refinement's robust-penalty epsilon, `Psi(s^2) = sqrt(s^2 + epsilon^2)` (OpenCV >= 4.10
+    /// `DISOpticalFlow` default 0.01; a bare `VariationalRefinement` uses 0.001).
+    pub epsilon: f32,
     /// Mean-normalised patch distance (OpenCV default true).
     pub use_mean_normalization: bool,
     /// Spatial propagation between neighbouring patches (OpenCV default true).
@@ -122,6 +146,7 @@ impl DisParams {
             alpha: 20.0,
             delta: 5.0,
             gamma: 10.0,
+            epsilon: 0.01,
             use_mean_normalization: true,
             use_spatial_propagation: true,
         }
@@ -172,6 +197,11 @@ pub fn spec() -> MethodSpec {
                 "gamma",
                 d.gamma,
                 "refinement gradient-constancy weight (OpenCV 10)",
+            ),
+            ParamSpec::new(
+                "epsilon",
+                d.epsilon,
+                "refinement robust-penalty epsilon (OpenCV DIS 0.01)",
             ),
             ParamSpec::new(
                 "use_mean_normalization",
@@ -234,6 +264,7 @@ impl Dis {
             alpha: r.float("alpha", f64::from(d.alpha), 0.0..=1e6)? as f32,
             delta: r.float("delta", f64::from(d.delta), 0.0..=1e6)? as f32,
             gamma: r.float("gamma", f64::from(d.gamma), 0.0..=1e6)? as f32,
+            epsilon: r.float("epsilon", f64::from(d.epsilon), 1e-6..=1e3)? as f32,
             use_mean_normalization: r.bool("use_mean_normalization", d.use_mean_normalization)?,
             use_spatial_propagation: r.bool("use_spatial_propagation", d.use_spatial_propagation)?,
         };
@@ -316,12 +347,37 @@ impl Dis {
         }
         let l = &prev.levels[0];
         let factor = (1u32 << p.finest_scale) as f32;
-        let mut u = resize_linear(&ux, l.w, l.h, 1, prev.width, prev.height);
-        let mut v = resize_linear(&uy, l.w, l.h, 1, prev.width, prev.height);
-        u.par_iter_mut()
-            .chain(v.par_iter_mut())
-            .for_each(|x| *x *= factor);
-        Ok(FlowField::from_planes(prev.width, prev.height, u, v))
+        let (w, h) = (prev.width, prev.height);
+        let (u, v) = rayon::join(
+            || resize_linear(&ux, l.w, l.h, 1, w, h),
+            || resize_linear(&uy, l.w, l.h, 1, w, h),
+        );
+        // Scaled into the field row-parallel, with `FlowField::from_planes`'s validity rule
+        // (a non-finite or |c| >= 1e9 vector is invalid and zero).
+        let mut field = FlowField::new(w, h);
+        let (fu, fv, valid) = field.planes_mut();
+        fu.par_chunks_mut(w)
+            .zip(fv.par_chunks_mut(w))
+            .zip(valid.par_chunks_mut(w))
+            .enumerate()
+            .for_each(|(y, ((ru, rv), rk))| {
+                let (su, sv) = (&u[y * w..(y + 1) * w], &v[y * w..(y + 1) * w]);
+                for x in 0..w {
+                    ru[x] = su[x] * factor;
+                    rv[x] = sv[x] * factor;
+                    // `abs() < 1e9` is false for NaN and infinities too.
+                    rk[x] = ru[x].abs() < 1e9 && rv[x].abs() < 1e9;
+                }
+                for ((a, b), _) in ru
+                    .iter_mut()
+                    .zip(rv.iter_mut())
+                    .zip(rk.iter())
+                    .filter(|(_, k)| !**k)
+                {
+                    (*a, *b) = (0.0, 0.0);
+                }
+            });
+        Ok(field)
     }
 
     /// A stream over consecutive frames reusing each frame's pyramid.
@@ -348,15 +404,17 @@ struct DisLevel {
     w: usize,
     h: usize,
     image: Vec<u8>,
-    /// The image with a replicated border of `BORDER` pixels.
-    ext: Vec<u8>,
-    /// Sobel 3x3 derivatives (OpenCV `spatialGradient`, reflect-101).
-    gx: Vec<i16>,
-    gy: Vec<i16>,
     /// Patch grid size and per-patch sums xx, yy, xy, x, y (OpenCV `precomputeStructureTensor`).
     ws: usize,
     hs: usize,
     tensor: Vec<[f32; 5]>,
+    /// As f32 (exact conversions, for the inverse search's inner loop): the image, the image
+    /// with a replicated border of `BORDER` pixels, and its 3x3 Sobel derivatives (OpenCV
+    /// `spatialGradient`, reflect-101, `i16` there).
+    image_f: Vec<f32>,
+    ext_f: Vec<f32>,
+    gx_f: Vec<f32>,
+    gy_f: Vec<f32>,
 }
 
 impl DisLevel {
@@ -366,9 +424,9 @@ impl DisLevel {
         let mut ext = vec![0u8; we * (h + 2 * BORDER)];
         ext.par_chunks_mut(we).enumerate().for_each(|(y, row)| {
             let src = img.row(y.saturating_sub(BORDER).min(h - 1));
-            for (x, v) in row.iter_mut().enumerate() {
-                *v = src[x.saturating_sub(BORDER).min(w - 1)];
-            }
+            row[..BORDER].fill(src[0]);
+            row[BORDER..BORDER + w].copy_from_slice(src);
+            row[BORDER + w..].fill(src[w - 1]);
         });
         let mut gx = vec![0i16; w * h];
         let mut gy = vec![0i16; w * h];
@@ -396,13 +454,16 @@ impl DisLevel {
                 s.map(|v| v as f32)
             })
             .collect();
+        let to_f32 = |v: &[u8]| v.iter().map(|&x| f32::from(x)).collect::<Vec<f32>>();
+        let i16_f32 = |v: &[i16]| v.iter().map(|&x| f32::from(x)).collect::<Vec<f32>>();
         Self {
             w,
             h,
             image: img.as_slice().to_vec(),
-            ext,
-            gx,
-            gy,
+            image_f: to_f32(img.as_slice()),
+            ext_f: to_f32(&ext),
+            gx_f: i16_f32(&gx),
+            gy_f: i16_f32(&gy),
             ws,
             hs,
             tensor,
@@ -424,7 +485,9 @@ fn sobel_row_i16(img: &GrayImage, y: usize, dx: &mut [i16], dy: &mut [i16]) {
     }
 }
 
-/// Area mean over `f x f` blocks with OpenCV's rounding (`(sum + n/2) / n`); trailing rows and
+/// Area mean over `f x f` blocks with OpenCV's rounding: its SIMD path for `f = 2` rounds half up
+/// (`(sum + 2) >> 2`), its scalar path for other factors multiplies by `1 / n` in float and rounds
+/// half to even (`saturate_cast`, checked against cv2 5.1 on the wall fixture); trailing rows and
 /// columns that do not fill a block are dropped.
 #[must_use]
 fn area_reduce(src: &GrayImage, f: usize) -> GrayImage {
@@ -435,21 +498,31 @@ fn area_reduce(src: &GrayImage, f: usize) -> GrayImage {
     let (dw, dh) = (w / f, h / f);
     let n = (f * f) as u32;
     let mut out = GrayImage::new(dw, dh);
+    let scale = 1.0 / n as f32;
+    // Per output row: the f source rows summed column-wise (contiguous, vectorisable), then
+    // each block's f columns; the integer sums are exact, so the order does not matter.
     out.as_mut_slice()
         .par_chunks_mut(dw.max(1))
         .enumerate()
-        .for_each(|(y, row)| {
-            for (x, v) in row.iter_mut().enumerate() {
-                let mut s = 0u32;
+        .for_each_init(
+            || vec![0u32; dw * f],
+            |cols, (y, row)| {
+                cols.fill(0);
                 for yy in y * f..y * f + f {
-                    s += src.row(yy)[x * f..x * f + f]
-                        .iter()
-                        .map(|&p| u32::from(p))
-                        .sum::<u32>();
+                    for (c, &p) in cols.iter_mut().zip(&src.row(yy)[..dw * f]) {
+                        *c += u32::from(p);
+                    }
                 }
-                *v = ((s + n / 2) / n) as u8;
-            }
-        });
+                for (v, block) in row.iter_mut().zip(cols.chunks_exact(f)) {
+                    let s: u32 = block.iter().sum();
+                    *v = if f == 2 {
+                        ((s + n / 2) / n) as u8
+                    } else {
+                        (s as f32 * scale).round_ties_even() as u8
+                    };
+                }
+            },
+        );
     out
 }
 
@@ -473,6 +546,10 @@ fn sample_at(l: &DisLevel, psz: usize, i: usize, j: usize, ux: f32, uy: f32) -> 
 
 /// SSD (or mean-normalised SSD) of the patch at (i, j) against the sample; with `grad`, also
 /// the steepest-descent vector. Returns (ssd, dux, duy).
+///
+/// The sums run in OpenCV's SIMD order for 8x8 patches (four lanes, lane `l` taking columns
+/// `l` and `l + 4` of every row, then `(l0 + l2) + (l1 + l3)`), which also lets them vectorise;
+/// other patch sizes sum per column the same way, with `psz` lanes.
 #[inline]
 #[allow(clippy::too_many_arguments)] // the hot loop's inputs, kept flat for speed
 fn patch_distance(
@@ -485,29 +562,12 @@ fn patch_distance(
     mean_norm: bool,
     grad: Option<(f32, f32)>,
 ) -> (f32, f32, f32) {
-    let we = l1.w + 2 * BORDER;
-    let (mut sum_diff, mut sum_sq, mut sx, mut sy) = (0f32, 0f32, 0f32, 0f32);
-    for r in 0..psz {
-        let a = &l1.ext[s.base + r * we..s.base + r * we + psz + 1];
-        let b = &l1.ext[s.base + (r + 1) * we..s.base + (r + 1) * we + psz + 1];
-        let o = (i + r) * l0.w + j;
-        let i0 = &l0.image[o..o + psz];
-        let gx = &l0.gx[o..o + psz];
-        let gy = &l0.gy[o..o + psz];
-        for c in 0..psz {
-            let diff = s.w[0] * f32::from(a[c])
-                + s.w[1] * f32::from(a[c + 1])
-                + s.w[2] * f32::from(b[c])
-                + s.w[3] * f32::from(b[c + 1])
-                - f32::from(i0[c]);
-            sum_diff += diff;
-            sum_sq += diff * diff;
-            if grad.is_some() {
-                sx += diff * f32::from(gx[c]);
-                sy += diff * f32::from(gy[c]);
-            }
-        }
-    }
+    let sums = if psz == 8 {
+        patch_sums_8(l0, l1, i, j, s, grad.is_some())
+    } else {
+        patch_sums_any(l0, l1, psz, i, j, s, grad.is_some())
+    };
+    let [sum_diff, sum_sq, sx, sy] = sums;
     let n = (psz * psz) as f32;
     if mean_norm {
         let (gxs, gys) = grad.unwrap_or((0.0, 0.0));
@@ -521,7 +581,74 @@ fn patch_distance(
     }
 }
 
+/// [sum diff, sum diff^2, sum diff gx, sum diff gy] of an 8x8 patch, OpenCV's lane order.
+#[inline]
+fn patch_sums_8(l0: &DisLevel, l1: &DisLevel, i: usize, j: usize, s: &Sample, with_grad: bool) -> [f32; 4] {
+    let we = l1.w + 2 * BORDER;
+    let (mut d4, mut q4, mut x4, mut y4) = ([0f32; 4], [0f32; 4], [0f32; 4], [0f32; 4]);
+    for r in 0..8 {
+        let a: &[f32; 9] = l1.ext_f[s.base + r * we..][..9].try_into().expect("9 taps");
+        let b: &[f32; 9] = l1.ext_f[s.base + (r + 1) * we..][..9].try_into().expect("9 taps");
+        let o = (i + r) * l0.w + j;
+        let i0: &[f32; 8] = l0.image_f[o..o + 8].try_into().expect("8 pixels");
+        let mut diff = [0f32; 8];
+        for c in 0..8 {
+            diff[c] = s.w[0] * a[c] + s.w[1] * a[c + 1] + s.w[2] * b[c] + s.w[3] * b[c + 1] - i0[c];
+        }
+        for l in 0..4 {
+            let (dl, dr) = (diff[l], diff[l + 4]);
+            q4[l] += dl * dl + dr * dr;
+            d4[l] += dl + dr;
+        }
+        if with_grad {
+            let gx: &[f32; 8] = l0.gx_f[o..o + 8].try_into().expect("8 pixels");
+            let gy: &[f32; 8] = l0.gy_f[o..o + 8].try_into().expect("8 pixels");
+            for l in 0..4 {
+                x4[l] += diff[l] * gx[l] + diff[l + 4] * gx[l + 4];
+                y4[l] += diff[l] * gy[l] + diff[l + 4] * gy[l + 4];
+            }
+        }
+    }
+    let reduce = |v: [f32; 4]| (v[0] + v[2]) + (v[1] + v[3]);
+    [reduce(d4), reduce(q4), reduce(x4), reduce(y4)]
+}
+
+/// As [`patch_sums_8`] for any patch size: one accumulator per column, summed left to right.
+fn patch_sums_any(
+    l0: &DisLevel,
+    l1: &DisLevel,
+    psz: usize,
+    i: usize,
+    j: usize,
+    s: &Sample,
+    with_grad: bool,
+) -> [f32; 4] {
+    let we = l1.w + 2 * BORDER;
+    let mut acc = [0f32; 4];
+    for r in 0..psz {
+        let a = &l1.ext_f[s.base + r * we..][..psz + 1];
+        let b = &l1.ext_f[s.base + (r + 1) * we..][..psz + 1];
+        let o = (i + r) * l0.w + j;
+        let (i0, gx, gy) = (
+            &l0.image_f[o..o + psz],
+            &l0.gx_f[o..o + psz],
+            &l0.gy_f[o..o + psz],
+        );
+        for c in 0..psz {
+            let diff = s.w[0] * a[c] + s.w[1] * a[c + 1] + s.w[2] * b[c] + s.w[3] * b[c + 1] - i0[c];
+            acc[0] += diff;
+            acc[1] += diff * diff;
+            if with_grad {
+                acc[2] += diff * gx[c];
+                acc[3] += diff * gy[c];
+            }
+        }
+    }
+    acc
+}
+
 /// OpenCV's `PatchInverseSearch_ParBody`: sparse flow per patch, 8 stripes in parallel.
+#[inline(never)] // a phase of its own in profiles
 fn inverse_search(
     p: &DisParams,
     l0: &DisLevel,
@@ -613,6 +740,7 @@ fn inverse_search(
 }
 
 /// OpenCV's `Densification_ParBody`: weighted average of the covering patches' vectors.
+#[inline(never)] // a phase of its own in profiles
 fn densify(p: &DisParams, l0: &DisLevel, l1: &DisLevel, sx: &[f32], sy: &[f32]) -> (Vec<f32>, Vec<f32>) {
     let (w, h, ws, hs) = (l0.w, l0.h, l0.ws, l0.hs);
     let (psz, pstr) = (p.patch_size, p.patch_stride);
@@ -627,6 +755,7 @@ fn densify(p: &DisParams, l0: &DisLevel, l1: &DisLevel, sx: &[f32], sy: &[f32]) 
     u.par_chunks_mut(w)
         .zip(v.par_chunks_mut(w))
         .enumerate()
+        .with_min_len(rows_per_task(w))
         .for_each(|(i, (ru, rv))| {
             let (is0, is1) = range(i, hs);
             for j in 0..w {
@@ -659,44 +788,57 @@ fn densify(p: &DisParams, l0: &DisLevel, l1: &DisLevel, sx: &[f32], sy: &[f32]) 
     (u, v)
 }
 
-/// Central difference along x or y with a replicated border.
+/// The difference `f(x + 1) - f(x - 1)` along x or y with a replicated border: OpenCV's
+/// `Sobel(ksize = 1)`, kernel `[-1, 0, 1]` without the 1/2 of a central difference. The
+/// refinement's linearisation `Iz + Ix du` therefore sees twice the true gradient and takes
+/// half a Gauss-Newton step per fixed-point iteration, as OpenCV does.
 fn central_diff(f: &[f32], w: usize, h: usize, along_x: bool) -> Vec<f32> {
     let mut out = vec![0f32; w * h];
-    out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        for (x, o) in row.iter_mut().enumerate() {
-            *o = if along_x {
-                0.5 * (f[y * w + (x + 1).min(w - 1)] - f[y * w + x.saturating_sub(1)])
-            } else {
-                0.5 * (f[(y + 1).min(h - 1) * w + x] - f[y.saturating_sub(1) * w + x])
-            };
-        }
-    });
+    out.par_chunks_mut(w)
+        .enumerate()
+        .with_min_len(rows_per_task(w))
+        .for_each(|(y, row)| {
+            for (x, o) in row.iter_mut().enumerate() {
+                *o = if along_x {
+                    f[y * w + (x + 1).min(w - 1)] - f[y * w + x.saturating_sub(1)]
+                } else {
+                    f[(y + 1).min(h - 1) * w + x] - f[y.saturating_sub(1) * w + x]
+                };
+            }
+        });
     out
 }
 
 /// OpenCV's `VariationalRefinement::calcUV` on one scale (see the module docs).
+#[inline(never)] // a phase of its own in profiles
 fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [f32], v: &mut [f32]) {
     const OMEGA: f32 = 1.6;
     const SOR_ITERATIONS: usize = 5;
-    const EPS_SQ: f32 = 0.001 * 0.001;
+    let eps_sq = p.epsilon * p.epsilon;
+    // OpenCV's energy carries a factor 1/2 on every term (`alpha / 2`, `delta / 2`, `gamma / 2`)
+    // but not on the `zeta^2` regulariser of the diagonal.
+    let (alpha2, delta2, gamma2) = (p.alpha / 2.0, p.delta / 2.0, p.gamma / 2.0);
     const ZETA_SQ: f32 = 0.1 * 0.1;
     let (w, h) = (l0.w, l0.h);
     let i0: Vec<f32> = l0.image.iter().map(|&x| f32::from(x)).collect();
     // I1 warped by the current flow, bilinear with a replicated border.
     let mut i1w = vec![0f32; w * h];
-    i1w.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        for (x, o) in row.iter_mut().enumerate() {
-            let k = y * w + x;
-            let sx = (x as f32 + u[k]).clamp(0.0, (w - 1) as f32);
-            let sy = (y as f32 + v[k]).clamp(0.0, (h - 1) as f32);
-            let (x0, y0) = (sx as usize, sy as usize);
-            let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
-            let (fx, fy) = (sx - x0 as f32, sy - y0 as f32);
-            let px = |yy: usize, xx: usize| f32::from(l1.image[yy * w + xx]);
-            *o = (1.0 - fy) * ((1.0 - fx) * px(y0, x0) + fx * px(y0, x1))
-                + fy * ((1.0 - fx) * px(y1, x0) + fx * px(y1, x1));
-        }
-    });
+    i1w.par_chunks_mut(w)
+        .enumerate()
+        .with_min_len(rows_per_task(w))
+        .for_each(|(y, row)| {
+            for (x, o) in row.iter_mut().enumerate() {
+                let k = y * w + x;
+                let sx = (x as f32 + u[k]).clamp(0.0, (w - 1) as f32);
+                let sy = (y as f32 + v[k]).clamp(0.0, (h - 1) as f32);
+                let (x0, y0) = (sx as usize, sy as usize);
+                let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+                let (fx, fy) = (sx - x0 as f32, sy - y0 as f32);
+                let px = |yy: usize, xx: usize| f32::from(l1.image[yy * w + xx]);
+                *o = (1.0 - fy) * ((1.0 - fx) * px(y0, x0) + fx * px(y0, x1))
+                    + fy * ((1.0 - fx) * px(y1, x0) + fx * px(y1, x1));
+            }
+        });
     let (i0x, i0y) = (central_diff(&i0, w, h, true), central_diff(&i0, w, h, false));
     let (i1x, i1y) = (central_diff(&i1w, w, h, true), central_diff(&i1w, w, h, false));
     let ix: Vec<f32> = i0x.iter().zip(&i1x).map(|(a, b)| 0.5 * (a + b)).collect();
@@ -718,8 +860,449 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
     let mut wd = vec![0f32; pw * (h + 2)];
     // Per pixel (unpadded): constant parts of the two equations and their inverse diagonals.
     let mut rhs = vec![[0f32; 5]; w * h];
-    let mut new_u = vec![0f32; w * h];
-    let mut new_v = vec![0f32; w * h];
+    // The base flow in the padded layout (zero border: every weight that reads it there is
+    // zero), so the loops below need no edge branches.
+    let pad = |f: &[f32]| {
+        let mut out = vec![0f32; pw * (h + 2)];
+        out.par_chunks_mut(pw)
+            .skip(1)
+            .take(h)
+            .enumerate()
+            .with_min_len(rows_per_task(w))
+            .for_each(|(y, row)| row[1..=w].copy_from_slice(&f[y * w..(y + 1) * w]));
+        out
+    };
+    let (pu, pv) = (pad(u), pad(v));
+    // The full flow u + du, padded with a replicated right column and bottom row, so that the
+    // forward differences there are zero (OpenCV's repeated border).
+    let mut full_u = vec![0f32; pw * (h + 2)];
+    let mut full_v = vec![0f32; pw * (h + 2)];
+    for _ in 0..p.variational_refinement_iterations {
+        full_u
+            .par_chunks_mut(pw)
+            .zip(full_v.par_chunks_mut(pw))
+            .skip(1)
+            .take(h)
+            .enumerate()
+            .with_min_len(rows_per_task(w))
+            .for_each(|(y, (fu, fv))| {
+                let o = (y + 1) * pw + 1;
+                let (bu, bv, du, dv) = (&pu[o..o + w], &pv[o..o + w], &du[o..o + w], &dv[o..o + w]);
+                let (fu_in, fv_in) = (&mut fu[1..=w], &mut fv[1..=w]);
+                for x in 0..w {
+                    fu_in[x] = bu[x] + du[x];
+                    fv_in[x] = bv[x] + dv[x];
+                }
+                fu[w + 1] = fu[w];
+                fv[w + 1] = fv[w];
+            });
+        for f in [&mut full_u, &mut full_v] {
+            let (a, b) = f.split_at_mut((h + 1) * pw);
+            b[..pw].copy_from_slice(&a[h * pw..]);
+        }
+        // Robust smoothness weights from forward differences of the full flow, as the right
+        // and down edge weights (zero on the last column and row).
+        wr.par_chunks_mut(pw)
+            .zip(wd.par_chunks_mut(pw))
+            .skip(1)
+            .take(h)
+            .enumerate()
+            .with_min_len(rows_per_task(w))
+            .for_each(|(y, (rr, rd))| {
+                let o = (y + 1) * pw + 1;
+                let (cu, ru, du_) = (
+                    &full_u[o..o + w],
+                    &full_u[o + 1..o + 1 + w],
+                    &full_u[o + pw..o + pw + w],
+                );
+                let (cv, rv, dv_) = (
+                    &full_v[o..o + w],
+                    &full_v[o + 1..o + 1 + w],
+                    &full_v[o + pw..o + pw + w],
+                );
+                let (rr_in, rd_in) = (&mut rr[1..=w], &mut rd[1..=w]);
+                for x in 0..w {
+                    let (ux, vx) = (ru[x] - cu[x], rv[x] - cv[x]);
+                    let (uy, vy) = (du_[x] - cu[x], dv_[x] - cv[x]);
+                    let weight = alpha2 / (ux * ux + uy * uy + vx * vx + vy * vy + eps_sq).sqrt();
+                    rr_in[x] = weight;
+                    rd_in[x] = weight;
+                }
+                rr[w] = 0.0;
+                if y + 1 == h {
+                    rd.fill(0.0);
+                }
+            });
+        // Data term linearised about the current increment, plus the smoothness of the base
+        // flow, folded into constants: rhs = [b1, b2, a12, 1 / (a11 + sum w), 1 / (a22 + sum w)].
+        rhs.par_chunks_mut(w)
+            .enumerate()
+            .with_min_len(rows_per_task(w))
+            .for_each(|(y, row)| {
+                let (o, r) = ((y + 1) * pw + 1, y * w);
+                fn sl(a: &[f32], off: usize, w: usize) -> &[f32] {
+                    &a[off..off + w]
+                }
+                let (er, el, ed, eu) = (
+                    sl(&wr, o, w),
+                    sl(&wr, o - 1, w),
+                    sl(&wd, o, w),
+                    sl(&wd, o - pw, w),
+                );
+                let (uc, ur, ul, ud, uu) = (
+                    sl(&pu, o, w),
+                    sl(&pu, o + 1, w),
+                    sl(&pu, o - 1, w),
+                    sl(&pu, o + pw, w),
+                    sl(&pu, o - pw, w),
+                );
+                let (vc, vr, vl, vd, vu) = (
+                    sl(&pv, o, w),
+                    sl(&pv, o + 1, w),
+                    sl(&pv, o - 1, w),
+                    sl(&pv, o + pw, w),
+                    sl(&pv, o - pw, w),
+                );
+                let (dus, dvs) = (sl(&du, o, w), sl(&dv, o, w));
+                let (gxs, gys, gzs) = (sl(&ix, r, w), sl(&iy, r, w), sl(&iz, r, w));
+                let (xxs, xys, yys, xzs, yzs) = (
+                    sl(&ixx, r, w),
+                    sl(&ixy, r, w),
+                    sl(&iyy, r, w),
+                    sl(&ixz, r, w),
+                    sl(&iyz, r, w),
+                );
+                for (x, out) in row.iter_mut().enumerate() {
+                    let (duk, dvk) = (dus[x], dvs[x]);
+                    let (gx, gy, gz) = (gxs[x], gys[x], gzs[x]);
+                    let norm = gx * gx + gy * gy + ZETA_SQ;
+                    let r = gz + gx * duk + gy * dvk;
+                    let wc = (delta2 / (r * r / norm + eps_sq).sqrt()) / norm;
+                    let mut m = [
+                        wc * gx * gx + ZETA_SQ,
+                        wc * gx * gy,
+                        wc * gy * gy + ZETA_SQ,
+                        -wc * gz * gx,
+                        -wc * gz * gy,
+                    ];
+                    let (xx, xy, yy, xz, yz) = (xxs[x], xys[x], yys[x], xzs[x], yzs[x]);
+                    let n1 = xx * xx + xy * xy + ZETA_SQ;
+                    let n2 = yy * yy + xy * xy + ZETA_SQ;
+                    let rx = xz + xx * duk + xy * dvk;
+                    let ry = yz + xy * duk + yy * dvk;
+                    let wg = gamma2 / (rx * rx / n1 + ry * ry / n2 + eps_sq).sqrt();
+                    m[0] += wg * (xx * xx / n1 + xy * xy / n2);
+                    m[1] += wg * (xx * xy / n1 + xy * yy / n2);
+                    m[2] += wg * (xy * xy / n1 + yy * yy / n2);
+                    m[3] -= wg * (xx * xz / n1 + xy * yz / n2);
+                    m[4] -= wg * (xy * xz / n1 + yy * yz / n2);
+                    // Right, left, down, up; an edge that leaves the image has weight zero.
+                    let sw = ((er[x] + el[x]) + ed[x]) + eu[x];
+                    let bu = m[3]
+                        + er[x] * (ur[x] - uc[x])
+                        + el[x] * (ul[x] - uc[x])
+                        + ed[x] * (ud[x] - uc[x])
+                        + eu[x] * (uu[x] - uc[x]);
+                    let bv = m[4]
+                        + er[x] * (vr[x] - vc[x])
+                        + el[x] * (vl[x] - vc[x])
+                        + ed[x] * (vd[x] - vc[x])
+                        + eu[x] * (vu[x] - vc[x]);
+                    *out = [bu, bv, m[1], 1.0 / (m[0] + sw), 1.0 / (m[2] + sw)];
+                }
+            });
+        let system = SorSystem {
+            w,
+            h,
+            wr: &wr,
+            wd: &wd,
+            rhs: &rhs,
+        };
+        red_black_sor(&system, &mut du, &mut dv, SOR_ITERATIONS, OMEGA);
+    }
+    u.par_chunks_mut(w)
+        .zip(v.par_chunks_mut(w))
+        .enumerate()
+        .with_min_len(rows_per_task(w))
+        .for_each(|(y, (ru, rv))| {
+            let o = (y + 1) * pw + 1;
+            ru.iter_mut().zip(&du[o..o + w]).for_each(|(a, b)| *a += b);
+            rv.iter_mut().zip(&dv[o..o + w]).for_each(|(a, b)| *a += b);
+        });
+}
+
+/// One fixed-point iteration's linear system for [`red_black_sor`]: `wr`, `wd` are the right
+/// and down edge weights in the padded layout (`(y + 1) * (w + 2) + x + 1`, zero on and beyond
+/// the image edge), `rhs` per pixel `[b1, b2, a12, 1 / a11, 1 / a22]` (diagonals with the
+/// smoothness weights folded in).
+struct SorSystem<'a> {
+    w: usize,
+    h: usize,
+    wr: &'a [f32],
+    wd: &'a [f32],
+    rhs: &'a [[f32; 5]],
+}
+
+/// The red-black split of a `w x h` plane (OpenCV's `RedBlackBuffer`): colour `c` holds the
+/// pixels with `(x + y + c)` even, row by row, `x = 2 j + (y + c) % 2`, in rows of `stride`
+/// with one zero cell and one zero row on every side. A pixel's four neighbours are then the
+/// other colour's cells `j + p - 1`, `j + p` of its row and `j` of the rows above and below
+/// (`p = (y + c) % 2`): contiguous slices, so the sweep vectorises.
+struct RedBlack {
+    w: usize,
+    h: usize,
+    stride: usize,
+}
+
+impl RedBlack {
+    fn new(w: usize, h: usize) -> Self {
+        Self {
+            w,
+            h,
+            stride: w.div_ceil(2) + 2,
+        }
+    }
+
+    /// The first column of colour `c` in row `y`, and the colour's cell count there.
+    fn row_span(&self, y: usize, c: usize) -> (usize, usize) {
+        let p = (y + c) % 2;
+        (p, (self.w + 1 - p.min(self.w)) / 2)
+    }
+
+    /// Colour `c` of a plane in the padded layout (`(y + 1) * (w + 2) + x + 1`), zero-padded.
+    fn split(&self, c: usize, padded: &[f32]) -> Vec<f32> {
+        let pw = self.w + 2;
+        let mut out = vec![0f32; self.stride * (self.h + 2)];
+        out.par_chunks_mut(self.stride)
+            .skip(1)
+            .take(self.h)
+            .enumerate()
+            .with_min_len(rows_per_task(self.w))
+            .for_each(|(y, row)| {
+                let (p, n) = self.row_span(y, c);
+                let src = &padded[(y + 1) * pw + 1 + p..][..(2 * n).saturating_sub(1)];
+                for (o, v) in row[1..=n].iter_mut().zip(src.iter().step_by(2)) {
+                    *o = *v;
+                }
+            });
+        out
+    }
+
+    /// Colour `c` of the five planes of `rhs` (unpadded, `y * w + x`), as rows of five planes
+    /// each: plane `k` of padded row `r` starts at `(5 r + k) * stride`.
+    fn split_rhs(&self, c: usize, rhs: &[[f32; 5]]) -> Vec<f32> {
+        let l = self.stride;
+        let mut out = vec![0f32; 5 * l * (self.h + 2)];
+        out.par_chunks_mut(5 * l)
+            .skip(1)
+            .take(self.h)
+            .enumerate()
+            .with_min_len(rows_per_task(self.w))
+            .for_each(|(y, block)| {
+                let (p, n) = self.row_span(y, c);
+                let src = &rhs[y * self.w + p..][..(2 * n).saturating_sub(1)];
+                for (j, v) in src.iter().step_by(2).enumerate() {
+                    for (k, &x) in v.iter().enumerate() {
+                        block[k * l + 1 + j] = x;
+                    }
+                }
+            });
+        out
+    }
+}
+
+/// `iterations` red-black SOR sweeps with relaxation `omega` of the refinement's system, on
+/// the increments `du`, `dv` (padded layout as `wr`), in place. Red (`x + y` even) first, then
+/// black; each new `du` is used at once by its `dv`, as OpenCV's `RedBlackSOR_ParBody`. Rows
+/// run in parallel (a colour reads only the other one), so the result does not depend on the
+/// thread count, and it equals [`red_black_sor_reference`] bit for bit.
+#[inline(never)] // a phase of its own in profiles
+fn red_black_sor(sys: &SorSystem<'_>, du: &mut [f32], dv: &mut [f32], iterations: usize, omega: f32) {
+    let (w, h) = (sys.w, sys.h);
+    let pw = w + 2;
+    let rb = RedBlack::new(w, h);
+    let planes = |c: usize| (rb.split(c, sys.wr), rb.split(c, sys.wd), rb.split_rhs(c, sys.rhs));
+    let (red, black) = rayon::join(|| planes(0), || planes(1));
+    let weights = [(&red.0, &red.1), (&black.0, &black.1)];
+    let consts = [&red.2, &black.2];
+    let mut u = [rb.split(0, du), rb.split(1, du)];
+    let mut v = [rb.split(0, dv), rb.split(1, dv)];
+    let l = rb.stride;
+    for _ in 0..iterations {
+        for c in 0..2 {
+            let o = 1 - c;
+            let (cur_u, other_u) = split_pair(&mut u, c);
+            let (cur_v, other_v) = split_pair(&mut v, c);
+            let (owr, owd) = weights[o];
+            let (cwr, cwd) = weights[c];
+            let k = consts[c];
+            cur_u
+                .par_chunks_mut(l)
+                .zip(cur_v.par_chunks_mut(l))
+                .enumerate()
+                .skip(1)
+                .take(h)
+                .with_min_len(rows_per_task(w))
+                .for_each(|(py, (ru, rv))| {
+                    let (p, n) = rb.row_span(py - 1, c);
+                    fn row(a: &[f32], r: usize, l: usize) -> &[f32] {
+                        &a[r * l..(r + 1) * l]
+                    }
+                    let (ou_up, ou_mid, ou_down) = (
+                        row(other_u, py - 1, l),
+                        row(other_u, py, l),
+                        row(other_u, py + 1, l),
+                    );
+                    let (ov_up, ov_mid, ov_down) = (
+                        row(other_v, py - 1, l),
+                        row(other_v, py, l),
+                        row(other_v, py + 1, l),
+                    );
+                    let (el, eu) = (&row(owr, py, l)[p..p + n], &row(owd, py - 1, l)[1..=n]);
+                    let (er, ed) = (&row(cwr, py, l)[1..=n], &row(cwd, py, l)[1..=n]);
+                    let kr = &k[5 * l * py..5 * l * (py + 1)];
+                    let plane = |i: usize| &kr[i * l + 1..=i * l + n];
+                    let (b1, b2, a12, i11, i22) = (plane(0), plane(1), plane(2), plane(3), plane(4));
+                    let (ul, ur, uu, ud) = (
+                        &ou_mid[p..p + n],
+                        &ou_mid[p + 1..p + 1 + n],
+                        &ou_up[1..=n],
+                        &ou_down[1..=n],
+                    );
+                    let (vl, vr, vu, vd) = (
+                        &ov_mid[p..p + n],
+                        &ov_mid[p + 1..p + 1 + n],
+                        &ov_up[1..=n],
+                        &ov_down[1..=n],
+                    );
+                    let (ru, rv) = (&mut ru[1..=n], &mut rv[1..=n]);
+                    for j in 0..n {
+                        let su = er[j] * ur[j] + el[j] * ul[j] + ed[j] * ud[j] + eu[j] * uu[j];
+                        let sv = er[j] * vr[j] + el[j] * vl[j] + ed[j] * vd[j] + eu[j] * vu[j];
+                        let nu = (1.0 - omega) * ru[j] + omega * (b1[j] + su - a12[j] * rv[j]) * i11[j];
+                        rv[j] = (1.0 - omega) * rv[j] + omega * (b2[j] + sv - a12[j] * nu) * i22[j];
+                        ru[j] = nu;
+                    }
+                });
+        }
+    }
+    // Back to the padded layout.
+    du.par_chunks_mut(pw)
+        .zip(dv.par_chunks_mut(pw))
+        .skip(1)
+        .take(h)
+        .enumerate()
+        .with_min_len(rows_per_task(w))
+        .for_each(|(y, (ru, rv))| {
+            for c in 0..2 {
+                let (p, n) = rb.row_span(y, c);
+                let (su, sv) = (&u[c][(y + 1) * l + 1..][..n], &v[c][(y + 1) * l + 1..][..n]);
+                for j in 0..n {
+                    ru[2 * j + p + 1] = su[j];
+                    rv[2 * j + p + 1] = sv[j];
+                }
+            }
+        });
+}
+
+/// `(&mut planes[c], &planes[1 - c])`.
+fn split_pair(planes: &mut [Vec<f32>; 2], c: usize) -> (&mut [f32], &[f32]) {
+    let (a, b) = planes.split_at_mut(1);
+    if c == 0 {
+        (&mut a[0], &b[0])
+    } else {
+        (&mut b[0], &a[0])
+    }
+}
+
+/// The plain version of [`red_black_sor`] on the padded layout, pixel by pixel, for tests.
+#[cfg(test)]
+fn red_black_sor_reference(
+    sys: &SorSystem<'_>,
+    du: &mut [f32],
+    dv: &mut [f32],
+    iterations: usize,
+    omega: f32,
+) {
+    let (w, h) = (sys.w, sys.h);
+    let pw = w + 2;
+    for _ in 0..iterations {
+        for colour in 0..2 {
+            for y in 0..h {
+                for x in ((y + colour) % 2..w).step_by(2) {
+                    let kp = (y + 1) * pw + x + 1;
+                    let (er, el, ed, eu) = (sys.wr[kp], sys.wr[kp - 1], sys.wd[kp], sys.wd[kp - pw]);
+                    let c = &sys.rhs[y * w + x];
+                    let su = er * du[kp + 1] + el * du[kp - 1] + ed * du[kp + pw] + eu * du[kp - pw];
+                    let sv = er * dv[kp + 1] + el * dv[kp - 1] + ed * dv[kp + pw] + eu * dv[kp - pw];
+                    let nu = (1.0 - omega) * du[kp] + omega * (c[0] + su - c[2] * dv[kp]) * c[3];
+                    dv[kp] = (1.0 - omega) * dv[kp] + omega * (c[1] + sv - c[2] * nu) * c[4];
+                    du[kp] = nu;
+                }
+            }
+        }
+    }
+}
+
+/// The plain version of [`variational_refinement`] (per-pixel branches at the edges, the
+/// reference SOR), for tests.
+#[cfg(test)]
+fn variational_refinement_reference(
+    p: &DisParams,
+    l0: &DisLevel,
+    l1: &DisLevel,
+    u: &mut [f32],
+    v: &mut [f32],
+) {
+    const OMEGA: f32 = 1.6;
+    const SOR_ITERATIONS: usize = 5;
+    let eps_sq = p.epsilon * p.epsilon;
+    let (alpha2, delta2, gamma2) = (p.alpha / 2.0, p.delta / 2.0, p.gamma / 2.0);
+    const ZETA_SQ: f32 = 0.1 * 0.1;
+    let (w, h) = (l0.w, l0.h);
+    let i0: Vec<f32> = l0.image.iter().map(|&x| f32::from(x)).collect();
+    // I1 warped by the current flow, bilinear with a replicated border.
+    let mut i1w = vec![0f32; w * h];
+    i1w.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        for (x, o) in row.iter_mut().enumerate() {
+            let k = y * w + x;
+            let sx = (x as f32 + u[k]).clamp(0.0, (w - 1) as f32);
+            let sy = (y as f32 + v[k]).clamp(0.0, (h - 1) as f32);
+            let (x0, y0) = (sx as usize, sy as usize);
+            let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+            let (fx, fy) = (sx - x0 as f32, sy - y0 as f32);
+            let px = |yy: usize, xx: usize| f32::from(l1.image[yy * w + xx]);
+            *o = (1.0 - fy) * ((1.0 - fx) * px(y0, x0) + fx * px(y0, x1))
+                + fy * ((1.0 - fx) * px(y1, x0) + fx * px(y1, x1));
+        }
+    });
+    let (i0x, i0y) = (
+        central_diff_reference(&i0, w, h, true),
+        central_diff_reference(&i0, w, h, false),
+    );
+    let (i1x, i1y) = (
+        central_diff_reference(&i1w, w, h, true),
+        central_diff_reference(&i1w, w, h, false),
+    );
+    let ix: Vec<f32> = i0x.iter().zip(&i1x).map(|(a, b)| 0.5 * (a + b)).collect();
+    let iy: Vec<f32> = i0y.iter().zip(&i1y).map(|(a, b)| 0.5 * (a + b)).collect();
+    let iz: Vec<f32> = i1w.iter().zip(&i0).map(|(a, b)| a - b).collect();
+    let ixx = central_diff_reference(&ix, w, h, true);
+    let ixy = central_diff_reference(&ix, w, h, false);
+    let iyy = central_diff_reference(&iy, w, h, false);
+    let ixz: Vec<f32> = i1x.iter().zip(&i0x).map(|(a, b)| a - b).collect();
+    let iyz: Vec<f32> = i1y.iter().zip(&i0y).map(|(a, b)| a - b).collect();
+
+    // The increments live in arrays padded by one pixel (zero), and every edge weight that
+    // leaves the image is zero, so the SOR loop has no branches.
+    let pw = w + 2;
+    let mut du = vec![0f32; pw * (h + 2)];
+    let mut dv = vec![0f32; pw * (h + 2)];
+    // Per pixel (padded layout): right and down edge weights.
+    let mut wr = vec![0f32; pw * (h + 2)];
+    let mut wd = vec![0f32; pw * (h + 2)];
+    // Per pixel (unpadded): constant parts of the two equations and their inverse diagonals.
+    let mut rhs = vec![[0f32; 5]; w * h];
     for _ in 0..p.variational_refinement_iterations {
         // Robust smoothness weights from forward differences of the full flow u + du; rows
         // are walked with running indices (no division per pixel).
@@ -738,7 +1321,7 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
                 } else {
                     (0.0, 0.0)
                 };
-                *o = p.alpha / (ux * ux + uy * uy + vx * vx + vy * vy + EPS_SQ).sqrt();
+                *o = alpha2 / (ux * ux + uy * uy + vx * vx + vy * vy + eps_sq).sqrt();
             }
         });
         wr.par_chunks_mut(pw)
@@ -761,7 +1344,7 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
                 let (gx, gy, gz) = (ix[k], iy[k], iz[k]);
                 let norm = gx * gx + gy * gy + ZETA_SQ;
                 let r = gz + gx * duk + gy * dvk;
-                let wc = (p.delta / (r * r / norm + EPS_SQ).sqrt()) / norm;
+                let wc = (delta2 / (r * r / norm + eps_sq).sqrt()) / norm;
                 let mut m = [
                     wc * gx * gx + ZETA_SQ,
                     wc * gx * gy,
@@ -774,7 +1357,7 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
                 let n2 = yy * yy + xy * xy + ZETA_SQ;
                 let rx = xz + xx * duk + xy * dvk;
                 let ry = yz + xy * duk + yy * dvk;
-                let wg = p.gamma / (rx * rx / n1 + ry * ry / n2 + EPS_SQ).sqrt();
+                let wg = gamma2 / (rx * rx / n1 + ry * ry / n2 + eps_sq).sqrt();
                 m[0] += wg * (xx * xx / n1 + xy * xy / n2);
                 m[1] += wg * (xx * xy / n1 + xy * yy / n2);
                 m[2] += wg * (xy * xy / n1 + yy * yy / n2);
@@ -801,39 +1384,14 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
                 *out = [bu, bv, m[1], 1.0 / (m[0] + sw), 1.0 / (m[2] + sw)];
             }
         });
-        for _ in 0..SOR_ITERATIONS {
-            for colour in 0..2 {
-                // New values of one colour from the other colour's (fixed) values.
-                new_u
-                    .par_chunks_mut(w)
-                    .zip(new_v.par_chunks_mut(w))
-                    .enumerate()
-                    .for_each(|(y, (ru, rv))| {
-                        for x in ((y + colour) % 2..w).step_by(2) {
-                            let k = y * w + x;
-                            let kp = (y + 1) * pw + x + 1;
-                            let (er, el, ed, eu) = (wr[kp], wr[kp - 1], wd[kp], wd[kp - pw]);
-                            let c = &rhs[k];
-                            let su = er * du[kp + 1] + el * du[kp - 1] + ed * du[kp + pw] + eu * du[kp - pw];
-                            let sv = er * dv[kp + 1] + el * dv[kp - 1] + ed * dv[kp + pw] + eu * dv[kp - pw];
-                            let nu = (1.0 - OMEGA) * du[kp] + OMEGA * (c[0] + su - c[2] * dv[kp]) * c[3];
-                            ru[x] = nu;
-                            rv[x] = (1.0 - OMEGA) * dv[kp] + OMEGA * (c[1] + sv - c[2] * nu) * c[4];
-                        }
-                    });
-                du.par_chunks_mut(pw)
-                    .zip(dv.par_chunks_mut(pw))
-                    .skip(1)
-                    .take(h)
-                    .enumerate()
-                    .for_each(|(y, (ru, rv))| {
-                        for x in ((y + colour) % 2..w).step_by(2) {
-                            ru[x + 1] = new_u[y * w + x];
-                            rv[x + 1] = new_v[y * w + x];
-                        }
-                    });
-            }
-        }
+        let system = SorSystem {
+            w,
+            h,
+            wr: &wr,
+            wd: &wd,
+            rhs: &rhs,
+        };
+        red_black_sor_reference(&system, &mut du, &mut dv, SOR_ITERATIONS, OMEGA);
     }
     u.par_chunks_mut(w)
         .zip(v.par_chunks_mut(w))
@@ -843,6 +1401,23 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
             ru.iter_mut().zip(&du[o..o + w]).for_each(|(a, b)| *a += b);
             rv.iter_mut().zip(&dv[o..o + w]).for_each(|(a, b)| *a += b);
         });
+}
+
+/// `f(x + 1) - f(x - 1)` with a replicated border, pixel by pixel, for tests.
+#[cfg(test)]
+fn central_diff_reference(f: &[f32], w: usize, h: usize, along_x: bool) -> Vec<f32> {
+    let at = |x: usize, y: usize| f[y * w + x];
+    let mut out = vec![0f32; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            out[y * w + x] = if along_x {
+                at((x + 1).min(w - 1), y) - at(x.saturating_sub(1), y)
+            } else {
+                at(x, (y + 1).min(h - 1)) - at(x, y.saturating_sub(1))
+            };
+        }
+    }
+    out
 }
 
 impl DenseFlow for Dis {
@@ -867,6 +1442,7 @@ impl DenseFlow for Dis {
         m.insert("alpha".into(), float(p.alpha));
         m.insert("delta".into(), float(p.delta));
         m.insert("gamma".into(), float(p.gamma));
+        m.insert("epsilon".into(), float(p.epsilon));
         m.insert(
             "use_mean_normalization".into(),
             ParamValue::Bool(p.use_mean_normalization),
@@ -936,10 +1512,89 @@ mod tests {
                             s += u32::from(img.get(x * f + xx, y * f + yy));
                         }
                     }
-                    let want = (f64::from(s) / (f * f) as f64 + 0.5).floor() as u8;
+                    let mean = f64::from(s) / (f * f) as f64;
+                    let want = if f == 2 {
+                        (mean + 0.5).floor()
+                    } else {
+                        mean.round_ties_even()
+                    } as u8;
                     assert_eq!(r.get(x, y), want);
                 }
             }
+        }
+    }
+
+    #[test]
+    fn variational_refinement_matches_the_plain_reference() {
+        let a = GrayImage::from_fn(37, 29, |x, y| {
+            (128.0
+                + 60.0 * ((x as f32) * 0.4).sin() * ((y as f32) * 0.3).cos()
+                + 20.0 * ((x * y) as f32 * 0.05).sin()) as u8
+        });
+        let b = GrayImage::from_fn(37, 29, |x, y| a.get((x + 1).min(36), y));
+        let p = DisParams::default();
+        let (l0, l1) = (DisLevel::new(&a, 8, 4), DisLevel::new(&b, 8, 4));
+        let u0: Vec<f32> = (0..37 * 29)
+            .map(|k| 0.6 + 0.3 * ((k % 37) as f32 * 0.2).sin())
+            .collect();
+        let v0: Vec<f32> = (0..37 * 29)
+            .map(|k| -0.2 + 0.1 * ((k / 37) as f32 * 0.3).cos())
+            .collect();
+        let (mut u, mut v) = (u0.clone(), v0.clone());
+        let (mut ru, mut rv) = (u0.clone(), v0.clone());
+        variational_refinement(&p, &l0, &l1, &mut u, &mut v);
+        variational_refinement_reference(&p, &l0, &l1, &mut ru, &mut rv);
+        assert_ne!(u, u0, "the refinement moves the flow");
+        assert_eq!((u, v), (ru, rv));
+    }
+
+    #[test]
+    fn red_black_sor_matches_the_plain_reference() {
+        for (w, h) in [(7usize, 5usize), (8, 6), (1, 3), (2, 1), (13, 10)] {
+            let pw = w + 2;
+            let n = pw * (h + 2);
+            let val = |i: usize, s: u32| {
+                ((i as u32).wrapping_mul(2_654_435_761).wrapping_add(s) % 1000) as f32 / 500.0 - 1.0
+            };
+            let mut wr = vec![0f32; n];
+            let mut wd = vec![0f32; n];
+            for y in 0..h {
+                for x in 0..w {
+                    let kp = (y + 1) * pw + x + 1;
+                    wr[kp] = if x + 1 < w { val(kp, 1).abs() } else { 0.0 };
+                    wd[kp] = if y + 1 < h { val(kp, 2).abs() } else { 0.0 };
+                }
+            }
+            let rhs: Vec<[f32; 5]> = (0..w * h)
+                .map(|k| {
+                    [
+                        val(k, 3),
+                        val(k, 4),
+                        val(k, 5),
+                        0.2 + val(k, 6).abs(),
+                        0.2 + val(k, 7).abs(),
+                    ]
+                })
+                .collect();
+            let mut du = vec![0f32; n];
+            let mut dv = vec![0f32; n];
+            for y in 0..h {
+                for x in 0..w {
+                    du[(y + 1) * pw + x + 1] = val(x + 7 * y, 8);
+                    dv[(y + 1) * pw + x + 1] = val(x + 7 * y, 9);
+                }
+            }
+            let sys = SorSystem {
+                w,
+                h,
+                wr: &wr,
+                wd: &wd,
+                rhs: &rhs,
+            };
+            let (mut ru, mut rv) = (du.clone(), dv.clone());
+            red_black_sor(&sys, &mut du, &mut dv, 5, 1.6);
+            red_black_sor_reference(&sys, &mut ru, &mut rv, 5, 1.6);
+            assert_eq!((du, dv), (ru, rv), "{w}x{h}");
         }
     }
 

@@ -41,6 +41,15 @@
 //! - Images smaller than `max(winsize, 2 poly_n + 1)` on a side are rejected (OpenCV has no
 //!   check); `poly_n` is limited to 1..=15 and `pyr_scale` to 0.05..=0.95.
 //! - `OPTFLOW_USE_INITIAL_FLOW` is not offered.
+//! - A sampling position `x + d` that is NaN counts as outside the next frame (OpenCV's
+//!   `cvFloor` of NaN gives `INT_MIN`, also outside); finite frames never produce one.
+//!
+//! Implementation: the hot loops live in `farneback_kernels` (pyramid level images computed
+//! only where the resize reads them, the expansion four pixels at a time for `poly_n` 3, 5
+//! and 7, the normal equations as a sampling pass and a uniform pass written as five planes
+//! per row, the box update over those planes, the flow upsampling with each row interpolated
+//! once). Each is tested against the plain version kept here under `#[cfg(test)]`
+//! (bit-identical), so the optimised pipeline gives exactly the values of the plain one.
 //!
 //! Streaming ([`DenseFlow::stream`]) keeps the previous frame's level images' polynomial
 //! expansions and expands only the new frame, so each pair costs one expansion; the output is
@@ -57,10 +66,15 @@ use datasets::{FlowField, GrayImage, ImageF32};
 use rayon::prelude::*;
 
 use crate::error::MethodError;
+use crate::flow::farneback_kernels::{
+    self, BufferPool, Coeffs, PolyRowScratch, PolyTaps, UpdateScratch, blurred_level, poly_expand_row_fixed,
+    solve, update_flow_box, upscale_flow,
+};
+#[cfg(test)]
+use crate::flow::farneback_kernels::{BAND_ROWS, BORDER_WEIGHTS};
 use crate::flow::registry::{MethodKind, MethodSpec, ParamSpec};
 use crate::flow::{DenseFlow, DenseFlowStream, FlowMethod};
-use crate::imgproc::filter::{BorderMode, gaussian_blur};
-use crate::imgproc::resize::resize_linear;
+use crate::imgproc::filter::gaussian_kernel;
 use crate::params::{ParamMap, ParamReader, ParamValue};
 
 /// The registry name.
@@ -218,11 +232,6 @@ struct LevelGeometry {
     blur_size: usize,
 }
 
-/// One pixel's expansion: OpenCV's 5 channels `[r3 (y), r2 (x), r5 (y^2), r4 (x^2), r6 (xy)]`,
-/// padded with zeros to 8 lanes so the bilinear sampling in the normal equations is two whole
-/// SIMD vectors per tap instead of shuffles.
-type Coeffs = [f32; 8];
-
 /// A frame's polynomial expansion on one level.
 #[derive(Clone, Debug, PartialEq)]
 struct LevelExpansion {
@@ -253,6 +262,18 @@ struct PolyKernels {
 }
 
 impl PolyKernels {
+    fn taps(&self) -> PolyTaps<'_> {
+        PolyTaps {
+            g: &self.g,
+            xg: &self.xg,
+            xxg: &self.xxg,
+            ig11: self.ig11,
+            ig03: self.ig03,
+            ig33: self.ig33,
+            ig55: self.ig55,
+        }
+    }
+
     fn new(n: usize, sigma: f64) -> Self {
         let sigma = if sigma < f64::from(f32::EPSILON) {
             n as f64 * 0.3
@@ -329,18 +350,46 @@ struct PolyScratch {
     b: [Vec<f32>; 6],
 }
 
-/// `FarnebackPolyExp`: the 5-coefficient expansion of `src`.
-fn poly_expand(src: &ImageF32, k: &PolyKernels) -> LevelExpansion {
+/// `FarnebackPolyExp`: the 5-coefficient expansion of `src`. The common neighbourhoods
+/// (`poly_n` 3, 5, 7) run the fixed-size kernel, the others the plain row loop; both give the
+/// same values.
+fn poly_expand(src: &ImageF32, k: &PolyKernels, pool: &BufferPool) -> LevelExpansion {
     let (w, h) = src.dimensions();
-    let n = k.n;
+    let mut coeffs = pool.coeffs_to_overwrite(w * h);
+    let taps = k.taps();
+    let rows = coeffs.par_chunks_mut(w).enumerate();
+    match k.n {
+        3 => rows.for_each_init(PolyRowScratch::default, |v, (y, out)| {
+            poly_expand_row_fixed::<3>(src, &taps, y, v, out);
+        }),
+        5 => rows.for_each_init(PolyRowScratch::default, |v, (y, out)| {
+            poly_expand_row_fixed::<5>(src, &taps, y, v, out);
+        }),
+        7 => rows.for_each_init(PolyRowScratch::default, |v, (y, out)| {
+            poly_expand_row_fixed::<7>(src, &taps, y, v, out);
+        }),
+        _ => rows.for_each_init(PolyScratch::default, |s, (y, out)| {
+            poly_expand_row(src, k, y, s, out);
+        }),
+    }
+    LevelExpansion {
+        width: w,
+        height: h,
+        coeffs,
+    }
+}
+
+/// The plain expansion (every `poly_n` through the row loop), for tests.
+#[cfg(test)]
+fn poly_expand_plain(src: &ImageF32, k: &PolyKernels) -> LevelExpansion {
+    let (w, h) = src.dimensions();
     let mut coeffs = vec![[0.0f32; 8]; w * h];
     coeffs
         .par_chunks_mut(w)
         .enumerate()
         .for_each_init(PolyScratch::default, |s, (y, out)| {
-            poly_expand_row(src, k, y, s, out);
+            poly_expand_row(src, k, y, s, out)
         });
-    debug_assert_eq!(n, k.g.len() - 1);
     LevelExpansion {
         width: w,
         height: h,
@@ -422,21 +471,21 @@ fn poly_expand_row(src: &ImageF32, k: &PolyKernels, y: usize, s: &mut PolyScratc
         o[2] = b1[x] * k.ig03 + b5[x] * k.ig33;
         o[3] = b1[x] * k.ig03 + b4[x] * k.ig33;
         o[4] = b6[x] * k.ig55;
+        o[5..].fill(0.0);
     }
 }
 
-/// OpenCV's border weight ramp in `FarnebackUpdateMatrices`.
-const BORDER_WEIGHTS: [f32; 5] = [0.14, 0.14, 0.4472, 0.4472, 0.4472];
-
-/// `floor` as an integer without a libm call (SSE2 has no rounding instruction); saturates
-/// for huge values, which then fail the in-range test like any far-away position.
-#[inline]
+/// `floor` as an integer without a libm call; saturates for huge values, which then fail the
+/// in-range test like any far-away position.
+#[cfg(test)]
 fn floor_to_i32(v: f32) -> i32 {
     let t = v as i32;
     t - i32::from((t as f32) > v)
 }
 
 /// `FarnebackUpdateMatrices` for one row `y`: writes `[G11, G12, G22, h1, h2]` per pixel.
+/// The plain version of `farneback_kernels::update_matrices_row`, for tests.
+#[cfg(test)]
 fn update_matrices_row(r0: &LevelExpansion, r1: &LevelExpansion, flow: &[f32], y: usize, m: &mut [f32]) {
     let (w, h) = (r0.width, r0.height);
     let border = BORDER_WEIGHTS.len();
@@ -516,26 +565,20 @@ fn update_matrices_row(r0: &LevelExpansion, r1: &LevelExpansion, flow: &[f32], y
 /// Rebuilds every row's normal equations from the current flow.
 fn update_matrices(r0: &LevelExpansion, r1: &LevelExpansion, flow: &[f32], m: &mut [f32]) {
     let w = r0.width;
+    let size = (r0.width, r0.height);
     m.par_chunks_mut(w * 5)
         .enumerate()
-        .for_each(|(y, row)| update_matrices_row(r0, r1, flow, y, row));
-}
-
-/// Rows per band of the box filter's running vertical sum. Fixed (not per thread) so that
-/// the output does not depend on the thread count.
-const BAND_ROWS: usize = 32;
-
-/// Solves the smoothed 2x2 system of one pixel (OpenCV's `idet` with `+ 1e-3`).
-#[inline]
-fn solve(g11: f64, g12: f64, g22: f64, h1: f64, h2: f64, out: &mut [f32]) {
-    let idet = 1.0 / (g11 * g22 - g12 * g12 + 1e-3);
-    out[0] = ((g11 * h2 - g12 * h1) * idet) as f32;
-    out[1] = ((g22 * h1 - g12 * h2) * idet) as f32;
+        .for_each_init(UpdateScratch::default, |scratch, (y, row)| {
+            let flow_row = &flow[y * w * 2..(y + 1) * w * 2];
+            farneback_kernels::update_matrices_row(&r0.coeffs, &r1.coeffs, size, flow_row, y, scratch, row);
+        });
 }
 
 /// `FarnebackUpdateFlow_Blur` without the interleaved matrix update: box-average the normal
-/// equations over `winsize` and solve for the flow.
-fn update_flow_box(m: &[f32], w: usize, h: usize, winsize: usize, flow: &mut [f32]) {
+/// equations (interleaved, 5 per pixel) over `winsize` and solve for the flow. The plain
+/// version of `farneback_kernels::update_flow_box`, for tests.
+#[cfg(test)]
+fn update_flow_box_plain(m: &[f32], w: usize, h: usize, winsize: usize, flow: &mut [f32]) {
     let r = winsize / 2;
     let scale = 1.0 / (winsize * winsize) as f64;
     // The running column sums, padded by r + 1 replicated columns on each side.
@@ -616,25 +659,39 @@ fn window_kernel(winsize: usize) -> Vec<f32> {
     k.iter().map(|&v| (f64::from(v) * s) as f32).collect()
 }
 
-/// `FarnebackUpdateFlow_GaussianBlur` without the interleaved matrix update.
+/// `FarnebackUpdateFlow_GaussianBlur` without the interleaved matrix update; `m` holds five
+/// planes of `w` per row, as `farneback_kernels::update_matrices_row` writes them.
 fn update_flow_gaussian(m: &[f32], w: usize, h: usize, winsize: usize, flow: &mut [f32]) {
     let kernel = window_kernel(winsize);
     let r = kernel.len() - 1;
     flow.par_chunks_mut(w * 2).enumerate().for_each_init(
-        || (vec![0.0f32; (w + 2 * r) * 5], vec![0.0f32; w * 5]),
-        |(vsum, hsum), (y, frow)| {
+        || {
+            (
+                vec![0.0f32; (w + 2 * r) * 5],
+                vec![0.0f32; w * 5],
+                vec![0.0f32; w * 5],
+            )
+        },
+        |(vsum, hsum, column), (y, frow)| {
             let mrow = |y: isize| {
                 let y = y.clamp(0, h as isize - 1) as usize;
                 &m[y * w * 5..(y + 1) * w * 5]
             };
-            let inner = &mut vsum[r * 5..(r + w) * 5];
-            for (s, &v) in inner.iter_mut().zip(mrow(y as isize)) {
+            // The vertical sums, in the planar layout of `m` (five planes of `w`).
+            for (s, &v) in column.iter_mut().zip(mrow(y as isize)) {
                 *s = v * kernel[0];
             }
             for (i, &k) in kernel.iter().enumerate().skip(1) {
                 let (up, down) = (mrow(y as isize - i as isize), mrow(y as isize + i as isize));
-                for ((s, &a), &b) in inner.iter_mut().zip(up).zip(down) {
+                for ((s, &a), &b) in column.iter_mut().zip(up).zip(down) {
                     *s += (a + b) * k;
+                }
+            }
+            // Interleaved (5 per pixel) for the horizontal pass.
+            let inner = &mut vsum[r * 5..(r + w) * 5];
+            for (x, px) in inner.chunks_exact_mut(5).enumerate() {
+                for (c, v) in px.iter_mut().enumerate() {
+                    *v = column[c * w + x];
                 }
             }
             for x in 0..r {
@@ -667,11 +724,15 @@ fn update_flow_gaussian(m: &[f32], w: usize, h: usize, winsize: usize, flow: &mu
     );
 }
 
-/// Farneback's method.
+/// Farneback's method. It keeps the large buffers of its last calls for the next ones (about
+/// 150 bytes per frame pixel, so ~140 MB after a 1280x720 call), which saves the page faults of
+/// fresh allocations; dropping the method frees them.
 #[derive(Clone, Debug)]
 pub struct Farneback {
     params: FarnebackParams,
     kernels: PolyKernels,
+    /// Large buffers recycled between calls (no effect on the output).
+    pool: BufferPool,
 }
 
 impl Default for Farneback {
@@ -684,7 +745,11 @@ impl Farneback {
     #[must_use]
     pub fn new(params: FarnebackParams) -> Self {
         let kernels = PolyKernels::new(params.poly_n, params.poly_sigma);
-        Self { params, kernels }
+        Self {
+            params,
+            kernels,
+            pool: BufferPool::default(),
+        }
     }
 
     /// The parameters in use.
@@ -736,6 +801,13 @@ impl Farneback {
             .collect()
     }
 
+    /// Returns an expansion's buffers to the pool.
+    fn recycle(&self, expansion: FrameExpansion) {
+        for level in expansion.levels {
+            self.pool.recycle_coeffs(level.coeffs);
+        }
+    }
+
     /// The polynomial expansions of one frame on every level.
     pub fn expand(&self, frame: &GrayImage) -> Result<FrameExpansion, MethodError> {
         let (w, h) = frame.dimensions();
@@ -745,14 +817,11 @@ impl Farneback {
             .geometry(w, h)
             .iter()
             .map(|g| {
-                let blurred = gaussian_blur(&full, g.blur_size, g.blur_sigma, BorderMode::Reflect101);
-                let level = if (g.width, g.height) == (w, h) {
-                    blurred
-                } else {
-                    let data = resize_linear(blurred.as_slice(), w, h, 1, g.width, g.height);
-                    ImageF32::from_vec(g.width, g.height, data).expect("resize gives width * height pixels")
-                };
-                poly_expand(&level, &self.kernels)
+                let kernel = gaussian_kernel(g.blur_size, g.blur_sigma);
+                let level = blurred_level(&full, &kernel, (g.width, g.height), &self.pool);
+                let expansion = poly_expand(&level, &self.kernels, &self.pool);
+                self.pool.recycle_floats(level.into_vec());
+                expansion
             })
             .collect();
         Ok(FrameExpansion {
@@ -780,32 +849,43 @@ impl Farneback {
         let p = &self.params;
         let mut flow: Vec<f32> = Vec::new();
         let mut flow_size = (0, 0);
-        let mut m = Vec::new();
+        let finest = prev.levels.first().map_or(0, |l| l.width * l.height);
+        let mut m = self.pool.floats_to_overwrite(finest * 5);
         for (r0, r1) in prev.levels.iter().zip(&next.levels).rev() {
             let (w, h) = (r0.width, r0.height);
             if flow.is_empty() {
-                flow = vec![0.0; w * h * 2];
+                flow = self.pool.zeros(w * h * 2);
             } else {
-                flow = resize_linear(&flow, flow_size.0, flow_size.1, 2, w, h);
-                let s = (1.0 / p.pyr_scale) as f32;
-                flow.iter_mut().for_each(|v| *v *= s);
+                let finer = upscale_flow(&flow, flow_size, (w, h), (1.0 / p.pyr_scale) as f32, &self.pool);
+                self.pool.recycle_floats(std::mem::replace(&mut flow, finer));
             }
             flow_size = (w, h);
-            m.resize(w * h * 5, 0.0);
-            update_matrices(r0, r1, &flow, &mut m);
+            // Every value is written by `update_matrices` before it is read.
+            let m = &mut m[..w * h * 5];
+            update_matrices(r0, r1, &flow, m);
             for i in 0..p.iterations {
                 if p.gaussian {
-                    update_flow_gaussian(&m, w, h, p.winsize, &mut flow);
+                    update_flow_gaussian(m, w, h, p.winsize, &mut flow);
                 } else {
-                    update_flow_box(&m, w, h, p.winsize, &mut flow);
+                    update_flow_box(m, w, h, p.winsize, &mut flow);
                 }
                 if i + 1 < p.iterations {
-                    update_matrices(r0, r1, &flow, &mut m);
+                    update_matrices(r0, r1, &flow, m);
                 }
             }
         }
         let (w, h) = flow_size;
-        let (u, v): (Vec<f32>, Vec<f32>) = flow.chunks_exact(2).map(|c| (c[0], c[1])).unzip();
+        let (mut u, mut v) = (vec![0.0f32; w * h], vec![0.0f32; w * h]);
+        u.par_chunks_mut(w)
+            .zip(v.par_chunks_mut(w))
+            .zip(flow.par_chunks(2 * w))
+            .for_each(|((u, v), d)| {
+                for ((u, v), d) in u.iter_mut().zip(v.iter_mut()).zip(d.chunks_exact(2)) {
+                    (*u, *v) = (d[0], d[1]);
+                }
+            });
+        self.pool.recycle_floats(m);
+        self.pool.recycle_floats(flow);
         Ok(FlowField::from_planes(w, h, u, v))
     }
 }
@@ -831,7 +911,11 @@ impl DenseFlow for Farneback {
     fn compute(&self, prev: &GrayImage, next: &GrayImage) -> Result<FlowField, MethodError> {
         MethodError::check_same_size(NAME, prev, next)?;
         let (a, b) = rayon::join(|| self.expand(prev), || self.expand(next));
-        self.flow_from_expansions(&a?, &b?)
+        let (a, b) = (a?, b?);
+        let flow = self.flow_from_expansions(&a, &b);
+        self.recycle(a);
+        self.recycle(b);
+        flow
     }
 
     fn stream(&self) -> Box<dyn DenseFlowStream + '_> {
@@ -855,7 +939,9 @@ impl DenseFlowStream for FarnebackStream<'_> {
             Some(prev) => Some(self.method.flow_from_expansions(prev, &expansion)?),
             None => None,
         };
-        self.previous = Some(expansion);
+        if let Some(old) = self.previous.replace(expansion) {
+            self.method.recycle(old);
+        }
         Ok(out)
     }
 }
@@ -895,6 +981,139 @@ mod tests {
         sum / n as f64
     }
 
+    /// Deterministic hash noise in `[lo, hi)`, for the kernel-versus-plain tests.
+    fn noise(i: usize, seed: u32, lo: f32, hi: f32) -> f32 {
+        let mut v = (i as u32).wrapping_mul(0x9e37_79b9) ^ seed.wrapping_mul(0x85eb_ca6b);
+        v ^= v >> 15;
+        v = v.wrapping_mul(0x2c1b_3c6d);
+        v ^= v >> 12;
+        lo + (hi - lo) * (v >> 8) as f32 / (1u32 << 24) as f32
+    }
+
+    #[test]
+    fn blurred_level_matches_blurring_then_resizing() {
+        use crate::imgproc::filter::{BorderMode, gaussian_blur, sep_filter_reference};
+        use crate::imgproc::resize::{resize_linear, resize_linear_reference};
+        let img = crate::imgproc::filter::tests::noise_image(83, 61, 3);
+        let pool = BufferPool::default();
+        // Farneback's level kernels (levels 0..3) and sizes (the image, /2, /4, /8), and
+        // sizes that are not whole factors.
+        for (ksize, sigma) in [(3, 0.0), (3, 0.5), (9, 1.5), (19, 3.5)] {
+            let kernel = gaussian_kernel(ksize, sigma);
+            let plain = sep_filter_reference(&img, &kernel, &kernel, BorderMode::Reflect101);
+            let fast = gaussian_blur(&img, ksize, sigma, BorderMode::Reflect101);
+            // Same size: the blur alone, exactly the plain filter.
+            assert_eq!(blurred_level(&img, &kernel, (83, 61), &pool), plain);
+            for (lw, lh) in [(42, 30), (21, 15), (10, 8), (60, 50)] {
+                let got = blurred_level(&img, &kernel, (lw, lh), &pool);
+                // Exactly what the blur-everything-then-resize path computes...
+                let want = resize_linear(fast.as_slice(), 83, 61, 1, lw, lh);
+                assert_eq!(got.as_slice(), &want[..], "k{ksize} {lw}x{lh}");
+                // ...and what the plain per-pixel versions compute, to float rounding.
+                let plain = resize_linear_reference(plain.as_slice(), 83, 61, 1, lw, lh);
+                for (a, b) in got.as_slice().iter().zip(&plain) {
+                    assert!((a - b).abs() < 1e-3, "k{ksize} {lw}x{lh}: {a} vs {b}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn fixed_size_poly_expansion_matches_the_plain_row_loop() {
+        // Widths that are and are not multiples of 4, and narrower than the padding.
+        for (w, h) in [(37, 23), (40, 17), (16, 16)] {
+            let img = crate::imgproc::filter::tests::noise_image(w, h, 11);
+            for n in [3, 5, 7] {
+                let k = PolyKernels::new(n, 0.3 * n as f64 + 0.2);
+                assert_eq!(
+                    poly_expand(&img, &k, &BufferPool::default()),
+                    poly_expand_plain(&img, &k),
+                    "{w}x{h} n={n}"
+                );
+            }
+        }
+    }
+
+    /// Two expansions of noise frames and a flow that sends some positions out of range.
+    fn random_equations_input(w: usize, h: usize) -> (LevelExpansion, LevelExpansion, Vec<f32>) {
+        let k = PolyKernels::new(5, 1.1);
+        let pool = BufferPool::default();
+        let a = poly_expand(&crate::imgproc::filter::tests::noise_image(w, h, 1), &k, &pool);
+        let b = poly_expand(&crate::imgproc::filter::tests::noise_image(w, h, 2), &k, &pool);
+        let flow: Vec<f32> = (0..w * h * 2).map(|i| noise(i, 9, -4.0, 4.0)).collect();
+        (a, b, flow)
+    }
+
+    /// Five planes per row (the kernels' layout) to five terms per pixel (the plain one).
+    fn interleave_rows(planar: &[f32], w: usize) -> Vec<f32> {
+        let mut out = vec![0.0; planar.len()];
+        for (src, dst) in planar.chunks_exact(5 * w).zip(out.chunks_exact_mut(5 * w)) {
+            for x in 0..w {
+                for c in 0..5 {
+                    dst[x * 5 + c] = src[c * w + x];
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn normal_equations_match_the_plain_version() {
+        for (w, h) in [(41, 29), (12, 12)] {
+            let (a, b, flow) = random_equations_input(w, h);
+            let mut fast = vec![0.0f32; w * h * 5];
+            update_matrices(&a, &b, &flow, &mut fast);
+            let mut plain = vec![0.0f32; w * h * 5];
+            for (y, row) in plain.chunks_exact_mut(w * 5).enumerate() {
+                update_matrices_row(&a, &b, &flow, y, row);
+            }
+            assert_eq!(interleave_rows(&fast, w), plain, "{w}x{h}");
+            // Some positions were out of range, some in.
+            let outside = flow
+                .chunks_exact(2)
+                .enumerate()
+                .filter(|(i, d)| {
+                    let (fx, fy) = ((i % w) as f32 + d[0], (i / w) as f32 + d[1]);
+                    !(0.0..(w - 1) as f32).contains(&fx) || !(0.0..(h - 1) as f32).contains(&fy)
+                })
+                .count();
+            assert!(outside > 0 && outside < w * h, "{outside}");
+        }
+    }
+
+    #[test]
+    fn box_flow_update_matches_the_plain_version() {
+        // Heights around the band size, and window sizes from 1 to wider than a band.
+        for (w, h, winsize) in [(23, 70, 15), (30, 31, 3), (17, 40, 1), (19, 33, 41)] {
+            let planar: Vec<f32> = (0..w * h * 5).map(|i| noise(i, 4, 0.0, 2.0)).collect();
+            let mut fast = vec![0.0f32; w * h * 2];
+            update_flow_box(&planar, w, h, winsize, &mut fast);
+            let mut plain = vec![0.0f32; w * h * 2];
+            update_flow_box_plain(&interleave_rows(&planar, w), w, h, winsize, &mut plain);
+            assert_eq!(fast, plain, "{w}x{h} winsize {winsize}");
+            assert!(fast.iter().all(|v| v.is_finite()));
+        }
+    }
+
+    #[test]
+    fn flow_upscaling_matches_resize_then_scale() {
+        use crate::imgproc::resize::{resize_linear, resize_linear_reference};
+        let (sw, sh) = (20, 15);
+        let flow: Vec<f32> = (0..sw * sh * 2).map(|i| noise(i, 5, -3.0, 3.0)).collect();
+        for (dw, dh) in [(40, 30), (39, 31), (20, 15)] {
+            let got = upscale_flow(&flow, (sw, sh), (dw, dh), 2.0, &BufferPool::default());
+            let want: Vec<f32> = resize_linear(&flow, sw, sh, 2, dw, dh)
+                .iter()
+                .map(|v| v * 2.0)
+                .collect();
+            assert_eq!(got, want, "{dw}x{dh}");
+            let plain = resize_linear_reference(&flow, sw, sh, 2, dw, dh);
+            for (a, b) in got.iter().zip(&plain) {
+                assert!((a - 2.0 * b).abs() < 1e-5, "{a} vs {b}");
+            }
+        }
+    }
+
     #[test]
     fn poly_expansion_of_a_quadratic_is_exact() {
         // f = 3 + 2x - y + 0.5x^2 + 0.25y^2 + 0.1xy around each interior pixel; the expansion
@@ -902,7 +1121,7 @@ mod tests {
         let f = |x: f64, y: f64| 3.0 + 2.0 * x - y + 0.5 * x * x + 0.25 * y * y + 0.1 * x * y;
         let img = ImageF32::from_fn(30, 30, |x, y| f(x as f64, y as f64) as f32);
         let k = PolyKernels::new(5, 1.1);
-        let e = poly_expand(&img, &k);
+        let e = poly_expand(&img, &k, &BufferPool::default());
         let (x0, y0) = (15usize, 12usize);
         let c = &e.coeffs[y0 * 30 + x0][..5];
         let (xf, yf) = (x0 as f32, y0 as f32);
@@ -995,6 +1214,25 @@ mod tests {
             stream.push(&smooth_texture(81, 64, 0.0, 0.0)),
             Err(MethodError::SizeMismatch { .. })
         ));
+    }
+
+    #[test]
+    fn recycled_buffers_do_not_change_the_output() {
+        let fb = Farneback::default();
+        let (a0, a1) = (
+            smooth_texture(90, 70, 0.0, 0.0),
+            smooth_texture(90, 70, 1.1, -0.4),
+        );
+        let (b0, b1) = (
+            smooth_texture(64, 100, 0.0, 0.0),
+            smooth_texture(64, 100, -0.6, 2.0),
+        );
+        let first = fb.compute(&a0, &a1).unwrap();
+        // Other sizes in between leave buffers of other lengths (and other contents) behind.
+        let other = fb.compute(&b0, &b1).unwrap();
+        assert_eq!(fb.compute(&a0, &a1).unwrap(), first);
+        assert_eq!(Farneback::default().compute(&a0, &a1).unwrap(), first);
+        assert_eq!(Farneback::default().compute(&b0, &b1).unwrap(), other);
     }
 
     #[test]

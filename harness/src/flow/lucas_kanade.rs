@@ -23,7 +23,9 @@
 //!
 //! Integer sums are exact (`i64`), where OpenCV accumulates in `float`; the difference is
 //! below OpenCV's own float rounding. Points run in parallel (rayon, order-preserving), the
-//! pyramid rows too; output is the same for any thread count.
+//! pyramid rows too, and `detect_and_track` builds both pyramids while the corners are found;
+//! output is the same for any thread count. The second frame's pyramid has no derivative
+//! planes unless the forward-backward check tracks back from it.
 //!
 //! Conventions: x = column, y = row, pixel centres at integers; a point's window is centred
 //! on it (`(win_size - 1) / 2` either side).
@@ -82,8 +84,10 @@ struct Level {
     /// Padded row length.
     stride: usize,
     image: Vec<u8>,
-    /// Interleaved (dx, dy) per padded pixel; empty when not computed.
-    deriv: Vec<i16>,
+    /// The x and y derivatives per padded pixel, one plane each (contiguous rows for the
+    /// window loops); empty when not computed.
+    dx: Vec<i16>,
+    dy: Vec<i16>,
 }
 
 /// The image pyramid of one frame for a given window, with derivatives per level.
@@ -96,6 +100,17 @@ pub struct LkPyramid {
 impl LkPyramid {
     /// Builds the pyramid of `frame` for `params` (derivatives included).
     pub fn new(method: &str, frame: &GrayImage, params: &PyrLkParams) -> Result<Self, MethodError> {
+        Self::build(method, frame, params, true)
+    }
+
+    /// As [`LkPyramid::new`]; without `derivatives` the Scharr planes are left empty (the second
+    /// frame of a forward-only track never reads them).
+    fn build(
+        method: &str,
+        frame: &GrayImage,
+        params: &PyrLkParams,
+        derivatives: bool,
+    ) -> Result<Self, MethodError> {
         let (w, h) = frame.dimensions();
         let win = params.win_size;
         if w < win || h < win {
@@ -114,7 +129,7 @@ impl LkPyramid {
                 current = pyr_down(&current);
             }
             let (cw, ch) = current.dimensions();
-            levels.push(Level::new(&current, pad));
+            levels.push(Level::new(&current, pad, derivatives));
             // OpenCV's buildOpticalFlowPyramid: stop when the next level is no larger than
             // the window.
             if cw.div_ceil(2) <= win || ch.div_ceil(2) <= win {
@@ -152,30 +167,46 @@ impl LkPyramid {
     #[must_use]
     pub fn level_deriv(&self, level: usize, x: usize, y: usize) -> (i16, i16) {
         let l = &self.levels[level];
-        let i = ((y + l.pad) * l.stride + x + l.pad) * 2;
-        (l.deriv[i], l.deriv[i + 1])
+        let i = (y + l.pad) * l.stride + x + l.pad;
+        (l.dx[i], l.dy[i])
     }
 }
 
 impl Level {
-    fn new(image: &GrayImage, pad: usize) -> Self {
+    fn new(image: &GrayImage, pad: usize, derivatives: bool) -> Self {
         let (w, h) = image.dimensions();
         let stride = w + 2 * pad;
         let rows = h + 2 * pad;
         let mut padded = vec![0u8; stride * rows];
         padded.par_chunks_mut(stride).enumerate().for_each(|(py, row)| {
             let src = image.row(reflect101(py as isize - pad as isize, h));
-            for (px, v) in row.iter_mut().enumerate() {
-                *v = src[reflect101(px as isize - pad as isize, w)];
+            row[pad..pad + w].copy_from_slice(src);
+            for px in (0..pad).chain(pad + w..stride) {
+                row[px] = src[reflect101(px as isize - pad as isize, w)];
             }
         });
-        let mut deriv = vec![0i16; stride * rows * 2];
-        deriv[pad * stride * 2..(pad + h) * stride * 2]
-            .par_chunks_mut(stride * 2)
+        if !derivatives {
+            return Self {
+                width: w,
+                height: h,
+                pad,
+                stride,
+                image: padded,
+                dx: Vec::new(),
+                dy: Vec::new(),
+            };
+        }
+        let mut dx = vec![0i16; stride * rows];
+        let mut dy = vec![0i16; stride * rows];
+        dx[pad * stride..(pad + h) * stride]
+            .par_chunks_mut(stride)
+            .zip(dy[pad * stride..(pad + h) * stride].par_chunks_mut(stride))
             .enumerate()
             .for_each_init(
                 || (vec![0i32; w + 2], vec![0i32; w + 2]),
-                |(t0, t1), (y, row)| scharr_row(image, y, t0, t1, &mut row[pad * 2..(pad + w) * 2]),
+                |(t0, t1), (y, (rx, ry))| {
+                    scharr_row(image, y, t0, t1, &mut rx[pad..pad + w], &mut ry[pad..pad + w])
+                },
             );
         Self {
             width: w,
@@ -183,13 +214,14 @@ impl Level {
             pad,
             stride,
             image: padded,
-            deriv,
+            dx,
+            dy,
         }
     }
 }
 
-/// One row of OpenCV's `calcScharrDeriv`: `out` gets interleaved (dx, dy) for row `y`.
-fn scharr_row(image: &GrayImage, y: usize, t0: &mut [i32], t1: &mut [i32], out: &mut [i16]) {
+/// One row of OpenCV's `calcScharrDeriv`: `dx`, `dy` get the derivatives of row `y`.
+fn scharr_row(image: &GrayImage, y: usize, t0: &mut [i32], t1: &mut [i32], dx: &mut [i16], dy: &mut [i16]) {
     let (w, h) = image.dimensions();
     let r0 = image.row(reflect101(y as isize - 1, h));
     let r1 = image.row(y);
@@ -211,42 +243,49 @@ fn scharr_row(image: &GrayImage, y: usize, t0: &mut [i32], t1: &mut [i32], out: 
         t0[2] = t0[1];
         t1[2] = t1[1];
     }
-    for (x, d) in out.chunks_exact_mut(2).enumerate() {
-        d[0] = (t0[x + 2] - t0[x]) as i16;
-        d[1] = ((t1[x + 2] + t1[x]) * 3 + t1[x + 1] * 10) as i16;
+    let (t0a, t0c) = (&t0[..w], &t0[2..w + 2]);
+    let (t1a, t1b, t1c) = (&t1[..w], &t1[1..w + 1], &t1[2..w + 2]);
+    for x in 0..w {
+        dx[x] = (t0c[x] - t0a[x]) as i16;
+        dy[x] = ((t1c[x] + t1a[x]) * 3 + t1b[x] * 10) as i16;
     }
 }
 
 /// OpenCV's `pyrDown`: 5x5 binomial blur and decimation by two, reflect-101 borders.
+///
+/// Per output row the five source rows are summed vertically (`[1 4 6 4 1]`, contiguous and
+/// vectorisable, `u16` is enough: at most 16 * 255), then the kept columns horizontally; the
+/// integer sums are exact, so the result equals the plain reference bit for bit.
 #[must_use]
 pub fn pyr_down(src: &GrayImage) -> GrayImage {
     let (w, h) = src.dimensions();
     let (dw, dh) = (w.div_ceil(2), h.div_ceil(2));
     let mut dst = GrayImage::new(dw, dh);
-    // Horizontal taps at the even columns for the five source rows of each output row.
-    let cols: Vec<[usize; 5]> = (0..dw)
-        .map(|x| std::array::from_fn(|k| reflect101(2 * x as isize + k as isize - 2, w)))
-        .collect();
+    if w == 0 || h == 0 {
+        return dst;
+    }
+    // Columns whose 5 taps need reflection: the first and the last one or two.
+    let edge_cols: Vec<usize> = (0..dw).filter(|&x| 2 * x < 2 || 2 * x + 2 >= w).collect();
     dst.as_mut_slice().par_chunks_mut(dw).enumerate().for_each_init(
-        || vec![0u32; dw * 5],
-        |rows, (y, out)| {
-            for k in 0..5 {
-                let s = src.row(reflect101(2 * y as isize + k as isize - 2, h));
-                let r = &mut rows[k * dw..(k + 1) * dw];
-                for (v, c) in r.iter_mut().zip(&cols) {
-                    *v = u32::from(s[c[0]])
-                        + 4 * u32::from(s[c[1]])
-                        + 6 * u32::from(s[c[2]])
-                        + 4 * u32::from(s[c[3]])
-                        + u32::from(s[c[4]]);
-                }
+        || vec![0u16; w],
+        |col, (y, out)| {
+            let r: [&[u8]; 5] =
+                std::array::from_fn(|k| src.row(reflect101(2 * y as isize + k as isize - 2, h)));
+            for (x, c) in col.iter_mut().enumerate() {
+                let t = |k: usize| u16::from(r[k][x]);
+                *c = t(0) + t(4) + 4 * (t(1) + t(3)) + 6 * t(2);
             }
-            let (r0, rest) = rows.split_at(dw);
-            let (r1, rest) = rest.split_at(dw);
-            let (r2, rest) = rest.split_at(dw);
-            let (r3, r4) = rest.split_at(dw);
-            for x in 0..dw {
-                let v = r0[x] + 4 * r1[x] + 6 * r2[x] + 4 * r3[x] + r4[x];
+            let tap = |x: usize| u32::from(col[x]);
+            let interior = if w >= 5 { (w - 3) / 2 } else { 0 };
+            // Interior columns 1..=interior: taps 2x-2 ..= 2x+2 are in range.
+            for (x, o) in out.iter_mut().enumerate().take(interior + 1).skip(1) {
+                let c = 2 * x;
+                let v = tap(c - 2) + tap(c + 2) + 4 * (tap(c - 1) + tap(c + 1)) + 6 * tap(c);
+                *o = ((v + 128) >> 8) as u8;
+            }
+            for &x in &edge_cols {
+                let t = |k: isize| u32::from(col[reflect101(2 * x as isize + k, w)]);
+                let v = t(-2) + t(2) + 4 * (t(-1) + t(1)) + 6 * t(0);
                 out[x] = ((v + 128) >> 8) as u8;
             }
         },
@@ -264,12 +303,15 @@ fn descale(x: i32, n: i32) -> i32 {
 
 /// Fixed-point bilinear weights as OpenCV (`cvRound` = round half to even).
 #[inline]
-fn weights(a: f32, b: f32) -> [i32; 4] {
+///
+/// They fit in `i16` (at most `2^14`), and are kept so: products of 16-bit operands let the
+/// window loops vectorise with 16-bit multiplies on baseline x86-64 (no 32-bit `pmulld`).
+fn weights(a: f32, b: f32) -> [i16; 4] {
     let one = (1 << W_BITS) as f32;
-    let w00 = ((1.0 - a) * (1.0 - b) * one).round_ties_even() as i32;
-    let w01 = (a * (1.0 - b) * one).round_ties_even() as i32;
-    let w10 = ((1.0 - a) * b * one).round_ties_even() as i32;
-    [w00, w01, w10, (1 << W_BITS) - w00 - w01 - w10]
+    let w00 = ((1.0 - a) * (1.0 - b) * one).round_ties_even() as i16;
+    let w01 = (a * (1.0 - b) * one).round_ties_even() as i16;
+    let w10 = ((1.0 - a) * b * one).round_ties_even() as i16;
+    [w00, w01, w10, (1i16 << W_BITS) - w00 - w01 - w10]
 }
 
 /// Per-thread window buffers (no allocation per point).
@@ -332,40 +374,41 @@ fn track_point(
             let base = (ipy as usize + y) * stride + ipx as usize;
             let s0 = &li.image[base..base + win + 1];
             let s1 = &li.image[base + stride..base + stride + win + 1];
-            let d0 = &li.deriv[base * 2..(base + win + 1) * 2];
-            let d1 = &li.deriv[(base + stride) * 2..(base + stride + win + 1) * 2];
+            let (x0, x1) = (
+                &li.dx[base..base + win + 1],
+                &li.dx[base + stride..base + stride + win + 1],
+            );
+            let (y0, y1) = (
+                &li.dy[base..base + win + 1],
+                &li.dy[base + stride..base + stride + win + 1],
+            );
             let iw = &mut scratch.iwin[y * win..(y + 1) * win];
             let ixw = &mut scratch.ixwin[y * win..(y + 1) * win];
             let iyw = &mut scratch.iywin[y * win..(y + 1) * win];
-            let (mut r11, mut r12, mut r22) = (0i64, 0i64, 0i64);
+            // Per-row sums fit in i32: |ix|, |iy| <= 4080 after descaling, win <= 31.
+            let (mut r11, mut r12, mut r22) = (0i32, 0i32, 0i32);
+            // Every operand sliced to `win` up front, so the loop has no bounds checks.
+            let (s0a, s0b, s1a, s1b) = (&s0[..win], &s0[1..=win], &s1[..win], &s1[1..=win]);
+            let (x0a, x0b, x1a, x1b) = (&x0[..win], &x0[1..=win], &x1[..win], &x1[1..=win]);
+            let (y0a, y0b, y1a, y1b) = (&y0[..win], &y0[1..=win], &y1[..win], &y1[1..=win]);
+            let (iw, ixw, iyw) = (&mut iw[..win], &mut ixw[..win], &mut iyw[..win]);
             for x in 0..win {
-                iw[x] = descale(
-                    i32::from(s0[x]) * w[0]
-                        + i32::from(s0[x + 1]) * w[1]
-                        + i32::from(s1[x]) * w[2]
-                        + i32::from(s1[x + 1]) * w[3],
-                    W_BITS - 5,
-                );
-                let ix = descale(
-                    i32::from(d0[2 * x]) * w[0]
-                        + i32::from(d0[2 * x + 2]) * w[1]
-                        + i32::from(d1[2 * x]) * w[2]
-                        + i32::from(d1[2 * x + 2]) * w[3],
-                    W_BITS,
-                );
-                let iy = descale(
-                    i32::from(d0[2 * x + 1]) * w[0]
-                        + i32::from(d0[2 * x + 3]) * w[1]
-                        + i32::from(d1[2 * x + 1]) * w[2]
-                        + i32::from(d1[2 * x + 3]) * w[3],
-                    W_BITS,
-                );
+                let bilinear = |a: i32, b: i32, c: i32, d: i32, bits: i32| {
+                    let [w0, w1, w2, w3] = w.map(i32::from);
+                    descale(a * w0 + b * w1 + c * w2 + d * w3, bits)
+                };
+                let p = |v: &[u8]| i32::from(v[x]);
+                let q = |v: &[i16]| i32::from(v[x]);
+                iw[x] = bilinear(p(s0a), p(s0b), p(s1a), p(s1b), W_BITS - 5);
+                let ix = bilinear(q(x0a), q(x0b), q(x1a), q(x1b), W_BITS);
+                let iy = bilinear(q(y0a), q(y0b), q(y1a), q(y1b), W_BITS);
                 ixw[x] = ix;
                 iyw[x] = iy;
-                r11 += i64::from(ix * ix);
-                r12 += i64::from(ix * iy);
-                r22 += i64::from(iy * iy);
+                r11 += ix * ix;
+                r12 += ix * iy;
+                r22 += iy * iy;
             }
+            let (r11, r12, r22) = (i64::from(r11), i64::from(r12), i64::from(r22));
             a11 += r11;
             a12 += r12;
             a22 += r22;
@@ -436,7 +479,7 @@ fn final_error(
     if inx < -wf || inx >= lj.width as f32 || iny < -wf || iny >= lj.height as f32 || !inx.is_finite() {
         return (point, TrackStatus::OutOfView, 0.0);
     }
-    let w = weights(p[0] - inx, p[1] - iny);
+    let w = weights(p[0] - inx, p[1] - iny).map(i32::from);
     let (ix, iy) = (inx as usize + lj.pad, iny as usize + lj.pad);
     let mut err = 0i64;
     for y in 0..win {
@@ -469,7 +512,7 @@ fn window_mismatch(
     ix: isize,
     iy: isize,
     win: usize,
-    w: &[i32; 4],
+    w: &[i16; 4],
     scratch: &Scratch,
 ) -> (i64, i64) {
     let (ix, iy) = ((ix + lj.pad as isize) as usize, (iy + lj.pad as isize) as usize);
@@ -492,7 +535,10 @@ fn window_mismatch(
             .zip(s0[1..].iter().zip(&s1[1..]))
         {
             let j = descale(
-                i32::from(*a) * w[0] + i32::from(*a1) * w[1] + i32::from(*b) * w[2] + i32::from(*b1) * w[3],
+                i32::from(*a) * i32::from(w[0])
+                    + i32::from(*a1) * i32::from(w[1])
+                    + i32::from(*b) * i32::from(w[2])
+                    + i32::from(*b1) * i32::from(w[3]),
                 W_BITS - 5,
             );
             let diff = j - i;
@@ -717,8 +763,27 @@ impl SparseFlow for LucasKanade {
         points: &[[f32; 2]],
     ) -> Result<Vec<Track>, MethodError> {
         MethodError::check_same_size(NAME, prev, next)?;
-        let (pp, pn) = rayon::join(|| self.pyramid(prev), || self.pyramid(next));
+        let (pp, pn) = rayon::join(|| self.pyramid(prev), || self.next_pyramid(next));
         Ok(track_pyramids(&pp?, &pn?, points, &self.tracker))
+    }
+
+    /// Corners of `prev` and both pyramids built concurrently (they are independent), then the
+    /// tracks; the same result as detecting first.
+    fn detect_and_track(&self, prev: &GrayImage, next: &GrayImage) -> Result<Vec<Track>, MethodError> {
+        MethodError::check_same_size(NAME, prev, next)?;
+        let (points, (pp, pn)) = rayon::join(
+            || self.detect(prev),
+            || rayon::join(|| self.pyramid(prev), || self.next_pyramid(next)),
+        );
+        Ok(track_pyramids(&pp?, &pn?, &points?, &self.tracker))
+    }
+}
+
+impl LucasKanade {
+    /// The second frame's pyramid: derivatives only when the forward-backward check tracks
+    /// back from it.
+    fn next_pyramid(&self, frame: &GrayImage) -> Result<LkPyramid, MethodError> {
+        LkPyramid::build(NAME, frame, &self.tracker, self.tracker.fb_threshold > 0.0)
     }
 }
 
@@ -781,7 +846,7 @@ mod tests {
 
     #[test]
     fn pyr_down_matches_the_plain_reference() {
-        for (w, h) in [(31, 20), (32, 17), (5, 5)] {
+        for (w, h) in [(31, 20), (32, 17), (5, 5), (1, 3), (2, 2), (3, 4), (4, 1), (6, 7)] {
             let img = texture(w, h);
             assert_eq!(pyr_down(&img), pyr_down_reference(&img));
         }
@@ -810,7 +875,8 @@ mod tests {
             }
         }
         let l = &pyr.levels[0];
-        assert!(l.deriv[..l.pad * l.stride * 2].iter().all(|&d| d == 0));
+        assert!(l.dx[..l.pad * l.stride].iter().all(|&d| d == 0));
+        assert!(l.dy[..l.pad * l.stride].iter().all(|&d| d == 0));
         assert_eq!(pyr.level_image(0), img);
     }
 

@@ -8,6 +8,7 @@
 
 pub mod block_matching;
 pub mod farneback;
+mod farneback_kernels;
 pub mod horn_schunck;
 pub mod registry;
 

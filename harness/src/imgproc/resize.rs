@@ -5,7 +5,8 @@
 //! (pixel centres aligned), splits it into an integer tap `s` and a weight `f`, and clamps at
 //! the edges: `s < 0` reads pixel 0 with weight 0, `s >= n - 1` reads pixel `n - 1` with weight
 //! 0. It interpolates each source row horizontally, then blends two such rows vertically;
-//! [`resize_linear`] does the same (with rayon over destination rows) and
+//! [`resize_linear`] does the same (each needed source row interpolated once, then rayon over
+//! destination rows) and
 //! [`resize_linear_reference`] is the plain per-pixel version it is tested against.
 
 use rayon::prelude::*;
@@ -66,18 +67,33 @@ pub fn resize_linear(
             }
         }
     };
-    out.par_chunks_mut(dst_w * c).enumerate().for_each_init(
-        || (vec![0.0f32; dst_w * c], vec![0.0f32; dst_w * c]),
-        |(h0, h1), (dy, dst)| {
-            let (sy, fy) = yt[dy];
-            horizontal(sy, h0);
-            horizontal((sy + 1).min(src_h - 1), h1);
-            let b0 = 1.0 - fy;
-            for ((d, &a), &b) in dst.iter_mut().zip(h0.iter()).zip(h1.iter()) {
-                *d = b0 * a + fy * b;
+    // Each source row that some destination row reads is interpolated horizontally once
+    // (upsampling reads every such row many times); the vertical blend then reads two of them.
+    let mut needed = vec![usize::MAX; src_h];
+    let mut rows = Vec::new();
+    for &(sy, _) in &yt {
+        for y in [sy, (sy + 1).min(src_h - 1)] {
+            if needed[y] == usize::MAX {
+                needed[y] = rows.len();
+                rows.push(y);
             }
-        },
-    );
+        }
+    }
+    let row_len = dst_w * c;
+    let mut horiz = vec![0.0f32; rows.len() * row_len];
+    horiz
+        .par_chunks_mut(row_len)
+        .zip(rows.par_iter())
+        .for_each(|(buf, &y)| horizontal(y, buf));
+    out.par_chunks_mut(row_len).enumerate().for_each(|(dy, dst)| {
+        let (sy, fy) = yt[dy];
+        let h0 = &horiz[needed[sy] * row_len..][..row_len];
+        let h1 = &horiz[needed[(sy + 1).min(src_h - 1)] * row_len..][..row_len];
+        let b0 = 1.0 - fy;
+        for ((d, &a), &b) in dst.iter_mut().zip(h0).zip(h1) {
+            *d = b0 * a + fy * b;
+        }
+    });
     out
 }
 

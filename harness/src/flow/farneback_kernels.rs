@@ -1,0 +1,656 @@
+//! The optimised inner kernels of [`super::farneback`], each bit-identical to the plain
+//! version it replaces (the tests at the end compare them on random-looking input, exactly).
+//!
+//! - [`blurred_level`]: a pyramid level image, OpenCV's `GaussianBlur` (reflect-101) followed
+//!   by `resize(INTER_LINEAR)` from full resolution, computing the blur only at the pixels the
+//!   bilinear resize reads (two columns and two rows per output pixel). On a level of scale
+//!   `1/8` with a 19-tap blur this skips about three quarters of the filtering work. The sums
+//!   run tap by tap in the same order as `imgproc::filter::sep_filter`, so the values are the
+//!   same as blurring the whole image and then resizing.
+//! - [`poly_expand_row_fixed`]: `FarnebackPolyExp` for one row with the neighbourhood size as
+//!   a constant, four pixels at a time with the six horizontal sums held in registers (the
+//!   taps unroll, the loads need no bounds checks).
+//! - [`update_matrices_row`]: `FarnebackUpdateMatrices` for one row, the bilinear sampling of
+//!   the second frame's expansion written as two 4-lane multiply-adds per tap.
+//!
+//! Conventions: images are row-major f32; an expansion is one [`Coeffs`] per pixel in OpenCV's
+//! channel order `[r3, r2, r5, r4, r6, 0, 0, 0]` (see `farneback.rs`).
+
+use std::sync::{Mutex, PoisonError};
+
+use datasets::ImageF32;
+use rayon::prelude::*;
+
+use crate::imgproc::filter::{BorderMode, border_index};
+
+/// One pixel's expansion, padded to 8 lanes (two 4-lane vectors).
+pub(crate) type Coeffs = [f32; 8];
+
+/// Large buffers kept for the next call. A fresh allocation of tens of megabytes costs a page
+/// fault per 4 KiB on first touch (measured: about 12 % of the CPU time of a 1280x720 flow);
+/// a recycled one does not. A buffer is handed out either zeroed or to a kernel that writes
+/// every value of it, so results never depend on what it held (tested).
+#[derive(Debug, Default)]
+pub(crate) struct BufferPool {
+    floats: Mutex<Vec<Vec<f32>>>,
+    coeffs: Mutex<Vec<Vec<Coeffs>>>,
+}
+
+impl Clone for BufferPool {
+    /// A clone starts with an empty pool.
+    fn clone(&self) -> Self {
+        Self::default()
+    }
+}
+
+/// Buffers kept per kind (a flow call uses about a dozen at once).
+const POOL_KEEP: usize = 24;
+
+/// Takes the smallest kept buffer that holds `len` values (else the largest), resized to
+/// `len`: all zeros if `zeroed`, else only the values beyond its old length are (the caller
+/// overwrites every value).
+fn take<T: Copy>(pool: &Mutex<Vec<Vec<T>>>, len: usize, zero: T, zeroed: bool) -> Vec<T> {
+    let mut kept = pool.lock().unwrap_or_else(PoisonError::into_inner);
+    let fits = |v: &Vec<T>| v.capacity() >= len;
+    let pick = (0..kept.len())
+        .filter(|&i| fits(&kept[i]))
+        .min_by_key(|&i| kept[i].capacity())
+        .or_else(|| (0..kept.len()).max_by_key(|&i| kept[i].capacity()));
+    let mut v = pick.map(|i| kept.swap_remove(i)).unwrap_or_default();
+    drop(kept);
+    if zeroed {
+        v.clear();
+    } else {
+        v.truncate(len);
+    }
+    v.resize(len, zero);
+    v
+}
+
+fn give<T>(pool: &Mutex<Vec<Vec<T>>>, v: Vec<T>) {
+    let mut kept = pool.lock().unwrap_or_else(PoisonError::into_inner);
+    if kept.len() < POOL_KEEP {
+        kept.push(v);
+    }
+}
+
+impl BufferPool {
+    /// `len` zeros.
+    pub(crate) fn zeros(&self, len: usize) -> Vec<f32> {
+        take(&self.floats, len, 0.0, true)
+    }
+
+    /// `len` floats for a caller that writes every one (their values are unspecified).
+    pub(crate) fn floats_to_overwrite(&self, len: usize) -> Vec<f32> {
+        take(&self.floats, len, 0.0, false)
+    }
+
+    /// `len` expansions for a caller that writes every one.
+    pub(crate) fn coeffs_to_overwrite(&self, len: usize) -> Vec<Coeffs> {
+        take(&self.coeffs, len, [0.0; 8], false)
+    }
+
+    pub(crate) fn recycle_floats(&self, v: Vec<f32>) {
+        give(&self.floats, v);
+    }
+
+    pub(crate) fn recycle_coeffs(&self, v: Vec<Coeffs>) {
+        give(&self.coeffs, v);
+    }
+}
+
+/// OpenCV's `INTER_LINEAR` taps along one axis: for each destination index the source index,
+/// the next source index (clamped) and the weight of the next (as `imgproc::resize`).
+fn linear_taps(src_len: usize, dst_len: usize) -> Vec<(usize, usize, f32)> {
+    let scale = 1.0 / (dst_len as f64 / src_len as f64);
+    (0..dst_len)
+        .map(|d| {
+            let pos = ((d as f64 + 0.5) * scale - 0.5) as f32;
+            let mut s = pos.floor() as isize;
+            let mut f = pos - s as f32;
+            if s < 0 {
+                s = 0;
+                f = 0.0;
+            }
+            if s >= src_len as isize - 1 {
+                s = src_len as isize - 1;
+                f = 0.0;
+            }
+            let s = s as usize;
+            (s, (s + 1).min(src_len - 1), f)
+        })
+        .collect()
+}
+
+/// Pads `row` by the reflect-101 border for a kernel of `ksize` taps anchored at its centre.
+fn pad_row(row: &[f32], ksize: usize, padded: &mut Vec<f32>) {
+    let n = row.len();
+    let anchor = ksize / 2;
+    padded.clear();
+    padded.extend(
+        (0..anchor).map(|i| row[border_index(i as isize - anchor as isize, n, BorderMode::Reflect101)]),
+    );
+    padded.extend_from_slice(row);
+    padded.extend(
+        (0..ksize - 1 - anchor).map(|i| row[border_index((n + i) as isize, n, BorderMode::Reflect101)]),
+    );
+}
+
+/// `dst[j] = sum_t kernel[t] * hpass[border(y + t - anchor)][j]`, summed tap by tap from 0.
+fn vertical_row(hpass: &[f32], columns: usize, rows: usize, kernel: &[f32], y: usize, dst: &mut [f32]) {
+    let anchor = kernel.len() / 2;
+    dst.fill(0.0);
+    for (t, &k) in kernel.iter().enumerate() {
+        let sy = border_index(
+            y as isize + t as isize - anchor as isize,
+            rows,
+            BorderMode::Reflect101,
+        );
+        for (d, &s) in dst.iter_mut().zip(&hpass[sy * columns..(sy + 1) * columns]) {
+            *d += k * s;
+        }
+    }
+}
+
+/// `src` blurred with the separable `kernel` (rows then columns, reflect-101, as
+/// `imgproc::filter::sep_filter`) and, unless the size is the same, resized bilinearly to
+/// `dst_w x dst_h` (as `imgproc::resize::resize_linear`).
+#[must_use]
+pub(crate) fn blurred_level(
+    src: &ImageF32,
+    kernel: &[f32],
+    (dst_w, dst_h): (usize, usize),
+    pool: &BufferPool,
+) -> ImageF32 {
+    let (w, h) = src.dimensions();
+    let ksize = kernel.len();
+    let same_size = (dst_w, dst_h) == (w, h);
+    let xt = if same_size {
+        Vec::new()
+    } else {
+        linear_taps(w, dst_w)
+    };
+    // The source columns whose blurred values are read: all, or the two taps of each output.
+    let columns: Vec<usize> = if same_size {
+        (0..w).collect()
+    } else {
+        xt.iter().flat_map(|&(s, s1, _)| [s, s1]).collect()
+    };
+    let all_columns = columns.len() == w && columns.iter().enumerate().all(|(j, &c)| j == c);
+    let nc = columns.len();
+    let mut hpass = pool.floats_to_overwrite(nc * h);
+    hpass
+        .par_chunks_mut(nc)
+        .enumerate()
+        .for_each_init(Vec::new, |padded, (y, dst)| {
+            pad_row(src.row(y), ksize, padded);
+            if all_columns {
+                dst.fill(0.0);
+                for (t, &k) in kernel.iter().enumerate() {
+                    for (d, &s) in dst.iter_mut().zip(&padded[t..t + w]) {
+                        *d += k * s;
+                    }
+                }
+            } else {
+                for (d, &c) in dst.iter_mut().zip(&columns) {
+                    let mut acc = 0.0f32;
+                    for (&k, &s) in kernel.iter().zip(&padded[c..c + ksize]) {
+                        acc += k * s;
+                    }
+                    *d = acc;
+                }
+            }
+        });
+    let mut out = pool.floats_to_overwrite(dst_w * dst_h);
+    if same_size {
+        out.par_chunks_mut(w)
+            .enumerate()
+            .for_each(|(y, dst)| vertical_row(&hpass, nc, h, kernel, y, dst));
+    } else {
+        let yt = linear_taps(h, dst_h);
+        out.par_chunks_mut(dst_w).enumerate().for_each_init(
+            || (vec![0.0f32; nc], vec![0.0f32; nc]),
+            |(top, bottom), (dy, dst)| {
+                let (sy, sy1, fy) = yt[dy];
+                vertical_row(&hpass, nc, h, kernel, sy, top);
+                vertical_row(&hpass, nc, h, kernel, sy1, bottom);
+                let b0 = 1.0 - fy;
+                for (((d, &(_, _, fx)), t), b) in dst
+                    .iter_mut()
+                    .zip(&xt)
+                    .zip(top.chunks_exact(2))
+                    .zip(bottom.chunks_exact(2))
+                {
+                    let a = t[0] * (1.0 - fx) + t[1] * fx;
+                    let c = b[0] * (1.0 - fx) + b[1] * fx;
+                    *d = b0 * a + fy * c;
+                }
+            },
+        );
+    }
+    pool.recycle_floats(hpass);
+    ImageF32::from_vec(dst_w, dst_h, out).expect("dst_w * dst_h pixels")
+}
+
+/// The kernels of the polynomial expansion, as slices of `n + 1` taps from the centre out,
+/// and the inverse Gram entries.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct PolyTaps<'a> {
+    pub g: &'a [f32],
+    pub xg: &'a [f32],
+    pub xxg: &'a [f32],
+    pub ig11: f32,
+    pub ig03: f32,
+    pub ig33: f32,
+    pub ig55: f32,
+}
+
+/// The six horizontal sums of four pixels (`FarnebackPolyExp`'s inner loop), stored into
+/// `sums[k][..4]` for `b1..b6` (whole 4-lane stores, which is what lets the compiler keep
+/// each sum in one vector register). `a0`, `a1`, `a2` are the padded vertical sums starting
+/// at the leftmost tap of the first pixel: lane `i` is centred at index `N + i`.
+#[inline(always)]
+fn horizontal_sums_four<const N: usize>(
+    a0: &[f32],
+    a1: &[f32],
+    a2: &[f32],
+    k: &PolyTaps,
+    sums: [&mut [f32]; 6],
+) {
+    let (a0, a1, a2) = (&a0[..2 * N + 4], &a1[..2 * N + 4], &a2[..2 * N + 4]);
+    let (g, xg, xxg) = (&k.g[..N + 1], &k.xg[..N + 1], &k.xxg[..N + 1]);
+    let g0 = g[0];
+    let mut b1 = [0.0f32; 4];
+    let mut b2 = [0.0f32; 4];
+    let mut b3 = [0.0f32; 4];
+    let mut b4 = [0.0f32; 4];
+    let mut b5 = [0.0f32; 4];
+    let mut b6 = [0.0f32; 4];
+    for i in 0..4 {
+        b1[i] = a0[N + i] * g0;
+        b3[i] = a1[N + i] * g0;
+        b5[i] = a2[N + i] * g0;
+    }
+    for t in 1..=N {
+        let (gt, xgt, xxgt) = (g[t], xg[t], xxg[t]);
+        for i in 0..4 {
+            let (l0, r0) = (a0[N - t + i], a0[N + t + i]);
+            let (l1, r1) = (a1[N - t + i], a1[N + t + i]);
+            let (l2, r2) = (a2[N - t + i], a2[N + t + i]);
+            let tg = r0 + l0;
+            b1[i] += tg * gt;
+            b4[i] += tg * xxgt;
+            b2[i] += (r0 - l0) * xgt;
+            b3[i] += (r1 + l1) * gt;
+            b6[i] += (r1 - l1) * xgt;
+            b5[i] += (r2 + l2) * gt;
+        }
+    }
+    let [s1, s2, s3, s4, s5, s6] = sums;
+    s1[..4].copy_from_slice(&b1);
+    s2[..4].copy_from_slice(&b2);
+    s3[..4].copy_from_slice(&b3);
+    s4[..4].copy_from_slice(&b4);
+    s5[..4].copy_from_slice(&b5);
+    s6[..4].copy_from_slice(&b6);
+}
+
+/// Scratch rows of [`poly_expand_row_fixed`].
+#[derive(Default)]
+pub(crate) struct PolyRowScratch {
+    /// The vertical sums with `g`, `x g`, `x^2 g`, padded by `N` replicated pixels each side.
+    vertical: [Vec<f32>; 3],
+    /// The horizontal sums `b1..b6` (OpenCV's names), padded to a multiple of 4.
+    horizontal: [Vec<f32>; 6],
+}
+
+/// `FarnebackPolyExp` for row `y` of `src` with `poly_n = N`.
+pub(crate) fn poly_expand_row_fixed<const N: usize>(
+    src: &ImageF32,
+    k: &PolyTaps,
+    y: usize,
+    scratch: &mut PolyRowScratch,
+    out: &mut [Coeffs],
+) {
+    let (w, h) = src.dimensions();
+    // Padded so that the last group of four reads (and writes) in range.
+    let groups = w.div_ceil(4);
+    let padded = groups * 4 + 2 * N;
+    let [v0, v1, v2] = &mut scratch.vertical;
+    for s in [&mut *v0, &mut *v1, &mut *v2] {
+        s.resize(padded, 0.0);
+    }
+    let (v0, v1, v2) = (&mut v0[..padded], &mut v1[..padded], &mut v2[..padded]);
+    // Vertical part: rows y - t and y + t, replicated at the top and bottom.
+    {
+        let (c0, c1, c2) = (&mut v0[N..N + w], &mut v1[N..N + w], &mut v2[N..N + w]);
+        let g0 = k.g[0];
+        for (d, &p) in c0.iter_mut().zip(&src.row(y)[..w]) {
+            *d = p * g0;
+        }
+        // The plain version accumulates these two into zeroed rows.
+        c1.fill(0.0);
+        c2.fill(0.0);
+        for t in 1..=N {
+            let (g, xg, xxg) = (k.g[t], k.xg[t], k.xxg[t]);
+            let up = &src.row(y.saturating_sub(t))[..w];
+            let down = &src.row((y + t).min(h - 1))[..w];
+            let (c0, c1, c2) = (&mut c0[..w], &mut c1[..w], &mut c2[..w]);
+            for x in 0..w {
+                let p = up[x] + down[x];
+                c0[x] += g * p;
+                c1[x] += xg * (down[x] - up[x]);
+                c2[x] += xxg * p;
+            }
+        }
+    }
+    for s in [&mut *v0, &mut *v1, &mut *v2] {
+        let (first, last) = (s[N], s[N + w - 1]);
+        s[..N].fill(first);
+        s[N + w..].fill(last);
+    }
+    // Horizontal part, four pixels at a time (the last group's extra lanes read the
+    // replicated padding and are not stored).
+    let hs = &mut scratch.horizontal;
+    for s in hs.iter_mut() {
+        s.resize(groups * 4, 0.0);
+    }
+    let [h1, h2, h3, h4, h5, h6] = hs;
+    for (gi, ((((((c1, c2), c3), c4), c5), c6), x)) in h1
+        .chunks_exact_mut(4)
+        .zip(h2.chunks_exact_mut(4))
+        .zip(h3.chunks_exact_mut(4))
+        .zip(h4.chunks_exact_mut(4))
+        .zip(h5.chunks_exact_mut(4))
+        .zip(h6.chunks_exact_mut(4))
+        .zip((0..groups).map(|g| g * 4))
+        .enumerate()
+    {
+        debug_assert_eq!(gi * 4, x);
+        horizontal_sums_four::<N>(&v0[x..], &v1[x..], &v2[x..], k, [c1, c2, c3, c4, c5, c6]);
+    }
+    let (h1, h2, h3, h4, h5, h6) = (&h1[..w], &h2[..w], &h3[..w], &h4[..w], &h5[..w], &h6[..w]);
+    for (x, o) in out[..w].iter_mut().enumerate() {
+        *o = [
+            h3[x] * k.ig11,
+            h2[x] * k.ig11,
+            h1[x] * k.ig03 + h5[x] * k.ig33,
+            h1[x] * k.ig03 + h4[x] * k.ig33,
+            h6[x] * k.ig55,
+            0.0,
+            0.0,
+            0.0,
+        ];
+    }
+}
+
+/// OpenCV's border weight ramp in `FarnebackUpdateMatrices`.
+pub(crate) const BORDER_WEIGHTS: [f32; 5] = [0.14, 0.14, 0.4472, 0.4472, 0.4472];
+
+/// Scratch rows of [`update_matrices_row`].
+#[derive(Default)]
+pub(crate) struct UpdateScratch {
+    /// The bilinear samples of the second expansion (or the out-of-range stand-in).
+    samples: Vec<Coeffs>,
+    /// The border weight of each pixel of the row.
+    weights: Vec<f32>,
+}
+
+/// `FarnebackUpdateMatrices` for row `y`: from the expansions `c0`, `c1` (`w x h` each) and
+/// the row's flow `(dx, dy)` pairs, writes `G11, G12, G22, h1, h2` into `m_row` as five
+/// planes of `w` (`m_row[k * w + x]`).
+///
+/// Two passes over the row: the bilinear samples of `c1` at `x + d`, 8 lanes at a time (an
+/// out-of-range position samples `[0, 0, c0[2], c0[3], c0[4]]`, which makes the in-range
+/// formulas give exactly OpenCV's out-of-range values, as `(c + c) * 0.5 = c`); then the
+/// normal equations from the samples, `c0`, the flow and the border weight, with the same
+/// arithmetic for every pixel (a weight of 1 multiplies exactly). A position is in range
+/// when `0 <= x + dx < w - 1` and `0 <= y + dy < h - 1` (OpenCV's test on `floor`, done on
+/// the float; a NaN position, which finite frames never produce, counts as out of range).
+pub(crate) fn update_matrices_row(
+    c0: &[Coeffs],
+    c1: &[Coeffs],
+    (w, h): (usize, usize),
+    flow_row: &[f32],
+    y: usize,
+    scratch: &mut UpdateScratch,
+    m_row: &mut [f32],
+) {
+    let border = BORDER_WEIGHTS.len();
+    let row0 = &c0[y * w..(y + 1) * w];
+    let c1 = &c1[..w * h];
+    let flow_row = &flow_row[..2 * w];
+    let UpdateScratch { samples, weights } = scratch;
+    samples.resize(w, [0.0; 8]);
+    let samples = &mut samples[..w];
+    let (wl, hl) = ((w - 1) as f32, (h - 1) as f32);
+    let yf = y as f32;
+    for (x, ((p0, d), sample)) in row0
+        .iter()
+        .zip(flow_row.chunks_exact(2))
+        .zip(samples.iter_mut())
+        .enumerate()
+    {
+        let fx = x as f32 + d[0];
+        let fy = yf + d[1];
+        if fx >= 0.0 && fx < wl && fy >= 0.0 && fy < hl {
+            // Non-negative, so truncation is `floor`.
+            let (x1, y1) = (fx as i32 as usize, fy as i32 as usize);
+            let (ax, ay) = (fx - x1 as f32, fy - y1 as f32);
+            let a00 = (1.0 - ax) * (1.0 - ay);
+            let a01 = ax * (1.0 - ay);
+            let a10 = (1.0 - ax) * ay;
+            let a11 = ax * ay;
+            let i0 = y1 * w + x1;
+            let top = &c1[i0..i0 + 2];
+            let bottom = &c1[i0 + w..i0 + w + 2];
+            let (q00, q01, q10, q11) = (&top[0], &top[1], &bottom[0], &bottom[1]);
+            for c in 0..8 {
+                sample[c] = a00 * q00[c] + a01 * q01[c] + a10 * q10[c] + a11 * q11[c];
+            }
+        } else {
+            *sample = [0.0, 0.0, p0[2], p0[3], p0[4], 0.0, 0.0, 0.0];
+        }
+    }
+    let y_scale = if y < border { BORDER_WEIGHTS[y] } else { 1.0 }
+        * if y + border >= h {
+            BORDER_WEIGHTS[h - y - 1]
+        } else {
+            1.0
+        };
+    weights.clear();
+    weights.resize(w, y_scale);
+    for (x, weight) in weights.iter_mut().enumerate().take(border) {
+        *weight *= BORDER_WEIGHTS[x];
+    }
+    for (x, weight) in weights.iter_mut().enumerate().skip(w.saturating_sub(border)) {
+        *weight *= BORDER_WEIGHTS[w - x - 1];
+    }
+    let (m0, rest) = m_row[..5 * w].split_at_mut(w);
+    let (m1, rest) = rest.split_at_mut(w);
+    let (m2, rest) = rest.split_at_mut(w);
+    let (m3, m4) = rest.split_at_mut(w);
+    for ((((((((p0, s), d), &scale), o0), o1), o2), o3), o4) in row0
+        .iter()
+        .zip(samples.iter())
+        .zip(flow_row.chunks_exact(2))
+        .zip(weights.iter())
+        .zip(m0.iter_mut())
+        .zip(m1.iter_mut())
+        .zip(m2.iter_mut())
+        .zip(m3.iter_mut())
+        .zip(m4.iter_mut())
+    {
+        let (dx, dy) = (d[0], d[1]);
+        let r4 = (p0[2] + s[2]) * 0.5;
+        let r5 = (p0[3] + s[3]) * 0.5;
+        let r6 = (p0[4] + s[4]) * 0.25;
+        let r2 = (p0[0] - s[0]) * 0.5 + (r4 * dy + r6 * dx);
+        let r3 = (p0[1] - s[1]) * 0.5 + (r6 * dy + r5 * dx);
+        let (r2, r3, r4, r5, r6) = (r2 * scale, r3 * scale, r4 * scale, r5 * scale, r6 * scale);
+        *o0 = r4 * r4 + r6 * r6;
+        *o1 = (r4 + r5) * r6;
+        *o2 = r5 * r5 + r6 * r6;
+        *o3 = r4 * r2 + r6 * r3;
+        *o4 = r6 * r2 + r5 * r3;
+    }
+}
+
+/// Rows per band of the box filter's running vertical sum. Fixed (not per thread) so that
+/// the output does not depend on the thread count.
+pub(crate) const BAND_ROWS: usize = 32;
+
+/// Solves the smoothed 2x2 system of one pixel (OpenCV's `idet` with `+ 1e-3`).
+#[inline]
+pub(crate) fn solve(g11: f64, g12: f64, g22: f64, h1: f64, h2: f64, out: &mut [f32]) {
+    let idet = 1.0 / (g11 * g22 - g12 * g12 + 1e-3);
+    out[0] = ((g11 * h2 - g12 * h1) * idet) as f32;
+    out[1] = ((g22 * h1 - g12 * h2) * idet) as f32;
+}
+
+/// `FarnebackUpdateFlow_Blur` without the interleaved matrix update: box-average the normal
+/// equations `m` (five planes per row, as [`update_matrices_row`] writes them) over `winsize`
+/// and solve for the flow. The vertical sums run down each band of [`BAND_ROWS`] rows (f64,
+/// as OpenCV), one plane at a time; the horizontal running sum and the solve per pixel.
+pub(crate) fn update_flow_box(m: &[f32], w: usize, h: usize, winsize: usize, flow: &mut [f32]) {
+    let r = winsize / 2;
+    let scale = 1.0 / (winsize * winsize) as f64;
+    // The running column sums, one plane per term, padded by r + 1 replicated columns.
+    let pad = r + 1;
+    let pw = w + 2 * pad;
+    flow.par_chunks_mut(BAND_ROWS * w * 2).enumerate().for_each_init(
+        || vec![0.0f64; pw * 5],
+        |vsum, (band, out)| {
+            let y0 = band * BAND_ROWS;
+            let mrow = |y: isize| {
+                let y = y.clamp(0, h as isize - 1) as usize;
+                &m[y * w * 5..(y + 1) * w * 5]
+            };
+            for (plane, c) in vsum.chunks_exact_mut(pw).zip(0..) {
+                let inner = &mut plane[pad..pad + w];
+                inner.fill(0.0);
+                for j in -(r as isize)..=r as isize {
+                    for (s, &v) in inner.iter_mut().zip(&mrow(y0 as isize + j)[c * w..(c + 1) * w]) {
+                        *s += f64::from(v);
+                    }
+                }
+            }
+            for (i, frow) in out.chunks_exact_mut(w * 2).enumerate() {
+                let y = (y0 + i) as isize;
+                let (add, sub) = (mrow(y + r as isize), mrow(y - r as isize - 1));
+                for ((plane, add), sub) in vsum
+                    .chunks_exact_mut(pw)
+                    .zip(add.chunks_exact(w))
+                    .zip(sub.chunks_exact(w))
+                {
+                    if i > 0 {
+                        for ((s, &a), &b) in plane[pad..pad + w].iter_mut().zip(add).zip(sub) {
+                            *s += f64::from(a) - f64::from(b);
+                        }
+                    }
+                    let (first, last) = (plane[pad], plane[pad + w - 1]);
+                    plane[..pad].fill(first);
+                    plane[pad + w..].fill(last);
+                }
+                let (v0, rest) = vsum.split_at(pw);
+                let (v1, rest) = rest.split_at(pw);
+                let (v2, rest) = rest.split_at(pw);
+                let (v3, v4) = rest.split_at(pw);
+                let planes = [v0, v1, v2, v3, &v4[..pw]];
+                // Horizontal running sum over columns x - r ..= x + r.
+                let mut acc = [0.0f64; 5];
+                for (a, plane) in acc.iter_mut().zip(planes) {
+                    for &v in &plane[1..2 * r + 2] {
+                        *a += v;
+                    }
+                }
+                let n = w - 1;
+                let added = |p| window(p, pad + r + 1, n);
+                let removed = |p| window(p, pad - r, n);
+                let (first, rest) = frow.split_at_mut(2);
+                solve(
+                    acc[0] * scale,
+                    acc[1] * scale,
+                    acc[2] * scale,
+                    acc[3] * scale,
+                    acc[4] * scale,
+                    first,
+                );
+                let (a0, a1, a2, a3, a4) = (
+                    added(planes[0]),
+                    added(planes[1]),
+                    added(planes[2]),
+                    added(planes[3]),
+                    added(planes[4]),
+                );
+                let (b0, b1, b2, b3, b4) = (
+                    removed(planes[0]),
+                    removed(planes[1]),
+                    removed(planes[2]),
+                    removed(planes[3]),
+                    removed(planes[4]),
+                );
+                for (x, o) in (0..n).zip(rest.chunks_exact_mut(2)) {
+                    acc[0] += a0[x] - b0[x];
+                    acc[1] += a1[x] - b1[x];
+                    acc[2] += a2[x] - b2[x];
+                    acc[3] += a3[x] - b3[x];
+                    acc[4] += a4[x] - b4[x];
+                    solve(
+                        acc[0] * scale,
+                        acc[1] * scale,
+                        acc[2] * scale,
+                        acc[3] * scale,
+                        acc[4] * scale,
+                        o,
+                    );
+                }
+            }
+        },
+    );
+}
+
+/// `p[start..start + n]`.
+fn window(p: &[f64], start: usize, n: usize) -> &[f64] {
+    &p[start..start + n]
+}
+
+/// Bilinear upsampling of a 2-channel flow from `src_w x src_h` to `dst_w x dst_h`, times
+/// `scale`: `imgproc::resize::resize_linear` (same taps, same arithmetic) followed by the
+/// multiplication, in one pass.
+#[must_use]
+pub(crate) fn upscale_flow(
+    flow: &[f32],
+    (src_w, src_h): (usize, usize),
+    (dst_w, dst_h): (usize, usize),
+    scale: f32,
+    pool: &BufferPool,
+) -> Vec<f32> {
+    let xt = linear_taps(src_w, dst_w);
+    let yt = linear_taps(src_h, dst_h);
+    // Each source row interpolated horizontally once (the plain version does it for every
+    // output row that reads it; the values are the same).
+    let mut rows = pool.floats_to_overwrite(src_h * dst_w * 2);
+    rows.par_chunks_mut(dst_w * 2)
+        .zip(flow.par_chunks(src_w * 2))
+        .for_each(|(buf, row)| {
+            for (b, &(s, s1, f)) in buf.chunks_exact_mut(2).zip(&xt) {
+                let (p, q) = (&row[2 * s..2 * s + 2], &row[2 * s1..2 * s1 + 2]);
+                b[0] = p[0] * (1.0 - f) + q[0] * f;
+                b[1] = p[1] * (1.0 - f) + q[1] * f;
+            }
+        });
+    let mut out = pool.floats_to_overwrite(dst_w * dst_h * 2);
+    out.par_chunks_mut(dst_w * 2)
+        .zip(&yt)
+        .for_each(|(dst, &(sy, sy1, fy))| {
+            let h0 = &rows[sy * dst_w * 2..(sy + 1) * dst_w * 2];
+            let h1 = &rows[sy1 * dst_w * 2..(sy1 + 1) * dst_w * 2];
+            let b0 = 1.0 - fy;
+            for ((d, &a), &b) in dst.iter_mut().zip(h0).zip(h1) {
+                *d = (b0 * a + fy * b) * scale;
+            }
+        });
+    pool.recycle_floats(rows);
+    out
+}
