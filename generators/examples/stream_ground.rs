@@ -3,8 +3,9 @@
 //! frame (image and truth), the process CPU time per frame (on a shared machine the wall time
 //! includes waiting for a core; run with `RAYON_NUM_THREADS=1` for the single-thread figure) and,
 //! when FIRST_PNG is given, writes frame 0 there. Then it times a warm frame: the image alone
-//! (wall and CPU, mean of 5) and the truth alone. With `WARM_ONLY=1` in the environment it skips
-//! the flight and times only the warm frame (for profiling the renderer under callgrind).
+//! and the truth alone (wall and CPU, mean of 5 after one untimed call). With `WARM_ONLY=1` in
+//! the environment it skips the flight and times only the warm frame (for profiling the
+//! renderer under callgrind).
 
 use std::time::Instant;
 
@@ -66,12 +67,28 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         (Some(a), Some(b)) => format!(" ({:.1} ms CPU)", (b - a) * 1e3 / f64::from(repeats)),
         _ => String::new(),
     };
+    // Each truth is dropped before the next is made, so the peak memory stays the flight's.
+    let mut valid = seq
+        .scene()
+        .pair_truth(&cam, &pose, &next, &state)
+        .flow
+        .valid_count();
+    let cpu_truth = process_cpu_seconds();
     let t = Instant::now();
-    let truth = seq.scene().pair_truth(&cam, &pose, &next, &state);
-    let truth_ms = t.elapsed().as_secs_f64() * 1e3;
+    for _ in 0..repeats {
+        valid = seq
+            .scene()
+            .pair_truth(&cam, &pose, &next, &state)
+            .flow
+            .valid_count();
+    }
+    let truth_ms = t.elapsed().as_secs_f64() * 1e3 / f64::from(repeats);
+    let truth_cpu = match (cpu_truth, process_cpu_seconds()) {
+        (Some(a), Some(b)) => format!(" ({:.1} ms CPU)", (b - a) * 1e3 / f64::from(repeats)),
+        _ => String::new(),
+    };
     println!(
-        "warm frame: image {render_ms:.1} ms{render_cpu}, truth {truth_ms:.1} ms ({} valid)",
-        truth.flow.valid_count()
+        "warm frame: image {render_ms:.1} ms{render_cpu}, truth {truth_ms:.1} ms{truth_cpu} ({valid} valid)"
     );
     Ok(())
 }

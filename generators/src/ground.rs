@@ -550,17 +550,19 @@ impl GroundScene {
             let dz0: [f32; 4] = std::array::from_fn(|k| sample_rays[k].z as f32);
             for ((q, &xf), &l) in quads.iter_mut().zip(xs.iter()).zip(level.iter()) {
                 let p = pow2_neg(l);
-                for k in 0..4 {
-                    let dz = dz0[k] + xf * sz;
-                    let inv = 1.0 / dz;
-                    let u = (an + scale * ((dx0[k] + xf * sx) * inv)) * p;
-                    let v = (ae + scale * ((dy0[k] + xf * sy) * inv)) * p;
-                    let t = locate(u, v);
-                    q.code[k] = t.code;
-                    q.at[k] = t.at;
-                    q.wu[k] = t.wu;
-                    q.wv[k] = t.wv;
-                }
+                // Lane-wise over the four samples ([`locate`] spelt out per field), so each
+                // field is computed and stored as one 4-wide vector.
+                let inv: [f32; 4] = std::array::from_fn(|k| 1.0 / (dz0[k] + xf * sz));
+                let u: [f32; 4] = std::array::from_fn(|k| (an + scale * ((dx0[k] + xf * sx) * inv[k])) * p);
+                let v: [f32; 4] = std::array::from_fn(|k| (ae + scale * ((dy0[k] + xf * sy) * inv[k])) * p);
+                let tu: [f32; 4] = std::array::from_fn(|k| (u[k] - 0.5) + MANTISSA_SHIFTER);
+                let tv: [f32; 4] = std::array::from_fn(|k| (v[k] - 0.5) + MANTISSA_SHIFTER);
+                let i: [u32; 4] = std::array::from_fn(|k| tu[k].to_bits() & 0x007F_FFFF);
+                let j: [u32; 4] = std::array::from_fn(|k| tv[k].to_bits() & 0x007F_FFFF);
+                q.wu = std::array::from_fn(|k| u[k] - (tu[k] - MANTISSA_SHIFTER));
+                q.wv = std::array::from_fn(|k| v[k] - (tv[k] - MANTISSA_SHIFTER));
+                q.code = std::array::from_fn(|k| (i[k] >> SHIFT) << 16 | (j[k] >> SHIFT));
+                q.at = std::array::from_fn(|k| ((i[k] & MASK) << SHIFT) + (i[k] & MASK) + (j[k] & MASK));
             }
         }
         for (s_i, d0) in sample_rays.iter().enumerate().filter(|_| n != 4) {
@@ -585,7 +587,10 @@ impl GroundScene {
                 wv[x] = t.wv;
             }
         }
-        row.fill(0.0);
+        if n != 4 {
+            // The sample-major path below accumulates; the 4-sample path assigns.
+            row.fill(0.0);
+        }
         if n == 4 {
             // The default 4 samples: when all four lie in the slot's tile (nearly always), the
             // four lookups run side by side without further tile checks.
@@ -624,6 +629,15 @@ impl GroundScene {
             }
         }
         let inv_n = 1.0 / n as f32;
+        // Most rows (all of them at 1280x720 and 100 m, where every pixel reads level 0 magnified)
+        // have no sky, no blend and no glints: then the pass is one vectorised scaling.
+        let plain = glint_row.is_none() && ground.iter().all(|&g| g) && frac.iter().all(|&f| f <= MIN_BLEND);
+        if plain {
+            for v in row.iter_mut() {
+                *v *= inv_n;
+            }
+            return;
+        }
         for x in 0..w {
             if !ground[x] {
                 // Sky cannot be in view of a validated scene; keep a neutral value.

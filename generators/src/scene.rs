@@ -138,7 +138,7 @@ impl SceneSequence {
         let intensity = self.render_exposure(k);
         let degradations = &self.info.degradations;
         if degradations.is_empty() {
-            return Ok(intensity.to_gray());
+            return Ok(to_gray_by_rows(&intensity));
         }
         let size = intensity.dimensions();
         let rendered_previous;
@@ -197,13 +197,16 @@ impl SceneSequence {
         let cam = self.info.intrinsics;
         let (state, pose) = self.pose_of_frame(k);
         let mut events = Vec::new();
-        let image = self.degraded_image(k, previous, &mut events)?;
-        let mut truth = frame_truth(k, k as f64 / self.info.fps, &state, &self.mount, &cam);
         let next = (k + 1 < self.info.frames).then(|| self.pose_of_frame(k + 1).1);
+        // One after the other, each parallel inside: computing them side by side (rayon::join)
+        // moves their allocations into a worker thread's malloc arena, which returns the pages
+        // every frame (thousands of page faults a frame, more than the overlap gains).
+        let image = self.degraded_image(k, previous, &mut events)?;
+        let pair = next.map(|to| self.scene.pair_truth(&cam, &pose, &to, &state));
+        let mut truth = frame_truth(k, k as f64 / self.info.fps, &state, &self.mount, &cam);
         self.scene
             .annotate(&cam, &pose, next.as_ref(), &state, &mut truth);
         truth.events = events;
-        let pair = next.map(|to| self.scene.pair_truth(&cam, &pose, &to, &state));
         Ok(Frame { image, truth, pair })
     }
 }
@@ -225,6 +228,22 @@ impl Sequence for SceneSequence {
         }
         Some(frame)
     }
+}
+
+/// [`ImageF32::to_gray`] converted in parallel over rows (the same rule, clamp then half up
+/// by truncation, so the same bytes for any thread count).
+#[must_use]
+pub fn to_gray_by_rows(image: &ImageF32) -> GrayImage {
+    use rayon::prelude::*;
+    let (width, height) = image.dimensions();
+    // Rayon's indexed collect keeps the order; pieces are at least a row long.
+    let data: Vec<u8> = image
+        .as_slice()
+        .par_iter()
+        .with_min_len(width.max(1))
+        .map(|&p| (p.clamp(0.0, 255.0) + 0.5) as u8)
+        .collect();
+    GrayImage::from_vec(width, height, data).unwrap_or_else(|_| image.to_gray())
 }
 
 /// Builds the sequence a scenario describes, after validating it.

@@ -508,3 +508,33 @@ fn fast_truth_matches_its_plain_reference() {
         "the test must see vectors leave the view"
     );
 }
+
+#[test]
+fn the_row_parallel_gray_conversion_equals_to_gray() {
+    // Edge values of the rule: clamping, half up, NaN and infinities.
+    let values = [
+        -3.0,
+        0.0,
+        0.49,
+        0.5,
+        1.5,
+        2.51,
+        127.5,
+        254.4,
+        254.5,
+        255.0,
+        300.0,
+        f32::NAN,
+        f32::INFINITY,
+    ];
+    let img = ImageF32::from_fn(values.len(), 3, |x, y| values[x] + y as f32 * 0.25);
+    let by_rows = generators::scene::to_gray_by_rows(&img);
+    assert_eq!(by_rows.as_slice(), img.to_gray().as_slice());
+    // And the streamed frame is the rendered exposure converted by the plain rule.
+    let seq = build(&scenario(SceneKind::Forest, 96, 54));
+    let frame = seq.render_frame(1).unwrap();
+    assert_eq!(
+        frame.image.as_slice(),
+        seq.render_exposure(1).to_gray().as_slice()
+    );
+}
