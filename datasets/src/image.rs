@@ -149,7 +149,11 @@ impl ImageF32 {
             // Half up by truncation: `f32::round` is a library call on baseline x86-64 and
             // this runs once per rendered pixel. A NaN stays NaN through the clamp and casts
             // to 0.
-            data: self.data.iter().map(|&p| (p.clamp(0.0, 255.0) + 0.5) as u8).collect(),
+            data: self
+                .data
+                .iter()
+                .map(|&p| (p.clamp(0.0, 255.0) + 0.5) as u8)
+                .collect(),
         }
     }
 
@@ -203,7 +207,18 @@ mod tests {
 
     #[test]
     fn to_gray_rounds_clamps_and_zeroes_nan() {
-        let values = [-3.0, 0.49, 0.5, 1.5, 2.51, 254.4, 254.5, 300.0, f32::NAN, f32::INFINITY];
+        let values = [
+            -3.0,
+            0.49,
+            0.5,
+            1.5,
+            2.51,
+            254.4,
+            254.5,
+            300.0,
+            f32::NAN,
+            f32::INFINITY,
+        ];
         let img = ImageF32::from_fn(values.len(), 1, |x, _| values[x]);
         assert_eq!(img.to_gray().row(0), &[0, 0, 1, 2, 3, 254, 255, 255, 0, 255]);
     }
