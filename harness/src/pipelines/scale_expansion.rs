@@ -7,9 +7,10 @@
 //! 2. Nearest-neighbour matches from frame k to frame k - n_skip; matches with descriptor
 //!    distance above `max_distance` (the paper's 0.25, on unit-length descriptors) are dropped.
 //! 3. Only matches whose keypoint size grew are kept, and (beyond the paper) only those whose
-//!    keypoint moved at most `max_shift_frac` of the image width: on rendered scenes most
-//!    false alarms were repeated structure along the horizon matched 100-200 px away (moving
-//!    away from the pole, 6 seeds x 24 frames: 26 -> 11 alarms at n_skip 1, 32 -> 13 at 3).
+//!    keypoint moved at most `max_shift_frac` of the image width: with the paper's one
+//!    keypoint, most false alarms on rendered scenes were repeated structure along the horizon
+//!    matched 100-200 px away. With the other defaults it matters less (without it: 1 alarm
+//!    moving away and 2 wrong sides more in the sweep below).
 //! 4. Algorithm 2 confirms each: a template of side T = size_prev * 1.2/9 * 20 (20 sigma, the
 //!    descriptor window) around the previous keypoint is expanded by s = 1.0, 1.0 + `tm_step`,
 //!    ..., 1.5 and compared with the region of side T s around the current keypoint;
@@ -20,9 +21,8 @@
 //!    Optionally (beyond the paper), TM(s) is the least SSD over whole-pixel shifts of the
 //!    expanded region up to `tm_shift_px` each way, because the two keypoints are detected
 //!    independently and a pixel of jitter in their positions mimics an expansion. Off by
-//!    default: on rendered pole scenes it removed few false alarms (moving away, 6 seeds:
-//!    11 -> 9 at n_skip 1) for 25 times the template cost. `max_shift_frac = 1` restores the
-//!    paper's matching.
+//!    default: in the sweep below it changed little for 25 times the template cost.
+//!    `max_shift_frac = 1` restores the paper's matching.
 //!    The ablation (`confirm = "size-ratio"`) takes s = size_cur / size_prev and keeps s > 1.2.
 //! 5. Obstacle: the mean position of the obstacle keypoints inside the frontal gate (a centred
 //!    rectangle `gate_width_frac` x `gate_height_frac` of the image), reported when there are at
@@ -104,10 +104,12 @@ pub struct ScaleExpansionParams {
     pub gate_width_frac: f64,
     pub gate_height_frac: f64,
     /// Obstacle keypoints in the gate needed to report an obstacle. The paper states none (any
-    /// one, 1); a single confirmed keypoint is too often a chance minimum of TM: on rendered
-    /// pole scenes (3 seeds, both sides, n_skip 1 and 3) 4 removed every alarm while hovering
-    /// and moving away and put every first detection within 25% of the geometric distance,
-    /// where 1 raised 11-14 alarms moving away and detected at 2-3 m.
+    /// one, 1); a single confirmed keypoint is too often a chance minimum of TM. In the sweep
+    /// (`tools/scale_expansion_sweep.py`: 6 approaches, both sides, 6 flights moving away, 6
+    /// hovering; n_skip 1 and 3) 4 gives no alarm hovering or moving away, first alarms at
+    /// 0.66-0.78 m (n_skip 1, predicted 0.72) and 1.74-2.70 m (n_skip 3, predicted 2.16) and
+    /// 63 of 64 sides right; 1 gives 27 and 36 alarms moving away, first alarms at 2.3-3.1 m
+    /// and a third of the sides wrong.
     pub min_keypoints: usize,
 }
 
@@ -117,8 +119,9 @@ impl Default for ScaleExpansionParams {
             n_skip: 1,
             // The paper does not state its SURF threshold. At OpenCV 2.x's default of 100 a
             // rendered 30 cm trunk gets 1-5 keypoints at 320x240 (the AR.Drone's noisy,
-            // sharpened frames carry more contrast than 4-sample anti-aliased renders); at 5 it
-            // gets 15-35, enough for the minimum count below.
+            // sharpened frames carry more contrast than 4-sample anti-aliased renders) and,
+            // with four required, the sweep's approaches raise no alarm at all; at 5 it gets
+            // 15-35.
             surf: SurfParams {
                 hessian_threshold: 5.0,
                 ..SurfParams::default()
