@@ -809,6 +809,43 @@ fn central_diff(f: &[f32], w: usize, h: usize, along_x: bool) -> Vec<f32> {
     out
 }
 
+/// OpenCV's `zeta^2` regulariser of the refinement's diagonal (zeta = 0.1).
+const ZETA_SQ: f32 = 0.1 * 0.1;
+
+/// One pixel's linearised data terms at the current increment (du, dv), before the
+/// smoothness: [a11, a12, a22, b1, b2] of the brightness-constancy term (image gradients
+/// g = [Ix, Iy, Iz]) plus the gradient-constancy term (second derivatives
+/// h = [Ixx, Ixy, Iyy, Ixz, Iyz]), each robustly weighted as OpenCV's `VariationalRefinement`
+/// does; `weights` = [delta / 2, gamma / 2, epsilon^2]. Shared by the fast path and its
+/// reference, which differ in memory layout only.
+#[inline]
+fn data_terms(g: [f32; 3], h: [f32; 5], duk: f32, dvk: f32, weights: [f32; 3]) -> [f32; 5] {
+    let [delta2, gamma2, eps_sq] = weights;
+    let [gx, gy, gz] = g;
+    let norm = gx * gx + gy * gy + ZETA_SQ;
+    let r = gz + gx * duk + gy * dvk;
+    let wc = (delta2 / (r * r / norm + eps_sq).sqrt()) / norm;
+    let mut m = [
+        wc * gx * gx + ZETA_SQ,
+        wc * gx * gy,
+        wc * gy * gy + ZETA_SQ,
+        -wc * gz * gx,
+        -wc * gz * gy,
+    ];
+    let [xx, xy, yy, xz, yz] = h;
+    let n1 = xx * xx + xy * xy + ZETA_SQ;
+    let n2 = yy * yy + xy * xy + ZETA_SQ;
+    let rx = xz + xx * duk + xy * dvk;
+    let ry = yz + xy * duk + yy * dvk;
+    let wg = gamma2 / (rx * rx / n1 + ry * ry / n2 + eps_sq).sqrt();
+    m[0] += wg * (xx * xx / n1 + xy * xy / n2);
+    m[1] += wg * (xx * xy / n1 + xy * yy / n2);
+    m[2] += wg * (xy * xy / n1 + yy * yy / n2);
+    m[3] -= wg * (xx * xz / n1 + xy * yz / n2);
+    m[4] -= wg * (xy * xz / n1 + yy * yz / n2);
+    m
+}
+
 /// OpenCV's `VariationalRefinement::calcUV` on one scale (see the module docs).
 #[inline(never)] // a phase of its own in profiles
 fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [f32], v: &mut [f32]) {
@@ -818,7 +855,6 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
     // OpenCV's energy carries a factor 1/2 on every term (`alpha / 2`, `delta / 2`, `gamma / 2`)
     // but not on the `zeta^2` regulariser of the diagonal.
     let (alpha2, delta2, gamma2) = (p.alpha / 2.0, p.delta / 2.0, p.gamma / 2.0);
-    const ZETA_SQ: f32 = 0.1 * 0.1;
     let (w, h) = (l0.w, l0.h);
     let i0: Vec<f32> = l0.image.iter().map(|&x| f32::from(x)).collect();
     // I1 warped by the current flow, bilinear with a replicated border.
@@ -974,28 +1010,13 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
                 );
                 for (x, out) in row.iter_mut().enumerate() {
                     let (duk, dvk) = (dus[x], dvs[x]);
-                    let (gx, gy, gz) = (gxs[x], gys[x], gzs[x]);
-                    let norm = gx * gx + gy * gy + ZETA_SQ;
-                    let r = gz + gx * duk + gy * dvk;
-                    let wc = (delta2 / (r * r / norm + eps_sq).sqrt()) / norm;
-                    let mut m = [
-                        wc * gx * gx + ZETA_SQ,
-                        wc * gx * gy,
-                        wc * gy * gy + ZETA_SQ,
-                        -wc * gz * gx,
-                        -wc * gz * gy,
-                    ];
-                    let (xx, xy, yy, xz, yz) = (xxs[x], xys[x], yys[x], xzs[x], yzs[x]);
-                    let n1 = xx * xx + xy * xy + ZETA_SQ;
-                    let n2 = yy * yy + xy * xy + ZETA_SQ;
-                    let rx = xz + xx * duk + xy * dvk;
-                    let ry = yz + xy * duk + yy * dvk;
-                    let wg = gamma2 / (rx * rx / n1 + ry * ry / n2 + eps_sq).sqrt();
-                    m[0] += wg * (xx * xx / n1 + xy * xy / n2);
-                    m[1] += wg * (xx * xy / n1 + xy * yy / n2);
-                    m[2] += wg * (xy * xy / n1 + yy * yy / n2);
-                    m[3] -= wg * (xx * xz / n1 + xy * yz / n2);
-                    m[4] -= wg * (xy * xz / n1 + yy * yz / n2);
+                    let m = data_terms(
+                        [gxs[x], gys[x], gzs[x]],
+                        [xxs[x], xys[x], yys[x], xzs[x], yzs[x]],
+                        duk,
+                        dvk,
+                        [delta2, gamma2, eps_sq],
+                    );
                     // Right, left, down, up; an edge that leaves the image has weight zero.
                     let sw = ((er[x] + el[x]) + ed[x]) + eu[x];
                     let bu = m[3]
@@ -1258,7 +1279,6 @@ fn variational_refinement_reference(
     const SOR_ITERATIONS: usize = 5;
     let eps_sq = p.epsilon * p.epsilon;
     let (alpha2, delta2, gamma2) = (p.alpha / 2.0, p.delta / 2.0, p.gamma / 2.0);
-    const ZETA_SQ: f32 = 0.1 * 0.1;
     let (w, h) = (l0.w, l0.h);
     let i0: Vec<f32> = l0.image.iter().map(|&x| f32::from(x)).collect();
     // I1 warped by the current flow, bilinear with a replicated border.
@@ -1341,28 +1361,13 @@ fn variational_refinement_reference(
             for (x, out) in row.iter_mut().enumerate() {
                 let (k, kp) = (y * w + x, (y + 1) * pw + x + 1);
                 let (duk, dvk) = (du[kp], dv[kp]);
-                let (gx, gy, gz) = (ix[k], iy[k], iz[k]);
-                let norm = gx * gx + gy * gy + ZETA_SQ;
-                let r = gz + gx * duk + gy * dvk;
-                let wc = (delta2 / (r * r / norm + eps_sq).sqrt()) / norm;
-                let mut m = [
-                    wc * gx * gx + ZETA_SQ,
-                    wc * gx * gy,
-                    wc * gy * gy + ZETA_SQ,
-                    -wc * gz * gx,
-                    -wc * gz * gy,
-                ];
-                let (xx, xy, yy, xz, yz) = (ixx[k], ixy[k], iyy[k], ixz[k], iyz[k]);
-                let n1 = xx * xx + xy * xy + ZETA_SQ;
-                let n2 = yy * yy + xy * xy + ZETA_SQ;
-                let rx = xz + xx * duk + xy * dvk;
-                let ry = yz + xy * duk + yy * dvk;
-                let wg = gamma2 / (rx * rx / n1 + ry * ry / n2 + eps_sq).sqrt();
-                m[0] += wg * (xx * xx / n1 + xy * xy / n2);
-                m[1] += wg * (xx * xy / n1 + xy * yy / n2);
-                m[2] += wg * (xy * xy / n1 + yy * yy / n2);
-                m[3] -= wg * (xx * xz / n1 + xy * yz / n2);
-                m[4] -= wg * (xy * xz / n1 + yy * yz / n2);
+                let m = data_terms(
+                    [ix[k], iy[k], iz[k]],
+                    [ixx[k], ixy[k], iyy[k], ixz[k], iyz[k]],
+                    duk,
+                    dvk,
+                    [delta2, gamma2, eps_sq],
+                );
                 let (mut sw, mut bu, mut bv) = (0f32, m[3], m[4]);
                 let mut edge = |we: f32, n: usize| {
                     sw += we;

@@ -102,23 +102,9 @@ impl BufferPool {
 /// OpenCV's `INTER_LINEAR` taps along one axis: for each destination index the source index,
 /// the next source index (clamped) and the weight of the next (as `imgproc::resize`).
 fn linear_taps(src_len: usize, dst_len: usize) -> Vec<(usize, usize, f32)> {
-    let scale = 1.0 / (dst_len as f64 / src_len as f64);
-    (0..dst_len)
-        .map(|d| {
-            let pos = ((d as f64 + 0.5) * scale - 0.5) as f32;
-            let mut s = pos.floor() as isize;
-            let mut f = pos - s as f32;
-            if s < 0 {
-                s = 0;
-                f = 0.0;
-            }
-            if s >= src_len as isize - 1 {
-                s = src_len as isize - 1;
-                f = 0.0;
-            }
-            let s = s as usize;
-            (s, (s + 1).min(src_len - 1), f)
-        })
+    crate::imgproc::resize::linear_taps(src_len, dst_len)
+        .into_iter()
+        .map(|(s, f)| (s, (s + 1).min(src_len - 1), f))
         .collect()
 }
 

@@ -11,8 +11,9 @@
 
 use rayon::prelude::*;
 
-/// One axis's taps: for each destination index, the source index and the weight of the next.
-fn linear_taps(src_len: usize, dst_len: usize) -> Vec<(usize, f32)> {
+/// One axis's taps: for each destination index, the source index and the weight of the next
+/// (OpenCV's `INTER_LINEAR` coordinates, clamped at both ends).
+pub(crate) fn linear_taps(src_len: usize, dst_len: usize) -> Vec<(usize, f32)> {
     let scale = 1.0 / (dst_len as f64 / src_len as f64);
     (0..dst_len)
         .map(|d| {
