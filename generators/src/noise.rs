@@ -67,15 +67,17 @@ pub fn floor_i64(x: f64) -> i64 {
 }
 
 /// Quintic fade 6t^5 - 15t^4 + 10t^3 (zero first and second derivative at 0 and 1).
+#[must_use]
 #[inline]
-fn fade(t: f64) -> f64 {
+pub(crate) fn fade(t: f64) -> f64 {
     t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
 }
 
 /// The gradient of a lattice point: one of 8 unit directions 45 degrees apart (Perlin 2002
 /// uses a small fixed set too; it avoids trigonometry in the inner loop).
+#[must_use]
 #[inline]
-fn lattice_gradient(seed: u64, ix: i64, iy: i64) -> (f64, f64) {
+pub(crate) fn lattice_gradient(seed: u64, ix: i64, iy: i64) -> (f64, f64) {
     const D: f64 = std::f64::consts::FRAC_1_SQRT_2;
     const DIRS: [(f64, f64); 8] = [
         (1.0, 0.0),
@@ -96,15 +98,26 @@ pub fn gradient(seed: u64, x: f64, y: f64) -> f32 {
     let (ix, iy) = (floor_i64(x), floor_i64(y));
     let (fx, fy) = (ix as f64, iy as f64);
     let (dx, dy) = (x - fx, y - fy);
-    let corner = |cx: i64, cy: i64, ox: f64, oy: f64| {
-        let (gx, gy) = lattice_gradient(seed, cx, cy);
-        gx * ox + gy * oy
-    };
-    let n00 = corner(ix, iy, dx, dy);
-    let n10 = corner(ix + 1, iy, dx - 1.0, dy);
-    let n01 = corner(ix, iy + 1, dx, dy - 1.0);
-    let n11 = corner(ix + 1, iy + 1, dx - 1.0, dy - 1.0);
-    let (sx, sy) = (fade(dx), fade(dy));
+    let corners = [
+        lattice_gradient(seed, ix, iy),
+        lattice_gradient(seed, ix + 1, iy),
+        lattice_gradient(seed, ix, iy + 1),
+        lattice_gradient(seed, ix + 1, iy + 1),
+    ];
+    perlin_blend(corners, dx, dy, fade(dx), fade(dy))
+}
+
+/// Gradient noise inside one lattice cell from its corner gradients [(0, 0), (1, 0), (0, 1),
+/// (1, 1)], the offsets (dx, dy) from its (0, 0) corner and their fades: the one blend that the
+/// point, grid and row evaluations share, so that they agree bit for bit.
+#[must_use]
+#[inline]
+pub(crate) fn perlin_blend(corners: [(f64, f64); 4], dx: f64, dy: f64, sx: f64, sy: f64) -> f32 {
+    let [g00, g10, g01, g11] = corners;
+    let n00 = g00.0 * dx + g00.1 * dy;
+    let n10 = g10.0 * (dx - 1.0) + g10.1 * dy;
+    let n01 = g01.0 * dx + g01.1 * (dy - 1.0);
+    let n11 = g11.0 * (dx - 1.0) + g11.1 * (dy - 1.0);
     let a = n00 + (n10 - n00) * sx;
     let b = n01 + (n11 - n01) * sx;
     // Perlin 2-D noise peaks at sqrt(1/2); scale to about [-1, 1].
@@ -189,35 +202,79 @@ impl Fbm {
     #[must_use]
     pub fn sample(&self, seed: u64, x: f64, y: f64, footprint: f64) -> f32 {
         let mut sum = 0.0f32;
-        let mut amplitude = 1.0f32;
-        let mut norm = 0.0f32;
-        let mut wavelength = self.base_wavelength;
-        for k in 0..self.octaves {
-            norm += amplitude;
-            let w = band_weight(wavelength, footprint);
-            if w == 0.0 {
-                // Every finer octave is dropped too; keep the normalisation of the full sum.
-                let mut a = amplitude * self.gain;
-                for _ in k + 1..self.octaves {
-                    norm += a;
-                    a *= self.gain;
-                }
-                break;
-            }
-            let octave_seed = sub_seed(seed, u64::from(k));
+        for o in self.octaves_through(footprint) {
+            let k = f64::from(o.index);
             // A per-octave offset keeps lattice points of different octaves from coinciding.
-            let inv = 1.0 / wavelength;
-            sum += w
-                * amplitude
-                * gradient(
-                    octave_seed,
-                    x * inv + 0.31 * f64::from(k),
-                    y * inv - 0.17 * f64::from(k),
-                );
-            amplitude *= self.gain;
-            wavelength /= self.lacunarity;
+            let inv = 1.0 / o.wavelength;
+            sum += o.weight * gradient(o.seed(seed), x * inv + 0.31 * k, y * inv - 0.17 * k);
         }
+        self.normalised(sum)
+    }
+
+    /// The octaves seen through `footprint`, coarsest first, each with its band-limited weight;
+    /// the first octave whose band weight is 0 ends the list (every finer one is dropped too).
+    /// Every evaluation of the sum (point, grid, row) follows this one schedule.
+    pub fn octaves_through(&self, footprint: f64) -> impl Iterator<Item = Octave> + '_ {
+        (0..self.octaves).scan(
+            (1.0f32, self.base_wavelength),
+            move |(amplitude, wavelength), index| {
+                let band = band_weight(*wavelength, footprint);
+                if band == 0.0 {
+                    return None;
+                }
+                let octave = Octave {
+                    index,
+                    wavelength: *wavelength,
+                    amplitude: *amplitude,
+                    weight: band * *amplitude,
+                };
+                *amplitude *= self.gain;
+                *wavelength /= self.lacunarity;
+                Some(octave)
+            },
+        )
+    }
+
+    /// The normalisation of the full, unfiltered sum: the amplitudes of every octave, summed
+    /// coarsest first, whatever the footprint dropped.
+    #[must_use]
+    #[inline]
+    pub fn normalisation(&self) -> f32 {
+        let (mut norm, mut amplitude) = (0.0f32, 1.0f32);
+        for _ in 0..self.octaves {
+            norm += amplitude;
+            amplitude *= self.gain;
+        }
+        norm
+    }
+
+    /// `sum` divided by [`Fbm::normalisation`] (0 for an fBm without octaves).
+    #[must_use]
+    #[inline]
+    pub fn normalised(&self, sum: f32) -> f32 {
+        let norm = self.normalisation();
         if norm > 0.0 { sum / norm } else { 0.0 }
+    }
+}
+
+/// One octave of an [`Fbm`] as seen through a footprint.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Octave {
+    /// Octave number k, 0 for the coarsest.
+    pub index: u32,
+    pub wavelength: f64,
+    /// The amplitude gain^k.
+    pub amplitude: f32,
+    /// The amplitude times the octave's band weight at the footprint.
+    pub weight: f32,
+}
+
+impl Octave {
+    /// The seed of this octave's lattice.
+    #[must_use]
+    #[inline]
+    pub fn seed(&self, seed: u64) -> u64 {
+        sub_seed(seed, u64::from(self.index))
     }
 }
 
@@ -281,25 +338,13 @@ impl Fbm {
         if rows == 0 || cols == 0 {
             return;
         }
-        let mut amplitude = 1.0f32;
-        let mut norm = 0.0f32;
-        let mut wavelength = self.base_wavelength;
         let mut xs = vec![Axis::default(); rows];
         let mut ys = vec![Axis::default(); cols];
         let mut table: Vec<(f64, f64)> = Vec::new();
-        for k in 0..self.octaves {
-            norm += amplitude;
-            let w = band_weight(wavelength, footprint);
-            if w == 0.0 {
-                let mut a = amplitude * self.gain;
-                for _ in k + 1..self.octaves {
-                    norm += a;
-                    a *= self.gain;
-                }
-                break;
-            }
-            let octave_seed = sub_seed(seed, u64::from(k));
-            let inv = 1.0 / wavelength;
+        for o in self.octaves_through(footprint) {
+            let k = o.index;
+            let octave_seed = o.seed(seed);
+            let inv = 1.0 / o.wavelength;
             for (i, a) in xs.iter_mut().enumerate() {
                 *a = Axis::of(grid.x(i) * inv + 0.31 * f64::from(k));
             }
@@ -317,27 +362,18 @@ impl Fbm {
                     table.push(lattice_gradient(octave_seed, cx0 + a as i64, cy0 + b as i64));
                 }
             }
-            let weight = w * amplitude;
             for (i, ax) in xs.iter().enumerate() {
                 let row_at = (ax.cell - cx0) as usize * ny;
                 let (dx, sx) = (ax.offset, ax.fade);
                 for (j, ay) in ys.iter().enumerate() {
                     let at = row_at + (ay.cell - cy0) as usize;
-                    let (dy, sy) = (ay.offset, ay.fade);
-                    let corner = |g: (f64, f64), ox: f64, oy: f64| g.0 * ox + g.1 * oy;
-                    let n00 = corner(table[at], dx, dy);
-                    let n10 = corner(table[at + ny], dx - 1.0, dy);
-                    let n01 = corner(table[at + 1], dx, dy - 1.0);
-                    let n11 = corner(table[at + ny + 1], dx - 1.0, dy - 1.0);
-                    let a = n00 + (n10 - n00) * sx;
-                    let b = n01 + (n11 - n01) * sx;
-                    let g = ((a + (b - a) * sy) * std::f64::consts::SQRT_2) as f32;
-                    out[i * cols + j] += weight * g;
+                    let corners = [table[at], table[at + ny], table[at + 1], table[at + ny + 1]];
+                    let g = perlin_blend(corners, dx, ay.offset, sx, ay.fade);
+                    out[i * cols + j] += o.weight * g;
                 }
             }
-            amplitude *= self.gain;
-            wavelength /= self.lacunarity;
         }
+        let norm = self.normalisation();
         if norm > 0.0 {
             for v in out.iter_mut() {
                 *v /= norm;

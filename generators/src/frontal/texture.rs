@@ -188,80 +188,45 @@ impl Textures {
 /// lattice cell's four corner gradients are hashed once for all the points inside it, instead
 /// of once per point.
 fn fbm_row(fbm: &Fbm, seed: u64, xs: &[f64], y: f64, footprint: f64, out: &mut [f32], coarse: &mut [f32]) {
-    use crate::noise::{band_weight, floor_i64, hash2};
-    const D: f64 = std::f64::consts::FRAC_1_SQRT_2;
-    // The gradient set of `noise` (8 unit directions, indexed by the top 3 hash bits).
-    const DIRS: [(f64, f64); 8] = [
-        (1.0, 0.0),
-        (D, D),
-        (0.0, 1.0),
-        (-D, D),
-        (-1.0, 0.0),
-        (-D, -D),
-        (0.0, -1.0),
-        (D, -D),
-    ];
-    let fade = |t: f64| t * t * t * (t * (t * 6.0 - 15.0) + 10.0);
-    let gradient_of = |seed: u64, ix: i64, iy: i64| DIRS[(hash2(seed, ix, iy) >> 61) as usize];
+    use crate::noise::{band_weight, fade, floor_i64, lattice_gradient, perlin_blend};
     let out = &mut out[..xs.len()];
     let coarse = &mut coarse[..xs.len()];
     out.fill(0.0);
     coarse.fill(0.0);
-    let mut amplitude = 1.0f32;
-    let mut norm = 0.0f32;
-    let mut wavelength = fbm.base_wavelength;
-    for k in 0..fbm.octaves {
-        norm += amplitude;
-        let w = band_weight(wavelength, footprint);
-        if w == 0.0 {
-            let mut a = amplitude * fbm.gain;
-            for _ in k + 1..fbm.octaves {
-                norm += a;
-                a *= fbm.gain;
-            }
-            break;
-        }
-        let octave_seed = sub_seed(seed, u64::from(k));
-        let inv = 1.0 / wavelength;
-        let weight = w * amplitude;
-        let coarse_weight = band_weight(wavelength, 2.0 * footprint) * amplitude;
-        let gy = y * inv - 0.17 * f64::from(k);
+    for o in fbm.octaves_through(footprint) {
+        let k = f64::from(o.index);
+        let octave_seed = o.seed(seed);
+        let inv = 1.0 / o.wavelength;
+        let coarse_weight = band_weight(o.wavelength, 2.0 * footprint) * o.amplitude;
+        let gy = y * inv - 0.17 * k;
         let iy = floor_i64(gy);
         let dy = gy - iy as f64;
         let sy = fade(dy);
         let mut cell = i64::MIN;
         let mut corners = [(0.0, 0.0); 4];
         for ((sum, coarse_sum), &x) in out.iter_mut().zip(coarse.iter_mut()).zip(xs) {
-            let gx = x * inv + 0.31 * f64::from(k);
+            let gx = x * inv + 0.31 * k;
             let ix = floor_i64(gx);
             if ix != cell {
                 cell = ix;
                 corners = [
-                    gradient_of(octave_seed, ix, iy),
-                    gradient_of(octave_seed, ix + 1, iy),
-                    gradient_of(octave_seed, ix, iy + 1),
-                    gradient_of(octave_seed, ix + 1, iy + 1),
+                    lattice_gradient(octave_seed, ix, iy),
+                    lattice_gradient(octave_seed, ix + 1, iy),
+                    lattice_gradient(octave_seed, ix, iy + 1),
+                    lattice_gradient(octave_seed, ix + 1, iy + 1),
                 ];
             }
             let dx = gx - ix as f64;
-            let n00 = corners[0].0 * dx + corners[0].1 * dy;
-            let n10 = corners[1].0 * (dx - 1.0) + corners[1].1 * dy;
-            let n01 = corners[2].0 * dx + corners[2].1 * (dy - 1.0);
-            let n11 = corners[3].0 * (dx - 1.0) + corners[3].1 * (dy - 1.0);
-            let sx = fade(dx);
-            let a = n00 + (n10 - n00) * sx;
-            let b = n01 + (n11 - n01) * sx;
-            let g = ((a + (b - a) * sy) * std::f64::consts::SQRT_2) as f32;
-            *sum += weight * g;
+            let g = perlin_blend(corners, dx, dy, fade(dx), sy);
+            *sum += o.weight * g;
             // The coarse sum stops where its own weights reach 0, as `Fbm::sample` breaks.
             if coarse_weight != 0.0 {
                 *coarse_sum += coarse_weight * g;
             }
         }
-        amplitude *= fbm.gain;
-        wavelength /= fbm.lacunarity;
     }
     // Both sums share the normalisation (the amplitudes of every octave, summed in order).
+    let norm = fbm.normalisation();
     for sum in out.iter_mut().chain(coarse.iter_mut()) {
         *sum = if norm > 0.0 { *sum / norm } else { 0.0 };
     }
