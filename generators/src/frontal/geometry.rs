@@ -989,17 +989,22 @@ mod tests {
         }
     }
 
+    /// 2000 horizontal column directions over a full turn.
+    fn column_fan() -> Vec<(f64, f64)> {
+        (0..2000)
+            .map(|k| {
+                let a = f64::from(k) * 0.003_141_59;
+                (a.cos(), a.sin())
+            })
+            .collect()
+    }
+
     #[test]
     fn columns_agree_with_the_index() {
         let world = scattered_world();
         let o = Vector3::new(0.0, 0.3, -1.0);
         let index = AzimuthIndex::new(&world, &o);
-        let directions: Vec<(f64, f64)> = (0..2000)
-            .map(|k| {
-                let a = f64::from(k) * 0.003_141_59;
-                (a.cos(), a.sin())
-            })
-            .collect();
+        let directions = column_fan();
         let columns = index.columns(&world, &directions).unwrap();
         for (c, &(dx, dy)) in directions.iter().enumerate() {
             for j in 0..20 {
@@ -1020,12 +1025,7 @@ mod tests {
         let world = scattered_world();
         let o = Vector3::new(0.0, 0.3, -1.0);
         let index = AzimuthIndex::new(&world, &o);
-        let directions: Vec<(f64, f64)> = (0..2000)
-            .map(|k| {
-                let a = f64::from(k) * 0.003_141_59;
-                (a.cos(), a.sin())
-            })
-            .collect();
+        let directions = column_fan();
         let columns = index.columns(&world, &directions).unwrap();
         let spans = columns.spans(&world, &o, &directions);
         let (mut solid, mut boundary) = (0, 0);
