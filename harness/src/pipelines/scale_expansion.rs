@@ -246,7 +246,7 @@ pub fn specs() -> Vec<PipelineSpec> {
                 ParamSpec::new(
                     "min_keypoints",
                     d.min_keypoints,
-                    "obstacle keypoints in the gate needed",
+                    "obstacle keypoints in the gate needed (paper: 1; 4 from tools/scale_expansion_sweep.py)",
                 ),
             ],
         }
