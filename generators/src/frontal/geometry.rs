@@ -191,19 +191,6 @@ impl Entry {
 }
 
 impl Cylinder {
-    /// The ray's entry, `None` for a miss or a ray starting inside.
-    #[must_use]
-    #[inline]
-    pub fn intersect(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<SolidHit> {
-        let (t, entry) = self.entry(o, d)?;
-        let (surface, cos_incidence) = entry.surface(&Shape::Cylinder(*self), o, d, t);
-        Some(SolidHit {
-            t,
-            surface,
-            cos_incidence,
-        })
-    }
-
     /// The ray parameter and face of the entry, `None` for a miss or a ray starting inside.
     #[must_use]
     #[inline]
@@ -243,19 +230,6 @@ impl Cylinder {
 }
 
 impl AaBox {
-    /// The ray's entry, `None` for a miss or a ray starting inside.
-    #[must_use]
-    #[inline]
-    pub fn intersect(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<SolidHit> {
-        let (t, entry) = self.entry(o, d)?;
-        let (surface, cos_incidence) = entry.surface(&Shape::Box(*self), o, d, t);
-        Some(SolidHit {
-            t,
-            surface,
-            cos_incidence,
-        })
-    }
-
     /// The ray parameter and face of the entry, `None` for a miss or a ray starting inside.
     #[must_use]
     #[inline]
@@ -280,14 +254,18 @@ impl AaBox {
 }
 
 impl Shape {
-    /// The ray's entry into the solid.
+    /// The ray's entry into the solid with its surface point, `None` for a miss or a ray
+    /// starting inside.
     #[must_use]
     #[inline]
     pub fn intersect(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<SolidHit> {
-        match self {
-            Self::Cylinder(c) => c.intersect(o, d),
-            Self::Box(b) => b.intersect(o, d),
-        }
+        let (t, entry) = self.entry(o, d)?;
+        let (surface, cos_incidence) = entry.surface(self, o, d, t);
+        Some(SolidHit {
+            t,
+            surface,
+            cos_incidence,
+        })
     }
 
     /// The ray parameter and face of the entry into the solid.
@@ -321,6 +299,29 @@ pub struct Hit {
 }
 
 impl Hit {
+    /// Nothing hit: the sky at infinity.
+    pub const SKY: Hit = Hit {
+        t: f64::INFINITY,
+        target: HitTarget::Sky,
+    };
+
+    /// The nearest solid `best` (solid index and entry, at `best_t`) if any, else the ground
+    /// at `ground_t` if it is finite, else the sky.
+    #[inline]
+    fn solid_or_ground(best: Option<(u32, Entry)>, best_t: f64, ground_t: f64) -> Hit {
+        match best {
+            Some((index, entry)) => Hit {
+                t: best_t,
+                target: HitTarget::Solid { index, entry },
+            },
+            None if ground_t.is_finite() => Hit {
+                t: ground_t,
+                target: HitTarget::Ground,
+            },
+            None => Hit::SKY,
+        }
+    }
+
     /// Surface coordinates (`None` off the solids) and |cos| between the ray `o + t d` and the
     /// surface normal (1 for the sky), computed on demand: only shaded rays need them.
     #[must_use]
@@ -503,20 +504,7 @@ impl AzimuthIndex {
                 }
             }
         }
-        match best {
-            Some((index, entry)) => Hit {
-                t: best_t,
-                target: HitTarget::Solid { index, entry },
-            },
-            None if ground_t.is_finite() => Hit {
-                t: ground_t,
-                target: HitTarget::Ground,
-            },
-            None => Hit {
-                t: f64::INFINITY,
-                target: HitTarget::Sky,
-            },
-        }
+        Hit::solid_or_ground(best, best_t, ground_t)
     }
 }
 
@@ -675,20 +663,7 @@ impl ColumnIndex {
                 best = Some((c.index, if c.h_in >= z_in { c.h_entry } else { Entry::Top }));
             }
         }
-        match best {
-            Some((index, entry)) => Hit {
-                t: best_t,
-                target: HitTarget::Solid { index, entry },
-            },
-            None if ground_t.is_finite() => Hit {
-                t: ground_t,
-                target: HitTarget::Ground,
-            },
-            None => Hit {
-                t: f64::INFINITY,
-                target: HitTarget::Sky,
-            },
-        }
+        Hit::solid_or_ground(best, best_t, ground_t)
     }
 }
 
@@ -809,10 +784,7 @@ impl ColumnSpans {
                 target: HitTarget::Ground,
             }
         } else {
-            Hit {
-                t: f64::INFINITY,
-                target: HitTarget::Sky,
-            }
+            Hit::SKY
         }
     }
 
@@ -915,10 +887,7 @@ impl World {
                 t,
                 target: HitTarget::Solid { index, entry },
             },
-            None => Hit {
-                t: f64::INFINITY,
-                target: HitTarget::Sky,
-            },
+            None => Hit::SKY,
         }
     }
 }
@@ -929,12 +898,12 @@ mod tests {
 
     #[test]
     fn cylinder_entry_is_radius_short_of_the_axis() {
-        let c = Cylinder {
+        let c = Shape::Cylinder(Cylinder {
             north_m: 5.0,
             east_m: 0.0,
             radius_m: 0.5,
             height_m: 10.0,
-        };
+        });
         let h = c
             .intersect(&Vector3::new(0.0, 0.0, -1.0), &Vector3::new(1.0, 0.0, 0.0))
             .unwrap();

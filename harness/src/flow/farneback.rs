@@ -71,7 +71,7 @@ use crate::flow::farneback_kernels::{
     solve, update_flow_box, upscale_flow,
 };
 #[cfg(test)]
-use crate::flow::farneback_kernels::{BAND_ROWS, BORDER_WEIGHTS};
+use crate::flow::farneback_kernels::{BAND_ROWS, BORDER_WEIGHTS, solve_scaled};
 use crate::flow::registry::{MethodKind, MethodSpec, ParamSpec};
 use crate::flow::{DenseFlow, DenseFlowStream, FlowMethod};
 use crate::imgproc::filter::gaussian_kernel;
@@ -630,14 +630,7 @@ fn update_flow_box_plain(m: &[f32], w: usize, h: usize, winsize: usize, flow: &m
                             acc[ch] += a[ch] - b[ch];
                         }
                     }
-                    solve(
-                        acc[0] * scale,
-                        acc[1] * scale,
-                        acc[2] * scale,
-                        acc[3] * scale,
-                        acc[4] * scale,
-                        o,
-                    );
+                    solve_scaled(&acc, scale, o);
                 }
             }
         },

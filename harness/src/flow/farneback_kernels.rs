@@ -494,6 +494,20 @@ pub(crate) fn solve(g11: f64, g12: f64, g22: f64, h1: f64, h2: f64, out: &mut [f
     out[1] = ((g22 * h1 - g12 * h2) * idet) as f32;
 }
 
+/// [`solve`] for window sums `sums` = [g11, g12, g22, h1, h2] times `scale` (the window's
+/// 1 / area).
+#[inline]
+pub(crate) fn solve_scaled(sums: &[f64; 5], scale: f64, out: &mut [f32]) {
+    solve(
+        sums[0] * scale,
+        sums[1] * scale,
+        sums[2] * scale,
+        sums[3] * scale,
+        sums[4] * scale,
+        out,
+    );
+}
+
 /// `FarnebackUpdateFlow_Blur` without the interleaved matrix update: box-average the normal
 /// equations `m` (five planes per row, as [`update_matrices_row`] writes them) over `winsize`
 /// and solve for the flow. The vertical sums run down each band of [`BAND_ROWS`] rows (f64,
@@ -554,14 +568,7 @@ pub(crate) fn update_flow_box(m: &[f32], w: usize, h: usize, winsize: usize, flo
                 let added = |p| window(p, pad + r + 1, n);
                 let removed = |p| window(p, pad - r, n);
                 let (first, rest) = frow.split_at_mut(2);
-                solve(
-                    acc[0] * scale,
-                    acc[1] * scale,
-                    acc[2] * scale,
-                    acc[3] * scale,
-                    acc[4] * scale,
-                    first,
-                );
+                solve_scaled(&acc, scale, first);
                 let (a0, a1, a2, a3, a4) = (
                     added(planes[0]),
                     added(planes[1]),
@@ -582,14 +589,7 @@ pub(crate) fn update_flow_box(m: &[f32], w: usize, h: usize, winsize: usize, flo
                     acc[2] += a2[x] - b2[x];
                     acc[3] += a3[x] - b3[x];
                     acc[4] += a4[x] - b4[x];
-                    solve(
-                        acc[0] * scale,
-                        acc[1] * scale,
-                        acc[2] * scale,
-                        acc[3] * scale,
-                        acc[4] * scale,
-                        o,
-                    );
+                    solve_scaled(&acc, scale, o);
                 }
             }
         },
