@@ -857,6 +857,56 @@ impl AzimuthIndex {
     }
 }
 
+impl AzimuthIndex {
+    /// Slopes that no solid blocks, for the rays `origin + t (dx, dy, s)` (the index's origin)
+    /// of one horizontal direction: `(lo, hi)` such that [`Self::solid_before`] with an
+    /// infinite limit is false for every s < lo and every s > hi, or `None` when the bound is
+    /// not derived (a box among the candidates, or the origin outside a candidate's height).
+    ///
+    /// # Algorithm
+    /// With the origin inside a cylinder's height, a ray of slope s enters it through its side
+    /// at the horizontal entry t_in (the same for every s) when it is still within the height
+    /// there: a rising ray hits when s > (z_top - o_z) / t_in, a descending one when
+    /// s < (0 - o_z) / t_in. Widened by a relative 1e-9 (rounding is about 1e-16), the extreme
+    /// thresholds over the candidates bound the blocked slopes; candidates the direction misses
+    /// horizontally (the same quadratic as [`Cylinder::entry`]) block no slope.
+    #[must_use]
+    pub fn unblocked_slopes(&self, world: &World, dx: f64, dy: f64) -> Option<(f64, f64)> {
+        const MARGIN: f64 = 1e-9;
+        let o = &self.origin;
+        if !((dx * dx + dy * dy).sqrt() > 0.0) {
+            return None;
+        }
+        let b = azimuth_bin(pseudo_angle(dx, dy));
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for &i in &self.items[self.offsets[b] as usize..self.offsets[b + 1] as usize] {
+            let Shape::Cylinder(c) = &world.solids[i as usize] else {
+                return None;
+            };
+            if !(-c.height_m < o.z && o.z < 0.0) {
+                return None;
+            }
+            let (px, py) = (o.x - c.north_m, o.y - c.east_m);
+            let a = dx * dx + dy * dy;
+            let c0 = px * px + py * py - c.radius_m * c.radius_m;
+            let bq = px * dx + py * dy;
+            let disc = bq * bq - a * c0;
+            if disc < 0.0 {
+                continue;
+            }
+            let side_in = (-bq - disc.sqrt()) / a;
+            if !(side_in > 0.0) {
+                return None;
+            }
+            let rising = (-c.height_m - o.z) / side_in;
+            let descending = -o.z / side_in;
+            lo = lo.min(rising - rising.abs() * MARGIN);
+            hi = hi.max(descending + descending.abs() * MARGIN);
+        }
+        Some((lo, hi))
+    }
+}
+
 impl World {
     /// The nearest hit by testing every solid (the slow, obvious reference for the index).
     #[must_use]
@@ -1031,6 +1081,52 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// Outside the unblocked-slope bounds no solid blocks a ray, and the bounds are tight: a
+    /// little inside them most directions that meet a solid are blocked.
+    #[test]
+    fn unblocked_slopes_bound_the_occlusion_query() {
+        let world = World {
+            solids: scattered_world()
+                .solids
+                .into_iter()
+                .filter(|s| matches!(s, Shape::Cylinder(_)))
+                .collect(),
+            ground: true,
+        };
+        let o = Vector3::new(0.0, 0.3, -1.0);
+        let index = AzimuthIndex::new(&world, &o);
+        let (mut bounded, mut tight, mut finite) = (0, 0, 0);
+        for (dx, dy) in column_fan() {
+            let (lo, hi) = index.unblocked_slopes(&world, dx, dy).unwrap();
+            for j in 0..400 {
+                let s = (f64::from(j) - 200.0) * 0.004;
+                let blocked = index.solid_before(&world, &Vector3::new(dx, dy, s), f64::INFINITY);
+                if s < lo || s > hi {
+                    assert!(!blocked, "({dx}, {dy}, {s}) outside ({lo}, {hi}) is blocked");
+                    bounded += 1;
+                }
+            }
+            if lo.is_finite() {
+                let inside = lo + lo.abs() * 1e-6;
+                finite += 1;
+                tight +=
+                    usize::from(index.solid_before(&world, &Vector3::new(dx, dy, inside), f64::INFINITY));
+            }
+        }
+        assert!(
+            bounded > 100_000 && tight > 300 && tight * 10 > finite * 9,
+            "{bounded} bounded, {tight} of {finite} tight"
+        );
+        // Boxes are not bounded.
+        let world = scattered_world();
+        let index = AzimuthIndex::new(&world, &o);
+        assert!(
+            column_fan()
+                .iter()
+                .any(|&(dx, dy)| index.unblocked_slopes(&world, dx, dy).is_none())
+        );
     }
 
     #[test]

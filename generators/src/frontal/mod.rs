@@ -551,48 +551,61 @@ impl Scene for FrontalScene {
             to_rotation_t: to.rotation.transpose(),
             index_to: &index_to,
         };
-        let mut pixels = vec![PixelTruth::default(); w * h];
-        pixels.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-            let slope = down_per_v * ((y as f64 - cam.cy) / cam.fy);
-            for (x, px) in row.iter_mut().enumerate() {
-                let (xf, yf) = (x as f64, y as f64);
-                let (d, hit) = match &columns {
-                    Some(c) => {
-                        let base = &bases[x];
-                        let d = Vector3::new(base.x, base.y, base.z + slope);
-                        (d, c.trace(&self.world, &from.position, x, &d))
+        // Sky rays from the t+1 camera share their column's direction: slopes outside its
+        // unblocked bounds skip the occlusion query (which they would pass).
+        let clear: Vec<Option<(f64, f64)>> = bases
+            .iter()
+            .map(|b| index_to.unblocked_slopes(&self.world, b.x, b.y))
+            .collect();
+        let mut flow = FlowField::new(w, h);
+        let mut depth = vec![0.0f32; w * h];
+        let mut ttc = vec![0.0f32; w * h];
+        let mut ids = vec![0u16; w * h];
+        let (flow_u, flow_v, flow_valid) = flow.planes_mut();
+        let rows = flow_u
+            .par_chunks_mut(w)
+            .zip(flow_v.par_chunks_mut(w))
+            .zip(flow_valid.par_chunks_mut(w))
+            .zip(depth.par_chunks_mut(w))
+            .zip(ttc.par_chunks_mut(w))
+            .zip(ids.par_chunks_mut(w))
+            .enumerate();
+        rows.for_each(
+            |(y, (((((row_u, row_v), row_valid), row_depth), row_ttc), row_ids))| {
+                let slope = down_per_v * ((y as f64 - cam.cy) / cam.fy);
+                for x in 0..w {
+                    let (xf, yf) = (x as f64, y as f64);
+                    let (d, hit) = match &columns {
+                        Some(c) => {
+                            let base = &bases[x];
+                            let d = Vector3::new(base.x, base.y, base.z + slope);
+                            (d, c.trace(&self.world, &from.position, x, &d))
+                        }
+                        None => {
+                            let d = from.ray_world(cam, xf, yf);
+                            (d, index_from.trace(&self.world, &d))
+                        }
+                    };
+                    let sky_clear = clear.get(x).copied().flatten();
+                    // A non-finite vector stays invalid, as `FlowField::set` keeps it.
+                    if let Some((u, v)) = self.flow_of(cam, &motion, &d, &hit, xf, yf, sky_clear)
+                        && u.is_finite()
+                        && v.is_finite()
+                    {
+                        row_u[x] = u;
+                        row_v[x] = v;
+                        row_valid[x] = true;
                     }
-                    None => {
-                        let d = from.ray_world(cam, xf, yf);
-                        (d, index_from.trace(&self.world, &d))
-                    }
-                };
-                *px = PixelTruth {
-                    flow: self.flow_of(cam, &motion, &d, &hit, xf, yf),
-                    depth: hit.t as f32,
-                    ttc: if hit.t.is_finite() && vz > 0.0 {
+                    row_depth[x] = hit.t as f32;
+                    row_ttc[x] = if hit.t.is_finite() && vz > 0.0 {
                         (hit.t / vz) as f32
                     } else {
                         f32::INFINITY
-                    },
-                    id: self.id_of(&hit),
-                };
-            }
-        });
-        let mut flow = FlowField::new(w, h);
-        let mut depth = Vec::with_capacity(w * h);
-        let mut ttc = Vec::with_capacity(w * h);
-        let mut ids = Vec::with_capacity(w * h);
-        for (y, row) in pixels.chunks_exact(w).enumerate() {
-            for (x, p) in row.iter().enumerate() {
-                if let Some((u, v)) = p.flow {
-                    flow.set(x, y, u, v);
+                    };
+                    row_ids[x] = self.id_of(&hit);
                 }
-            }
-        }
-        depth.extend(pixels.iter().map(|p| p.depth));
-        ttc.extend(pixels.iter().map(|p| p.ttc));
-        ids.extend(pixels.iter().map(|p| p.id));
+            },
+        );
         PairTruth {
             flow,
             depth: DepthMap::from_vec(w, h, depth).ok(),
@@ -616,7 +629,10 @@ impl Scene for FrontalScene {
 
 impl FrontalScene {
     /// Forward flow of one pixel centre, `None` when the point leaves the view or is occluded.
+    /// `sky_clear` bounds the slopes of the sky rays no solid blocks from the t+1 camera
+    /// ([`AzimuthIndex::unblocked_slopes`]) in the ray's direction.
     #[inline]
+    #[allow(clippy::too_many_arguments)]
     fn flow_of(
         &self,
         cam: &Intrinsics,
@@ -625,6 +641,7 @@ impl FrontalScene {
         hit: &Hit,
         x: f64,
         y: f64,
+        sky_clear: Option<(f64, f64)>,
     ) -> Option<(f32, f32)> {
         let sky = !hit.t.is_finite();
         let o = &motion.to.position;
@@ -638,7 +655,8 @@ impl FrontalScene {
         // itself); the sky is seen along the same direction from the t+1 camera.
         let visible = if sky {
             let ground = self.world.ground && d.z > 0.0 && o.z < 0.0;
-            !ground && !motion.index_to.solid_before(&self.world, d, f64::INFINITY)
+            let clear = sky_clear.is_some_and(|(lo, hi)| d.z < lo || d.z > hi);
+            !ground && (clear || !motion.index_to.solid_before(&self.world, d, f64::INFINITY))
         } else {
             let towards = relative * (1.0 / q.z);
             !motion
@@ -655,15 +673,6 @@ struct PairMotion<'a> {
     to: &'a CameraPose,
     to_rotation_t: nalgebra::Matrix3<f64>,
     index_to: &'a AzimuthIndex,
-}
-
-/// The truth of one pixel centre.
-#[derive(Clone, Copy, Debug, Default)]
-struct PixelTruth {
-    flow: Option<(f32, f32)>,
-    depth: f32,
-    ttc: f32,
-    id: u16,
 }
 
 /// Builds a frontal sequence from a validated scenario.
