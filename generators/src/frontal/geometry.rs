@@ -193,7 +193,7 @@ impl Entry {
 impl Cylinder {
     /// The ray parameter and face of the entry, `None` for a miss or a ray starting inside.
     #[must_use]
-    #[inline]
+    #[inline(always)]
     pub fn entry(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<(f64, Entry)> {
         let (px, py) = (o.x - self.north_m, o.y - self.east_m);
         let a = d.x * d.x + d.y * d.y;
@@ -232,7 +232,7 @@ impl Cylinder {
 impl AaBox {
     /// The ray parameter and face of the entry, `None` for a miss or a ray starting inside.
     #[must_use]
-    #[inline]
+    #[inline(always)]
     pub fn entry(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<(f64, Entry)> {
         let (n0, n1) = slab(o.x, d.x, self.min.x, self.max.x)?;
         let (e0, e1) = slab(o.y, d.y, self.min.y, self.max.y)?;
@@ -270,7 +270,7 @@ impl Shape {
 
     /// The ray parameter and face of the entry into the solid.
     #[must_use]
-    #[inline]
+    #[inline(always)]
     pub fn entry(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<(f64, Entry)> {
         match self {
             Self::Cylinder(c) => c.entry(o, d),
@@ -760,7 +760,7 @@ impl ColumnSpans {
     /// The nearest hit of the ray `origin + t d` whose horizontal direction is that of
     /// `column` (see [`ColumnIndex::trace`]).
     #[must_use]
-    #[inline]
+    #[inline(always)]
     pub fn trace(&self, world: &World, origin: &Vector3<f64>, column: usize, d: &Vector3<f64>) -> Hit {
         let (start, end, exact) = self.columns[column];
         if exact {
