@@ -550,6 +550,7 @@ impl Scene for FrontalScene {
             to,
             to_rotation_t: to.rotation.transpose(),
             index_to: &index_to,
+            view_end: (cam.width as f64 - 0.5, cam.height as f64 - 0.5),
         };
         // Sky rays from the t+1 camera share their column's direction: slopes outside its
         // unblocked bounds skip the occlusion query (which they would pass).
@@ -648,7 +649,9 @@ impl FrontalScene {
         let relative = motion.from.position + d * hit.t - o;
         let q = motion.to_rotation_t * if sky { *d } else { relative };
         let [x1, y1] = cam.project([q.x, q.y, q.z])?;
-        if !cam.contains(x1, y1) {
+        // `Intrinsics::contains` with its ends computed once per pair.
+        let (x_end, y_end) = motion.view_end;
+        if !(x1 >= -0.5 && y1 >= -0.5 && x1 < x_end && y1 < y_end) {
             return None;
         }
         // Visible when no solid lies between the t+1 camera and P (the re-traced ray meets P
@@ -673,6 +676,8 @@ struct PairMotion<'a> {
     to: &'a CameraPose,
     to_rotation_t: nalgebra::Matrix3<f64>,
     index_to: &'a AzimuthIndex,
+    /// The exclusive ends of the pixel-centre rectangle (see `Intrinsics::contains`).
+    view_end: (f64, f64),
 }
 
 /// Builds a frontal sequence from a validated scenario.
