@@ -375,6 +375,9 @@ impl std::fmt::Debug for CachedTextures {
 /// shared map: consecutive pixels and rows read the same tiles.
 pub struct TileCursor {
     slots: [Option<(TileKey, std::sync::Arc<[f32]>)>; CURSOR_SLOTS],
+    /// The slot of the last lookup, checked before hashing (a pixel usually reads the tile its
+    /// neighbour read).
+    last: usize,
 }
 
 const CURSOR_SLOTS: usize = 64;
@@ -383,6 +386,7 @@ impl Default for TileCursor {
     fn default() -> Self {
         Self {
             slots: std::array::from_fn(|_| None),
+            last: 0,
         }
     }
 }
@@ -471,12 +475,18 @@ impl CachedTextures {
     /// The tile of `key`, from the cursor, the shared map, or built.
     #[inline]
     fn tile<'c>(&self, key: TileKey, cursor: &'c mut TileCursor) -> &'c [f32] {
-        let slot = (key.mix() as usize) & (CURSOR_SLOTS - 1);
-        let hit = matches!(&cursor.slots[slot], Some((k, _)) if *k == key);
-        if !hit {
-            let tile = self.shared_tile(key);
-            cursor.slots[slot] = Some((key, tile));
-        }
+        let last = cursor.last & (CURSOR_SLOTS - 1);
+        let slot = if matches!(&cursor.slots[last], Some((k, _)) if *k == key) {
+            last
+        } else {
+            let slot = (key.mix() as usize) & (CURSOR_SLOTS - 1);
+            if !matches!(&cursor.slots[slot], Some((k, _)) if *k == key) {
+                let tile = self.shared_tile(key);
+                cursor.slots[slot] = Some((key, tile));
+            }
+            cursor.last = slot;
+            slot
+        };
         match &cursor.slots[slot] {
             Some((_, tile)) => tile,
             None => &[],
