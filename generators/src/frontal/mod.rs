@@ -558,55 +558,48 @@ impl Scene for FrontalScene {
             .iter()
             .map(|b| index_to.unblocked_slopes(&self.world, b.x, b.y))
             .collect();
-        let mut flow = FlowField::new(w, h);
-        let mut depth = vec![0.0f32; w * h];
-        let mut ttc = vec![0.0f32; w * h];
-        let mut ids = vec![0u16; w * h];
-        let (flow_u, flow_v, flow_valid) = flow.planes_mut();
-        let rows = flow_u
-            .par_chunks_mut(w)
-            .zip(flow_v.par_chunks_mut(w))
-            .zip(flow_valid.par_chunks_mut(w))
-            .zip(depth.par_chunks_mut(w))
-            .zip(ttc.par_chunks_mut(w))
-            .zip(ids.par_chunks_mut(w))
-            .enumerate();
-        rows.for_each(
-            |(y, (((((row_u, row_v), row_valid), row_depth), row_ttc), row_ids))| {
-                let slope = down_per_v * ((y as f64 - cam.cy) / cam.fy);
-                for x in 0..w {
-                    let (xf, yf) = (x as f64, y as f64);
-                    let (d, hit) = match &columns {
-                        Some(c) => {
-                            let base = &bases[x];
-                            let d = Vector3::new(base.x, base.y, base.z + slope);
-                            (d, c.trace(&self.world, &from.position, x, &d))
-                        }
-                        None => {
-                            let d = from.ray_world(cam, xf, yf);
-                            (d, index_from.trace(&self.world, &d))
-                        }
-                    };
-                    let sky_clear = clear.get(x).copied().flatten();
-                    // A non-finite vector stays invalid, as `FlowField::set` keeps it.
-                    if let Some((u, v)) = self.flow_of(cam, &motion, &d, &hit, xf, yf, sky_clear)
-                        && u.is_finite()
-                        && v.is_finite()
-                    {
-                        row_u[x] = u;
-                        row_v[x] = v;
-                        row_valid[x] = true;
+        let mut pixels = vec![PixelTruth::default(); w * h];
+        pixels.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+            let slope = down_per_v * ((y as f64 - cam.cy) / cam.fy);
+            for (x, px) in row.iter_mut().enumerate() {
+                let (xf, yf) = (x as f64, y as f64);
+                let (d, hit) = match &columns {
+                    Some(c) => {
+                        let base = &bases[x];
+                        let d = Vector3::new(base.x, base.y, base.z + slope);
+                        (d, c.trace(&self.world, &from.position, x, &d))
                     }
-                    row_depth[x] = hit.t as f32;
-                    row_ttc[x] = if hit.t.is_finite() && vz > 0.0 {
+                    None => {
+                        let d = from.ray_world(cam, xf, yf);
+                        (d, index_from.trace(&self.world, &d))
+                    }
+                };
+                let sky_clear = clear.get(x).copied().flatten();
+                *px = PixelTruth {
+                    flow: self.flow_of(cam, &motion, &d, &hit, xf, yf, sky_clear),
+                    depth: hit.t as f32,
+                    ttc: if hit.t.is_finite() && vz > 0.0 {
                         (hit.t / vz) as f32
                     } else {
                         f32::INFINITY
-                    };
-                    row_ids[x] = self.id_of(&hit);
+                    },
+                    id: self.id_of(&hit),
+                };
+            }
+        });
+        // The planes are filled from the pixels in one pass each (the per-pixel buffer also
+        // keeps the allocator from returning the planes' pages between frames).
+        let mut flow = FlowField::new(w, h);
+        for (y, row) in pixels.chunks_exact(w).enumerate() {
+            for (x, p) in row.iter().enumerate() {
+                if let Some((u, v)) = p.flow {
+                    flow.set(x, y, u, v);
                 }
-            },
-        );
+            }
+        }
+        let depth: Vec<f32> = pixels.iter().map(|p| p.depth).collect();
+        let ttc: Vec<f32> = pixels.iter().map(|p| p.ttc).collect();
+        let ids: Vec<u16> = pixels.iter().map(|p| p.id).collect();
         PairTruth {
             flow,
             depth: DepthMap::from_vec(w, h, depth).ok(),
@@ -678,6 +671,15 @@ struct PairMotion<'a> {
     index_to: &'a AzimuthIndex,
     /// The exclusive ends of the pixel-centre rectangle (see `Intrinsics::contains`).
     view_end: (f64, f64),
+}
+
+/// The truth of one pixel centre.
+#[derive(Clone, Copy, Debug, Default)]
+struct PixelTruth {
+    flow: Option<(f32, f32)>,
+    depth: f32,
+    ttc: f32,
+    id: u16,
 }
 
 /// Builds a frontal sequence from a validated scenario.
