@@ -110,7 +110,7 @@ impl FrontalScene {
     }
 
     /// Intensity of one traced ray.
-    #[inline]
+    #[inline(always)]
     fn shade(
         &self,
         origin: &Vector3<f64>,
@@ -192,6 +192,7 @@ impl FrontalScene {
     /// One row of a level camera's image with `N` samples a pixel: the same pixels as
     /// [`Self::shade_pixel`] with the rays taken from the column spans, and side hits shaded
     /// from the spans' surface data. `N` is a constant so the per-pixel loops unroll.
+    #[inline(always)]
     fn render_level_row<const N: usize>(
         &self,
         view: &PixelView,
@@ -258,7 +259,7 @@ impl FrontalScene {
 
     /// [`Self::shade`] for a ray of a level camera's `column`: side hits take their surface
     /// coordinate and incidence from the spans (no atan2), the rest is the same expression.
-    #[inline]
+    #[inline(always)]
     fn shade_level(
         &self,
         view: &PixelView,

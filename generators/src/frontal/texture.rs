@@ -421,7 +421,7 @@ impl CachedTextures {
     /// The prefiltered texture of `surface` at surface coordinates (a, b) metres seen through
     /// a footprint of `footprint` metres (see the type's docs).
     #[must_use]
-    #[inline]
+    #[inline(always)]
     pub fn shade(&self, surface: u32, a: f64, b: f64, footprint: f64, cursor: &mut TileCursor) -> f32 {
         let lf = if footprint > FINEST_TEXEL_M {
             approx_log2(footprint / FINEST_TEXEL_M).min((MIP_LEVELS - 1) as f64)
@@ -435,7 +435,7 @@ impl CachedTextures {
 
     /// Bilinear sample of `level` with each texel blended `frac` of the way to its value at
     /// the next level's footprint (trilinear filtering with one tile read).
-    #[inline]
+    #[inline(always)]
     fn bilinear(
         &self,
         surface: u32,
@@ -473,7 +473,7 @@ impl CachedTextures {
     }
 
     /// The tile of `key`, from the cursor, the shared map, or built.
-    #[inline]
+    #[inline(always)]
     fn tile<'c>(&self, key: TileKey, cursor: &'c mut TileCursor) -> &'c [f32] {
         let last = cursor.last & (CURSOR_SLOTS - 1);
         let slot = if matches!(&cursor.slots[last], Some((k, _)) if *k == key) {
