@@ -824,7 +824,7 @@ impl AzimuthIndex {
     /// the occlusion query of the flow truth, with the trace's nearest-first early exit. The
     /// ground is not tested (it cannot hide a point above it from a camera above it).
     #[must_use]
-    #[inline]
+    #[inline(always)]
     pub fn solid_before(&self, world: &World, d: &Vector3<f64>, limit: f64) -> bool {
         let o = &self.origin;
         let horizontal = (d.x * d.x + d.y * d.y).sqrt();

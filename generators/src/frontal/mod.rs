@@ -102,6 +102,7 @@ impl FrontalScene {
         &self.ids
     }
 
+    #[inline(always)]
     fn id_of(&self, hit: &Hit) -> u16 {
         match hit.target {
             HitTarget::Solid { index, .. } => self.ids[index as usize],
@@ -626,7 +627,7 @@ impl FrontalScene {
     /// Forward flow of one pixel centre, `None` when the point leaves the view or is occluded.
     /// `sky_clear` bounds the slopes of the sky rays no solid blocks from the t+1 camera
     /// ([`AzimuthIndex::unblocked_slopes`]) in the ray's direction.
-    #[inline]
+    #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn flow_of(
         &self,
