@@ -19,8 +19,10 @@
 //! slabs. When the camera is between the ground and every candidate's top, [`ColumnSpans`]
 //! reduces a column further to open intervals of the ray's vertical slope, one per side
 //! entry, so a ray is a few comparisons. [`AzimuthIndex::solid_before`] is the occlusion
-//! (any-hit) query of the flow truth. Hits record the face entered ([`Entry`]); surface coordinates and incidence (an atan2
-//! and square roots) are derived only for shaded rays ([`Hit::shading`]).
+//! (any-hit) query of the flow truth; [`AzimuthIndex::unblocked_slopes`] bounds, for one
+//! horizontal direction, the slopes it can answer true for. Hits record the face entered
+//! ([`Entry`]); surface coordinates and incidence (an atan2 and square roots) are derived only
+//! for shaded rays ([`Hit::shading`]).
 //!
 //! # Conventions
 //! World NED in metres (down = 0 is the ground; solids stand on it, `height` metres tall, so

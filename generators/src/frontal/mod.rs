@@ -27,7 +27,10 @@
 //!   behind the camera at t+1, or is occluded there: no solid may lie on the ray from the t+1
 //!   camera to P before P (depth 1e-6 relative short of it), an any-hit query with the azimuth
 //!   index's nearest-first early exit ([`geometry::AzimuthIndex::solid_before`]); the ground
-//!   cannot hide a point above it from a camera above it.
+//!   cannot hide a point above it from a camera above it. With a level camera a sky pixel's
+//!   ray shares its column's direction, and one whose slope lies outside the column's unblocked
+//!   slopes ([`geometry::AzimuthIndex::unblocked_slopes`], bounds with a wide rounding margin)
+//!   skips the query, which it would pass.
 //! - per-pixel TTC: Z / V_z with Z the depth and V_z the camera's velocity along its optical
 //!   axis at t (DESIGN.md section 3); infinite when V_z <= 0 or for the sky.
 //! - obstacle ids (u16, 0 = ground, sky and background clutter).
