@@ -3,7 +3,7 @@
 //! frame (image and truth), the process CPU time per frame (on a shared machine the wall time
 //! includes waiting for a core; run with `RAYON_NUM_THREADS=1` for the single-thread figure) and,
 //! when FIRST_PNG is given, writes frame 0 there. Then it times a warm frame: the image alone
-//! and the truth alone (wall and CPU, mean of 5 after one untimed call). With `WARM_ONLY=1` in
+//! and the truth alone (wall and CPU, mean of 10 after one untimed call). With `WARM_ONLY=1` in
 //! the environment it skips the flight and times only the warm frame (for profiling the
 //! renderer under callgrind).
 
@@ -56,7 +56,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let next = seq.pose_of_frame(2).1;
     let mut img = datasets::ImageF32::new(width, height);
     seq.scene().render(&cam, &pose, scenario.samples, &mut img);
-    let repeats = 5;
+    let repeats = 10;
     let cpu_warm = process_cpu_seconds();
     let t = Instant::now();
     for _ in 0..repeats {
@@ -93,14 +93,25 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
-/// User + system CPU time of this process, seconds, from `/proc/self/stat` (Linux; the clock
-/// tick is taken as the usual 100 Hz); `None` elsewhere.
+/// CPU time of this process so far, seconds (Linux): the sum over its threads of the time
+/// each has run, from `/proc/self/task/*/schedstat` (nanoseconds), else user + system time
+/// from `/proc/self/stat` (clock ticks, taken as the usual 100 Hz); `None` elsewhere.
 fn process_cpu_seconds() -> Option<f64> {
-    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
-    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
-    let rest = stat.rsplit_once(')')?.1;
-    let fields: Vec<&str> = rest.split_whitespace().collect();
-    let utime: f64 = fields.get(11)?.parse().ok()?;
-    let stime: f64 = fields.get(12)?.parse().ok()?;
-    Some((utime + stime) / 100.0)
+    let from_tasks = || -> Option<f64> {
+        let mut total_ns = 0u64;
+        for task in std::fs::read_dir("/proc/self/task").ok()? {
+            let stat = std::fs::read_to_string(task.ok()?.path().join("schedstat")).ok()?;
+            total_ns += stat.split_whitespace().next()?.parse::<u64>().ok()?;
+        }
+        Some(total_ns as f64 * 1e-9)
+    };
+    from_tasks().or_else(|| {
+        let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+        // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+        let rest = stat.rsplit_once(')')?.1;
+        let fields: Vec<&str> = rest.split_whitespace().collect();
+        let utime: f64 = fields.get(11)?.parse().ok()?;
+        let stime: f64 = fields.get(12)?.parse().ok()?;
+        Some((utime + stime) / 100.0)
+    })
 }

@@ -26,9 +26,11 @@
 //! linear forms along the row (the plane-induced homography): each sample's slopes need adds
 //! and one reciprocal, in `f32`, relative to a per-frame texel origin near the camera
 //! (`TexelFrame`), which keeps the numbers small. A first, vectorisable pass computes every
-//! pixel's level and every sample's tile, texel index and bilinear weights; a second pass does the
-//! lookups, keeping the current tile at hand so a lookup costs one compare (with the default 4
-//! samples, the four lookups of a pixel run side by side when they share a tile).
+//! pixel's level; then, a chunk of pixels at a time (so the results are still in the L1 cache
+//! when read), a vectorised pass locates every sample (tile, texel index and bilinear weights;
+//! dispatched with [`pulp`] to the CPU's widest vectors) and a second pass does the lookups,
+//! keeping the current tile at hand so a lookup costs one compare (with the default 4
+//! samples, the four lookups of a pixel run side by side while they share a tile).
 //! [`GroundScene::render_reference`] is the same rule evaluated plainly, per sample in `f64`,
 //! and the tests hold the two together.
 //! Rows are rendered in parallel with rayon; every value is a pure function of the pixel and
@@ -40,7 +42,8 @@
 //! is behind the t+1 camera or projects outside [`Intrinsics::contains`]. Depth is t at frame t.
 //! Scaled by d_down / h, the t+1 camera point of P is linear in x along a row, so the flow is a
 //! ratio of linear forms (a plane-induced homography) evaluated per pixel from the row's start
-//! and step, branch-free so it vectorises (flow in `f64`, depth in `f32`);
+//! and step, branch-free so it vectorises (flow in `f64`, depth in `f32`; dispatched with
+//! [`pulp`]);
 //! [`ground_truth_reference`] is the plain per-pixel intersection and projection.
 //! The ground has no obstacles and no per-pixel TTC (`ttc`, `obstacle_ids` are `None`).
 //!
@@ -76,6 +79,8 @@ pub struct GroundScene {
     glints: Option<Glints>,
     /// The glint sums of the last attitude rendered (see [`GroundScene::glint_sums`]).
     glint_cache: std::sync::Mutex<Option<GlintImage>>,
+    /// The CPU's SIMD level, for the dispatched kernels.
+    arch: pulp::Arch,
 }
 
 impl GroundScene {
@@ -98,6 +103,7 @@ impl GroundScene {
             cache: MipTextureCache::new(texture),
             glints,
             glint_cache: std::sync::Mutex::new(None),
+            arch: pulp::Arch::new(),
         }
     }
 
@@ -328,34 +334,36 @@ struct Texel {
     wv: f32,
 }
 
-/// Located samples of one row, one array per field (so the locating pass vectorises).
-#[derive(Default)]
-struct TexelRows {
-    code: Vec<u32>,
-    at: Vec<u32>,
-    wu: Vec<f32>,
-    wv: Vec<f32>,
+/// One sample of each pixel of a chunk of a row, located: one array per field (so the
+/// locating pass vectorises), of a fixed length (so indexing them below `CHUNK` needs no
+/// bounds check).
+#[derive(Clone)]
+struct ChunkTexels {
+    code: [u32; CHUNK],
+    at: [u32; CHUNK],
+    wu: [f32; CHUNK],
+    wv: [f32; CHUNK],
 }
 
-/// The four located samples of a pixel (the default 4 samples a pixel), side by side.
-#[derive(Clone, Copy, Debug, Default)]
-struct Quad {
-    code: [u32; 4],
-    at: [u32; 4],
-    wu: [f32; 4],
-    wv: [f32; 4],
+impl Default for ChunkTexels {
+    fn default() -> Self {
+        Self {
+            code: [0; CHUNK],
+            at: [0; CHUNK],
+            wu: [0.0; CHUNK],
+            wv: [0.0; CHUNK],
+        }
+    }
 }
 
 /// Per-thread buffers of the row renderer.
 #[derive(Default)]
 struct RowScratch {
-    /// With 4 samples, the located samples per pixel (instead of `texels`).
-    quads: Vec<Quad>,
     memo: TileMemo,
     fine: TileSlot,
     coarse: TileSlot,
-    /// Per sample, the located texels of the row's pixels (sample-major).
-    texels: TexelRows,
+    /// Per sample, the located texels of a chunk of the row's pixels.
+    texels: Vec<ChunkTexels>,
     /// The pixel centres' slopes q_n and q_e.
     centre_n: Vec<f32>,
     centre_e: Vec<f32>,
@@ -444,6 +452,111 @@ fn quad_lerp(tile: &TileData, at: u32, wu: f32, wv: f32) -> f32 {
     top + (bottom - top) * wu
 }
 
+/// Pixels a row is processed in at a time (see [`GroundScene::render_row`]).
+const CHUNK: usize = 256;
+
+/// Locates every sample of a chunk of a row's pixels: sample s of the pixel at `xs[x]` has
+/// the ray `rays[s] + xs[x] * step` (`f32`); its slopes, texel coordinates in the pixel's
+/// level and their tile, texel and weights ([`locate`]) go to entry x of `texels[s]`.
+/// Dispatched with [`pulp`] so it is compiled, and vectorised, for the widest vectors the CPU
+/// has; the arithmetic is the same on every path.
+struct LocateChunk<'a> {
+    xs: &'a [f32],
+    level: &'a [u32],
+    rays: &'a [[f32; 3]],
+    step: [f32; 3],
+    /// The frame's (a_north, a_east, scale) ([`TexelFrame`]).
+    frame: [f32; 3],
+    texels: &'a mut [ChunkTexels],
+}
+
+impl pulp::WithSimd for LocateChunk<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        locate_chunk(self);
+    }
+}
+
+#[inline(always)]
+fn locate_chunk(k: LocateChunk<'_>) {
+    let w = k.xs.len().min(CHUNK);
+    let (xs, lv) = (&k.xs[..w], &k.level[..w]);
+    let [sx, sy, sz] = k.step;
+    let [an, ae, scale] = k.frame;
+    for (t, &[dx0, dy0, dz0]) in k.texels.iter_mut().zip(k.rays) {
+        for x in 0..w {
+            let xf = xs[x];
+            let inv = 1.0 / (dz0 + xf * sz);
+            let p = pow2_neg(lv[x]);
+            let u = (an + scale * ((dx0 + xf * sx) * inv)) * p;
+            let v = (ae + scale * ((dy0 + xf * sy) * inv)) * p;
+            let located = locate(u, v);
+            t.code[x] = located.code;
+            t.at[x] = located.at;
+            t.wu[x] = located.wu;
+            t.wv[x] = located.wv;
+        }
+    }
+}
+
+/// The lookups of a chunk of a row with the default 4 samples a pixel, summed per pixel as
+/// `((v0 + v1) + v2) + v3` into `acc`. Runs of pixels whose four samples all lie in the
+/// slot's tile and level (nearly all of them) are interpolated with the tile, its code and
+/// level at hand; a pixel that leaves the tile goes through [`bilinear`], which refills the
+/// slot. (Interpolating blocks of 8 pixels lane-wise in AVX2 took 40% fewer instructions but
+/// more time: the texel reads are scalar either way, and the vector version spends them on
+/// shuffles.)
+struct LookupQuads<'a> {
+    cache: &'a MipTextureCache,
+    memo: &'a mut TileMemo,
+    slot: &'a mut TileSlot,
+    frame: &'a TexelFrame,
+    texels: &'a [ChunkTexels],
+    level: &'a [u32],
+    acc: &'a mut [f32],
+}
+
+#[inline]
+fn lookup_quads(k: LookupQuads<'_>) {
+    let [t0, t1, t2, t3] = k.texels else {
+        return;
+    };
+    let quad = [t0, t1, t2, t3];
+    let w = k.acc.len().min(k.level.len()).min(CHUNK);
+    let (lv, acc) = (&k.level[..w], &mut k.acc[..w]);
+    let fine = k.slot;
+    let mut x = 0;
+    while x < acc.len() {
+        let (code, level) = (fine.code, fine.level);
+        let tile: &TileData = &fine.tile;
+        while x < acc.len() {
+            let c: [u32; 4] = std::array::from_fn(|s| quad[s].code[x]);
+            if ((c[0] ^ code) | (c[1] ^ code) | (c[2] ^ code) | (c[3] ^ code)) != 0 || lv[x] != level {
+                break;
+            }
+            let v: [f32; 4] =
+                std::array::from_fn(|s| quad_lerp(tile, quad[s].at[x], quad[s].wu[x], quad[s].wv[x]));
+            acc[x] = ((v[0] + v[1]) + v[2]) + v[3];
+            x += 1;
+        }
+        if x < acc.len() {
+            let v: [f32; 4] = std::array::from_fn(|s| {
+                let t = Texel {
+                    code: quad[s].code[x],
+                    at: quad[s].at[x],
+                    wu: quad[s].wu[x],
+                    wv: quad[s].wv[x],
+                };
+                bilinear(k.cache, k.memo, fine, k.frame, lv[x], t)
+            });
+            acc[x] = ((v[0] + v[1]) + v[2]) + v[3];
+            x += 1;
+        }
+    }
+}
+
 /// Below this blend fraction the coarser level is skipped (its weight is negligible).
 const MIN_BLEND: f32 = 1e-4;
 
@@ -467,7 +580,6 @@ impl GroundScene {
         let w = row.len();
         let n = offsets.len();
         let RowScratch {
-            quads,
             memo,
             fine,
             coarse,
@@ -483,12 +595,6 @@ impl GroundScene {
             *xs = (0..w).map(|x| x as f32).collect();
         }
         let xs = &xs[..w];
-        for v in [&mut texels.code, &mut texels.at] {
-            v.resize(n * w, 0);
-        }
-        for v in [&mut texels.wu, &mut texels.wv] {
-            v.resize(n * w, 0.0);
-        }
         centre_n.resize(w, 0.0);
         centre_e.resize(w, 0.0);
         level.resize(w, 0);
@@ -543,89 +649,50 @@ impl GroundScene {
             }
         }
         let (an, ae, scale) = (frame.a_north, frame.a_east, frame.scale);
-        if n == 4 {
-            quads.resize(w, Quad::default());
-            let dx0: [f32; 4] = std::array::from_fn(|k| sample_rays[k].x as f32);
-            let dy0: [f32; 4] = std::array::from_fn(|k| sample_rays[k].y as f32);
-            let dz0: [f32; 4] = std::array::from_fn(|k| sample_rays[k].z as f32);
-            for ((q, &xf), &l) in quads.iter_mut().zip(xs.iter()).zip(level.iter()) {
-                let p = pow2_neg(l);
-                // Lane-wise over the four samples ([`locate`] spelt out per field), so each
-                // field is computed and stored as one 4-wide vector.
-                let inv: [f32; 4] = std::array::from_fn(|k| 1.0 / (dz0[k] + xf * sz));
-                let u: [f32; 4] = std::array::from_fn(|k| (an + scale * ((dx0[k] + xf * sx) * inv[k])) * p);
-                let v: [f32; 4] = std::array::from_fn(|k| (ae + scale * ((dy0[k] + xf * sy) * inv[k])) * p);
-                let tu: [f32; 4] = std::array::from_fn(|k| (u[k] - 0.5) + MANTISSA_SHIFTER);
-                let tv: [f32; 4] = std::array::from_fn(|k| (v[k] - 0.5) + MANTISSA_SHIFTER);
-                let i: [u32; 4] = std::array::from_fn(|k| tu[k].to_bits() & 0x007F_FFFF);
-                let j: [u32; 4] = std::array::from_fn(|k| tv[k].to_bits() & 0x007F_FFFF);
-                q.wu = std::array::from_fn(|k| u[k] - (tu[k] - MANTISSA_SHIFTER));
-                q.wv = std::array::from_fn(|k| v[k] - (tv[k] - MANTISSA_SHIFTER));
-                q.code = std::array::from_fn(|k| (i[k] >> SHIFT) << 16 | (j[k] >> SHIFT));
-                q.at = std::array::from_fn(|k| ((i[k] & MASK) << SHIFT) + (i[k] & MASK) + (j[k] & MASK));
-            }
-        }
-        for (s_i, d0) in sample_rays.iter().enumerate().filter(|_| n != 4) {
-            let (dx0, dy0, dz0) = (d0.x as f32, d0.y as f32, d0.z as f32);
-            let range = s_i * w..(s_i + 1) * w;
-            let code = &mut texels.code[range.clone()];
-            let at = &mut texels.at[range.clone()];
-            let wu = &mut texels.wu[range.clone()];
-            let wv = &mut texels.wv[range];
-            let lv = &level[..w];
-            for x in 0..w {
-                let xf = xs[x];
-                let dz = dz0 + xf * sz;
-                let inv = 1.0 / dz;
-                let p = pow2_neg(lv[x]);
-                let u = (an + scale * ((dx0 + xf * sx) * inv)) * p;
-                let v = (ae + scale * ((dy0 + xf * sy) * inv)) * p;
-                let t = locate(u, v);
-                code[x] = t.code;
-                at[x] = t.at;
-                wu[x] = t.wu;
-                wv[x] = t.wv;
-            }
-        }
-        if n != 4 {
-            // The sample-major path below accumulates; the 4-sample path assigns.
-            row.fill(0.0);
-        }
-        if n == 4 {
-            // The default 4 samples: when all four lie in the slot's tile (nearly always), the
-            // four lookups run side by side without further tile checks.
-            for ((acc, &l), q) in row.iter_mut().zip(level.iter()).zip(quads.iter()) {
-                let k = fine.code;
-                let same = ((q.code[0] ^ k) | (q.code[1] ^ k) | (q.code[2] ^ k) | (q.code[3] ^ k)) == 0;
-                let v: [f32; 4] = if same && fine.level == l {
-                    let tile: &TileData = &fine.tile;
-                    std::array::from_fn(|k| quad_lerp(tile, q.at[k], q.wu[k], q.wv[k]))
-                } else {
-                    std::array::from_fn(|k| {
-                        let t = Texel {
-                            code: q.code[k],
-                            at: q.at[k],
-                            wu: q.wu[k],
-                            wv: q.wv[k],
-                        };
-                        bilinear(&self.cache, memo, fine, frame, l, t)
-                    })
-                };
-                *acc = ((v[0] + v[1]) + v[2]) + v[3];
-            }
-        }
-        // Other sample counts, sample-major: consecutive lookups of one sample stay in one tile
-        // for long runs, and zipped slices need no bounds checks.
-        for s_i in (0..n).filter(|_| n != 4) {
-            let range = s_i * w..(s_i + 1) * w;
-            let lookups = texels.code[range.clone()]
-                .iter()
-                .zip(&texels.at[range.clone()])
-                .zip(&texels.wu[range.clone()])
-                .zip(&texels.wv[range]);
-            for ((acc, &l), (((&code, &at), &wu), &wv)) in row.iter_mut().zip(level.iter()).zip(lookups) {
-                let t = Texel { code, at, wu, wv };
-                *acc += bilinear(&self.cache, memo, fine, frame, l, t);
+        let rays: Vec<[f32; 3]> = sample_rays
+            .iter()
+            .map(|d| [d.x as f32, d.y as f32, d.z as f32])
+            .collect();
+        texels.resize_with(n, ChunkTexels::default);
+        // Chunks of the row, so the located samples of a chunk are still in the L1 cache
+        // when the lookups read them.
+        for start in (0..w).step_by(CHUNK) {
+            let end = (start + CHUNK).min(w);
+            self.arch.dispatch(LocateChunk {
+                xs: &xs[start..end],
+                level: &level[start..end],
+                rays: &rays,
+                step: [sx, sy, sz],
+                frame: [an, ae, scale],
+                texels,
+            });
+            let (lv, acc) = (&level[start..end], &mut row[start..end]);
+            let cw = acc.len();
+            if n == 4 {
+                lookup_quads(LookupQuads {
+                    cache: &self.cache,
+                    memo,
+                    slot: fine,
+                    frame,
+                    texels,
+                    level: lv,
+                    acc,
+                });
+            } else {
+                // Other sample counts, sample-major: consecutive lookups of one sample stay in
+                // one tile for long runs, and zipped slices need no bounds checks.
+                acc.fill(0.0);
+                for t in texels.iter() {
+                    let lookups = t.code[..cw]
+                        .iter()
+                        .zip(&t.at[..cw])
+                        .zip(&t.wu[..cw])
+                        .zip(&t.wv[..cw]);
+                    for ((a, &l), (((&code, &at), &wu), &wv)) in acc.iter_mut().zip(lv.iter()).zip(lookups) {
+                        let t = Texel { code, at, wu, wv };
+                        *a += bilinear(&self.cache, memo, fine, frame, l, t);
+                    }
+                }
             }
         }
         let inv_n = 1.0 / n as f32;
@@ -757,6 +824,7 @@ pub fn ground_truth(cam: &Intrinsics, from: &CameraPose, to: &CameraPose) -> Pai
     let mut flow = FlowField::new(w, h);
     let mut depth = DepthMap::filled(w, h, f32::INFINITY);
     let (x_max, y_max) = (w as f64 - 0.5, h as f64 - 0.5);
+    let arch = pulp::Arch::new();
     {
         let (u, v, valid) = flow.planes_mut();
         let row = w.max(1);
@@ -773,30 +841,19 @@ pub fn ground_truth(cam: &Intrinsics, from: &CameraPose, to: &CameraPose) -> Pai
                 let lift = |d: &Vector3<f64>| to_camera * d + offset * (d.z / geo.height);
                 let (m0, ms) = (lift(&start), lift(&step));
                 let (dz0, dzs) = (start.z, step.z);
-                let yf = y as f64;
-                let (fx, fy, cx, cy, height) = (cam.fx, cam.fy, cam.cx, cam.cy, geo.height);
-                let height_f32 = height as f32;
-                let (ur, vr, okr, dr) = (&mut ur[..w], &mut vr[..w], &mut okr[..w], &mut dr[..w]);
-                // Branch-free (non-short-circuit `&`, selects) so the loop vectorises.
-                for x in 0..w {
-                    let xf = x as i32 as f64;
-                    let dz = dz0 + dzs * xf;
-                    let on_ground = (dz > 1e-12) & (height > 0.0);
-                    let (mx, my, mz) = (m0.x + ms.x * xf, m0.y + ms.y * xf, m0.z + ms.z * xf);
-                    let inv = 1.0 / mz;
-                    let (px, py) = (cx + fx * mx * inv, cy + fy * my * inv);
-                    let inside =
-                        on_ground & (mz > 0.0) & (px >= -0.5) & (py >= -0.5) & (px < x_max) & (py < y_max);
-                    // Depth needs only f32 precision: an f32 division (four a vector).
-                    dr[x] = if on_ground {
-                        height_f32 / dz as f32
-                    } else {
-                        f32::INFINITY
-                    };
-                    ur[x] = if inside { (px - xf) as f32 } else { 0.0 };
-                    vr[x] = if inside { (py - yf) as f32 } else { 0.0 };
-                    okr[x] = inside;
-                }
+                arch.dispatch(TruthRow {
+                    m0: [m0.x, m0.y, m0.z],
+                    ms: [ms.x, ms.y, ms.z],
+                    dz: [dz0, dzs],
+                    y: y as f64,
+                    camera: [cam.fx, cam.fy, cam.cx, cam.cy],
+                    limits: [x_max, y_max],
+                    height: geo.height,
+                    u: ur,
+                    v: vr,
+                    valid: okr,
+                    depth: dr,
+                });
             });
     }
     PairTruth {
@@ -804,6 +861,65 @@ pub fn ground_truth(cam: &Intrinsics, from: &CameraPose, to: &CameraPose) -> Pai
         depth: Some(depth),
         ttc: None,
         obstacle_ids: None,
+    }
+}
+
+/// One row of [`ground_truth`]: flow, validity and depth of the pixels at x = 0, 1, ... from
+/// the row's linear forms (the target-camera point `m0 + x ms`, scaled by d_down / h, and
+/// the ray's down component `dz[0] + x dz[1]`). Dispatched with [`pulp`] so it vectorises at
+/// the CPU's widest `f64` vectors; the arithmetic is the same on every path.
+struct TruthRow<'a> {
+    m0: [f64; 3],
+    ms: [f64; 3],
+    dz: [f64; 2],
+    y: f64,
+    /// fx, fy, cx, cy.
+    camera: [f64; 4],
+    /// The largest x and y still inside the image (exclusive).
+    limits: [f64; 2],
+    height: f64,
+    u: &'a mut [f32],
+    v: &'a mut [f32],
+    valid: &'a mut [bool],
+    depth: &'a mut [f32],
+}
+
+impl pulp::WithSimd for TruthRow<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        truth_row(self);
+    }
+}
+
+#[inline(always)]
+fn truth_row(r: TruthRow<'_>) {
+    let w = r.u.len().min(r.v.len()).min(r.valid.len()).min(r.depth.len());
+    let (ur, vr, okr, dr) = (&mut r.u[..w], &mut r.v[..w], &mut r.valid[..w], &mut r.depth[..w]);
+    let ([m0x, m0y, m0z], [msx, msy, msz], [dz0, dzs]) = (r.m0, r.ms, r.dz);
+    let [fx, fy, cx, cy] = r.camera;
+    let [x_max, y_max] = r.limits;
+    let (yf, height) = (r.y, r.height);
+    let height_f32 = height as f32;
+    // Branch-free (non-short-circuit `&`, selects) so the loop vectorises.
+    for x in 0..w {
+        let xf = x as i32 as f64;
+        let dz = dz0 + dzs * xf;
+        let on_ground = (dz > 1e-12) & (height > 0.0);
+        let (mx, my, mz) = (m0x + msx * xf, m0y + msy * xf, m0z + msz * xf);
+        let inv = 1.0 / mz;
+        let (px, py) = (cx + fx * mx * inv, cy + fy * my * inv);
+        let inside = on_ground & (mz > 0.0) & (px >= -0.5) & (py >= -0.5) & (px < x_max) & (py < y_max);
+        // Depth needs only f32 precision: an f32 division (four a vector).
+        dr[x] = if on_ground {
+            height_f32 / dz as f32
+        } else {
+            f32::INFINITY
+        };
+        ur[x] = if inside { (px - xf) as f32 } else { 0.0 };
+        vr[x] = if inside { (py - yf) as f32 } else { 0.0 };
+        okr[x] = inside;
     }
 }
 
@@ -939,4 +1055,88 @@ pub fn build(scenario: &Scenario) -> Result<SceneSequence, GenError> {
         mount,
         scenario.samples,
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The dispatched locating kernel (AVX2 where the CPU has it) gives the same bits as the
+    /// plain function, over levels 0..4 and a partial chunk.
+    #[test]
+    fn dispatched_locate_equals_the_plain_kernel() {
+        let w = CHUNK - 37;
+        let xs: Vec<f32> = (0..w).map(|x| (x + 700) as f32).collect();
+        let level: Vec<u32> = (0..w).map(|x| (x % 5) as u32).collect();
+        let rays = [
+            [0.31, -0.22, 0.93],
+            [0.29, -0.2, 0.95],
+            [-0.4, 0.1, 0.88],
+            [0.0, 0.05, 1.0],
+        ];
+        let run = |dispatched: bool| {
+            let mut texels = vec![ChunkTexels::default(); rays.len()];
+            let job = LocateChunk {
+                xs: &xs,
+                level: &level,
+                rays: &rays,
+                step: [1.3e-4, 8.9e-4, -2.1e-4],
+                frame: [51_234.567, 48_765.25, 800.0],
+                texels: &mut texels,
+            };
+            if dispatched {
+                pulp::Arch::new().dispatch(job);
+            } else {
+                locate_chunk(job);
+            }
+            texels
+        };
+        let (fast, plain) = (run(true), run(false));
+        for (f, p) in fast.iter().zip(&plain) {
+            assert_eq!(f.code, p.code);
+            assert_eq!(f.at, p.at);
+            assert_eq!(f.wu.map(f32::to_bits), p.wu.map(f32::to_bits));
+            assert_eq!(f.wv.map(f32::to_bits), p.wv.map(f32::to_bits));
+        }
+        // Not vacuous: the samples spread over texels and tiles.
+        assert!(plain[0].at[..w].iter().any(|&a| a != plain[0].at[0]));
+        assert!(plain[2].code[..w].iter().any(|&c| c != plain[2].code[0]));
+    }
+
+    /// The dispatched truth row gives the same bits as the plain function, with pixels both
+    /// inside and outside the target view.
+    #[test]
+    fn dispatched_truth_row_equals_the_plain_kernel() {
+        let w = 301;
+        let run = |dispatched: bool| {
+            let (mut u, mut v, mut valid, mut depth) =
+                (vec![0.0; w], vec![0.0; w], vec![false; w], vec![0.0; w]);
+            let job = TruthRow {
+                m0: [-0.52, -0.31, 1.02],
+                ms: [5.0e-3, 1.0e-5, 2.0e-5],
+                dz: [0.97, 1.1e-4],
+                y: 17.0,
+                camera: [277.0, 277.0, 160.0, 90.0],
+                limits: [319.5, 179.5],
+                height: 100.0,
+                u: &mut u,
+                v: &mut v,
+                valid: &mut valid,
+                depth: &mut depth,
+            };
+            if dispatched {
+                pulp::Arch::new().dispatch(job);
+            } else {
+                truth_row(job);
+            }
+            (u, v, valid, depth)
+        };
+        let (fast, plain) = (run(true), run(false));
+        let bits = |a: &[f32]| a.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&fast.0), bits(&plain.0));
+        assert_eq!(bits(&fast.1), bits(&plain.1));
+        assert_eq!(fast.2, plain.2);
+        assert_eq!(bits(&fast.3), bits(&plain.3));
+        assert!(plain.2.iter().any(|&ok| ok) && plain.2.iter().any(|&ok| !ok));
+    }
 }
