@@ -452,6 +452,64 @@ fn quad_lerp(tile: &TileData, at: u32, wu: f32, wv: f32) -> f32 {
     top + (bottom - top) * wu
 }
 
+/// The level of detail of a row's pixels from their centre rays `ray + xs[x] * step`: the
+/// slopes (q_n, q_e) = (d_north, d_east) / d_down, and the footprint as a ratio to level 0's
+/// texel (RayGeometry::footprint): |dP/dx| = (h / (f d_down)) |c0_h - q c0_down| (horizontal
+/// parts), likewise for y, the larger of the two, through [`lod_of_ratio`], clamped below
+/// `top_level` so the blend level exists. Returns whether any pixel blends in the next level.
+/// Dispatched with [`pulp`]; the arithmetic is the same on every path.
+struct CentreRow<'a> {
+    xs: &'a [f32],
+    ray: [f32; 3],
+    step: [f32; 3],
+    /// The camera x and y axes in world coordinates (north, east, down each).
+    axes: [f32; 6],
+    /// h / (f * texel_0).
+    ratio_scale: f32,
+    top_level: u32,
+    slopes_n: &'a mut [f32],
+    slopes_e: &'a mut [f32],
+    level: &'a mut [u32],
+    frac: &'a mut [f32],
+}
+
+impl pulp::WithSimd for CentreRow<'_> {
+    type Output = bool;
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) -> bool {
+        centre_row(self)
+    }
+}
+
+#[inline(always)]
+fn centre_row(r: CentreRow<'_>) -> bool {
+    let w = r.xs.len();
+    let (xs, qn, qe) = (r.xs, &mut r.slopes_n[..w], &mut r.slopes_e[..w]);
+    let (lv, fr) = (&mut r.level[..w], &mut r.frac[..w]);
+    let ([dx0, dy0, dz0], [sx, sy, sz]) = (r.ray, r.step);
+    let [c0n, c0e, c0d, c1n, c1e, c1d] = r.axes;
+    let (k, top_level) = (r.ratio_scale, r.top_level);
+    let mut blend = 0u32;
+    for x in 0..w {
+        let xf = xs[x];
+        let dz = dz0 + xf * sz;
+        let inv = 1.0 / dz;
+        let (n_, e_) = ((dx0 + xf * sx) * inv, (dy0 + xf * sy) * inv);
+        qn[x] = n_;
+        qe[x] = e_;
+        let (gxn, gxe) = (c0n - n_ * c0d, c0e - e_ * c0d);
+        let (gyn, gye) = (c1n - n_ * c1d, c1e - e_ * c1d);
+        let g2 = (gxn * gxn + gxe * gxe).max(gyn * gyn + gye * gye);
+        let (l, f) = lod_of_ratio(k * inv * g2.sqrt());
+        lv[x] = l.min(top_level);
+        let f = if l > top_level { 1.0 } else { f };
+        fr[x] = f;
+        blend |= u32::from(f > MIN_BLEND);
+    }
+    blend != 0
+}
+
 /// Pixels a row is processed in at a time (see [`GroundScene::render_row`]).
 const CHUNK: usize = 256;
 
@@ -502,7 +560,7 @@ fn locate_chunk(k: LocateChunk<'_>) {
 }
 
 /// The lookups of a chunk of a row with the default 4 samples a pixel, summed per pixel as
-/// `((v0 + v1) + v2) + v3` into `acc`. Runs of pixels whose four samples all lie in the
+/// `((v0 + v1) + v2) + v3` times `scale` into `acc`. Runs of pixels whose four samples all lie in the
 /// slot's tile and level (nearly all of them) are interpolated with the tile, its code and
 /// level at hand; a pixel that leaves the tile goes through [`bilinear`], which refills the
 /// slot. (Interpolating blocks of 8 pixels lane-wise in AVX2 took 40% fewer instructions but
@@ -515,6 +573,8 @@ struct LookupQuads<'a> {
     frame: &'a TexelFrame,
     texels: &'a [ChunkTexels],
     level: &'a [u32],
+    /// Factor of the sums (1 / 4, or 1 when a later pass scales them).
+    scale: f32,
     acc: &'a mut [f32],
 }
 
@@ -538,7 +598,7 @@ fn lookup_quads(k: LookupQuads<'_>) {
             }
             let v: [f32; 4] =
                 std::array::from_fn(|s| quad_lerp(tile, quad[s].at[x], quad[s].wu[x], quad[s].wv[x]));
-            acc[x] = ((v[0] + v[1]) + v[2]) + v[3];
+            acc[x] = (((v[0] + v[1]) + v[2]) + v[3]) * k.scale;
             x += 1;
         }
         if x < acc.len() {
@@ -551,7 +611,7 @@ fn lookup_quads(k: LookupQuads<'_>) {
                 };
                 bilinear(k.cache, k.memo, fine, k.frame, lv[x], t)
             });
-            acc[x] = ((v[0] + v[1]) + v[2]) + v[3];
+            acc[x] = (((v[0] + v[1]) + v[2]) + v[3]) * k.scale;
             x += 1;
         }
     }
@@ -606,9 +666,11 @@ impl GroundScene {
         // The ray's down component is linear along the row, so a ray family points down over
         // the whole row when it does at both ends (always, in a validated scene); otherwise the
         // pixels whose ray does not are marked.
+        let mut sky = false;
         let mut mark_sky = |d0: &Vector3<f64>| {
             let last = d0.z + step.z * (w as f64 - 1.0);
             if d0.z <= 1e-6 || last <= 1e-6 {
+                sky = true;
                 for (x, ok) in ground.iter_mut().enumerate() {
                     *ok &= d0.z + step.z * x as f64 > 1e-6;
                 }
@@ -620,34 +682,29 @@ impl GroundScene {
         for d in &sample_rays {
             mark_sky(d);
         }
-        // Centre rays d(x) = d0 + x step: slopes, and the footprint as a ratio to level 0's
-        // texel (RayGeometry::footprint): |dP/dx| = (h / (f d_down)) |c0_h - q c0_down|
-        // (horizontal parts), likewise for y.
+        // Centre rays d(x) = d0 + x step: slopes and level of detail ([`CentreRow`]).
         let (c0, c1) = (geo.c0, geo.c1);
         let (c0n, c0e, c0d) = (c0.x as f32, c0.y as f32, c0.z as f32);
         let (c1n, c1e, c1d) = (c1.x as f32, c1.y as f32, c1.z as f32);
         let k = (geo.height / (geo.f * BASE_TEXEL_M)) as f32;
         let top_level = frame.max_level - 1;
-        {
-            let (dx0, dy0, dz0) = (centre_ray.x as f32, centre_ray.y as f32, centre_ray.z as f32);
-            let (qn, qe) = (&mut centre_n[..w], &mut centre_e[..w]);
-            let (lv, fr) = (&mut level[..w], &mut frac[..w]);
-            for x in 0..w {
-                let xf = xs[x];
-                let dz = dz0 + xf * sz;
-                let inv = 1.0 / dz;
-                let (n_, e_) = ((dx0 + xf * sx) * inv, (dy0 + xf * sy) * inv);
-                qn[x] = n_;
-                qe[x] = e_;
-                let (gxn, gxe) = (c0n - n_ * c0d, c0e - e_ * c0d);
-                let (gyn, gye) = (c1n - n_ * c1d, c1e - e_ * c1d);
-                let g2 = (gxn * gxn + gxe * gxe).max(gyn * gyn + gye * gye);
-                let (l, f) = lod_of_ratio(k * inv * g2.sqrt());
-                // Clamped below the frame's coarsest level, so the blend level exists.
-                lv[x] = l.min(top_level);
-                fr[x] = if l > top_level { 1.0 } else { f };
-            }
-        }
+        let blend = self.arch.dispatch(CentreRow {
+            xs,
+            ray: [centre_ray.x as f32, centre_ray.y as f32, centre_ray.z as f32],
+            step: [sx, sy, sz],
+            axes: [c0n, c0e, c0d, c1n, c1e, c1d],
+            ratio_scale: k,
+            top_level,
+            slopes_n: centre_n,
+            slopes_e: centre_e,
+            level,
+            frac,
+        });
+        // Most rows (all of them at 1280x720 and 100 m, where every pixel reads level 0
+        // magnified) have no sky, no blend and no glints: then the lookups scale their sums
+        // by 1 / n themselves and no pass over the row remains.
+        let inv_n = 1.0 / n as f32;
+        let plain = glint_row.is_none() && !sky && !blend;
         let (an, ae, scale) = (frame.a_north, frame.a_east, frame.scale);
         let rays: Vec<[f32; 3]> = sample_rays
             .iter()
@@ -676,6 +733,8 @@ impl GroundScene {
                     frame,
                     texels,
                     level: lv,
+                    // Scaling by 1 is exact: the later pass scales non-plain rows.
+                    scale: if plain { inv_n } else { 1.0 },
                     acc,
                 });
             } else {
@@ -695,13 +754,11 @@ impl GroundScene {
                 }
             }
         }
-        let inv_n = 1.0 / n as f32;
-        // Most rows (all of them at 1280x720 and 100 m, where every pixel reads level 0 magnified)
-        // have no sky, no blend and no glints: then the pass is one vectorised scaling.
-        let plain = glint_row.is_none() && ground.iter().all(|&g| g) && frac.iter().all(|&f| f <= MIN_BLEND);
         if plain {
-            for v in row.iter_mut() {
-                *v *= inv_n;
+            if n != 4 {
+                for v in row.iter_mut() {
+                    *v *= inv_n;
+                }
             }
             return;
         }
@@ -1138,5 +1195,46 @@ mod tests {
         assert_eq!(fast.2, plain.2);
         assert_eq!(bits(&fast.3), bits(&plain.3));
         assert!(plain.2.iter().any(|&ok| ok) && plain.2.iter().any(|&ok| !ok));
+    }
+
+    /// The dispatched level-of-detail row gives the same bits as the plain function, with
+    /// levels that change along the row and blends on and off.
+    #[test]
+    fn dispatched_centre_row_equals_the_plain_kernel() {
+        let w = 517;
+        let xs: Vec<f32> = (0..w).map(|x| x as f32).collect();
+        let run = |dispatched: bool| {
+            let (mut n, mut e, mut level, mut frac) = (vec![0.0; w], vec![0.0; w], vec![0; w], vec![0.0; w]);
+            let job = CentreRow {
+                xs: &xs,
+                ray: [-0.9, 0.2, 0.35],
+                step: [3.5e-3, 1.0e-4, 1.2e-3],
+                axes: [0.94, 0.0, 0.34, 0.0, 1.0, 0.0],
+                ratio_scale: 0.72,
+                top_level: 3,
+                slopes_n: &mut n,
+                slopes_e: &mut e,
+                level: &mut level,
+                frac: &mut frac,
+            };
+            let blend = if dispatched {
+                pulp::Arch::new().dispatch(job)
+            } else {
+                centre_row(job)
+            };
+            (blend, n, e, level, frac)
+        };
+        let (fast, plain) = (run(true), run(false));
+        let bits = |a: &[f32]| a.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(fast.0, plain.0);
+        assert_eq!(bits(&fast.1), bits(&plain.1));
+        assert_eq!(bits(&fast.2), bits(&plain.2));
+        assert_eq!(fast.3, plain.3);
+        assert_eq!(bits(&fast.4), bits(&plain.4));
+        assert!(plain.0, "some pixel blends");
+        assert!(
+            plain.3.iter().any(|&l| l != plain.3[0]),
+            "levels change along the row"
+        );
     }
 }
