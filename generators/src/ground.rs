@@ -563,8 +563,10 @@ fn locate_chunk(k: LocateChunk<'_>) {
 /// `((v0 + v1) + v2) + v3` times `scale` into `acc`. Runs of pixels whose four samples all lie in the
 /// slot's tile and level (nearly all of them) are interpolated with the tile, its code and
 /// level at hand; a pixel that leaves the tile goes through [`bilinear`], which refills the
-/// slot. (Interpolating blocks of 8 pixels lane-wise in AVX2 took 40% fewer instructions but
-/// more time: the texel reads are scalar either way, and the vector version spends them on
+/// slot. Dispatched with [`pulp`] (the pairs of samples the compiler interpolates side by side
+/// take fewer instructions in AVX encoding); the arithmetic is the same on every path.
+/// (Interpolating blocks of 8 pixels lane-wise in AVX2 took 40% fewer instructions but more
+/// time: the texel reads are scalar either way, and the vector version spends them on
 /// shuffles.)
 struct LookupQuads<'a> {
     cache: &'a MipTextureCache,
@@ -578,7 +580,16 @@ struct LookupQuads<'a> {
     acc: &'a mut [f32],
 }
 
-#[inline]
+impl pulp::WithSimd for LookupQuads<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        lookup_quads(self);
+    }
+}
+
+#[inline(always)]
 fn lookup_quads(k: LookupQuads<'_>) {
     let [t0, t1, t2, t3] = k.texels else {
         return;
@@ -726,7 +737,7 @@ impl GroundScene {
             let (lv, acc) = (&level[start..end], &mut row[start..end]);
             let cw = acc.len();
             if n == 4 {
-                lookup_quads(LookupQuads {
+                self.arch.dispatch(LookupQuads {
                     cache: &self.cache,
                     memo,
                     slot: fine,
@@ -1235,6 +1246,70 @@ mod tests {
         assert!(
             plain.3.iter().any(|&l| l != plain.3[0]),
             "levels change along the row"
+        );
+    }
+
+    /// The dispatched 4-sample lookups give the same bits as the plain function, over a chunk
+    /// whose samples cross tiles (so the slot is refilled along the way).
+    #[test]
+    fn dispatched_lookups_equal_the_plain_kernel() {
+        let cache = MipTextureCache::new(Box::new(crate::texture::Forest::new(9)));
+        let frame = TexelFrame {
+            tile_north: -64,
+            tile_east: -64,
+            a_north: 4100.3,
+            a_east: 4031.7,
+            scale: 800.0,
+            max_level: 2,
+        };
+        let w = CHUNK - 5;
+        let xs: Vec<f32> = (0..w).map(|x| x as f32).collect();
+        let level: Vec<u32> = (0..w).map(|x| u32::from(x > 200)).collect();
+        let rays = [
+            [-0.08, -0.11, 1.0],
+            [-0.0795, -0.11, 1.0],
+            [-0.08, -0.1095, 1.0],
+            [-0.0795, -0.1095, 1.0],
+        ];
+        let mut texels = vec![ChunkTexels::default(); 4];
+        locate_chunk(LocateChunk {
+            xs: &xs,
+            level: &level,
+            rays: &rays,
+            step: [0.0, 9.0e-4, 0.0],
+            frame: [frame.a_north, frame.a_east, frame.scale],
+            texels: &mut texels,
+        });
+        assert!(
+            texels[0].code[..w].iter().any(|&c| c != texels[0].code[0]),
+            "crosses tiles"
+        );
+        let run = |dispatched: bool| {
+            let (mut memo, mut slot) = (TileMemo::default(), TileSlot::default());
+            let mut acc = vec![0.0f32; w];
+            let job = LookupQuads {
+                cache: &cache,
+                memo: &mut memo,
+                slot: &mut slot,
+                frame: &frame,
+                texels: &texels,
+                level: &level,
+                scale: 0.25,
+                acc: &mut acc,
+            };
+            if dispatched {
+                pulp::Arch::new().dispatch(job);
+            } else {
+                lookup_quads(job);
+            }
+            acc
+        };
+        let bits = |a: &[f32]| a.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let (fast, plain) = (run(true), run(false));
+        assert_eq!(bits(&fast), bits(&plain));
+        assert!(
+            plain.iter().all(|v| (10.0..250.0).contains(v)),
+            "forest albedo read"
         );
     }
 }
