@@ -185,12 +185,15 @@ impl Forest {
                     continue;
                 }
                 let r = k.r;
-                let ds = ((n - k.sn).powi(2) + (e - k.se).powi(2)).sqrt();
-                let d = ((n - k.cn).powi(2) + (e - k.ce).powi(2)).sqrt();
+                let ds2 = (n - k.sn).powi(2) + (e - k.se).powi(2);
+                let d2 = (n - k.cn).powi(2) + (e - k.ce).powi(2);
                 let reach = r + fp;
-                if d > reach && ds > reach {
+                // Beyond r + fp / 2 the crown and its shadow cover nothing (edge_coverage is 0
+                // there), so culling on squared distances (no square roots) changes no value.
+                if d2 > reach * reach && ds2 > reach * reach {
                     continue;
                 }
+                let (d, ds) = (d2.sqrt(), ds2.sqrt());
                 shadow_cov = shadow_cov.max(edge_coverage(r - ds, fp));
                 let (dn, de) = (n - k.cn, e - k.ce);
                 let cov = edge_coverage(r - d, fp);
