@@ -121,7 +121,8 @@ impl LkPyramid {
                 reason: format!("win_size = {win} needs at least {win}x{win}"),
             });
         }
-        let pad = win + 1;
+        // Room for the window rows read in whole chunks (`padded_win(win) + 1` pixels).
+        let pad = padded_win(win) + 1;
         let mut levels = Vec::with_capacity(params.max_level + 1);
         let mut current = frame.clone();
         for level in 0..=params.max_level {
@@ -296,16 +297,16 @@ pub fn pyr_down(src: &GrayImage) -> GrayImage {
 const W_BITS: i32 = 14;
 const FLT_SCALE: f32 = 1.0 / (1 << 20) as f32;
 
-#[inline]
+#[inline(always)]
 fn descale(x: i32, n: i32) -> i32 {
     (x + (1 << (n - 1))) >> n
 }
 
 /// Fixed-point bilinear weights as OpenCV (`cvRound` = round half to even).
-#[inline]
 ///
 /// They fit in `i16` (at most `2^14`), and are kept so: products of 16-bit operands let the
 /// window loops vectorise with 16-bit multiplies on baseline x86-64 (no 32-bit `pmulld`).
+#[inline(always)]
 fn weights(a: f32, b: f32) -> [i16; 4] {
     let one = (1 << W_BITS) as f32;
     let w00 = ((1.0 - a) * (1.0 - b) * one).round_ties_even() as i16;
@@ -314,25 +315,48 @@ fn weights(a: f32, b: f32) -> [i16; 4] {
     [w00, w01, w10, (1i16 << W_BITS) - w00 - w01 - w10]
 }
 
-/// Per-thread window buffers (no allocation per point).
+/// The window loops run over whole multiples of this many columns (one AVX2 register of
+/// `i32`), the columns past the window masked, so they vectorise without a scalar tail.
+const LANES: usize = 8;
+
+/// The window row length rounded up to whole vectors.
+#[inline(always)]
+fn padded_win(win: usize) -> usize {
+    win.div_ceil(LANES) * LANES
+}
+
+/// Per-thread window buffers (no allocation per point), rows `padded_win(win)` long.
 struct Scratch {
+    /// Row length of the buffers.
+    stride: usize,
     iwin: Vec<i32>,
-    /// Window derivatives, x and y in separate planes so the mismatch loop vectorises.
+    /// Window derivatives, x and y in separate planes so the mismatch loop vectorises; zero in
+    /// the columns past the window, so those lanes add nothing to the sums.
     ixwin: Vec<i32>,
     iywin: Vec<i32>,
+    /// All ones for the window's columns, zero past them (AND masks for the last chunk).
+    mask: Vec<i32>,
 }
 
 impl Scratch {
     fn new(win: usize) -> Self {
+        let stride = padded_win(win);
         Self {
-            iwin: vec![0; win * win],
-            ixwin: vec![0; win * win],
-            iywin: vec![0; win * win],
+            stride,
+            iwin: vec![0; stride * win],
+            ixwin: vec![0; stride * win],
+            iywin: vec![0; stride * win],
+            mask: (0..stride).map(|x| if x < win { -1 } else { 0 }).collect(),
         }
     }
 }
 
 /// Tracks one point through the pyramids; returns (next, status, error).
+///
+/// Inlined with its window loops into [`pulp::Arch::dispatch`] by the caller, so they are
+/// compiled for the CPU's vector unit (AVX2 has the 8-lane 32-bit multiply the fixed-point
+/// sums need); the integer arithmetic is the same on every path.
+#[inline(always)]
 fn track_point(
     prev: &LkPyramid,
     next: &LkPyramid,
@@ -367,52 +391,7 @@ fn track_point(
             continue;
         }
         let w = weights(prev_pt[0] - ipx, prev_pt[1] - ipy);
-        let (ipx, ipy) = (ipx as isize + li.pad as isize, ipy as isize + li.pad as isize);
-        let stride = li.stride;
-        let (mut a11, mut a12, mut a22) = (0i64, 0i64, 0i64);
-        for y in 0..win {
-            let base = (ipy as usize + y) * stride + ipx as usize;
-            let s0 = &li.image[base..base + win + 1];
-            let s1 = &li.image[base + stride..base + stride + win + 1];
-            let (x0, x1) = (
-                &li.dx[base..base + win + 1],
-                &li.dx[base + stride..base + stride + win + 1],
-            );
-            let (y0, y1) = (
-                &li.dy[base..base + win + 1],
-                &li.dy[base + stride..base + stride + win + 1],
-            );
-            let iw = &mut scratch.iwin[y * win..(y + 1) * win];
-            let ixw = &mut scratch.ixwin[y * win..(y + 1) * win];
-            let iyw = &mut scratch.iywin[y * win..(y + 1) * win];
-            // Per-row sums fit in i32: |ix|, |iy| <= 4080 after descaling, win <= 31.
-            let (mut r11, mut r12, mut r22) = (0i32, 0i32, 0i32);
-            // Every operand sliced to `win` up front, so the loop has no bounds checks.
-            let (s0a, s0b, s1a, s1b) = (&s0[..win], &s0[1..=win], &s1[..win], &s1[1..=win]);
-            let (x0a, x0b, x1a, x1b) = (&x0[..win], &x0[1..=win], &x1[..win], &x1[1..=win]);
-            let (y0a, y0b, y1a, y1b) = (&y0[..win], &y0[1..=win], &y1[..win], &y1[1..=win]);
-            let (iw, ixw, iyw) = (&mut iw[..win], &mut ixw[..win], &mut iyw[..win]);
-            for x in 0..win {
-                let bilinear = |a: i32, b: i32, c: i32, d: i32, bits: i32| {
-                    let [w0, w1, w2, w3] = w.map(i32::from);
-                    descale(a * w0 + b * w1 + c * w2 + d * w3, bits)
-                };
-                let p = |v: &[u8]| i32::from(v[x]);
-                let q = |v: &[i16]| i32::from(v[x]);
-                iw[x] = bilinear(p(s0a), p(s0b), p(s1a), p(s1b), W_BITS - 5);
-                let ix = bilinear(q(x0a), q(x0b), q(x1a), q(x1b), W_BITS);
-                let iy = bilinear(q(y0a), q(y0b), q(y1a), q(y1b), W_BITS);
-                ixw[x] = ix;
-                iyw[x] = iy;
-                r11 += ix * ix;
-                r12 += ix * iy;
-                r22 += iy * iy;
-            }
-            let (r11, r12, r22) = (i64::from(r11), i64::from(r12), i64::from(r22));
-            a11 += r11;
-            a12 += r12;
-            a22 += r22;
-        }
+        let (a11, a12, a22) = window_gradient_matrix(li, ipx as isize, ipy as isize, win, &w, scratch);
         let (a11, a12, a22) = (
             a11 as f32 * FLT_SCALE,
             a12 as f32 * FLT_SCALE,
@@ -464,7 +443,62 @@ fn track_point(
     }
 }
 
+/// The gradient matrix G = sum [Ix^2, IxIy; IxIy, Iy^2] over the window at (ix, iy) (unpadded
+/// coords) of `li`, sampled with the bilinear weights `w`; fills the scratch windows (image
+/// with 5 fractional bits, derivatives zero past the window) for [`window_mismatch`].
+#[inline(always)]
+fn window_gradient_matrix(
+    li: &Level,
+    ix: isize,
+    iy: isize,
+    win: usize,
+    w: &[i16; 4],
+    scratch: &mut Scratch,
+) -> (i64, i64, i64) {
+    let (ipx, ipy) = ((ix + li.pad as isize) as usize, (iy + li.pad as isize) as usize);
+    let stride = li.stride;
+    let (mut a11, mut a12, mut a22) = (0i64, 0i64, 0i64);
+    let ws = scratch.stride;
+    let [w0, w1, w2, w3] = w.map(i32::from);
+    let bilinear =
+        |a: i32, b: i32, c: i32, d: i32, bits: i32| descale(a * w0 + b * w1 + c * w2 + d * w3, bits);
+    for y in 0..win {
+        let base = (ipy + y) * stride + ipx;
+        // Rows of `ws + 1` pixels: the padding (at least `ws + 1`) keeps them in the image.
+        let (s0, s1) = (&li.image[base..][..ws + 1], &li.image[base + stride..][..ws + 1]);
+        let (x0, x1) = (&li.dx[base..][..ws + 1], &li.dx[base + stride..][..ws + 1]);
+        let (y0, y1) = (&li.dy[base..][..ws + 1], &li.dy[base + stride..][..ws + 1]);
+        let iw = &mut scratch.iwin[y * ws..][..ws];
+        let ixw = &mut scratch.ixwin[y * ws..][..ws];
+        let iyw = &mut scratch.iywin[y * ws..][..ws];
+        // A row's sums fit in i32: |ix|, |iy| <= 4080 after descaling, win <= 31.
+        let (mut r11, mut r12, mut r22) = (0i32, 0i32, 0i32);
+        // Every operand sliced to `ws` up front, so the loop has no bounds checks.
+        let (s0a, s0b, s1a, s1b) = (&s0[..ws], &s0[1..=ws], &s1[..ws], &s1[1..=ws]);
+        let (x0a, x0b, x1a, x1b) = (&x0[..ws], &x0[1..=ws], &x1[..ws], &x1[1..=ws]);
+        let (y0a, y0b, y1a, y1b) = (&y0[..ws], &y0[1..=ws], &y1[..ws], &y1[1..=ws]);
+        let mask = &scratch.mask[..ws];
+        for x in 0..ws {
+            let p = |v: &[u8]| i32::from(v[x]);
+            let q = |v: &[i16]| i32::from(v[x]);
+            iw[x] = bilinear(p(s0a), p(s0b), p(s1a), p(s1b), W_BITS - 5);
+            let ix = bilinear(q(x0a), q(x0b), q(x1a), q(x1b), W_BITS) & mask[x];
+            let iy = bilinear(q(y0a), q(y0b), q(y1a), q(y1b), W_BITS) & mask[x];
+            ixw[x] = ix;
+            iyw[x] = iy;
+            r11 += ix * ix;
+            r12 += ix * iy;
+            r22 += iy * iy;
+        }
+        a11 += i64::from(r11);
+        a12 += i64::from(r12);
+        a22 += i64::from(r22);
+    }
+    (a11, a12, a22)
+}
+
 /// OpenCV's residual at level 0: mean absolute difference over the window.
+#[inline(always)]
 fn final_error(
     lj: &Level,
     next_pt: [f32; 2],
@@ -486,7 +520,7 @@ fn final_error(
         let base = (iy + y) * lj.stride + ix;
         let s0 = &lj.image[base..base + win + 1];
         let s1 = &lj.image[base + lj.stride..base + lj.stride + win + 1];
-        let iw = &scratch.iwin[y * win..(y + 1) * win];
+        let iw = &scratch.iwin[y * scratch.stride..][..win];
         for x in 0..win {
             let j = descale(
                 i32::from(s0[x]) * w[0]
@@ -506,7 +540,7 @@ fn final_error(
 }
 
 /// The right-hand side b = sum (J - I) grad I over the window at (ix, iy) (unpadded coords).
-#[inline]
+#[inline(always)]
 fn window_mismatch(
     lj: &Level,
     ix: isize,
@@ -516,39 +550,58 @@ fn window_mismatch(
     scratch: &Scratch,
 ) -> (i64, i64) {
     let (ix, iy) = ((ix + lj.pad as isize) as usize, (iy + lj.pad as isize) as usize);
+    let ws = scratch.stride;
+    let [w0, w1, w2, w3] = w.map(i32::from);
     let (mut b1, mut b2) = (0i64, 0i64);
     for y in 0..win {
         let base = (iy + y) * lj.stride + ix;
-        let s0 = &lj.image[base..base + win + 1];
-        let s1 = &lj.image[base + lj.stride..base + lj.stride + win + 1];
-        let iw = &scratch.iwin[y * win..(y + 1) * win];
-        let ixw = &scratch.ixwin[y * win..(y + 1) * win];
-        let iyw = &scratch.iywin[y * win..(y + 1) * win];
-        // Per-row sums fit in i32: |diff| <= 8160, |grad| <= 4080, win <= 31 (checked in
-        // from_params).
+        let s0 = &lj.image[base..][..ws + 1];
+        let s1 = &lj.image[base + lj.stride..][..ws + 1];
+        let iw = &scratch.iwin[y * ws..][..ws];
+        let ixw = &scratch.ixwin[y * ws..][..ws];
+        let iyw = &scratch.iywin[y * ws..][..ws];
+        // A row's sums fit in i32: |diff| <= 8160, |grad| <= 4080, win <= 31 (checked in
+        // from_params). The columns past the window have zero gradients.
         let (mut r1, mut r2) = (0i32, 0i32);
-        for ((((a, b), i), (gx, gy)), (a1, b1)) in s0
-            .iter()
-            .zip(s1)
-            .zip(iw)
-            .zip(ixw.iter().zip(iyw))
-            .zip(s0[1..].iter().zip(&s1[1..]))
-        {
-            let j = descale(
-                i32::from(*a) * i32::from(w[0])
-                    + i32::from(*a1) * i32::from(w[1])
-                    + i32::from(*b) * i32::from(w[2])
-                    + i32::from(*b1) * i32::from(w[3]),
-                W_BITS - 5,
-            );
-            let diff = j - i;
-            r1 = r1.wrapping_add(diff * gx);
-            r2 = r2.wrapping_add(diff * gy);
+        let (s0a, s0b, s1a, s1b) = (&s0[..ws], &s0[1..=ws], &s1[..ws], &s1[1..=ws]);
+        for x in 0..ws {
+            let p = |v: &[u8]| i32::from(v[x]);
+            let j = descale(p(s0a) * w0 + p(s0b) * w1 + p(s1a) * w2 + p(s1b) * w3, W_BITS - 5);
+            let diff = j - iw[x];
+            r1 = r1.wrapping_add(diff * ixw[x]);
+            r2 = r2.wrapping_add(diff * iyw[x]);
         }
         b1 += i64::from(r1);
         b2 += i64::from(r2);
     }
     (b1, b2)
+}
+
+/// [`track_point`] as a [`pulp::WithSimd`] operation: a closure is not reliably inlined into
+/// pulp's `#[target_feature]` function, this `#[inline(always)]` method is.
+struct TrackPoint<'a> {
+    prev: &'a LkPyramid,
+    next: &'a LkPyramid,
+    levels: usize,
+    point: [f32; 2],
+    params: &'a PyrLkParams,
+    scratch: &'a mut Scratch,
+}
+
+impl pulp::WithSimd for TrackPoint<'_> {
+    type Output = ([f32; 2], TrackStatus, f32);
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) -> Self::Output {
+        track_point(
+            self.prev,
+            self.next,
+            self.levels,
+            self.point,
+            self.params,
+            self.scratch,
+        )
+    }
 }
 
 /// Tracks `points` from `prev` into `next` (pyramids built for the same parameters).
@@ -560,12 +613,20 @@ pub fn track_pyramids(
     params: &PyrLkParams,
 ) -> Vec<Track> {
     let levels = prev.len().min(next.len());
+    let arch = pulp::Arch::new();
     let forward: Vec<Track> = points
         .par_iter()
         .map_init(
             || Scratch::new(params.win_size),
             |s, &p| {
-                let (n, status, error) = track_point(prev, next, levels, p, params, s);
+                let (n, status, error) = arch.dispatch(TrackPoint {
+                    prev,
+                    next,
+                    levels,
+                    point: p,
+                    params,
+                    scratch: s,
+                });
                 Track {
                     point: p,
                     next: n,
@@ -584,7 +645,14 @@ pub fn track_pyramids(
             || Scratch::new(params.win_size),
             |s, mut t| {
                 if t.status == TrackStatus::Tracked {
-                    let (back, status, _) = track_point(next, prev, levels, t.next, params, s);
+                    let (back, status, _) = arch.dispatch(TrackPoint {
+                        prev: next,
+                        next: prev,
+                        levels,
+                        point: t.next,
+                        params,
+                        scratch: s,
+                    });
                     let d = (back[0] - t.point[0]).hypot(back[1] - t.point[1]);
                     if status != TrackStatus::Tracked || d.is_nan() || d > params.fb_threshold {
                         t.status = TrackStatus::Rejected;
@@ -878,6 +946,112 @@ mod tests {
         assert!(l.dx[..l.pad * l.stride].iter().all(|&d| d == 0));
         assert!(l.dy[..l.pad * l.stride].iter().all(|&d| d == 0));
         assert_eq!(pyr.level_image(0), img);
+    }
+
+    /// Plain window sums, pixel by pixel over exactly `win` columns with explicit bilinear
+    /// sampling: (G entries, b entries) as the fast loops must give them.
+    fn window_sums_reference(
+        li: &Level,
+        lj: &Level,
+        prev_at: [isize; 2],
+        next_at: [isize; 2],
+        win: usize,
+        wp: &[i16; 4],
+        wn: &[i16; 4],
+    ) -> [i64; 5] {
+        let sample =
+            |v: &dyn Fn(usize) -> i32, l: &Level, at: [isize; 2], x: usize, y: usize, w: &[i16; 4]| {
+                let i = (at[1] + l.pad as isize + y as isize) as usize * l.stride
+                    + (at[0] + l.pad as isize + x as isize) as usize;
+                let w = w.map(i32::from);
+                v(i) * w[0] + v(i + 1) * w[1] + v(i + l.stride) * w[2] + v(i + l.stride + 1) * w[3]
+            };
+        let mut sums = [0i64; 5];
+        for y in 0..win {
+            for x in 0..win {
+                let i = descale(
+                    sample(&|k| i32::from(li.image[k]), li, prev_at, x, y, wp),
+                    W_BITS - 5,
+                );
+                let gx = descale(sample(&|k| i32::from(li.dx[k]), li, prev_at, x, y, wp), W_BITS);
+                let gy = descale(sample(&|k| i32::from(li.dy[k]), li, prev_at, x, y, wp), W_BITS);
+                let j = descale(
+                    sample(&|k| i32::from(lj.image[k]), lj, next_at, x, y, wn),
+                    W_BITS - 5,
+                );
+                let d = i64::from(j - i);
+                let (gx, gy) = (i64::from(gx), i64::from(gy));
+                for (s, v) in sums.iter_mut().zip([gx * gx, gx * gy, gy * gy, d * gx, d * gy]) {
+                    *s += v;
+                }
+            }
+        }
+        sums
+    }
+
+    #[test]
+    fn window_loops_match_the_plain_reference_for_any_window() {
+        let a = texture(70, 60);
+        let b = GrayImage::from_fn(70, 60, |x, y| a.get((x + 1) % 70, (y * 3 + 1) % 60));
+        for win in [3, 5, 8, 9, 16, 21, 31] {
+            let params = PyrLkParams {
+                win_size: win,
+                max_level: 0,
+                ..Default::default()
+            };
+            let (pa, pb) = (
+                LkPyramid::new("t", &a, &params).unwrap(),
+                LkPyramid::new("t", &b, &params).unwrap(),
+            );
+            let (li, lj) = (&pa.levels[0], &pb.levels[0]);
+            let mut scratch = Scratch::new(win);
+            let (wp, wn) = (weights(0.3, 0.8), weights(0.55, 0.1));
+            // Window corners from fully outside on the left/top to the last column/row.
+            for at in [
+                [-(win as isize), -(win as isize)],
+                [0, 0],
+                [17, 9],
+                [69, 59],
+                [40, -3],
+            ] {
+                let next_at = [at[0].min(68), at[1].max(1)];
+                let g = window_gradient_matrix(li, at[0], at[1], win, &wp, &mut scratch);
+                let m = window_mismatch(lj, next_at[0], next_at[1], win, &wn, &scratch);
+                let want = window_sums_reference(li, lj, at, next_at, win, &wp, &wn);
+                assert_eq!([g.0, g.1, g.2, m.0, m.1], want, "win {win} at {at:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn dispatched_tracking_equals_the_plain_call() {
+        let a = texture(120, 100);
+        let b = GrayImage::from_fn(120, 100, |x, y| a.get((x + 2) % 120, (y + 119) % 100));
+        let params = PyrLkParams {
+            win_size: 13,
+            max_level: 2,
+            fb_threshold: 1.0,
+            ..Default::default()
+        };
+        let (pa, pb) = (
+            LkPyramid::new("t", &a, &params).unwrap(),
+            LkPyramid::new("t", &b, &params).unwrap(),
+        );
+        let points: Vec<[f32; 2]> = (0..40)
+            .map(|i| [3.0 + 2.9 * i as f32, 97.0 - 2.3 * i as f32])
+            .collect();
+        let tracks = track_pyramids(&pa, &pb, &points, &params);
+        let levels = pa.len().min(pb.len());
+        let mut scratch = Scratch::new(params.win_size);
+        let mut tracked = 0;
+        for (t, &p) in tracks.iter().zip(&points) {
+            let (n, status, error) = track_point(&pa, &pb, levels, p, &params, &mut scratch);
+            if t.status != TrackStatus::Rejected {
+                assert_eq!((t.next, t.status, t.error), (n, status, error), "{p:?}");
+            }
+            tracked += usize::from(status == TrackStatus::Tracked);
+        }
+        assert!(tracked > 20, "{tracked} of {} tracked", points.len());
     }
 
     #[test]
