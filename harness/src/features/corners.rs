@@ -56,7 +56,7 @@ impl Default for ShiTomasiParams {
 }
 
 /// Index reflected about the edge pixel without repeating it (`gfedcb|abcdefgh|gfedcba`).
-#[inline]
+#[inline(always)]
 pub(crate) fn reflect101(i: isize, n: usize) -> usize {
     if n == 1 {
         return 0;
@@ -76,6 +76,7 @@ pub(crate) fn reflect101(i: isize, n: usize) -> usize {
 }
 
 /// 3x3 Sobel derivatives (unscaled, as `i16` pairs would be) with reflect-101 borders, one row.
+#[inline(always)]
 fn sobel_row(image: &GrayImage, y: usize, dx: &mut [f32], dy: &mut [f32], scale: f32) {
     let w = image.width();
     let h = image.height();
@@ -109,91 +110,183 @@ fn sobel_row(image: &GrayImage, y: usize, dx: &mut [f32], dy: &mut [f32], scale:
     }
 }
 
+/// Output rows per task of [`corner_response`]: each task computes the derivative products of
+/// its rows plus the `block_size - 1` rows its boxes reach beyond them (the extra work is
+/// small), so the products stay in cache and no full-image product planes are needed.
+const BAND_ROWS: usize = 16;
+
 /// The corner response of every pixel (OpenCV's `cornerMinEigenVal`, or `cornerHarris` when
 /// `use_harris`), row-major.
+///
+/// Bands of rows run in parallel, each through [`pulp::Arch::dispatch`] (AVX2 where present);
+/// every sum runs in a fixed order (rows, then columns, from the first term), so the result is
+/// the same on every path and for any thread count.
 #[must_use]
 pub fn corner_response(image: &GrayImage, block_size: usize, use_harris: bool, k: f32) -> Vec<f32> {
     let (w, h) = image.dimensions();
-    if w == 0 || h == 0 {
-        return Vec::new();
+    if w == 0 || h == 0 || block_size == 0 {
+        return vec![0.0; w * h];
     }
-    let scale = 1.0 / (4.0 * block_size as f32 * 255.0);
-    // Products of derivatives, one plane each, computed row-parallel.
-    let mut xx = vec![0f32; w * h];
-    let mut xy = vec![0f32; w * h];
-    let mut yy = vec![0f32; w * h];
-    xx.par_chunks_mut(w)
-        .zip(xy.par_chunks_mut(w))
-        .zip(yy.par_chunks_mut(w))
-        .enumerate()
-        .for_each_init(
-            || (vec![0f32; w], vec![0f32; w]),
-            |(dx, dy), (y, ((rxx, rxy), ryy))| {
-                sobel_row(image, y, dx, dy, scale);
-                for x in 0..w {
-                    rxx[x] = dx[x] * dx[x];
-                    rxy[x] = dx[x] * dy[x];
-                    ryy[x] = dy[x] * dy[x];
-                }
-            },
-        );
-    let half = (block_size / 2) as isize;
+    let arch = pulp::Arch::new();
     let mut out = vec![0f32; w * h];
-    let bw = w + block_size - 1;
-    out.par_chunks_mut(w).enumerate().for_each_init(
-        || {
-            (
-                vec![0f32; bw],
-                vec![0f32; bw],
-                vec![0f32; bw],
-                [vec![0f32; w], vec![0f32; w], vec![0f32; w]],
-            )
-        },
-        |(sa, sb, sc, acc), (y, row)| {
-            // Vertical box sums, then horizontal ones; OpenCV's anchor is the box centre.
-            // The vertical sums go to sa[half..half + w]; the margins then get the reflected
-            // columns, so the horizontal sums read contiguous slices (vectorisable). Each sum
-            // runs in a fixed order (rows, then columns, from 0.0), whatever the thread count.
-            let hb = half as usize;
-            for s in [&mut *sa, &mut *sb, &mut *sc] {
-                s[hb..hb + w].fill(0.0);
-            }
-            for dy in 0..block_size as isize {
-                let yy_ = reflect101(y as isize + dy - half, h);
-                let (pa, pb, pc) = (&xx[yy_ * w..][..w], &xy[yy_ * w..][..w], &yy[yy_ * w..][..w]);
-                let (ta, tb, tc) = (&mut sa[hb..hb + w], &mut sb[hb..hb + w], &mut sc[hb..hb + w]);
-                for x in 0..w {
-                    ta[x] += pa[x];
-                    tb[x] += pb[x];
-                    tc[x] += pc[x];
-                }
-            }
-            for s in [&mut *sa, &mut *sb, &mut *sc] {
-                for i in (0..hb).chain(hb + w..bw) {
-                    s[i] = s[hb + reflect101(i as isize - half, w)];
-                }
-            }
-            let [aa, ab, ac] = acc;
-            aa.fill(0.0);
-            ab.fill(0.0);
-            ac.fill(0.0);
-            for dx in 0..block_size {
-                let (pa, pb, pc) = (&sa[dx..dx + w], &sb[dx..dx + w], &sc[dx..dx + w]);
-                for x in 0..w {
-                    aa[x] += pa[x];
-                    ab[x] += pb[x];
-                    ac[x] += pc[x];
-                }
-            }
-            for (x, out) in row.iter_mut().enumerate() {
-                *out = response(aa[x], ab[x], ac[x], use_harris, k);
-            }
+    out.par_chunks_mut(w * BAND_ROWS).enumerate().for_each_init(
+        || BandScratch::new(w, block_size),
+        |scratch, (band, out)| {
+            arch.dispatch(ResponseBand {
+                image,
+                first_row: band * BAND_ROWS,
+                block_size,
+                use_harris,
+                k,
+                scratch,
+                out,
+            });
         },
     );
     out
 }
 
-#[inline]
+/// Per-task buffers of [`corner_response`].
+struct BandScratch {
+    /// Derivative products of the band's rows and the rows its boxes reach, one plane each.
+    xx: Vec<f32>,
+    xy: Vec<f32>,
+    yy: Vec<f32>,
+    dx: Vec<f32>,
+    dy: Vec<f32>,
+    /// Vertical box sums with `block_size / 2` reflected columns either side.
+    column_sums: [Vec<f32>; 3],
+    /// Horizontal box sums of one row.
+    box_sums: [Vec<f32>; 3],
+}
+
+impl BandScratch {
+    fn new(w: usize, block_size: usize) -> Self {
+        let rows = BAND_ROWS + block_size - 1;
+        let plane = || vec![0f32; rows * w];
+        let bw = w + block_size - 1;
+        Self {
+            xx: plane(),
+            xy: plane(),
+            yy: plane(),
+            dx: vec![0.0; w],
+            dy: vec![0.0; w],
+            column_sums: std::array::from_fn(|_| vec![0.0; bw]),
+            box_sums: std::array::from_fn(|_| vec![0.0; w]),
+        }
+    }
+}
+
+/// One band of [`corner_response`] as a [`pulp::WithSimd`] operation (a struct, since a
+/// closure is not reliably inlined into pulp's `#[target_feature]` function).
+struct ResponseBand<'a> {
+    image: &'a GrayImage,
+    first_row: usize,
+    block_size: usize,
+    use_harris: bool,
+    k: f32,
+    scratch: &'a mut BandScratch,
+    out: &'a mut [f32],
+}
+
+impl pulp::WithSimd for ResponseBand<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        response_band(self);
+    }
+}
+
+/// The responses of the rows `first_row..` that `band.out` holds.
+#[inline(always)]
+fn response_band(band: ResponseBand<'_>) {
+    let ResponseBand {
+        image,
+        first_row,
+        block_size,
+        use_harris,
+        k,
+        scratch,
+        out,
+    } = band;
+    let (w, h) = image.dimensions();
+    let scale = 1.0 / (4.0 * block_size as f32 * 255.0);
+    let half = block_size / 2;
+    let rows_out = out.len() / w;
+    let BandScratch {
+        xx,
+        xy,
+        yy,
+        dx,
+        dy,
+        column_sums: [sa, sb, sc],
+        box_sums: [aa, ab, ac],
+    } = scratch;
+    // Products of derivatives of the rows the band's boxes cover (OpenCV's anchor is the box
+    // centre; rows beyond the image reflected).
+    for r in 0..rows_out + block_size - 1 {
+        let y = reflect101((first_row + r) as isize - half as isize, h);
+        sobel_row(image, y, dx, dy, scale);
+        let (rxx, rxy, ryy) = (
+            &mut xx[r * w..][..w],
+            &mut xy[r * w..][..w],
+            &mut yy[r * w..][..w],
+        );
+        let (dx, dy) = (&dx[..w], &dy[..w]);
+        for x in 0..w {
+            rxx[x] = dx[x] * dx[x];
+            rxy[x] = dx[x] * dy[x];
+            ryy[x] = dy[x] * dy[x];
+        }
+    }
+    let bw = w + block_size - 1;
+    for (i, row) in out.chunks_exact_mut(w).enumerate() {
+        // Vertical box sums to sa[half..half + w], starting from the first row's products
+        // (the same sum as from 0.0: the products are non-negative, or enter squared), then
+        // the margins get the reflected columns, so the horizontal sums read contiguous
+        // slices.
+        let (ta, tb, tc) = (
+            &mut sa[half..half + w],
+            &mut sb[half..half + w],
+            &mut sc[half..half + w],
+        );
+        ta.copy_from_slice(&xx[i * w..][..w]);
+        tb.copy_from_slice(&xy[i * w..][..w]);
+        tc.copy_from_slice(&yy[i * w..][..w]);
+        for r in i + 1..i + block_size {
+            let (pa, pb, pc) = (&xx[r * w..][..w], &xy[r * w..][..w], &yy[r * w..][..w]);
+            for x in 0..w {
+                ta[x] += pa[x];
+                tb[x] += pb[x];
+                tc[x] += pc[x];
+            }
+        }
+        for s in [&mut *sa, &mut *sb, &mut *sc] {
+            for i in (0..half).chain(half + w..bw) {
+                s[i] = s[half + reflect101(i as isize - half as isize, w)];
+            }
+        }
+        aa.copy_from_slice(&sa[..w]);
+        ab.copy_from_slice(&sb[..w]);
+        ac.copy_from_slice(&sc[..w]);
+        for d in 1..block_size {
+            let (pa, pb, pc) = (&sa[d..d + w], &sb[d..d + w], &sc[d..d + w]);
+            let (aa, ab, ac) = (&mut aa[..w], &mut ab[..w], &mut ac[..w]);
+            for x in 0..w {
+                aa[x] += pa[x];
+                ab[x] += pb[x];
+                ac[x] += pc[x];
+            }
+        }
+        let (aa, ab, ac) = (&aa[..w], &ab[..w], &ac[..w]);
+        for (x, out) in row.iter_mut().enumerate() {
+            *out = response(aa[x], ab[x], ac[x], use_harris, k);
+        }
+    }
+}
+
+#[inline(always)]
 fn response(a: f32, b: f32, c: f32, use_harris: bool, k: f32) -> f32 {
     if use_harris {
         a * c - b * b - k * (a + c) * (a + c)
@@ -367,6 +460,29 @@ mod tests {
             for (a, b) in fast.iter().zip(&slow) {
                 assert!((a - b).abs() <= 1e-5 * scale, "{a} vs {b}");
             }
+        }
+    }
+
+    #[test]
+    fn dispatched_response_equals_the_plain_band_loop() {
+        let img = texture(53, 41);
+        for (block, harris) in [(3, false), (7, false), (5, true)] {
+            let fast = corner_response(&img, block, harris, 0.04);
+            let mut plain = vec![0f32; 53 * 41];
+            let mut scratch = BandScratch::new(53, block);
+            for (band, out) in plain.chunks_mut(53 * BAND_ROWS).enumerate() {
+                response_band(ResponseBand {
+                    image: &img,
+                    first_row: band * BAND_ROWS,
+                    block_size: block,
+                    use_harris: harris,
+                    k: 0.04,
+                    scratch: &mut scratch,
+                    out,
+                });
+            }
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&fast), bits(&plain), "block {block}, harris {harris}");
         }
     }
 
