@@ -199,14 +199,22 @@ impl Level {
         }
         let mut dx = vec![0i16; stride * rows];
         let mut dy = vec![0i16; stride * rows];
+        let arch = pulp::Arch::new();
         dx[pad * stride..(pad + h) * stride]
             .par_chunks_mut(stride)
             .zip(dy[pad * stride..(pad + h) * stride].par_chunks_mut(stride))
             .enumerate()
             .for_each_init(
-                || (vec![0i32; w + 2], vec![0i32; w + 2]),
+                || (vec![0i16; w + 2], vec![0i16; w + 2]),
                 |(t0, t1), (y, (rx, ry))| {
-                    scharr_row(image, y, t0, t1, &mut rx[pad..pad + w], &mut ry[pad..pad + w])
+                    arch.dispatch(ScharrRow {
+                        image,
+                        y,
+                        t0,
+                        t1,
+                        dx: &mut rx[pad..pad + w],
+                        dy: &mut ry[pad..pad + w],
+                    });
                 },
             );
         Self {
@@ -221,16 +229,43 @@ impl Level {
     }
 }
 
+/// [`scharr_row`] as a [`pulp::WithSimd`] operation (a struct: a closure is not reliably
+/// inlined into pulp's `#[target_feature]` function).
+struct ScharrRow<'a> {
+    image: &'a GrayImage,
+    y: usize,
+    t0: &'a mut [i16],
+    t1: &'a mut [i16],
+    dx: &'a mut [i16],
+    dy: &'a mut [i16],
+}
+
+impl pulp::WithSimd for ScharrRow<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        scharr_row(self.image, self.y, self.t0, self.t1, self.dx, self.dy);
+    }
+}
+
 /// One row of OpenCV's `calcScharrDeriv`: `dx`, `dy` get the derivatives of row `y`.
-fn scharr_row(image: &GrayImage, y: usize, t0: &mut [i32], t1: &mut [i32], dx: &mut [i16], dy: &mut [i16]) {
+///
+/// All in `i16` (16 lanes per AVX2 register), which holds every value exactly: the vertical
+/// sums are at most `16 * 255`, the differences at most `255`, the results at most `16 * 255`.
+#[inline(always)]
+fn scharr_row(image: &GrayImage, y: usize, t0: &mut [i16], t1: &mut [i16], dx: &mut [i16], dy: &mut [i16]) {
     let (w, h) = image.dimensions();
-    let r0 = image.row(reflect101(y as isize - 1, h));
-    let r1 = image.row(y);
-    let r2 = image.row(reflect101(y as isize + 1, h));
-    for x in 0..w {
-        let (a, b, c) = (i32::from(r0[x]), i32::from(r1[x]), i32::from(r2[x]));
-        t0[x + 1] = (a + c) * 3 + b * 10;
-        t1[x + 1] = c - a;
+    let r0 = &image.row(reflect101(y as isize - 1, h))[..w];
+    let r1 = &image.row(y)[..w];
+    let r2 = &image.row(reflect101(y as isize + 1, h))[..w];
+    {
+        let (t0, t1) = (&mut t0[1..=w], &mut t1[1..=w]);
+        for x in 0..w {
+            let (a, b, c) = (i16::from(r0[x]), i16::from(r1[x]), i16::from(r2[x]));
+            t0[x] = (a + c) * 3 + b * 10;
+            t1[x] = c - a;
+        }
     }
     // Reflect-101 columns: t[-1] = t[1], t[w] = t[w - 2].
     if w > 1 {
@@ -246,16 +281,19 @@ fn scharr_row(image: &GrayImage, y: usize, t0: &mut [i32], t1: &mut [i32], dx: &
     }
     let (t0a, t0c) = (&t0[..w], &t0[2..w + 2]);
     let (t1a, t1b, t1c) = (&t1[..w], &t1[1..w + 1], &t1[2..w + 2]);
+    let (dx, dy) = (&mut dx[..w], &mut dy[..w]);
     for x in 0..w {
-        dx[x] = (t0c[x] - t0a[x]) as i16;
-        dy[x] = ((t1c[x] + t1a[x]) * 3 + t1b[x] * 10) as i16;
+        dx[x] = t0c[x] - t0a[x];
+        dy[x] = (t1c[x] + t1a[x]) * 3 + t1b[x] * 10;
     }
 }
 
 /// OpenCV's `pyrDown`: 5x5 binomial blur and decimation by two, reflect-101 borders.
 ///
-/// Per output row the five source rows are summed vertically (`[1 4 6 4 1]`, contiguous and
-/// vectorisable, `u16` is enough: at most 16 * 255), then the kept columns horizontally; the
+/// Per output row the five source rows are summed vertically (`[1 4 6 4 1]`), then split into
+/// the even and odd columns so that the horizontal pass over the kept (even) columns reads
+/// contiguous slices; everything in `u16` (16 AVX2 lanes), which holds every sum exactly (at
+/// most `256 * 255 + 128`). Rows run in parallel, each through [`pulp::Arch::dispatch`]; the
 /// integer sums are exact, so the result equals the plain reference bit for bit.
 #[must_use]
 pub fn pyr_down(src: &GrayImage) -> GrayImage {
@@ -265,33 +303,83 @@ pub fn pyr_down(src: &GrayImage) -> GrayImage {
     if w == 0 || h == 0 {
         return dst;
     }
-    // Columns whose 5 taps need reflection: the first and the last one or two.
-    let edge_cols: Vec<usize> = (0..dw).filter(|&x| 2 * x < 2 || 2 * x + 2 >= w).collect();
+    let arch = pulp::Arch::new();
     dst.as_mut_slice().par_chunks_mut(dw).enumerate().for_each_init(
-        || vec![0u16; w],
-        |col, (y, out)| {
-            let r: [&[u8]; 5] =
-                std::array::from_fn(|k| src.row(reflect101(2 * y as isize + k as isize - 2, h)));
-            for (x, c) in col.iter_mut().enumerate() {
-                let t = |k: usize| u16::from(r[k][x]);
-                *c = t(0) + t(4) + 4 * (t(1) + t(3)) + 6 * t(2);
-            }
-            let tap = |x: usize| u32::from(col[x]);
-            let interior = if w >= 5 { (w - 3) / 2 } else { 0 };
-            // Interior columns 1..=interior: taps 2x-2 ..= 2x+2 are in range.
-            for (x, o) in out.iter_mut().enumerate().take(interior + 1).skip(1) {
-                let c = 2 * x;
-                let v = tap(c - 2) + tap(c + 2) + 4 * (tap(c - 1) + tap(c + 1)) + 6 * tap(c);
-                *o = ((v + 128) >> 8) as u8;
-            }
-            for &x in &edge_cols {
-                let t = |k: isize| u32::from(col[reflect101(2 * x as isize + k, w)]);
-                let v = t(-2) + t(2) + 4 * (t(-1) + t(1)) + 6 * t(0);
-                out[x] = ((v + 128) >> 8) as u8;
-            }
+        || (vec![0u16; w], vec![0u16; w.div_ceil(2)], vec![0u16; w / 2]),
+        |(col, even, odd), (y, out)| {
+            let rows = std::array::from_fn(|k| src.row(reflect101(2 * y as isize + k as isize - 2, h)));
+            arch.dispatch(PyrDownRow {
+                rows,
+                col,
+                even,
+                odd,
+                out,
+            });
         },
     );
     dst
+}
+
+/// One output row of [`pyr_down`] as a [`pulp::WithSimd`] operation.
+struct PyrDownRow<'a> {
+    /// The five source rows of the output row.
+    rows: [&'a [u8]; 5],
+    /// Vertical sums of every column, then split into the even and odd ones.
+    col: &'a mut [u16],
+    even: &'a mut [u16],
+    odd: &'a mut [u16],
+    out: &'a mut [u8],
+}
+
+impl pulp::WithSimd for PyrDownRow<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        pyr_down_row(self);
+    }
+}
+
+#[inline(always)]
+fn pyr_down_row(row: PyrDownRow<'_>) {
+    let PyrDownRow {
+        rows: r,
+        col,
+        even,
+        odd,
+        out,
+    } = row;
+    let w = col.len();
+    let (r0, r1, r2, r3, r4) = (&r[0][..w], &r[1][..w], &r[2][..w], &r[3][..w], &r[4][..w]);
+    for x in 0..w {
+        let t = |v: &[u8]| u16::from(v[x]);
+        col[x] = t(r0) + t(r4) + 4 * (t(r1) + t(r3)) + 6 * t(r2);
+    }
+    for ((e, o), pair) in even.iter_mut().zip(odd.iter_mut()).zip(col.chunks_exact(2)) {
+        *e = pair[0];
+        *o = pair[1];
+    }
+    if !w.is_multiple_of(2) {
+        even[w / 2] = col[w - 1];
+    }
+    let round = |v: u16| ((v + 128) >> 8) as u8;
+    // Interior columns 1..=interior: taps 2x-2 ..= 2x+2 are in range; tap 2x+k is
+    // even[x + k/2] for even k, odd[x + (k-1)/2] for odd k.
+    let interior = if w >= 5 { (w - 3) / 2 } else { 0 };
+    if interior > 0 {
+        let (em, e0, ep) = (&even[..interior], &even[1..=interior], &even[2..interior + 2]);
+        let (om, o0) = (&odd[..interior], &odd[1..=interior]);
+        let dst = &mut out[1..=interior];
+        for x in 0..interior {
+            dst[x] = round(em[x] + ep[x] + 4 * (om[x] + o0[x]) + 6 * e0[x]);
+        }
+    }
+    // Columns whose 5 taps need reflection: the first and the last one or two.
+    let col = |j: usize| if j.is_multiple_of(2) { even[j / 2] } else { odd[j / 2] };
+    for x in (0..out.len()).filter(|&x| x == 0 || x > interior) {
+        let t = |k: isize| col(reflect101(2 * x as isize + k, w));
+        out[x] = round(t(-2) + t(2) + 4 * (t(-1) + t(1)) + 6 * t(0));
+    }
 }
 
 const W_BITS: i32 = 14;
