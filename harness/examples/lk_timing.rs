@@ -1,5 +1,5 @@
 //! Times one flow method of the registry (default parameters) on two PNG frames: warm-up
-//! call, then the median of REPEAT calls on THREADS threads, in milliseconds, for comparing
+//! call, then the median and the minimum of REPEAT calls on THREADS threads, in milliseconds, for comparing
 //! with OpenCV on the same frames. With OUT, the last result is written as `uavflow flow`
 //! writes it (`.flo` for dense methods, CSV `x,y,u,v,status` for sparse ones), so outputs can
 //! be compared byte for byte across versions.
@@ -39,7 +39,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         .map_err(|e| e.to_string())
     };
-    let (median, last) = pool.install(|| {
+    let (median, fastest, last) = pool.install(|| {
         let mut last = run()?;
         let mut times = Vec::with_capacity(repeat);
         for _ in 0..repeat {
@@ -48,14 +48,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             times.push(t.elapsed().as_secs_f64() * 1e3);
         }
         times.sort_by(f64::total_cmp);
-        Ok::<_, String>((times.get(times.len() / 2).copied().unwrap_or(f64::NAN), last))
+        Ok::<_, String>((
+            times.get(times.len() / 2).copied().unwrap_or(f64::NAN),
+            times.first().copied().unwrap_or(f64::NAN),
+            last,
+        ))
     })?;
     let count = match &last {
         Output::Dense(f) => format!("{}x{} vectors", f.width(), f.height()),
         Output::Sparse(t) => format!("{} tracks", t.len()),
     };
     println!(
-        "{} {}x{} median {median:.2} ms of {repeat} ({count}, {threads} threads)",
+        "{} {}x{} median {median:.2} ms, min {fastest:.2} ms of {repeat} ({count}, {threads} threads)",
         args[0],
         prev.width(),
         prev.height()

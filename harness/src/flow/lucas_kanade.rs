@@ -375,7 +375,13 @@ fn pyr_down_row(row: PyrDownRow<'_>) {
         }
     }
     // Columns whose 5 taps need reflection: the first and the last one or two.
-    let col = |j: usize| if j.is_multiple_of(2) { even[j / 2] } else { odd[j / 2] };
+    let col = |j: usize| {
+        if j.is_multiple_of(2) {
+            even[j / 2]
+        } else {
+            odd[j / 2]
+        }
+    };
     for x in (0..out.len()).filter(|&x| x == 0 || x > interior) {
         let t = |k: isize| col(reflect101(2 * x as isize + k, w));
         out[x] = round(t(-2) + t(2) + 4 * (t(-1) + t(1)) + 6 * t(0));
@@ -543,10 +549,30 @@ fn window_gradient_matrix(
     w: &[i16; 4],
     scratch: &mut Scratch,
 ) -> (i64, i64, i64) {
+    // Constant row lengths, as in `window_mismatch`.
+    match scratch.stride {
+        8 => window_gradient_rows(li, ix, iy, win, w, scratch, 8),
+        16 => window_gradient_rows(li, ix, iy, win, w, scratch, 16),
+        24 => window_gradient_rows(li, ix, iy, win, w, scratch, 24),
+        32 => window_gradient_rows(li, ix, iy, win, w, scratch, 32),
+        ws => window_gradient_rows(li, ix, iy, win, w, scratch, ws),
+    }
+}
+
+/// [`window_gradient_matrix`] for rows of `ws` (= `scratch.stride`) columns.
+#[inline(always)]
+fn window_gradient_rows(
+    li: &Level,
+    ix: isize,
+    iy: isize,
+    win: usize,
+    w: &[i16; 4],
+    scratch: &mut Scratch,
+    ws: usize,
+) -> (i64, i64, i64) {
     let (ipx, ipy) = ((ix + li.pad as isize) as usize, (iy + li.pad as isize) as usize);
     let stride = li.stride;
     let (mut a11, mut a12, mut a22) = (0i64, 0i64, 0i64);
-    let ws = scratch.stride;
     let [w0, w1, w2, w3] = w.map(i32::from);
     let bilinear =
         |a: i32, b: i32, c: i32, d: i32, bits: i32| descale(a * w0 + b * w1 + c * w2 + d * w3, bits);
@@ -637,8 +663,29 @@ fn window_mismatch(
     w: &[i16; 4],
     scratch: &Scratch,
 ) -> (i64, i64) {
+    // A constant row length lets LLVM vectorise the row loop whole: a runtime one of 24 is
+    // shorter than its unrolled vector body and would run in the scalar remainder.
+    match scratch.stride {
+        8 => window_mismatch_rows(lj, ix, iy, win, w, scratch, 8),
+        16 => window_mismatch_rows(lj, ix, iy, win, w, scratch, 16),
+        24 => window_mismatch_rows(lj, ix, iy, win, w, scratch, 24),
+        32 => window_mismatch_rows(lj, ix, iy, win, w, scratch, 32),
+        ws => window_mismatch_rows(lj, ix, iy, win, w, scratch, ws),
+    }
+}
+
+/// [`window_mismatch`] for rows of `ws` (= `scratch.stride`) columns.
+#[inline(always)]
+fn window_mismatch_rows(
+    lj: &Level,
+    ix: isize,
+    iy: isize,
+    win: usize,
+    w: &[i16; 4],
+    scratch: &Scratch,
+    ws: usize,
+) -> (i64, i64) {
     let (ix, iy) = ((ix + lj.pad as isize) as usize, (iy + lj.pad as isize) as usize);
-    let ws = scratch.stride;
     let [w0, w1, w2, w3] = w.map(i32::from);
     let (mut b1, mut b2) = (0i64, 0i64);
     for y in 0..win {
