@@ -66,12 +66,12 @@ use datasets::{FlowField, GrayImage, ImageF32};
 use rayon::prelude::*;
 
 use crate::error::MethodError;
-use crate::flow::farneback_kernels::{
-    self, BufferPool, Coeffs, PolyRowScratch, PolyTaps, UpdateScratch, blurred_level, poly_expand_row_fixed,
-    solve, update_flow_box, upscale_flow,
-};
 #[cfg(test)]
 use crate::flow::farneback_kernels::{BAND_ROWS, BORDER_WEIGHTS, solve_scaled};
+use crate::flow::farneback_kernels::{
+    BufferPool, Coeffs, PolyExpandRow, PolyRowScratch, PolyTaps, UpdateMatricesRow, UpdateScratch,
+    blurred_level, solve, update_flow_box, upscale_flow,
+};
 use crate::flow::registry::{MethodKind, MethodSpec, ParamSpec};
 use crate::flow::{DenseFlow, DenseFlowStream, FlowMethod};
 use crate::imgproc::filter::gaussian_kernel;
@@ -358,15 +358,36 @@ fn poly_expand(src: &ImageF32, k: &PolyKernels, pool: &BufferPool) -> LevelExpan
     let mut coeffs = pool.coeffs_to_overwrite(w * h);
     let taps = k.taps();
     let rows = coeffs.par_chunks_mut(w).enumerate();
+    // The fixed-size rows through pulp (AVX2 where present; the same arithmetic on every path).
+    let arch = pulp::Arch::new();
+    let taps = &taps;
     match k.n {
-        3 => rows.for_each_init(PolyRowScratch::default, |v, (y, out)| {
-            poly_expand_row_fixed::<3>(src, &taps, y, v, out);
+        3 => rows.for_each_init(PolyRowScratch::default, |scratch, (y, out)| {
+            arch.dispatch(PolyExpandRow::<3> {
+                src,
+                taps,
+                y,
+                scratch,
+                out,
+            });
         }),
-        5 => rows.for_each_init(PolyRowScratch::default, |v, (y, out)| {
-            poly_expand_row_fixed::<5>(src, &taps, y, v, out);
+        5 => rows.for_each_init(PolyRowScratch::default, |scratch, (y, out)| {
+            arch.dispatch(PolyExpandRow::<5> {
+                src,
+                taps,
+                y,
+                scratch,
+                out,
+            });
         }),
-        7 => rows.for_each_init(PolyRowScratch::default, |v, (y, out)| {
-            poly_expand_row_fixed::<7>(src, &taps, y, v, out);
+        7 => rows.for_each_init(PolyRowScratch::default, |scratch, (y, out)| {
+            arch.dispatch(PolyExpandRow::<7> {
+                src,
+                taps,
+                y,
+                scratch,
+                out,
+            });
         }),
         _ => rows.for_each_init(PolyScratch::default, |s, (y, out)| {
             poly_expand_row(src, k, y, s, out);
@@ -566,11 +587,19 @@ fn update_matrices_row(r0: &LevelExpansion, r1: &LevelExpansion, flow: &[f32], y
 fn update_matrices(r0: &LevelExpansion, r1: &LevelExpansion, flow: &[f32], m: &mut [f32]) {
     let w = r0.width;
     let size = (r0.width, r0.height);
+    let arch = pulp::Arch::new();
     m.par_chunks_mut(w * 5)
         .enumerate()
-        .for_each_init(UpdateScratch::default, |scratch, (y, row)| {
-            let flow_row = &flow[y * w * 2..(y + 1) * w * 2];
-            farneback_kernels::update_matrices_row(&r0.coeffs, &r1.coeffs, size, flow_row, y, scratch, row);
+        .for_each_init(UpdateScratch::default, |scratch, (y, m_row)| {
+            arch.dispatch(UpdateMatricesRow {
+                c0: &r0.coeffs,
+                c1: &r1.coeffs,
+                size,
+                flow_row: &flow[y * w * 2..(y + 1) * w * 2],
+                y,
+                scratch,
+                m_row,
+            });
         });
 }
 

@@ -291,6 +291,7 @@ pub(crate) struct PolyRowScratch {
 }
 
 /// `FarnebackPolyExp` for row `y` of `src` with `poly_n = N`.
+#[inline(always)]
 pub(crate) fn poly_expand_row_fixed<const N: usize>(
     src: &ImageF32,
     k: &PolyTaps,
@@ -393,6 +394,7 @@ pub(crate) struct UpdateScratch {
 /// arithmetic for every pixel (a weight of 1 multiplies exactly). A position is in range
 /// when `0 <= x + dx < w - 1` and `0 <= y + dy < h - 1` (OpenCV's test on `floor`, done on
 /// the float; a NaN position, which finite frames never produce, counts as out of range).
+#[inline(always)]
 pub(crate) fn update_matrices_row(
     c0: &[Coeffs],
     c1: &[Coeffs],
@@ -430,9 +432,17 @@ pub(crate) fn update_matrices_row(
             let i0 = y1 * w + x1;
             let top = &c1[i0..i0 + 2];
             let bottom = &c1[i0 + w..i0 + w + 2];
-            let (q00, q01, q10, q11) = (&top[0], &top[1], &bottom[0], &bottom[1]);
+            let (q00, q01, q10, q11) = (top[0], top[1], bottom[0], bottom[1]);
+            // Whole-array arithmetic (one 8-lane vector with AVX2), summed in the same order.
+            let (mut t0, mut t1, mut t2, mut t3) = ([0f32; 8], [0f32; 8], [0f32; 8], [0f32; 8]);
             for c in 0..8 {
-                sample[c] = a00 * q00[c] + a01 * q01[c] + a10 * q10[c] + a11 * q11[c];
+                t0[c] = a00 * q00[c];
+                t1[c] = a01 * q01[c];
+                t2[c] = a10 * q10[c];
+                t3[c] = a11 * q11[c];
+            }
+            for c in 0..8 {
+                sample[c] = t0[c] + t1[c] + t2[c] + t3[c];
             }
         } else {
             *sample = [0.0, 0.0, p0[2], p0[3], p0[4], 0.0, 0.0, 0.0];
@@ -482,12 +492,58 @@ pub(crate) fn update_matrices_row(
     }
 }
 
+/// [`update_matrices_row`] as a [`pulp::WithSimd`] operation.
+pub(crate) struct UpdateMatricesRow<'a> {
+    pub c0: &'a [Coeffs],
+    pub c1: &'a [Coeffs],
+    pub size: (usize, usize),
+    pub flow_row: &'a [f32],
+    pub y: usize,
+    pub scratch: &'a mut UpdateScratch,
+    pub m_row: &'a mut [f32],
+}
+
+impl pulp::WithSimd for UpdateMatricesRow<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        update_matrices_row(
+            self.c0,
+            self.c1,
+            self.size,
+            self.flow_row,
+            self.y,
+            self.scratch,
+            self.m_row,
+        );
+    }
+}
+
+/// [`poly_expand_row_fixed`] as a [`pulp::WithSimd`] operation.
+pub(crate) struct PolyExpandRow<'a, const N: usize> {
+    pub src: &'a ImageF32,
+    pub taps: &'a PolyTaps<'a>,
+    pub y: usize,
+    pub scratch: &'a mut PolyRowScratch,
+    pub out: &'a mut [Coeffs],
+}
+
+impl<const N: usize> pulp::WithSimd for PolyExpandRow<'_, N> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        poly_expand_row_fixed::<N>(self.src, self.taps, self.y, self.scratch, self.out);
+    }
+}
+
 /// Rows per band of the box filter's running vertical sum. Fixed (not per thread) so that
 /// the output does not depend on the thread count.
 pub(crate) const BAND_ROWS: usize = 32;
 
 /// Solves the smoothed 2x2 system of one pixel (OpenCV's `idet` with `+ 1e-3`).
-#[inline]
+#[inline(always)]
 pub(crate) fn solve(g11: f64, g12: f64, g22: f64, h1: f64, h2: f64, out: &mut [f32]) {
     let idet = 1.0 / (g11 * g22 - g12 * g12 + 1e-3);
     out[0] = ((g11 * h2 - g12 * h1) * idet) as f32;
@@ -496,7 +552,7 @@ pub(crate) fn solve(g11: f64, g12: f64, g22: f64, h1: f64, h2: f64, out: &mut [f
 
 /// [`solve`] for window sums `sums` = [g11, g12, g22, h1, h2] times `scale` (the window's
 /// 1 / area).
-#[inline]
+#[inline(always)]
 pub(crate) fn solve_scaled(sums: &[f64; 5], scale: f64, out: &mut [f32]) {
     solve(
         sums[0] * scale,
@@ -513,90 +569,137 @@ pub(crate) fn solve_scaled(sums: &[f64; 5], scale: f64, out: &mut [f32]) {
 /// and solve for the flow. The vertical sums run down each band of [`BAND_ROWS`] rows (f64,
 /// as OpenCV), one plane at a time; the horizontal running sum and the solve per pixel.
 pub(crate) fn update_flow_box(m: &[f32], w: usize, h: usize, winsize: usize, flow: &mut [f32]) {
-    let r = winsize / 2;
-    let scale = 1.0 / (winsize * winsize) as f64;
     // The running column sums, one plane per term, padded by r + 1 replicated columns.
-    let pad = r + 1;
-    let pw = w + 2 * pad;
+    let pw = w + 2 * (winsize / 2 + 1);
+    let arch = pulp::Arch::new();
     flow.par_chunks_mut(BAND_ROWS * w * 2).enumerate().for_each_init(
         || vec![0.0f64; pw * 5],
         |vsum, (band, out)| {
-            let y0 = band * BAND_ROWS;
-            let mrow = |y: isize| {
-                let y = y.clamp(0, h as isize - 1) as usize;
-                &m[y * w * 5..(y + 1) * w * 5]
-            };
-            for (plane, c) in vsum.chunks_exact_mut(pw).zip(0..) {
-                let inner = &mut plane[pad..pad + w];
-                inner.fill(0.0);
-                for j in -(r as isize)..=r as isize {
-                    for (s, &v) in inner.iter_mut().zip(&mrow(y0 as isize + j)[c * w..(c + 1) * w]) {
-                        *s += f64::from(v);
-                    }
-                }
-            }
-            for (i, frow) in out.chunks_exact_mut(w * 2).enumerate() {
-                let y = (y0 + i) as isize;
-                let (add, sub) = (mrow(y + r as isize), mrow(y - r as isize - 1));
-                for ((plane, add), sub) in vsum
-                    .chunks_exact_mut(pw)
-                    .zip(add.chunks_exact(w))
-                    .zip(sub.chunks_exact(w))
-                {
-                    if i > 0 {
-                        for ((s, &a), &b) in plane[pad..pad + w].iter_mut().zip(add).zip(sub) {
-                            *s += f64::from(a) - f64::from(b);
-                        }
-                    }
-                    let (first, last) = (plane[pad], plane[pad + w - 1]);
-                    plane[..pad].fill(first);
-                    plane[pad + w..].fill(last);
-                }
-                let (v0, rest) = vsum.split_at(pw);
-                let (v1, rest) = rest.split_at(pw);
-                let (v2, rest) = rest.split_at(pw);
-                let (v3, v4) = rest.split_at(pw);
-                let planes = [v0, v1, v2, v3, &v4[..pw]];
-                // Horizontal running sum over columns x - r ..= x + r.
-                let mut acc = [0.0f64; 5];
-                for (a, plane) in acc.iter_mut().zip(planes) {
-                    for &v in &plane[1..2 * r + 2] {
-                        *a += v;
-                    }
-                }
-                let n = w - 1;
-                let added = |p| window(p, pad + r + 1, n);
-                let removed = |p| window(p, pad - r, n);
-                let (first, rest) = frow.split_at_mut(2);
-                solve_scaled(&acc, scale, first);
-                let (a0, a1, a2, a3, a4) = (
-                    added(planes[0]),
-                    added(planes[1]),
-                    added(planes[2]),
-                    added(planes[3]),
-                    added(planes[4]),
-                );
-                let (b0, b1, b2, b3, b4) = (
-                    removed(planes[0]),
-                    removed(planes[1]),
-                    removed(planes[2]),
-                    removed(planes[3]),
-                    removed(planes[4]),
-                );
-                for (x, o) in (0..n).zip(rest.chunks_exact_mut(2)) {
-                    acc[0] += a0[x] - b0[x];
-                    acc[1] += a1[x] - b1[x];
-                    acc[2] += a2[x] - b2[x];
-                    acc[3] += a3[x] - b3[x];
-                    acc[4] += a4[x] - b4[x];
-                    solve_scaled(&acc, scale, o);
-                }
-            }
+            arch.dispatch(BoxBand {
+                m,
+                w,
+                h,
+                winsize,
+                band,
+                vsum,
+                out,
+            });
         },
     );
 }
 
+/// One band of [`update_flow_box`] as a [`pulp::WithSimd`] operation (a struct: closures are
+/// not reliably inlined into pulp's `#[target_feature]` function).
+struct BoxBand<'a> {
+    m: &'a [f32],
+    w: usize,
+    h: usize,
+    winsize: usize,
+    band: usize,
+    vsum: &'a mut [f64],
+    out: &'a mut [f32],
+}
+
+impl pulp::WithSimd for BoxBand<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        box_band(self);
+    }
+}
+
+/// The flow of the rows of one band of [`update_flow_box`].
+#[inline(always)]
+fn box_band(b: BoxBand<'_>) {
+    let BoxBand {
+        m,
+        w,
+        h,
+        winsize,
+        band,
+        vsum,
+        out,
+    } = b;
+    let r = winsize / 2;
+    let scale = 1.0 / (winsize * winsize) as f64;
+    let pad = r + 1;
+    let pw = w + 2 * pad;
+    let y0 = band * BAND_ROWS;
+    let mrow = |y: isize| {
+        let y = y.clamp(0, h as isize - 1) as usize;
+        &m[y * w * 5..(y + 1) * w * 5]
+    };
+    for (plane, c) in vsum.chunks_exact_mut(pw).zip(0..) {
+        let inner = &mut plane[pad..pad + w];
+        inner.fill(0.0);
+        for j in -(r as isize)..=r as isize {
+            for (s, &v) in inner.iter_mut().zip(&mrow(y0 as isize + j)[c * w..(c + 1) * w]) {
+                *s += f64::from(v);
+            }
+        }
+    }
+    for (i, frow) in out.chunks_exact_mut(w * 2).enumerate() {
+        let y = (y0 + i) as isize;
+        let (add, sub) = (mrow(y + r as isize), mrow(y - r as isize - 1));
+        for ((plane, add), sub) in vsum
+            .chunks_exact_mut(pw)
+            .zip(add.chunks_exact(w))
+            .zip(sub.chunks_exact(w))
+        {
+            if i > 0 {
+                for ((s, &a), &b) in plane[pad..pad + w].iter_mut().zip(add).zip(sub) {
+                    *s += f64::from(a) - f64::from(b);
+                }
+            }
+            let (first, last) = (plane[pad], plane[pad + w - 1]);
+            plane[..pad].fill(first);
+            plane[pad + w..].fill(last);
+        }
+        let (v0, rest) = vsum.split_at(pw);
+        let (v1, rest) = rest.split_at(pw);
+        let (v2, rest) = rest.split_at(pw);
+        let (v3, v4) = rest.split_at(pw);
+        let planes = [v0, v1, v2, v3, &v4[..pw]];
+        // Horizontal running sum over columns x - r ..= x + r.
+        let mut acc = [0.0f64; 5];
+        for (a, plane) in acc.iter_mut().zip(planes) {
+            for &v in &plane[1..2 * r + 2] {
+                *a += v;
+            }
+        }
+        let n = w - 1;
+        let added = |p| window(p, pad + r + 1, n);
+        let removed = |p| window(p, pad - r, n);
+        let (first, rest) = frow.split_at_mut(2);
+        solve_scaled(&acc, scale, first);
+        let (a0, a1, a2, a3, a4) = (
+            added(planes[0]),
+            added(planes[1]),
+            added(planes[2]),
+            added(planes[3]),
+            added(planes[4]),
+        );
+        let (b0, b1, b2, b3, b4) = (
+            removed(planes[0]),
+            removed(planes[1]),
+            removed(planes[2]),
+            removed(planes[3]),
+            removed(planes[4]),
+        );
+        for (x, o) in (0..n).zip(rest.chunks_exact_mut(2)) {
+            acc[0] += a0[x] - b0[x];
+            acc[1] += a1[x] - b1[x];
+            acc[2] += a2[x] - b2[x];
+            acc[3] += a3[x] - b3[x];
+            acc[4] += a4[x] - b4[x];
+            solve_scaled(&acc, scale, o);
+        }
+    }
+}
+
 /// `p[start..start + n]`.
+#[inline(always)]
 fn window(p: &[f64], start: usize, n: usize) -> &[f64] {
     &p[start..start + n]
 }
