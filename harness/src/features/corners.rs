@@ -317,29 +317,9 @@ pub fn good_features_to_track(
         });
     }
     let eig = corner_response(image, params.block_size, params.use_harris, params.k);
-    let max = eig.par_iter().copied().reduce(|| f32::MIN, f32::max);
+    let max = eig.par_chunks(w).map(row_max).reduce(|| f32::MIN, f32::max);
     let threshold = max * params.quality_level;
-    // THRESH_TOZERO keeps values strictly above the threshold.
-    let kept = |v: f32| if v > threshold { v } else { 0.0 };
-    let mut candidates: Vec<(f32, usize)> = (1..h - 1)
-        .into_par_iter()
-        .flat_map_iter(|y| {
-            let eig = &eig;
-            (1..w - 1).filter_map(move |x| {
-                let v = kept(eig[y * w + x]);
-                if v == 0.0 {
-                    return None;
-                }
-                let mut m = v;
-                for yy in y - 1..=y + 1 {
-                    for xx in x - 1..=x + 1 {
-                        m = m.max(kept(eig[yy * w + xx]));
-                    }
-                }
-                (v == m).then_some((v, y * w + x))
-            })
-        })
-        .collect();
+    let mut candidates = local_maxima(&eig, w, h, threshold);
     // Decreasing response; ties broken by decreasing address as OpenCV's `greaterThanPtr`.
     candidates.par_sort_unstable_by(|a, b| b.0.total_cmp(&a.0).then(b.1.cmp(&a.1)));
     Ok(select_spread(
@@ -349,6 +329,67 @@ pub fn good_features_to_track(
         params.min_distance,
         params.max_corners,
     ))
+}
+
+/// The pixels away from the edge whose thresholded response (`THRESH_TOZERO`: kept when
+/// strictly above `threshold`) is non-zero and the maximum of its 3x3 neighbourhood (OpenCV's
+/// `dilate` test), as (response, offset) in raster order.
+fn local_maxima(eig: &[f32], w: usize, h: usize, threshold: f32) -> Vec<(f32, usize)> {
+    let kept = |v: f32| if v > threshold { v } else { 0.0 };
+    (1..h - 1)
+        .into_par_iter()
+        .flat_map_iter(|y| {
+            let (up, row, down) = (
+                &eig[(y - 1) * w..][..w],
+                &eig[y * w..][..w],
+                &eig[(y + 1) * w..][..w],
+            );
+            let mut found = Vec::new();
+            // Most pixels fail the threshold (kept(v) == 0): skip 16 at a time with a test that
+            // vectorises (no early exit), then check the few candidates one by one.
+            for start in (1..w - 1).step_by(16) {
+                let end = (start + 16).min(w - 1);
+                if !row[start..end]
+                    .iter()
+                    .fold(false, |any, &v| any | (v > threshold))
+                {
+                    continue;
+                }
+                for x in start..end {
+                    let v = row[x];
+                    if v > threshold && v != 0.0 {
+                        let mut m = v;
+                        for r in [up, row, down] {
+                            for &n in &r[x - 1..=x + 1] {
+                                m = m.max(kept(n));
+                            }
+                        }
+                        if v == m {
+                            found.push((v, y * w + x));
+                        }
+                    }
+                }
+            }
+            found
+        })
+        .collect()
+}
+
+/// The largest value of `row` (`f32::MIN` when empty), in eight lanes so that it vectorises;
+/// a maximum does not depend on the order it is taken in.
+fn row_max(row: &[f32]) -> f32 {
+    let mut lanes = [f32::MIN; 8];
+    let chunks = row.chunks_exact(8);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for (l, &v) in lanes.iter_mut().zip(c) {
+            *l = l.max(v);
+        }
+    }
+    lanes
+        .into_iter()
+        .chain(rest.iter().copied())
+        .fold(f32::MIN, f32::max)
 }
 
 /// Greedy selection with a minimal distance, on a grid of `min_distance` cells (OpenCV).
@@ -483,6 +524,36 @@ mod tests {
             }
             let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&fast), bits(&plain), "block {block}, harris {harris}");
+        }
+    }
+
+    #[test]
+    fn local_maxima_and_row_max_match_the_plain_definitions() {
+        // Coarse values, so that plateaus and ties occur; some negative (Harris).
+        let (w, h) = (37, 11);
+        let eig: Vec<f32> = (0..w * h).map(|i| ((i * 7919 % 13) as f32 - 3.0) * 0.5).collect();
+        for threshold in [-1.0f32, 0.0, 1.2, 4.0] {
+            let kept = |v: f32| if v > threshold { v } else { 0.0 };
+            let mut plain = Vec::new();
+            for y in 1..h - 1 {
+                for x in 1..w - 1 {
+                    let v = kept(eig[y * w + x]);
+                    let neighbours =
+                        (y - 1..=y + 1).flat_map(|yy| (x - 1..=x + 1).map(move |xx| yy * w + xx));
+                    if v != 0.0 && neighbours.map(|i| kept(eig[i])).all(|n| n <= v) {
+                        plain.push((v, y * w + x));
+                    }
+                }
+            }
+            assert_eq!(
+                local_maxima(&eig, w, h, threshold),
+                plain,
+                "threshold {threshold}"
+            );
+        }
+        for n in [0, 1, 7, 8, 9, 37] {
+            let row = &eig[5..5 + n];
+            assert_eq!(row_max(row), row.iter().copied().fold(f32::MIN, f32::max));
         }
     }
 
