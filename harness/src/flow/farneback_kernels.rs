@@ -109,6 +109,7 @@ fn linear_taps(src_len: usize, dst_len: usize) -> Vec<(usize, usize, f32)> {
 }
 
 /// Pads `row` by the reflect-101 border for a kernel of `ksize` taps anchored at its centre.
+#[inline(always)]
 fn pad_row(row: &[f32], ksize: usize, padded: &mut Vec<f32>) {
     let n = row.len();
     let anchor = ksize / 2;
@@ -123,6 +124,7 @@ fn pad_row(row: &[f32], ksize: usize, padded: &mut Vec<f32>) {
 }
 
 /// `dst[j] = sum_t kernel[t] * hpass[border(y + t - anchor)][j]`, summed tap by tap from 0.
+#[inline(always)]
 fn vertical_row(hpass: &[f32], columns: usize, rows: usize, kernel: &[f32], y: usize, dst: &mut [f32]) {
     let anchor = kernel.len() / 2;
     dst.fill(0.0);
@@ -149,7 +151,6 @@ pub(crate) fn blurred_level(
     pool: &BufferPool,
 ) -> ImageF32 {
     let (w, h) = src.dimensions();
-    let ksize = kernel.len();
     let same_size = (dst_w, dst_h) == (w, h);
     let xt = if same_size {
         Vec::new()
@@ -165,57 +166,173 @@ pub(crate) fn blurred_level(
     let all_columns = columns.len() == w && columns.iter().enumerate().all(|(j, &c)| j == c);
     let nc = columns.len();
     let mut hpass = pool.floats_to_overwrite(nc * h);
-    hpass
-        .par_chunks_mut(nc)
-        .enumerate()
-        .for_each_init(Vec::new, |padded, (y, dst)| {
-            pad_row(src.row(y), ksize, padded);
-            if all_columns {
-                dst.fill(0.0);
-                for (t, &k) in kernel.iter().enumerate() {
-                    for (d, &s) in dst.iter_mut().zip(&padded[t..t + w]) {
-                        *d += k * s;
-                    }
-                }
-            } else {
-                for (d, &c) in dst.iter_mut().zip(&columns) {
-                    let mut acc = 0.0f32;
-                    for (&k, &s) in kernel.iter().zip(&padded[c..c + ksize]) {
-                        acc += k * s;
-                    }
-                    *d = acc;
-                }
-            }
-        });
+    // Filtering the whole row (contiguous, vectorised) and picking the columns beats a dot
+    // product per picked column once they are a quarter of the row or more; the sums are the
+    // same either way (tap by tap from 0.0).
+    let whole_rows = all_columns || nc * 4 >= w;
+    let arch = pulp::Arch::new();
+    hpass.par_chunks_mut(nc).enumerate().for_each_init(
+        || (Vec::new(), vec![0.0f32; if all_columns { 0 } else { w }]),
+        |(padded, full), (y, dst)| {
+            arch.dispatch(HorizontalRow {
+                row: src.row(y),
+                kernel,
+                columns: &columns,
+                all_columns,
+                whole_rows,
+                padded,
+                full,
+                dst,
+            });
+        },
+    );
     let mut out = pool.floats_to_overwrite(dst_w * dst_h);
     if same_size {
-        out.par_chunks_mut(w)
-            .enumerate()
-            .for_each(|(y, dst)| vertical_row(&hpass, nc, h, kernel, y, dst));
+        out.par_chunks_mut(w).enumerate().for_each(|(y, dst)| {
+            arch.dispatch(VerticalRows {
+                hpass: &hpass,
+                columns: nc,
+                rows: h,
+                kernel,
+                ys: (y, y),
+                fy: 0.0,
+                xt: &[],
+                scratch: (&mut [], &mut []),
+                dst,
+            });
+        });
     } else {
         let yt = linear_taps(h, dst_h);
         out.par_chunks_mut(dst_w).enumerate().for_each_init(
             || (vec![0.0f32; nc], vec![0.0f32; nc]),
             |(top, bottom), (dy, dst)| {
                 let (sy, sy1, fy) = yt[dy];
-                vertical_row(&hpass, nc, h, kernel, sy, top);
-                vertical_row(&hpass, nc, h, kernel, sy1, bottom);
-                let b0 = 1.0 - fy;
-                for (((d, &(_, _, fx)), t), b) in dst
-                    .iter_mut()
-                    .zip(&xt)
-                    .zip(top.chunks_exact(2))
-                    .zip(bottom.chunks_exact(2))
-                {
-                    let a = t[0] * (1.0 - fx) + t[1] * fx;
-                    let c = b[0] * (1.0 - fx) + b[1] * fx;
-                    *d = b0 * a + fy * c;
-                }
+                arch.dispatch(VerticalRows {
+                    hpass: &hpass,
+                    columns: nc,
+                    rows: h,
+                    kernel,
+                    ys: (sy, sy1),
+                    fy,
+                    xt: &xt,
+                    scratch: (top, bottom),
+                    dst,
+                });
             },
         );
     }
     pool.recycle_floats(hpass);
     ImageF32::from_vec(dst_w, dst_h, out).expect("dst_w * dst_h pixels")
+}
+
+/// One row of the horizontal pass of [`blurred_level`] as a [`pulp::WithSimd`] operation.
+struct HorizontalRow<'a> {
+    row: &'a [f32],
+    kernel: &'a [f32],
+    /// The source columns whose blurred values are kept (all of them when `all_columns`).
+    columns: &'a [usize],
+    all_columns: bool,
+    /// Filter the whole row into `full`, then pick the columns.
+    whole_rows: bool,
+    padded: &'a mut Vec<f32>,
+    full: &'a mut [f32],
+    dst: &'a mut [f32],
+}
+
+impl pulp::WithSimd for HorizontalRow<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        let Self {
+            row,
+            kernel,
+            columns,
+            all_columns,
+            whole_rows,
+            padded,
+            full,
+            dst,
+        } = self;
+        let (w, ksize) = (row.len(), kernel.len());
+        pad_row(row, ksize, padded);
+        let filter_whole = |dst: &mut [f32]| {
+            let dst = &mut dst[..w];
+            dst.fill(0.0);
+            for (t, &k) in kernel.iter().enumerate() {
+                for (d, &s) in dst.iter_mut().zip(&padded[t..t + w]) {
+                    *d += k * s;
+                }
+            }
+        };
+        if all_columns {
+            filter_whole(dst);
+        } else if whole_rows {
+            filter_whole(full);
+            for (d, &c) in dst.iter_mut().zip(columns) {
+                *d = full[c];
+            }
+        } else {
+            for (d, &c) in dst.iter_mut().zip(columns) {
+                let mut acc = 0.0f32;
+                for (&k, &s) in kernel.iter().zip(&padded[c..c + ksize]) {
+                    acc += k * s;
+                }
+                *d = acc;
+            }
+        }
+    }
+}
+
+/// One output row of the vertical pass (and resize) of [`blurred_level`] as a
+/// [`pulp::WithSimd`] operation: with `xt` empty, `dst` is row `ys.0` of the vertical pass;
+/// otherwise rows `ys.0` and `ys.1` go to `scratch` and `dst` gets their bilinear blend.
+struct VerticalRows<'a> {
+    hpass: &'a [f32],
+    columns: usize,
+    rows: usize,
+    kernel: &'a [f32],
+    ys: (usize, usize),
+    fy: f32,
+    xt: &'a [(usize, usize, f32)],
+    scratch: (&'a mut [f32], &'a mut [f32]),
+    dst: &'a mut [f32],
+}
+
+impl pulp::WithSimd for VerticalRows<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        let Self {
+            hpass,
+            columns: nc,
+            rows: h,
+            kernel,
+            ys: (sy, sy1),
+            fy,
+            xt,
+            scratch: (top, bottom),
+            dst,
+        } = self;
+        if xt.is_empty() {
+            vertical_row(hpass, nc, h, kernel, sy, dst);
+            return;
+        }
+        vertical_row(hpass, nc, h, kernel, sy, top);
+        vertical_row(hpass, nc, h, kernel, sy1, bottom);
+        let b0 = 1.0 - fy;
+        for (((d, &(_, _, fx)), t), b) in dst
+            .iter_mut()
+            .zip(xt)
+            .zip(top.chunks_exact(2))
+            .zip(bottom.chunks_exact(2))
+        {
+            let a = t[0] * (1.0 - fx) + t[1] * fx;
+            let c = b[0] * (1.0 - fx) + b[1] * fx;
+            *d = b0 * a + fy * c;
+        }
+    }
 }
 
 /// The kernels of the polynomial expansion, as slices of `n + 1` taps from the centre out,
