@@ -13,6 +13,10 @@
 //! - [`update_matrices_row`]: `FarnebackUpdateMatrices` for one row, the bilinear sampling of
 //!   the second frame's expansion written as two 4-lane multiply-adds per tap.
 //!
+//! The row kernels (level images, expansion, normal equations, box update) run through
+//! `pulp` dispatch, compiled for AVX2 where the CPU has it; Rust never fuses a multiply and an
+//! add on its own, so the values are the same on every path.
+//!
 //! Conventions: images are row-major f32; an expansion is one [`Coeffs`] per pixel in OpenCV's
 //! channel order `[r3, r2, r5, r4, r6, 0, 0, 0]` (see `farneback.rs`).
 

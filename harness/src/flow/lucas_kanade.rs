@@ -22,7 +22,11 @@
 //!   second frame and rejected if it lands farther than `fb_threshold` pixels from its start.
 //!
 //! Integer sums are exact (`i64`), where OpenCV accumulates in `float`; the difference is
-//! below OpenCV's own float rounding. Points run in parallel (rayon, order-preserving), the
+//! below OpenCV's own float rounding. Speed: the window loops run over rows rounded up to whole
+//! 8-lane vectors (the columns past the window masked to zero), specialised for the constant
+//! row lengths 8..=32, and the per-point tracking, the `pyrDown` rows and the Scharr rows are
+//! compiled for AVX2 through `pulp` dispatch; all of it is integer arithmetic, so every path
+//! gives the same result. Points run in parallel (rayon, order-preserving), the
 //! pyramid rows too, and `detect_and_track` builds both pyramids while the corners are found;
 //! output is the same for any thread count. The second frame's pyramid has no derivative
 //! planes unless the forward-backward check tracks back from it.
