@@ -13,6 +13,10 @@
 //! - [`update_matrices_row`]: `FarnebackUpdateMatrices` for one row, the bilinear sampling of
 //!   the second frame's expansion written as two 4-lane multiply-adds per tap.
 //!
+//! The row kernels (level images, expansion, normal equations, box update) run through
+//! `pulp` dispatch, compiled for AVX2 where the CPU has it; Rust never fuses a multiply and an
+//! add on its own, so the values are the same on every path.
+//!
 //! Conventions: images are row-major f32; an expansion is one [`Coeffs`] per pixel in OpenCV's
 //! channel order `[r3, r2, r5, r4, r6, 0, 0, 0]` (see `farneback.rs`).
 
@@ -109,6 +113,7 @@ fn linear_taps(src_len: usize, dst_len: usize) -> Vec<(usize, usize, f32)> {
 }
 
 /// Pads `row` by the reflect-101 border for a kernel of `ksize` taps anchored at its centre.
+#[inline(always)]
 fn pad_row(row: &[f32], ksize: usize, padded: &mut Vec<f32>) {
     let n = row.len();
     let anchor = ksize / 2;
@@ -123,6 +128,7 @@ fn pad_row(row: &[f32], ksize: usize, padded: &mut Vec<f32>) {
 }
 
 /// `dst[j] = sum_t kernel[t] * hpass[border(y + t - anchor)][j]`, summed tap by tap from 0.
+#[inline(always)]
 fn vertical_row(hpass: &[f32], columns: usize, rows: usize, kernel: &[f32], y: usize, dst: &mut [f32]) {
     let anchor = kernel.len() / 2;
     dst.fill(0.0);
@@ -149,7 +155,6 @@ pub(crate) fn blurred_level(
     pool: &BufferPool,
 ) -> ImageF32 {
     let (w, h) = src.dimensions();
-    let ksize = kernel.len();
     let same_size = (dst_w, dst_h) == (w, h);
     let xt = if same_size {
         Vec::new()
@@ -165,57 +170,173 @@ pub(crate) fn blurred_level(
     let all_columns = columns.len() == w && columns.iter().enumerate().all(|(j, &c)| j == c);
     let nc = columns.len();
     let mut hpass = pool.floats_to_overwrite(nc * h);
-    hpass
-        .par_chunks_mut(nc)
-        .enumerate()
-        .for_each_init(Vec::new, |padded, (y, dst)| {
-            pad_row(src.row(y), ksize, padded);
-            if all_columns {
-                dst.fill(0.0);
-                for (t, &k) in kernel.iter().enumerate() {
-                    for (d, &s) in dst.iter_mut().zip(&padded[t..t + w]) {
-                        *d += k * s;
-                    }
-                }
-            } else {
-                for (d, &c) in dst.iter_mut().zip(&columns) {
-                    let mut acc = 0.0f32;
-                    for (&k, &s) in kernel.iter().zip(&padded[c..c + ksize]) {
-                        acc += k * s;
-                    }
-                    *d = acc;
-                }
-            }
-        });
+    // Filtering the whole row (contiguous, vectorised) and picking the columns beats a dot
+    // product per picked column once they are a quarter of the row or more; the sums are the
+    // same either way (tap by tap from 0.0).
+    let whole_rows = all_columns || nc * 4 >= w;
+    let arch = pulp::Arch::new();
+    hpass.par_chunks_mut(nc).enumerate().for_each_init(
+        || (Vec::new(), vec![0.0f32; if all_columns { 0 } else { w }]),
+        |(padded, full), (y, dst)| {
+            arch.dispatch(HorizontalRow {
+                row: src.row(y),
+                kernel,
+                columns: &columns,
+                all_columns,
+                whole_rows,
+                padded,
+                full,
+                dst,
+            });
+        },
+    );
     let mut out = pool.floats_to_overwrite(dst_w * dst_h);
     if same_size {
-        out.par_chunks_mut(w)
-            .enumerate()
-            .for_each(|(y, dst)| vertical_row(&hpass, nc, h, kernel, y, dst));
+        out.par_chunks_mut(w).enumerate().for_each(|(y, dst)| {
+            arch.dispatch(VerticalRows {
+                hpass: &hpass,
+                columns: nc,
+                rows: h,
+                kernel,
+                ys: (y, y),
+                fy: 0.0,
+                xt: &[],
+                scratch: (&mut [], &mut []),
+                dst,
+            });
+        });
     } else {
         let yt = linear_taps(h, dst_h);
         out.par_chunks_mut(dst_w).enumerate().for_each_init(
             || (vec![0.0f32; nc], vec![0.0f32; nc]),
             |(top, bottom), (dy, dst)| {
                 let (sy, sy1, fy) = yt[dy];
-                vertical_row(&hpass, nc, h, kernel, sy, top);
-                vertical_row(&hpass, nc, h, kernel, sy1, bottom);
-                let b0 = 1.0 - fy;
-                for (((d, &(_, _, fx)), t), b) in dst
-                    .iter_mut()
-                    .zip(&xt)
-                    .zip(top.chunks_exact(2))
-                    .zip(bottom.chunks_exact(2))
-                {
-                    let a = t[0] * (1.0 - fx) + t[1] * fx;
-                    let c = b[0] * (1.0 - fx) + b[1] * fx;
-                    *d = b0 * a + fy * c;
-                }
+                arch.dispatch(VerticalRows {
+                    hpass: &hpass,
+                    columns: nc,
+                    rows: h,
+                    kernel,
+                    ys: (sy, sy1),
+                    fy,
+                    xt: &xt,
+                    scratch: (top, bottom),
+                    dst,
+                });
             },
         );
     }
     pool.recycle_floats(hpass);
     ImageF32::from_vec(dst_w, dst_h, out).expect("dst_w * dst_h pixels")
+}
+
+/// One row of the horizontal pass of [`blurred_level`] as a [`pulp::WithSimd`] operation.
+struct HorizontalRow<'a> {
+    row: &'a [f32],
+    kernel: &'a [f32],
+    /// The source columns whose blurred values are kept (all of them when `all_columns`).
+    columns: &'a [usize],
+    all_columns: bool,
+    /// Filter the whole row into `full`, then pick the columns.
+    whole_rows: bool,
+    padded: &'a mut Vec<f32>,
+    full: &'a mut [f32],
+    dst: &'a mut [f32],
+}
+
+impl pulp::WithSimd for HorizontalRow<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        let Self {
+            row,
+            kernel,
+            columns,
+            all_columns,
+            whole_rows,
+            padded,
+            full,
+            dst,
+        } = self;
+        let (w, ksize) = (row.len(), kernel.len());
+        pad_row(row, ksize, padded);
+        let filter_whole = |dst: &mut [f32]| {
+            let dst = &mut dst[..w];
+            dst.fill(0.0);
+            for (t, &k) in kernel.iter().enumerate() {
+                for (d, &s) in dst.iter_mut().zip(&padded[t..t + w]) {
+                    *d += k * s;
+                }
+            }
+        };
+        if all_columns {
+            filter_whole(dst);
+        } else if whole_rows {
+            filter_whole(full);
+            for (d, &c) in dst.iter_mut().zip(columns) {
+                *d = full[c];
+            }
+        } else {
+            for (d, &c) in dst.iter_mut().zip(columns) {
+                let mut acc = 0.0f32;
+                for (&k, &s) in kernel.iter().zip(&padded[c..c + ksize]) {
+                    acc += k * s;
+                }
+                *d = acc;
+            }
+        }
+    }
+}
+
+/// One output row of the vertical pass (and resize) of [`blurred_level`] as a
+/// [`pulp::WithSimd`] operation: with `xt` empty, `dst` is row `ys.0` of the vertical pass;
+/// otherwise rows `ys.0` and `ys.1` go to `scratch` and `dst` gets their bilinear blend.
+struct VerticalRows<'a> {
+    hpass: &'a [f32],
+    columns: usize,
+    rows: usize,
+    kernel: &'a [f32],
+    ys: (usize, usize),
+    fy: f32,
+    xt: &'a [(usize, usize, f32)],
+    scratch: (&'a mut [f32], &'a mut [f32]),
+    dst: &'a mut [f32],
+}
+
+impl pulp::WithSimd for VerticalRows<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        let Self {
+            hpass,
+            columns: nc,
+            rows: h,
+            kernel,
+            ys: (sy, sy1),
+            fy,
+            xt,
+            scratch: (top, bottom),
+            dst,
+        } = self;
+        if xt.is_empty() {
+            vertical_row(hpass, nc, h, kernel, sy, dst);
+            return;
+        }
+        vertical_row(hpass, nc, h, kernel, sy, top);
+        vertical_row(hpass, nc, h, kernel, sy1, bottom);
+        let b0 = 1.0 - fy;
+        for (((d, &(_, _, fx)), t), b) in dst
+            .iter_mut()
+            .zip(xt)
+            .zip(top.chunks_exact(2))
+            .zip(bottom.chunks_exact(2))
+        {
+            let a = t[0] * (1.0 - fx) + t[1] * fx;
+            let c = b[0] * (1.0 - fx) + b[1] * fx;
+            *d = b0 * a + fy * c;
+        }
+    }
 }
 
 /// The kernels of the polynomial expansion, as slices of `n + 1` taps from the centre out,
@@ -291,6 +412,7 @@ pub(crate) struct PolyRowScratch {
 }
 
 /// `FarnebackPolyExp` for row `y` of `src` with `poly_n = N`.
+#[inline(always)]
 pub(crate) fn poly_expand_row_fixed<const N: usize>(
     src: &ImageF32,
     k: &PolyTaps,
@@ -393,6 +515,7 @@ pub(crate) struct UpdateScratch {
 /// arithmetic for every pixel (a weight of 1 multiplies exactly). A position is in range
 /// when `0 <= x + dx < w - 1` and `0 <= y + dy < h - 1` (OpenCV's test on `floor`, done on
 /// the float; a NaN position, which finite frames never produce, counts as out of range).
+#[inline(always)]
 pub(crate) fn update_matrices_row(
     c0: &[Coeffs],
     c1: &[Coeffs],
@@ -430,9 +553,17 @@ pub(crate) fn update_matrices_row(
             let i0 = y1 * w + x1;
             let top = &c1[i0..i0 + 2];
             let bottom = &c1[i0 + w..i0 + w + 2];
-            let (q00, q01, q10, q11) = (&top[0], &top[1], &bottom[0], &bottom[1]);
+            let (q00, q01, q10, q11) = (top[0], top[1], bottom[0], bottom[1]);
+            // Whole-array arithmetic (one 8-lane vector with AVX2), summed in the same order.
+            let (mut t0, mut t1, mut t2, mut t3) = ([0f32; 8], [0f32; 8], [0f32; 8], [0f32; 8]);
             for c in 0..8 {
-                sample[c] = a00 * q00[c] + a01 * q01[c] + a10 * q10[c] + a11 * q11[c];
+                t0[c] = a00 * q00[c];
+                t1[c] = a01 * q01[c];
+                t2[c] = a10 * q10[c];
+                t3[c] = a11 * q11[c];
+            }
+            for c in 0..8 {
+                sample[c] = t0[c] + t1[c] + t2[c] + t3[c];
             }
         } else {
             *sample = [0.0, 0.0, p0[2], p0[3], p0[4], 0.0, 0.0, 0.0];
@@ -482,12 +613,58 @@ pub(crate) fn update_matrices_row(
     }
 }
 
+/// [`update_matrices_row`] as a [`pulp::WithSimd`] operation.
+pub(crate) struct UpdateMatricesRow<'a> {
+    pub c0: &'a [Coeffs],
+    pub c1: &'a [Coeffs],
+    pub size: (usize, usize),
+    pub flow_row: &'a [f32],
+    pub y: usize,
+    pub scratch: &'a mut UpdateScratch,
+    pub m_row: &'a mut [f32],
+}
+
+impl pulp::WithSimd for UpdateMatricesRow<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        update_matrices_row(
+            self.c0,
+            self.c1,
+            self.size,
+            self.flow_row,
+            self.y,
+            self.scratch,
+            self.m_row,
+        );
+    }
+}
+
+/// [`poly_expand_row_fixed`] as a [`pulp::WithSimd`] operation.
+pub(crate) struct PolyExpandRow<'a, const N: usize> {
+    pub src: &'a ImageF32,
+    pub taps: &'a PolyTaps<'a>,
+    pub y: usize,
+    pub scratch: &'a mut PolyRowScratch,
+    pub out: &'a mut [Coeffs],
+}
+
+impl<const N: usize> pulp::WithSimd for PolyExpandRow<'_, N> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        poly_expand_row_fixed::<N>(self.src, self.taps, self.y, self.scratch, self.out);
+    }
+}
+
 /// Rows per band of the box filter's running vertical sum. Fixed (not per thread) so that
 /// the output does not depend on the thread count.
 pub(crate) const BAND_ROWS: usize = 32;
 
 /// Solves the smoothed 2x2 system of one pixel (OpenCV's `idet` with `+ 1e-3`).
-#[inline]
+#[inline(always)]
 pub(crate) fn solve(g11: f64, g12: f64, g22: f64, h1: f64, h2: f64, out: &mut [f32]) {
     let idet = 1.0 / (g11 * g22 - g12 * g12 + 1e-3);
     out[0] = ((g11 * h2 - g12 * h1) * idet) as f32;
@@ -496,7 +673,7 @@ pub(crate) fn solve(g11: f64, g12: f64, g22: f64, h1: f64, h2: f64, out: &mut [f
 
 /// [`solve`] for window sums `sums` = [g11, g12, g22, h1, h2] times `scale` (the window's
 /// 1 / area).
-#[inline]
+#[inline(always)]
 pub(crate) fn solve_scaled(sums: &[f64; 5], scale: f64, out: &mut [f32]) {
     solve(
         sums[0] * scale,
@@ -513,90 +690,137 @@ pub(crate) fn solve_scaled(sums: &[f64; 5], scale: f64, out: &mut [f32]) {
 /// and solve for the flow. The vertical sums run down each band of [`BAND_ROWS`] rows (f64,
 /// as OpenCV), one plane at a time; the horizontal running sum and the solve per pixel.
 pub(crate) fn update_flow_box(m: &[f32], w: usize, h: usize, winsize: usize, flow: &mut [f32]) {
-    let r = winsize / 2;
-    let scale = 1.0 / (winsize * winsize) as f64;
     // The running column sums, one plane per term, padded by r + 1 replicated columns.
-    let pad = r + 1;
-    let pw = w + 2 * pad;
+    let pw = w + 2 * (winsize / 2 + 1);
+    let arch = pulp::Arch::new();
     flow.par_chunks_mut(BAND_ROWS * w * 2).enumerate().for_each_init(
         || vec![0.0f64; pw * 5],
         |vsum, (band, out)| {
-            let y0 = band * BAND_ROWS;
-            let mrow = |y: isize| {
-                let y = y.clamp(0, h as isize - 1) as usize;
-                &m[y * w * 5..(y + 1) * w * 5]
-            };
-            for (plane, c) in vsum.chunks_exact_mut(pw).zip(0..) {
-                let inner = &mut plane[pad..pad + w];
-                inner.fill(0.0);
-                for j in -(r as isize)..=r as isize {
-                    for (s, &v) in inner.iter_mut().zip(&mrow(y0 as isize + j)[c * w..(c + 1) * w]) {
-                        *s += f64::from(v);
-                    }
-                }
-            }
-            for (i, frow) in out.chunks_exact_mut(w * 2).enumerate() {
-                let y = (y0 + i) as isize;
-                let (add, sub) = (mrow(y + r as isize), mrow(y - r as isize - 1));
-                for ((plane, add), sub) in vsum
-                    .chunks_exact_mut(pw)
-                    .zip(add.chunks_exact(w))
-                    .zip(sub.chunks_exact(w))
-                {
-                    if i > 0 {
-                        for ((s, &a), &b) in plane[pad..pad + w].iter_mut().zip(add).zip(sub) {
-                            *s += f64::from(a) - f64::from(b);
-                        }
-                    }
-                    let (first, last) = (plane[pad], plane[pad + w - 1]);
-                    plane[..pad].fill(first);
-                    plane[pad + w..].fill(last);
-                }
-                let (v0, rest) = vsum.split_at(pw);
-                let (v1, rest) = rest.split_at(pw);
-                let (v2, rest) = rest.split_at(pw);
-                let (v3, v4) = rest.split_at(pw);
-                let planes = [v0, v1, v2, v3, &v4[..pw]];
-                // Horizontal running sum over columns x - r ..= x + r.
-                let mut acc = [0.0f64; 5];
-                for (a, plane) in acc.iter_mut().zip(planes) {
-                    for &v in &plane[1..2 * r + 2] {
-                        *a += v;
-                    }
-                }
-                let n = w - 1;
-                let added = |p| window(p, pad + r + 1, n);
-                let removed = |p| window(p, pad - r, n);
-                let (first, rest) = frow.split_at_mut(2);
-                solve_scaled(&acc, scale, first);
-                let (a0, a1, a2, a3, a4) = (
-                    added(planes[0]),
-                    added(planes[1]),
-                    added(planes[2]),
-                    added(planes[3]),
-                    added(planes[4]),
-                );
-                let (b0, b1, b2, b3, b4) = (
-                    removed(planes[0]),
-                    removed(planes[1]),
-                    removed(planes[2]),
-                    removed(planes[3]),
-                    removed(planes[4]),
-                );
-                for (x, o) in (0..n).zip(rest.chunks_exact_mut(2)) {
-                    acc[0] += a0[x] - b0[x];
-                    acc[1] += a1[x] - b1[x];
-                    acc[2] += a2[x] - b2[x];
-                    acc[3] += a3[x] - b3[x];
-                    acc[4] += a4[x] - b4[x];
-                    solve_scaled(&acc, scale, o);
-                }
-            }
+            arch.dispatch(BoxBand {
+                m,
+                w,
+                h,
+                winsize,
+                band,
+                vsum,
+                out,
+            });
         },
     );
 }
 
+/// One band of [`update_flow_box`] as a [`pulp::WithSimd`] operation (a struct: closures are
+/// not reliably inlined into pulp's `#[target_feature]` function).
+struct BoxBand<'a> {
+    m: &'a [f32],
+    w: usize,
+    h: usize,
+    winsize: usize,
+    band: usize,
+    vsum: &'a mut [f64],
+    out: &'a mut [f32],
+}
+
+impl pulp::WithSimd for BoxBand<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        box_band(self);
+    }
+}
+
+/// The flow of the rows of one band of [`update_flow_box`].
+#[inline(always)]
+fn box_band(b: BoxBand<'_>) {
+    let BoxBand {
+        m,
+        w,
+        h,
+        winsize,
+        band,
+        vsum,
+        out,
+    } = b;
+    let r = winsize / 2;
+    let scale = 1.0 / (winsize * winsize) as f64;
+    let pad = r + 1;
+    let pw = w + 2 * pad;
+    let y0 = band * BAND_ROWS;
+    let mrow = |y: isize| {
+        let y = y.clamp(0, h as isize - 1) as usize;
+        &m[y * w * 5..(y + 1) * w * 5]
+    };
+    for (plane, c) in vsum.chunks_exact_mut(pw).zip(0..) {
+        let inner = &mut plane[pad..pad + w];
+        inner.fill(0.0);
+        for j in -(r as isize)..=r as isize {
+            for (s, &v) in inner.iter_mut().zip(&mrow(y0 as isize + j)[c * w..(c + 1) * w]) {
+                *s += f64::from(v);
+            }
+        }
+    }
+    for (i, frow) in out.chunks_exact_mut(w * 2).enumerate() {
+        let y = (y0 + i) as isize;
+        let (add, sub) = (mrow(y + r as isize), mrow(y - r as isize - 1));
+        for ((plane, add), sub) in vsum
+            .chunks_exact_mut(pw)
+            .zip(add.chunks_exact(w))
+            .zip(sub.chunks_exact(w))
+        {
+            if i > 0 {
+                for ((s, &a), &b) in plane[pad..pad + w].iter_mut().zip(add).zip(sub) {
+                    *s += f64::from(a) - f64::from(b);
+                }
+            }
+            let (first, last) = (plane[pad], plane[pad + w - 1]);
+            plane[..pad].fill(first);
+            plane[pad + w..].fill(last);
+        }
+        let (v0, rest) = vsum.split_at(pw);
+        let (v1, rest) = rest.split_at(pw);
+        let (v2, rest) = rest.split_at(pw);
+        let (v3, v4) = rest.split_at(pw);
+        let planes = [v0, v1, v2, v3, &v4[..pw]];
+        // Horizontal running sum over columns x - r ..= x + r.
+        let mut acc = [0.0f64; 5];
+        for (a, plane) in acc.iter_mut().zip(planes) {
+            for &v in &plane[1..2 * r + 2] {
+                *a += v;
+            }
+        }
+        let n = w - 1;
+        let added = |p| window(p, pad + r + 1, n);
+        let removed = |p| window(p, pad - r, n);
+        let (first, rest) = frow.split_at_mut(2);
+        solve_scaled(&acc, scale, first);
+        let (a0, a1, a2, a3, a4) = (
+            added(planes[0]),
+            added(planes[1]),
+            added(planes[2]),
+            added(planes[3]),
+            added(planes[4]),
+        );
+        let (b0, b1, b2, b3, b4) = (
+            removed(planes[0]),
+            removed(planes[1]),
+            removed(planes[2]),
+            removed(planes[3]),
+            removed(planes[4]),
+        );
+        for (x, o) in (0..n).zip(rest.chunks_exact_mut(2)) {
+            acc[0] += a0[x] - b0[x];
+            acc[1] += a1[x] - b1[x];
+            acc[2] += a2[x] - b2[x];
+            acc[3] += a3[x] - b3[x];
+            acc[4] += a4[x] - b4[x];
+            solve_scaled(&acc, scale, o);
+        }
+    }
+}
+
 /// `p[start..start + n]`.
+#[inline(always)]
 fn window(p: &[f64], start: usize, n: usize) -> &[f64] {
     &p[start..start + n]
 }
