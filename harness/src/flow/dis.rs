@@ -61,7 +61,7 @@ use crate::error::MethodError;
 use crate::features::corners::reflect101;
 use crate::flow::registry::{MethodKind, MethodSpec, ParamSpec};
 use crate::flow::{DenseFlow, DenseFlowStream, FlowMethod};
-use crate::imgproc::resize::resize_linear;
+use crate::imgproc::resize::{linear_taps, resize_linear};
 use crate::params::{ParamMap, ParamReader, ParamValue};
 
 /// The registry name.
@@ -73,6 +73,14 @@ const BORDER: usize = 16;
 /// of the coarse levels and the refinement run on one thread instead of paying a wake-up each.
 fn rows_per_task(w: usize) -> usize {
     (1usize << 14).div_ceil(w.max(1))
+}
+
+/// Runs `f` on a thread of rayon's pool. DIS makes a few hundred small parallel calls per
+/// frame pair (rows of small pyramid levels, SOR sweeps); called from outside the pool, each of
+/// them would hand its work to a pool thread and wait for it (two context switches, about as
+/// long as the work itself at these sizes), while inside the pool they run on the spot.
+fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    rayon::scope(|_| f())
 }
 
 /// OpenCV's fixed stripe count of the inverse search with spatial propagation.
@@ -347,37 +355,13 @@ impl Dis {
         }
         let l = &prev.levels[0];
         let factor = (1u32 << p.finest_scale) as f32;
-        let (w, h) = (prev.width, prev.height);
-        let (u, v) = rayon::join(
-            || resize_linear(&ux, l.w, l.h, 1, w, h),
-            || resize_linear(&uy, l.w, l.h, 1, w, h),
-        );
-        // Scaled into the field row-parallel, with `FlowField::from_planes`'s validity rule
-        // (a non-finite or |c| >= 1e9 vector is invalid and zero).
-        let mut field = FlowField::new(w, h);
-        let (fu, fv, valid) = field.planes_mut();
-        fu.par_chunks_mut(w)
-            .zip(fv.par_chunks_mut(w))
-            .zip(valid.par_chunks_mut(w))
-            .enumerate()
-            .for_each(|(y, ((ru, rv), rk))| {
-                let (su, sv) = (&u[y * w..(y + 1) * w], &v[y * w..(y + 1) * w]);
-                for x in 0..w {
-                    ru[x] = su[x] * factor;
-                    rv[x] = sv[x] * factor;
-                    // `abs() < 1e9` is false for NaN and infinities too.
-                    rk[x] = ru[x].abs() < 1e9 && rv[x].abs() < 1e9;
-                }
-                for ((a, b), _) in ru
-                    .iter_mut()
-                    .zip(rv.iter_mut())
-                    .zip(rk.iter())
-                    .filter(|(_, k)| !**k)
-                {
-                    (*a, *b) = (0.0, 0.0);
-                }
-            });
-        Ok(field)
+        Ok(upsample_to_field(
+            &ux,
+            &uy,
+            (l.w, l.h),
+            factor,
+            (prev.width, prev.height),
+        ))
     }
 
     /// A stream over consecutive frames reusing each frame's pyramid.
@@ -388,6 +372,81 @@ impl Dis {
             previous: None,
         }
     }
+}
+
+/// The finest level's flow `(u, v)` of size `src` resized to `dst` (OpenCV `INTER_LINEAR`, the
+/// arithmetic of [`resize_linear`]) and multiplied by `factor`, written straight into a field
+/// with `FlowField::from_planes`'s validity rule (a non-finite or `|c| >= 1e9` vector is invalid
+/// and zero). Rows run in parallel; each task keeps the two horizontally interpolated source
+/// rows it blends and interpolates a source row only when it first needs it, so there are no
+/// frame-sized temporaries (their page faults cost more than the arithmetic here).
+fn upsample_to_field(
+    u: &[f32],
+    v: &[f32],
+    src: (usize, usize),
+    factor: f32,
+    dst: (usize, usize),
+) -> FlowField {
+    let ((sw, sh), (w, h)) = (src, dst);
+    let mut field = FlowField::new(w, h);
+    if w == 0 || h == 0 || sw == 0 || sh == 0 {
+        return field;
+    }
+    let (xt, yt) = (linear_taps(sw, w), linear_taps(sh, h));
+    // One source row of both planes, interpolated horizontally as `resize_linear` does.
+    let horizontal = |y: usize, out_u: &mut [f32], out_v: &mut [f32]| {
+        let (ru, rv) = (&u[y * sw..(y + 1) * sw], &v[y * sw..(y + 1) * sw]);
+        for ((ou, ov), &(s, f)) in out_u.iter_mut().zip(out_v.iter_mut()).zip(&xt) {
+            let s1 = (s + 1).min(sw - 1);
+            *ou = ru[s] * (1.0 - f) + ru[s1] * f;
+            *ov = rv[s] * (1.0 - f) + rv[s1] * f;
+        }
+    };
+    let (fu, fv, valid) = field.planes_mut();
+    fu.par_chunks_mut(w)
+        .zip(fv.par_chunks_mut(w))
+        .zip(valid.par_chunks_mut(w))
+        .enumerate()
+        .with_min_len(rows_per_task(w))
+        .for_each_init(
+            || {
+                [
+                    (usize::MAX, vec![0f32; w], vec![0f32; w]),
+                    (usize::MAX, vec![0f32; w], vec![0f32; w]),
+                ]
+            },
+            |slots, (dy, ((ru, rv), rk))| {
+                let (sy, fy) = yt[dy];
+                let sy1 = (sy + 1).min(sh - 1);
+                // Slot 0 holds row `sy`, slot 1 row `sy1` (a row moves from 1 to 0 as dy grows).
+                if slots[0].0 != sy {
+                    if slots[1].0 == sy {
+                        slots.swap(0, 1);
+                    } else {
+                        let (_, a, b) = &mut slots[0];
+                        horizontal(sy, a, b);
+                        slots[0].0 = sy;
+                    }
+                }
+                if slots[1].0 != sy1 {
+                    let (_, a, b) = &mut slots[1];
+                    horizontal(sy1, a, b);
+                    slots[1].0 = sy1;
+                }
+                let [(_, u0, v0), (_, u1, v1)] = &*slots;
+                let b0 = 1.0 - fy;
+                for x in 0..w {
+                    ru[x] = (b0 * u0[x] + fy * u1[x]) * factor;
+                    rv[x] = (b0 * v0[x] + fy * v1[x]) * factor;
+                    // `abs() < 1e9` is false for NaN and infinities too.
+                    rk[x] = ru[x].abs() < 1e9 && rv[x].abs() < 1e9;
+                    if !rk[x] {
+                        (ru[x], rv[x]) = (0.0, 0.0);
+                    }
+                }
+            },
+        );
+    field
 }
 
 /// The per-frame data DIS needs, reusable as either frame of a pair.
@@ -818,7 +877,7 @@ const ZETA_SQ: f32 = 0.1 * 0.1;
 /// h = [Ixx, Ixy, Iyy, Ixz, Iyz]), each robustly weighted as OpenCV's `VariationalRefinement`
 /// does; `weights` = [delta / 2, gamma / 2, epsilon^2]. Shared by the fast path and its
 /// reference, which differ in memory layout only.
-#[inline]
+#[inline(always)]
 fn data_terms(g: [f32; 3], h: [f32; 5], duk: f32, dvk: f32, weights: [f32; 3]) -> [f32; 5] {
     let [delta2, gamma2, eps_sq] = weights;
     let [gx, gy, gz] = g;
@@ -847,6 +906,13 @@ fn data_terms(g: [f32; 3], h: [f32; 5], duk: f32, dvk: f32, weights: [f32; 3]) -
 }
 
 /// OpenCV's `VariationalRefinement::calcUV` on one scale (see the module docs).
+///
+/// After the derivatives everything runs on the red-black split ([`RedBlack`], as OpenCV's
+/// `RedBlackBuffer`): the derivatives and the base flow are split once per call, each
+/// fixed-point iteration then computes its smoothness weights, its linear system and its SOR
+/// sweeps colour by colour on contiguous rows (vectorised, dispatched through `pulp`), and the
+/// increments are merged back once at the end. The per-pixel arithmetic is that of
+/// [`variational_refinement_reference`], so the two agree bit for bit.
 #[inline(never)] // a phase of its own in profiles
 fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [f32], v: &mut [f32]) {
     const OMEGA: f32 = 1.6;
@@ -886,182 +952,259 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
     let ixz: Vec<f32> = i1x.iter().zip(&i0x).map(|(a, b)| a - b).collect();
     let iyz: Vec<f32> = i1y.iter().zip(&i0y).map(|(a, b)| a - b).collect();
 
-    // The increments live in arrays padded by one pixel (zero), and every edge weight that
-    // leaves the image is zero, so the SOR loop has no branches.
-    let pw = w + 2;
-    let mut du = vec![0f32; pw * (h + 2)];
-    let mut dv = vec![0f32; pw * (h + 2)];
-    // Per pixel (padded layout): right and down edge weights.
-    let mut wr = vec![0f32; pw * (h + 2)];
-    let mut wd = vec![0f32; pw * (h + 2)];
-    // Per pixel (unpadded): constant parts of the two equations and their inverse diagonals.
-    let mut rhs = vec![[0f32; 5]; w * h];
-    // The base flow in the padded layout (zero border: every weight that reads it there is
-    // zero), so the loops below need no edge branches.
-    let pad = |f: &[f32]| {
-        let mut out = vec![0f32; pw * (h + 2)];
-        out.par_chunks_mut(pw)
-            .skip(1)
-            .take(h)
-            .enumerate()
-            .with_min_len(rows_per_task(w))
-            .for_each(|(y, row)| row[1..=w].copy_from_slice(&f[y * w..(y + 1) * w]));
-        out
-    };
-    let (pu, pv) = (pad(u), pad(v));
-    // The full flow u + du, padded with a replicated right column and bottom row, so that the
-    // forward differences there are zero (OpenCV's repeated border).
-    let mut full_u = vec![0f32; pw * (h + 2)];
-    let mut full_v = vec![0f32; pw * (h + 2)];
+    let rb = RedBlack::new(w, h);
+    let arch = pulp::Arch::new();
+    // Per colour: the derivatives [Ix, Iy, Iz, Ixx, Ixy, Iyy, Ixz, Iyz] and the base flow, all
+    // zero in the padding (every weight that reads the padding is zero too).
+    let derivs: Vec<[Vec<f32>; 2]> = [&ix, &iy, &iz, &ixx, &ixy, &iyy, &ixz, &iyz]
+        .par_iter()
+        .map(|f| rb.split_plain(f))
+        .collect();
+    let (base_u, base_v) = rayon::join(|| rb.split_plain(u), || rb.split_plain(v));
+    let len = rb.len();
+    let zeros = || [vec![0f32; len], vec![0f32; len]];
+    let (mut du, mut dv) = (zeros(), zeros());
+    let (mut wr, mut wd) = (zeros(), zeros());
+    let mut consts = [vec![0f32; 5 * len], vec![0f32; 5 * len]];
+    let l = rb.stride;
+    let task = rows_per_task(w);
     for _ in 0..p.variational_refinement_iterations {
-        full_u
-            .par_chunks_mut(pw)
-            .zip(full_v.par_chunks_mut(pw))
-            .skip(1)
-            .take(h)
-            .enumerate()
-            .with_min_len(rows_per_task(w))
-            .for_each(|(y, (fu, fv))| {
-                let o = (y + 1) * pw + 1;
-                let (bu, bv, du, dv) = (&pu[o..o + w], &pv[o..o + w], &du[o..o + w], &dv[o..o + w]);
-                let (fu_in, fv_in) = (&mut fu[1..=w], &mut fv[1..=w]);
-                for x in 0..w {
-                    fu_in[x] = bu[x] + du[x];
-                    fv_in[x] = bv[x] + dv[x];
-                }
-                fu[w + 1] = fu[w];
-                fv[w + 1] = fv[w];
-            });
-        for f in [&mut full_u, &mut full_v] {
-            let (a, b) = f.split_at_mut((h + 1) * pw);
-            b[..pw].copy_from_slice(&a[h * pw..]);
+        // Robust smoothness weights from forward differences of the full flow u + du, as the
+        // right and down edge weights of each pixel.
+        for (c, (wr_c, wd_c)) in wr.iter_mut().zip(wd.iter_mut()).enumerate() {
+            wr_c.par_chunks_mut(l)
+                .zip(wd_c.par_chunks_mut(l))
+                .enumerate()
+                .skip(1)
+                .take(h)
+                .with_min_len(task)
+                .for_each(|(py, (rr, rd))| {
+                    let y = py - 1;
+                    let (pp, n) = rb.row_span(y, c);
+                    let cells = Cells { stride: l, n };
+                    // Centre, right and down neighbours: base and increment.
+                    let row = SmoothnessRow {
+                        u: cells.centre_right_down(&base_u, &du, c, pp, py),
+                        v: cells.centre_right_down(&base_v, &dv, c, pp, py),
+                        alpha2,
+                        eps_sq,
+                    };
+                    let (rr, rd) = (&mut rr[1..=n], &mut rd[1..=n]);
+                    arch.dispatch(Kernel::Weights(&row, rr, rd));
+                    row.edges(y + 1 == h, n > 0 && 2 * (n - 1) + pp == w - 1, rr, rd);
+                });
         }
-        // Robust smoothness weights from forward differences of the full flow, as the right
-        // and down edge weights (zero on the last column and row).
-        wr.par_chunks_mut(pw)
-            .zip(wd.par_chunks_mut(pw))
-            .skip(1)
-            .take(h)
-            .enumerate()
-            .with_min_len(rows_per_task(w))
-            .for_each(|(y, (rr, rd))| {
-                let o = (y + 1) * pw + 1;
-                let (cu, ru, du_) = (
-                    &full_u[o..o + w],
-                    &full_u[o + 1..o + 1 + w],
-                    &full_u[o + pw..o + pw + w],
-                );
-                let (cv, rv, dv_) = (
-                    &full_v[o..o + w],
-                    &full_v[o + 1..o + 1 + w],
-                    &full_v[o + pw..o + pw + w],
-                );
-                let (rr_in, rd_in) = (&mut rr[1..=w], &mut rd[1..=w]);
-                for x in 0..w {
-                    let (ux, vx) = (ru[x] - cu[x], rv[x] - cv[x]);
-                    let (uy, vy) = (du_[x] - cu[x], dv_[x] - cv[x]);
-                    let weight = alpha2 / (ux * ux + uy * uy + vx * vx + vy * vy + eps_sq).sqrt();
-                    rr_in[x] = weight;
-                    rd_in[x] = weight;
-                }
-                rr[w] = 0.0;
-                if y + 1 == h {
-                    rd.fill(0.0);
-                }
-            });
         // Data term linearised about the current increment, plus the smoothness of the base
-        // flow, folded into constants: rhs = [b1, b2, a12, 1 / (a11 + sum w), 1 / (a22 + sum w)].
-        rhs.par_chunks_mut(w)
-            .enumerate()
-            .with_min_len(rows_per_task(w))
-            .for_each(|(y, row)| {
-                let (o, r) = ((y + 1) * pw + 1, y * w);
-                fn sl(a: &[f32], off: usize, w: usize) -> &[f32] {
-                    &a[off..off + w]
-                }
-                let (er, el, ed, eu) = (
-                    sl(&wr, o, w),
-                    sl(&wr, o - 1, w),
-                    sl(&wd, o, w),
-                    sl(&wd, o - pw, w),
-                );
-                let (uc, ur, ul, ud, uu) = (
-                    sl(&pu, o, w),
-                    sl(&pu, o + 1, w),
-                    sl(&pu, o - 1, w),
-                    sl(&pu, o + pw, w),
-                    sl(&pu, o - pw, w),
-                );
-                let (vc, vr, vl, vd, vu) = (
-                    sl(&pv, o, w),
-                    sl(&pv, o + 1, w),
-                    sl(&pv, o - 1, w),
-                    sl(&pv, o + pw, w),
-                    sl(&pv, o - pw, w),
-                );
-                let (dus, dvs) = (sl(&du, o, w), sl(&dv, o, w));
-                let (gxs, gys, gzs) = (sl(&ix, r, w), sl(&iy, r, w), sl(&iz, r, w));
-                let (xxs, xys, yys, xzs, yzs) = (
-                    sl(&ixx, r, w),
-                    sl(&ixy, r, w),
-                    sl(&iyy, r, w),
-                    sl(&ixz, r, w),
-                    sl(&iyz, r, w),
-                );
-                for (x, out) in row.iter_mut().enumerate() {
-                    let (duk, dvk) = (dus[x], dvs[x]);
-                    let m = data_terms(
-                        [gxs[x], gys[x], gzs[x]],
-                        [xxs[x], xys[x], yys[x], xzs[x], yzs[x]],
-                        duk,
-                        dvk,
-                        [delta2, gamma2, eps_sq],
-                    );
-                    // Right, left, down, up; an edge that leaves the image has weight zero.
-                    let sw = ((er[x] + el[x]) + ed[x]) + eu[x];
-                    let bu = m[3]
-                        + er[x] * (ur[x] - uc[x])
-                        + el[x] * (ul[x] - uc[x])
-                        + ed[x] * (ud[x] - uc[x])
-                        + eu[x] * (uu[x] - uc[x]);
-                    let bv = m[4]
-                        + er[x] * (vr[x] - vc[x])
-                        + el[x] * (vl[x] - vc[x])
-                        + ed[x] * (vd[x] - vc[x])
-                        + eu[x] * (vu[x] - vc[x]);
-                    *out = [bu, bv, m[1], 1.0 / (m[0] + sw), 1.0 / (m[2] + sw)];
-                }
-            });
-        let system = SorSystem {
-            w,
-            h,
-            wr: &wr,
-            wd: &wd,
-            rhs: &rhs,
-        };
-        red_black_sor(&system, &mut du, &mut dv, SOR_ITERATIONS, OMEGA);
+        // flow, folded into constants: [b1, b2, a12, 1 / (a11 + sum w), 1 / (a22 + sum w)].
+        for (c, k_c) in consts.iter_mut().enumerate() {
+            let o = 1 - c;
+            k_c.par_chunks_mut(5 * l)
+                .enumerate()
+                .skip(1)
+                .take(h)
+                .with_min_len(task)
+                .for_each(|(py, block)| {
+                    let (pp, n) = rb.row_span(py - 1, c);
+                    let cells = Cells { stride: l, n };
+                    let d = |k: usize| cells.of(&derivs[k][c], py, 1);
+                    let row = SystemRow {
+                        g: [d(0), d(1), d(2)],
+                        hh: [d(3), d(4), d(5), d(6), d(7)],
+                        du: cells.of(&du[c], py, 1),
+                        dv: cells.of(&dv[c], py, 1),
+                        edges: [
+                            cells.of(&wr[c], py, 1),
+                            cells.of(&wr[o], py, pp),
+                            cells.of(&wd[c], py, 1),
+                            cells.of(&wd[o], py - 1, 1),
+                        ],
+                        u: cells.neighbours(&base_u, c, pp, py),
+                        v: cells.neighbours(&base_v, c, pp, py),
+                        weights: [delta2, gamma2, eps_sq],
+                    };
+                    let [b1, b2, a12, i11, i22] = five_planes(block, l, n);
+                    arch.dispatch(Kernel::Constants(&row, [b1, b2, a12, i11, i22]));
+                });
+        }
+        red_black_sor(
+            &arch,
+            &rb,
+            &SorPlanes {
+                wr: &wr,
+                wd: &wd,
+                consts: &consts,
+            },
+            [&mut du, &mut dv],
+            SOR_ITERATIONS,
+            OMEGA,
+        );
     }
-    u.par_chunks_mut(w)
-        .zip(v.par_chunks_mut(w))
-        .enumerate()
-        .with_min_len(rows_per_task(w))
-        .for_each(|(y, (ru, rv))| {
-            let o = (y + 1) * pw + 1;
-            ru.iter_mut().zip(&du[o..o + w]).for_each(|(a, b)| *a += b);
-            rv.iter_mut().zip(&dv[o..o + w]).for_each(|(a, b)| *a += b);
+    let (mut pu, mut pv) = (vec![0f32; w * h], vec![0f32; w * h]);
+    rayon::join(|| rb.merge_plain(&du, &mut pu), || rb.merge_plain(&dv, &mut pv));
+    u.par_iter_mut()
+        .zip(v.par_iter_mut())
+        .zip(pu.par_iter().zip(&pv))
+        .with_min_len(1 << 14)
+        .for_each(|((a, b), (c, d))| {
+            *a += c;
+            *b += d;
         });
 }
 
-/// One fixed-point iteration's linear system for [`red_black_sor`]: `wr`, `wd` are the right
-/// and down edge weights in the padded layout (`(y + 1) * (w + 2) + x + 1`, zero on and beyond
-/// the image edge), `rhs` per pixel `[b1, b2, a12, 1 / a11, 1 / a22]` (diagonals with the
-/// smoothness weights folded in).
+/// The smoothness weight `alpha / 2 / Psi'` of one pixel from its flow's forward differences.
+#[inline(always)]
+fn smoothness_weight(alpha2: f32, eps_sq: f32, ux: f32, uy: f32, vx: f32, vy: f32) -> f32 {
+    alpha2 / (ux * ux + uy * uy + vx * vx + vy * vy + eps_sq).sqrt()
+}
+
+/// One colour row's inputs for the smoothness weights: per flow component, (base, increment)
+/// at the pixel, its right neighbour and its lower neighbour (other colour, same length).
+struct SmoothnessRow<'a> {
+    u: [(&'a [f32], &'a [f32]); 3],
+    v: [(&'a [f32], &'a [f32]); 3],
+    alpha2: f32,
+    eps_sq: f32,
+}
+
+impl SmoothnessRow<'_> {
+    /// Every cell as an interior pixel (the edges are fixed by [`Self::edges`]).
+    #[inline(always)]
+    fn weights(&self, wr: &mut [f32], wd: &mut [f32]) {
+        let n = wr.len();
+        let [(uc, duc), (ur, dur), (ud, dud)] = self.u.map(|(b, d)| (&b[..n], &d[..n]));
+        let [(vc, dvc), (vr, dvr), (vd, dvd)] = self.v.map(|(b, d)| (&b[..n], &d[..n]));
+        let wd = &mut wd[..n];
+        for j in 0..n {
+            let (fu, fv) = (uc[j] + duc[j], vc[j] + dvc[j]);
+            let (ux, vx) = ((ur[j] + dur[j]) - fu, (vr[j] + dvr[j]) - fv);
+            let (uy, vy) = ((ud[j] + dud[j]) - fu, (vd[j] + dvd[j]) - fv);
+            let weight = smoothness_weight(self.alpha2, self.eps_sq, ux, uy, vx, vy);
+            wr[j] = weight;
+            wd[j] = weight;
+        }
+    }
+
+    /// The image's last row and column: the differences that leave the image are zero
+    /// (OpenCV's replicated border), and so are the weights of the edges that leave it.
+    fn edges(&self, last_row: bool, last_col: bool, wr: &mut [f32], wd: &mut [f32]) {
+        let n = wr.len();
+        let diffs = |j: usize| {
+            let [(uc, duc), (ur, dur), (ud, dud)] = self.u;
+            let [(vc, dvc), (vr, dvr), (vd, dvd)] = self.v;
+            let (fu, fv) = (uc[j] + duc[j], vc[j] + dvc[j]);
+            let x_out = last_col && j + 1 == n;
+            let (ux, vx) = if x_out {
+                (0.0, 0.0)
+            } else {
+                ((ur[j] + dur[j]) - fu, (vr[j] + dvr[j]) - fv)
+            };
+            let (uy, vy) = if last_row {
+                (0.0, 0.0)
+            } else {
+                ((ud[j] + dud[j]) - fu, (vd[j] + dvd[j]) - fv)
+            };
+            smoothness_weight(self.alpha2, self.eps_sq, ux, uy, vx, vy)
+        };
+        if last_row {
+            for j in 0..n {
+                wr[j] = diffs(j);
+                wd[j] = 0.0;
+            }
+        }
+        if last_col {
+            let j = n - 1;
+            if !last_row {
+                wd[j] = diffs(j);
+            }
+            wr[j] = 0.0;
+        }
+    }
+}
+
+/// The five constant planes of one colour row in a block of `5 * stride` (plane `k` at
+/// `k * stride`), cells `1..=n`.
+fn five_planes(block: &mut [f32], stride: usize, n: usize) -> [&mut [f32]; 5] {
+    let (p0, rest) = block.split_at_mut(stride);
+    let (p1, rest) = rest.split_at_mut(stride);
+    let (p2, rest) = rest.split_at_mut(stride);
+    let (p3, p4) = rest.split_at_mut(stride);
+    [p0, p1, p2, p3, p4].map(|p| &mut p[1..=n])
+}
+
+/// One colour row's inputs for the linear system: the derivatives, the increments, the edge
+/// weights (right, left, down, up) and the base flow (centre, right, left, down, up).
+struct SystemRow<'a> {
+    g: [&'a [f32]; 3],
+    hh: [&'a [f32]; 5],
+    du: &'a [f32],
+    dv: &'a [f32],
+    edges: [&'a [f32]; 4],
+    u: [&'a [f32]; 5],
+    v: [&'a [f32]; 5],
+    weights: [f32; 3],
+}
+
+impl SystemRow<'_> {
+    /// The outputs are separate arguments (not an array) so that the compiler knows they do
+    /// not alias the inputs, which lets the loop vectorise.
+    #[inline(always)]
+    fn constants(&self, b1: &mut [f32], b2: &mut [f32], a12: &mut [f32], i11: &mut [f32], i22: &mut [f32]) {
+        let n = b1.len();
+        let (b2, a12, i11, i22) = (&mut b2[..n], &mut a12[..n], &mut i11[..n], &mut i22[..n]);
+        let [gx, gy, gz] = self.g.map(|s| &s[..n]);
+        let [xx, xy, yy, xz, yz] = self.hh.map(|s| &s[..n]);
+        let [er, el, ed, eu] = self.edges.map(|s| &s[..n]);
+        let [uc, ur, ul, ud, uu] = self.u.map(|s| &s[..n]);
+        let [vc, vr, vl, vd, vu] = self.v.map(|s| &s[..n]);
+        let (dus, dvs) = (&self.du[..n], &self.dv[..n]);
+        for x in 0..n {
+            let m = data_terms(
+                [gx[x], gy[x], gz[x]],
+                [xx[x], xy[x], yy[x], xz[x], yz[x]],
+                dus[x],
+                dvs[x],
+                self.weights,
+            );
+            // Right, left, down, up; an edge that leaves the image has weight zero.
+            let sw = ((er[x] + el[x]) + ed[x]) + eu[x];
+            let bu = m[3]
+                + er[x] * (ur[x] - uc[x])
+                + el[x] * (ul[x] - uc[x])
+                + ed[x] * (ud[x] - uc[x])
+                + eu[x] * (uu[x] - uc[x]);
+            let bv = m[4]
+                + er[x] * (vr[x] - vc[x])
+                + el[x] * (vl[x] - vc[x])
+                + ed[x] * (vd[x] - vc[x])
+                + eu[x] * (vu[x] - vc[x]);
+            b1[x] = bu;
+            b2[x] = bv;
+            a12[x] = m[1];
+            i11[x] = 1.0 / (m[0] + sw);
+            i22[x] = 1.0 / (m[2] + sw);
+        }
+    }
+}
+
+/// One fixed-point iteration's linear system in the padded layout (`(y + 1) * (w + 2) + x + 1`),
+/// as [`red_black_sor_reference`] reads it: `wr`, `wd` the right and down edge weights (zero on
+/// and beyond the image edge), `rhs` per pixel `[b1, b2, a12, 1 / a11, 1 / a22]` (diagonals with
+/// the smoothness weights folded in).
+#[cfg(test)]
 struct SorSystem<'a> {
     w: usize,
     h: usize,
     wr: &'a [f32],
     wd: &'a [f32],
     rhs: &'a [[f32; 5]],
+}
+
+/// The same system on the red-black split, per colour: the edge weights, and the constants as
+/// rows of five planes (plane `k` of padded row `r` at `(5 r + k) * stride`).
+struct SorPlanes<'a> {
+    wr: &'a [Vec<f32>; 2],
+    wd: &'a [Vec<f32>; 2],
+    consts: &'a [Vec<f32>; 2],
 }
 
 /// The red-black split of a `w x h` plane (OpenCV's `RedBlackBuffer`): colour `c` holds the
@@ -1084,146 +1227,228 @@ impl RedBlack {
         }
     }
 
+    /// The length of one colour's plane.
+    fn len(&self) -> usize {
+        self.stride * (self.h + 2)
+    }
+
     /// The first column of colour `c` in row `y`, and the colour's cell count there.
     fn row_span(&self, y: usize, c: usize) -> (usize, usize) {
         let p = (y + c) % 2;
         (p, (self.w + 1 - p.min(self.w)) / 2)
     }
 
-    /// Colour `c` of a plane in the padded layout (`(y + 1) * (w + 2) + x + 1`), zero-padded.
-    fn split(&self, c: usize, padded: &[f32]) -> Vec<f32> {
-        let pw = self.w + 2;
-        let mut out = vec![0f32; self.stride * (self.h + 2)];
+    /// Colour `c` of a plane whose pixel (x, y) is at `offset + y * row + x`, zero-padded.
+    fn split_from(&self, c: usize, src: &[f32], row: usize, offset: usize) -> Vec<f32> {
+        let mut out = vec![0f32; self.len()];
         out.par_chunks_mut(self.stride)
             .skip(1)
             .take(self.h)
             .enumerate()
             .with_min_len(rows_per_task(self.w))
-            .for_each(|(y, row)| {
+            .for_each(|(y, dst)| {
                 let (p, n) = self.row_span(y, c);
-                let src = &padded[(y + 1) * pw + 1 + p..][..(2 * n).saturating_sub(1)];
-                for (o, v) in row[1..=n].iter_mut().zip(src.iter().step_by(2)) {
+                let src = &src[offset + y * row + p..][..(2 * n).saturating_sub(1)];
+                for (o, v) in dst[1..=n].iter_mut().zip(src.iter().step_by(2)) {
                     *o = *v;
                 }
             });
         out
     }
 
-    /// Colour `c` of the five planes of `rhs` (unpadded, `y * w + x`), as rows of five planes
-    /// each: plane `k` of padded row `r` starts at `(5 r + k) * stride`.
-    fn split_rhs(&self, c: usize, rhs: &[[f32; 5]]) -> Vec<f32> {
-        let l = self.stride;
-        let mut out = vec![0f32; 5 * l * (self.h + 2)];
-        out.par_chunks_mut(5 * l)
-            .skip(1)
-            .take(self.h)
+    /// Both colours of an unpadded plane (`y * w + x`).
+    fn split_plain(&self, plane: &[f32]) -> [Vec<f32>; 2] {
+        [0, 1].map(|c| self.split_from(c, plane, self.w, 0))
+    }
+
+    /// Both colours back into an unpadded plane.
+    fn merge_plain(&self, split: &[Vec<f32>; 2], out: &mut [f32]) {
+        out.par_chunks_mut(self.w)
             .enumerate()
             .with_min_len(rows_per_task(self.w))
-            .for_each(|(y, block)| {
-                let (p, n) = self.row_span(y, c);
-                let src = &rhs[y * self.w + p..][..(2 * n).saturating_sub(1)];
-                for (j, v) in src.iter().step_by(2).enumerate() {
-                    for (k, &x) in v.iter().enumerate() {
-                        block[k * l + 1 + j] = x;
+            .for_each(|(y, row)| {
+                for (c, plane) in split.iter().enumerate() {
+                    let (p, n) = self.row_span(y, c);
+                    let cells = &plane[(y + 1) * self.stride + 1..][..n];
+                    for (o, v) in row[p..].iter_mut().step_by(2).zip(cells) {
+                        *o = *v;
                     }
                 }
             });
+    }
+
+    /// Colour `c` of the five planes of `rhs` (unpadded, `y * w + x`), as rows of five planes
+    /// each: plane `k` of padded row `r` starts at `(5 r + k) * stride`.
+    #[cfg(test)]
+    fn split_rhs(&self, c: usize, rhs: &[[f32; 5]]) -> Vec<f32> {
+        let l = self.stride;
+        let mut out = vec![0f32; 5 * self.len()];
+        for y in 0..self.h {
+            let (p, n) = self.row_span(y, c);
+            for j in 0..n {
+                for (k, &x) in rhs[y * self.w + 2 * j + p].iter().enumerate() {
+                    out[(5 * (y + 1) + k) * l + 1 + j] = x;
+                }
+            }
+        }
         out
     }
 }
 
 /// `iterations` red-black SOR sweeps with relaxation `omega` of the refinement's system, on
-/// the increments `du`, `dv` (padded layout as `wr`), in place. Red (`x + y` even) first, then
-/// black; each new `du` is used at once by its `dv`, as OpenCV's `RedBlackSOR_ParBody`. Rows
-/// run in parallel (a colour reads only the other one), so the result does not depend on the
-/// thread count, and it equals [`red_black_sor_reference`] bit for bit.
+/// the split increments `[du, dv]`, in place. Red (`x + y` even) first, then black; each new
+/// `du` is used at once by its `dv`, as OpenCV's `RedBlackSOR_ParBody`. Rows run in parallel
+/// (a colour reads only the other one), so the result does not depend on the thread count, and
+/// it equals [`red_black_sor_reference`] bit for bit.
 #[inline(never)] // a phase of its own in profiles
-fn red_black_sor(sys: &SorSystem<'_>, du: &mut [f32], dv: &mut [f32], iterations: usize, omega: f32) {
-    let (w, h) = (sys.w, sys.h);
-    let pw = w + 2;
-    let rb = RedBlack::new(w, h);
-    let planes = |c: usize| (rb.split(c, sys.wr), rb.split(c, sys.wd), rb.split_rhs(c, sys.rhs));
-    let (red, black) = rayon::join(|| planes(0), || planes(1));
-    let weights = [(&red.0, &red.1), (&black.0, &black.1)];
-    let consts = [&red.2, &black.2];
-    let mut u = [rb.split(0, du), rb.split(1, du)];
-    let mut v = [rb.split(0, dv), rb.split(1, dv)];
+fn red_black_sor(
+    arch: &pulp::Arch,
+    rb: &RedBlack,
+    sys: &SorPlanes<'_>,
+    [u, v]: [&mut [Vec<f32>; 2]; 2],
+    iterations: usize,
+    omega: f32,
+) {
     let l = rb.stride;
     for _ in 0..iterations {
         for c in 0..2 {
             let o = 1 - c;
-            let (cur_u, other_u) = split_pair(&mut u, c);
-            let (cur_v, other_v) = split_pair(&mut v, c);
-            let (owr, owd) = weights[o];
-            let (cwr, cwd) = weights[c];
-            let k = consts[c];
+            let (cur_u, other_u) = split_pair(u, c);
+            let (cur_v, other_v) = split_pair(v, c);
+            let (owr, owd) = (&sys.wr[o], &sys.wd[o]);
+            let (cwr, cwd) = (&sys.wr[c], &sys.wd[c]);
+            let k = &sys.consts[c];
             cur_u
                 .par_chunks_mut(l)
                 .zip(cur_v.par_chunks_mut(l))
                 .enumerate()
                 .skip(1)
-                .take(h)
-                .with_min_len(rows_per_task(w))
+                .take(rb.h)
+                .with_min_len(rows_per_task(rb.w))
                 .for_each(|(py, (ru, rv))| {
                     let (p, n) = rb.row_span(py - 1, c);
-                    fn row(a: &[f32], r: usize, l: usize) -> &[f32] {
-                        &a[r * l..(r + 1) * l]
-                    }
-                    let (ou_up, ou_mid, ou_down) = (
-                        row(other_u, py - 1, l),
-                        row(other_u, py, l),
-                        row(other_u, py + 1, l),
-                    );
-                    let (ov_up, ov_mid, ov_down) = (
-                        row(other_v, py - 1, l),
-                        row(other_v, py, l),
-                        row(other_v, py + 1, l),
-                    );
-                    let (el, eu) = (&row(owr, py, l)[p..p + n], &row(owd, py - 1, l)[1..=n]);
-                    let (er, ed) = (&row(cwr, py, l)[1..=n], &row(cwd, py, l)[1..=n]);
+                    let cells = Cells { stride: l, n };
+                    let at = |a, r, from| cells.of(a, r, from);
                     let kr = &k[5 * l * py..5 * l * (py + 1)];
                     let plane = |i: usize| &kr[i * l + 1..=i * l + n];
-                    let (b1, b2, a12, i11, i22) = (plane(0), plane(1), plane(2), plane(3), plane(4));
-                    let (ul, ur, uu, ud) = (
-                        &ou_mid[p..p + n],
-                        &ou_mid[p + 1..p + 1 + n],
-                        &ou_up[1..=n],
-                        &ou_down[1..=n],
-                    );
-                    let (vl, vr, vu, vd) = (
-                        &ov_mid[p..p + n],
-                        &ov_mid[p + 1..p + 1 + n],
-                        &ov_up[1..=n],
-                        &ov_down[1..=n],
-                    );
+                    let row = SorRow {
+                        // Right, left, down, up.
+                        edges: [at(cwr, py, 1), at(owr, py, p), at(cwd, py, 1), at(owd, py - 1, 1)],
+                        u: [
+                            at(other_u, py, p + 1),
+                            at(other_u, py, p),
+                            at(other_u, py + 1, 1),
+                            at(other_u, py - 1, 1),
+                        ],
+                        v: [
+                            at(other_v, py, p + 1),
+                            at(other_v, py, p),
+                            at(other_v, py + 1, 1),
+                            at(other_v, py - 1, 1),
+                        ],
+                        consts: [plane(0), plane(1), plane(2), plane(3), plane(4)],
+                        omega,
+                    };
                     let (ru, rv) = (&mut ru[1..=n], &mut rv[1..=n]);
-                    for j in 0..n {
-                        let su = er[j] * ur[j] + el[j] * ul[j] + ed[j] * ud[j] + eu[j] * uu[j];
-                        let sv = er[j] * vr[j] + el[j] * vl[j] + ed[j] * vd[j] + eu[j] * vu[j];
-                        let nu = (1.0 - omega) * ru[j] + omega * (b1[j] + su - a12[j] * rv[j]) * i11[j];
-                        rv[j] = (1.0 - omega) * rv[j] + omega * (b2[j] + sv - a12[j] * nu) * i22[j];
-                        ru[j] = nu;
-                    }
+                    arch.dispatch(Kernel::Sweep(&row, ru, rv));
                 });
         }
     }
-    // Back to the padded layout.
-    du.par_chunks_mut(pw)
-        .zip(dv.par_chunks_mut(pw))
-        .skip(1)
-        .take(h)
-        .enumerate()
-        .with_min_len(rows_per_task(w))
-        .for_each(|(y, (ru, rv))| {
-            for c in 0..2 {
-                let (p, n) = rb.row_span(y, c);
-                let (su, sv) = (&u[c][(y + 1) * l + 1..][..n], &v[c][(y + 1) * l + 1..][..n]);
-                for j in 0..n {
-                    ru[2 * j + p + 1] = su[j];
-                    rv[2 * j + p + 1] = sv[j];
-                }
-            }
-        });
+}
+
+/// One colour row of an SOR sweep: edge weights and the other colour's increments (right,
+/// left, down, up), and the constants `[b1, b2, a12, 1 / a11, 1 / a22]`.
+struct SorRow<'a> {
+    edges: [&'a [f32]; 4],
+    u: [&'a [f32]; 4],
+    v: [&'a [f32]; 4],
+    consts: [&'a [f32]; 5],
+    omega: f32,
+}
+
+impl SorRow<'_> {
+    #[inline(always)]
+    fn sweep(&self, ru: &mut [f32], rv: &mut [f32]) {
+        let n = ru.len();
+        let rv = &mut rv[..n];
+        let [er, el, ed, eu] = self.edges.map(|s| &s[..n]);
+        let [ur, ul, ud, uu] = self.u.map(|s| &s[..n]);
+        let [vr, vl, vd, vu] = self.v.map(|s| &s[..n]);
+        let [b1, b2, a12, i11, i22] = self.consts.map(|s| &s[..n]);
+        let omega = self.omega;
+        for j in 0..n {
+            let su = er[j] * ur[j] + el[j] * ul[j] + ed[j] * ud[j] + eu[j] * uu[j];
+            let sv = er[j] * vr[j] + el[j] * vl[j] + ed[j] * vd[j] + eu[j] * vu[j];
+            let nu = (1.0 - omega) * ru[j] + omega * (b1[j] + su - a12[j] * rv[j]) * i11[j];
+            rv[j] = (1.0 - omega) * rv[j] + omega * (b2[j] + sv - a12[j] * nu) * i22[j];
+            ru[j] = nu;
+        }
+    }
+}
+
+/// The refinement's row kernels, run through `pulp` so that they are compiled (and vectorised)
+/// for the best instruction set the CPU has; the arithmetic is the same on every path.
+enum Kernel<'a, 'b> {
+    Weights(&'a SmoothnessRow<'b>, &'a mut [f32], &'a mut [f32]),
+    Constants(&'a SystemRow<'b>, [&'a mut [f32]; 5]),
+    Sweep(&'a SorRow<'b>, &'a mut [f32], &'a mut [f32]),
+}
+
+impl pulp::WithSimd for Kernel<'_, '_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        match self {
+            Self::Weights(row, wr, wd) => row.weights(wr, wd),
+            Self::Constants(row, [b1, b2, a12, i11, i22]) => row.constants(b1, b2, a12, i11, i22),
+            Self::Sweep(row, ru, rv) => row.sweep(ru, rv),
+        }
+    }
+}
+
+/// `n` cells of a split plane's padded row `r`, from cell `from`.
+#[derive(Clone, Copy)]
+struct Cells {
+    stride: usize,
+    n: usize,
+}
+
+impl Cells {
+    fn of<'a>(&self, plane: &'a [f32], r: usize, from: usize) -> &'a [f32] {
+        &plane[r * self.stride + from..][..self.n]
+    }
+
+    /// Colour `c`'s row `py` (first column `p`) and, from the other colour, its right and
+    /// lower neighbours, each as (base, increment).
+    fn centre_right_down<'a>(
+        &self,
+        base: &'a [Vec<f32>; 2],
+        inc: &'a [Vec<f32>; 2],
+        c: usize,
+        p: usize,
+        py: usize,
+    ) -> [(&'a [f32], &'a [f32]); 3] {
+        let o = 1 - c;
+        [
+            (self.of(&base[c], py, 1), self.of(&inc[c], py, 1)),
+            (self.of(&base[o], py, 1 + p), self.of(&inc[o], py, 1 + p)),
+            (self.of(&base[o], py + 1, 1), self.of(&inc[o], py + 1, 1)),
+        ]
+    }
+
+    /// Colour `c`'s row `py` (first column `p`) and its right, left, lower and upper
+    /// neighbours from the other colour.
+    fn neighbours<'a>(&self, planes: &'a [Vec<f32>; 2], c: usize, p: usize, py: usize) -> [&'a [f32]; 5] {
+        let o = 1 - c;
+        [
+            self.of(&planes[c], py, 1),
+            self.of(&planes[o], py, 1 + p),
+            self.of(&planes[o], py, p),
+            self.of(&planes[o], py + 1, 1),
+            self.of(&planes[o], py - 1, 1),
+        ]
+    }
 }
 
 /// `(&mut planes[c], &planes[1 - c])`.
@@ -1461,8 +1686,10 @@ impl DenseFlow for Dis {
 
     fn compute(&self, prev: &GrayImage, next: &GrayImage) -> Result<FlowField, MethodError> {
         MethodError::check_same_size(NAME, prev, next)?;
-        let (a, b) = rayon::join(|| self.frame_data(prev), || self.frame_data(next));
-        self.flow_between(&a?, &b?)
+        in_pool(|| {
+            let (a, b) = rayon::join(|| self.frame_data(prev), || self.frame_data(next));
+            self.flow_between(&a?, &b?)
+        })
     }
 
     fn stream(&self) -> Box<dyn DenseFlowStream + '_> {
@@ -1489,11 +1716,16 @@ impl DenseFlowStream for DisStream<'_> {
                 next_height: frame.height(),
             });
         }
-        let data = self.method.frame_data(frame)?;
-        let out = match &self.previous {
-            Some(prev) => Some(self.method.flow_between(prev, &data)?),
-            None => None,
-        };
+        let method = self.method;
+        let previous = self.previous.as_ref();
+        let (data, out) = in_pool(|| {
+            let data = method.frame_data(frame)?;
+            let out = match previous {
+                Some(prev) => Some(method.flow_between(prev, &data)?),
+                None => None,
+            };
+            Ok::<_, MethodError>((data, out))
+        })?;
         self.previous = Some(data);
         Ok(out)
     }
@@ -1596,10 +1828,65 @@ mod tests {
                 wd: &wd,
                 rhs: &rhs,
             };
-            let (mut ru, mut rv) = (du.clone(), dv.clone());
-            red_black_sor(&sys, &mut du, &mut dv, 5, 1.6);
-            red_black_sor_reference(&sys, &mut ru, &mut rv, 5, 1.6);
-            assert_eq!((du, dv), (ru, rv), "{w}x{h}");
+            // The fast sweep on the red-black split of the same system, merged back.
+            let rb = RedBlack::new(w, h);
+            let split = |f: &[f32]| [0, 1].map(|c| rb.split_from(c, f, pw, pw + 1));
+            let (wr_s, wd_s) = (split(&wr), split(&wd));
+            let consts = [rb.split_rhs(0, &rhs), rb.split_rhs(1, &rhs)];
+            let (mut su, mut sv) = (split(&du), split(&dv));
+            let planes = SorPlanes {
+                wr: &wr_s,
+                wd: &wd_s,
+                consts: &consts,
+            };
+            red_black_sor(&pulp::Arch::new(), &rb, &planes, [&mut su, &mut sv], 5, 1.6);
+            red_black_sor_reference(&sys, &mut du, &mut dv, 5, 1.6);
+            let interior = |f: &[f32]| -> Vec<f32> {
+                (0..h).flat_map(|y| f[(y + 1) * pw + 1..][..w].to_vec()).collect()
+            };
+            let (mut mu, mut mv) = (vec![0f32; w * h], vec![0f32; w * h]);
+            rb.merge_plain(&su, &mut mu);
+            rb.merge_plain(&sv, &mut mv);
+            assert_ne!(
+                interior(&du),
+                vec![0f32; w * h],
+                "{w}x{h}: the sweeps move the increments"
+            );
+            assert_eq!((mu, mv), (interior(&du), interior(&dv)), "{w}x{h}");
+        }
+    }
+
+    #[test]
+    fn upsampling_to_the_field_equals_resize_then_scale() {
+        let (sw, sh) = (13usize, 7usize);
+        let u: Vec<f32> = (0..sw * sh)
+            .map(|k| ((k * 37) % 23) as f32 * 0.37 - 3.0)
+            .collect();
+        let mut v: Vec<f32> = (0..sw * sh)
+            .map(|k| ((k * 11) % 17) as f32 * -0.21 + 1.0)
+            .collect();
+        v[5] = f32::NAN;
+        v[20] = 3e9;
+        for (w, h) in [(52usize, 28usize), (53, 30), (13, 7), (7, 3)] {
+            let field = upsample_to_field(&u, &v, (sw, sh), 4.0, (w, h));
+            let (ru, rv) = (
+                resize_linear(&u, sw, sh, 1, w, h),
+                resize_linear(&v, sw, sh, 1, w, h),
+            );
+            let want = FlowField::from_planes(
+                w,
+                h,
+                ru.iter().map(|a| a * 4.0).collect(),
+                rv.iter().map(|a| a * 4.0).collect(),
+            );
+            assert!(
+                field.valid().iter().any(|k| !k),
+                "{w}x{h}: the bad vectors spread"
+            );
+            let bits =
+                |f: &FlowField| -> Vec<u32> { f.u().iter().chain(f.v()).map(|x| x.to_bits()).collect() };
+            assert_eq!(bits(&field), bits(&want), "{w}x{h}");
+            assert_eq!(field.valid(), want.valid(), "{w}x{h}");
         }
     }
 
