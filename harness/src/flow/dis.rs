@@ -1350,7 +1350,7 @@ fn red_black_sor(
                         omega,
                     };
                     let (ru, rv) = (&mut ru[1..=n], &mut rv[1..=n]);
-                    arch.dispatch(Kernel::Sweep(&row, ru, rv));
+                    arch.dispatch(SweepKernel { row: &row, ru, rv });
                 });
         }
     }
@@ -1367,14 +1367,15 @@ struct SorRow<'a> {
 }
 
 impl SorRow<'_> {
+    /// The plain loop over cells `from..` of the row (`ru`, `rv` start at cell `from`).
     #[inline(always)]
-    fn sweep(&self, ru: &mut [f32], rv: &mut [f32]) {
+    fn sweep(&self, from: usize, ru: &mut [f32], rv: &mut [f32]) {
         let n = ru.len();
         let rv = &mut rv[..n];
-        let [er, el, ed, eu] = self.edges.map(|s| &s[..n]);
-        let [ur, ul, ud, uu] = self.u.map(|s| &s[..n]);
-        let [vr, vl, vd, vu] = self.v.map(|s| &s[..n]);
-        let [b1, b2, a12, i11, i22] = self.consts.map(|s| &s[..n]);
+        let [er, el, ed, eu] = self.edges.map(|s| &s[from..from + n]);
+        let [ur, ul, ud, uu] = self.u.map(|s| &s[from..from + n]);
+        let [vr, vl, vd, vu] = self.v.map(|s| &s[from..from + n]);
+        let [b1, b2, a12, i11, i22] = self.consts.map(|s| &s[from..from + n]);
         let omega = self.omega;
         for j in 0..n {
             let su = er[j] * ur[j] + el[j] * ul[j] + ed[j] * ud[j] + eu[j] * uu[j];
@@ -1386,12 +1387,65 @@ impl SorRow<'_> {
     }
 }
 
+/// [`SorRow::sweep`] in explicit SIMD vectors (8 lanes with AVX2) and the plain loop for the
+/// tail. Rows here are short (20 to 160 cells), too short for the compiler's own vectorised
+/// loop, which steps 32 cells at a time; the operations are those of the plain loop, without
+/// fused multiply-adds, so the result is the same bit for bit.
+struct SweepKernel<'a, 'b> {
+    row: &'a SorRow<'b>,
+    ru: &'a mut [f32],
+    rv: &'a mut [f32],
+}
+
+impl pulp::WithSimd for SweepKernel<'_, '_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, simd: S) {
+        let r = self.row;
+        let n = self.ru.len();
+        let [er, el, ed, eu] = r.edges.map(|s| S::as_simd_f32s(&s[..n]).0);
+        let [ur, ul, ud, uu] = r.u.map(|s| S::as_simd_f32s(&s[..n]).0);
+        let [vr, vl, vd, vu] = r.v.map(|s| S::as_simd_f32s(&s[..n]).0);
+        let [b1, b2, a12, i11, i22] = r.consts.map(|s| S::as_simd_f32s(&s[..n]).0);
+        let (ru, _) = S::as_mut_simd_f32s(self.ru);
+        let (rv, _) = S::as_mut_simd_f32s(&mut self.rv[..n]);
+        let (om, om1) = (simd.splat_f32s(r.omega), simd.splat_f32s(1.0 - r.omega));
+        let (add, sub, mul) = (
+            |a, b| simd.add_f32s(a, b),
+            |a, b| simd.sub_f32s(a, b),
+            |a, b| simd.mul_f32s(a, b),
+        );
+        let vectors = ru.len();
+        for j in 0..vectors {
+            let su = add(
+                add(add(mul(er[j], ur[j]), mul(el[j], ul[j])), mul(ed[j], ud[j])),
+                mul(eu[j], uu[j]),
+            );
+            let sv = add(
+                add(add(mul(er[j], vr[j]), mul(el[j], vl[j])), mul(ed[j], vd[j])),
+                mul(eu[j], vu[j]),
+            );
+            let nu = add(
+                mul(om1, ru[j]),
+                mul(mul(om, sub(add(b1[j], su), mul(a12[j], rv[j]))), i11[j]),
+            );
+            rv[j] = add(
+                mul(om1, rv[j]),
+                mul(mul(om, sub(add(b2[j], sv), mul(a12[j], nu))), i22[j]),
+            );
+            ru[j] = nu;
+        }
+        let done = n - S::as_simd_f32s(&self.ru[..n]).1.len();
+        r.sweep(done, &mut self.ru[done..], &mut self.rv[done..n]);
+    }
+}
+
 /// The refinement's row kernels, run through `pulp` so that they are compiled (and vectorised)
 /// for the best instruction set the CPU has; the arithmetic is the same on every path.
 enum Kernel<'a, 'b> {
     Weights(&'a SmoothnessRow<'b>, &'a mut [f32], &'a mut [f32]),
     Constants(&'a SystemRow<'b>, [&'a mut [f32]; 5]),
-    Sweep(&'a SorRow<'b>, &'a mut [f32], &'a mut [f32]),
 }
 
 impl pulp::WithSimd for Kernel<'_, '_> {
@@ -1402,7 +1456,6 @@ impl pulp::WithSimd for Kernel<'_, '_> {
         match self {
             Self::Weights(row, wr, wd) => row.weights(wr, wd),
             Self::Constants(row, [b1, b2, a12, i11, i22]) => row.constants(b1, b2, a12, i11, i22),
-            Self::Sweep(row, ru, rv) => row.sweep(ru, rv),
         }
     }
 }
@@ -1787,7 +1840,16 @@ mod tests {
 
     #[test]
     fn red_black_sor_matches_the_plain_reference() {
-        for (w, h) in [(7usize, 5usize), (8, 6), (1, 3), (2, 1), (13, 10)] {
+        // Rows of up to 7 cells run the plain loop only; 37 and 40 wide, the SIMD vectors and tails too.
+        for (w, h) in [
+            (7usize, 5usize),
+            (8, 6),
+            (1, 3),
+            (2, 1),
+            (13, 10),
+            (37, 9),
+            (40, 4),
+        ] {
             let pw = w + 2;
             let n = pw * (h + 2);
             let val = |i: usize, s: u32| {
