@@ -596,9 +596,11 @@ fn sample_at(l: &DisLevel, psz: usize, i: usize, j: usize, ux: f32, uy: f32) -> 
     let b = BORDER as f32;
     let ii = (i as f32 + uy + b).clamp(b - psz as f32 + 1.0, b + l.h as f32 - 1.0);
     let jj = (j as f32 + ux + b).clamp(b - psz as f32 + 1.0, b + l.w as f32 - 1.0);
-    let (fi, fj) = (ii - ii.floor(), jj - jj.floor());
+    // Both are positive (clamped above), so truncation is the floor (and no libm call).
+    let (iu, ju) = (ii as usize, jj as usize);
+    let (fi, fj) = (ii - iu as f32, jj - ju as f32);
     Sample {
-        base: ii as usize * (l.w + 2 * BORDER) + jj as usize,
+        base: iu * (l.w + 2 * BORDER) + ju,
         w: [(1.0 - fi) * (1.0 - fj), (1.0 - fi) * fj, fi * (1.0 - fj), fi * fj],
     }
 }
@@ -809,6 +811,8 @@ fn densify(p: &DisParams, l0: &DisLevel, l1: &DisLevel, sx: &[f32], sy: &[f32]) 
         let start = if i >= psz { (i - psz) / pstr + 1 } else { 0 };
         (start.min(end), end)
     };
+    // The column ranges once, not per pixel (two integer divisions each).
+    let columns: Vec<(usize, usize)> = (0..w).map(|j| range(j, ws)).collect();
     let mut u = vec![0f32; w * h];
     let mut v = vec![0f32; w * h];
     u.par_chunks_mut(w)
@@ -817,10 +821,9 @@ fn densify(p: &DisParams, l0: &DisLevel, l1: &DisLevel, sx: &[f32], sy: &[f32]) 
         .with_min_len(rows_per_task(w))
         .for_each(|(i, (ru, rv))| {
             let (is0, is1) = range(i, hs);
-            for j in 0..w {
-                let (js0, js1) = range(j, ws);
+            let i0_row = &l0.image_f[i * w..(i + 1) * w];
+            for (j, (&(js0, js1), &i0)) in columns.iter().zip(i0_row).enumerate() {
                 let (mut su, mut sv, mut sc) = (0f32, 0f32, 0f32);
-                let i0 = f32::from(l0.image[i * w + j]);
                 for is in is0..=is1 {
                     for js in js0..=js1 {
                         let k = is * ws + js;
@@ -828,7 +831,7 @@ fn densify(p: &DisParams, l0: &DisLevel, l1: &DisLevel, sx: &[f32], sy: &[f32]) 
                         let im = (i as f32 + sy[k]).clamp(0.0, h as f32 - 1.0 - EPS);
                         let (jl, il) = (jm as usize, im as usize);
                         let (ju, iu) = (jl + 1, il + 1);
-                        let px = |y: usize, x: usize| f32::from(l1.image[y * w + x]);
+                        let px = |y: usize, x: usize| l1.image_f[y * w + x];
                         let diff = (jm - jl as f32) * (im - il as f32) * px(iu, ju)
                             + (ju as f32 - jm) * (im - il as f32) * px(iu, jl)
                             + (jm - jl as f32) * (iu as f32 - im) * px(il, ju)
@@ -857,12 +860,22 @@ fn central_diff(f: &[f32], w: usize, h: usize, along_x: bool) -> Vec<f32> {
         .enumerate()
         .with_min_len(rows_per_task(w))
         .for_each(|(y, row)| {
-            for (x, o) in row.iter_mut().enumerate() {
-                *o = if along_x {
-                    f[y * w + (x + 1).min(w - 1)] - f[y * w + x.saturating_sub(1)]
-                } else {
-                    f[(y + 1).min(h - 1) * w + x] - f[y.saturating_sub(1) * w + x]
-                };
+            if along_x {
+                // Interior by slices (vectorises), then the two replicated edges.
+                let src = &f[y * w..(y + 1) * w];
+                if w > 2 {
+                    for ((o, a), b) in row[1..w - 1].iter_mut().zip(&src[2..]).zip(&src[..w - 2]) {
+                        *o = a - b;
+                    }
+                }
+                row[0] = src[1.min(w - 1)] - src[0];
+                row[w - 1] = src[w - 1] - src[(w - 1).saturating_sub(1)];
+            } else {
+                let (down, up) = ((y + 1).min(h - 1), y.saturating_sub(1));
+                let (d, u) = (&f[down * w..(down + 1) * w], &f[up * w..(up + 1) * w]);
+                for ((o, a), b) in row.iter_mut().zip(d).zip(u) {
+                    *o = a - b;
+                }
             }
         });
     out
@@ -1949,6 +1962,20 @@ mod tests {
                 |f: &FlowField| -> Vec<u32> { f.u().iter().chain(f.v()).map(|x| x.to_bits()).collect() };
             assert_eq!(bits(&field), bits(&want), "{w}x{h}");
             assert_eq!(field.valid(), want.valid(), "{w}x{h}");
+        }
+    }
+
+    #[test]
+    fn central_diff_matches_the_plain_reference() {
+        for (w, h) in [(1usize, 1usize), (2, 3), (3, 2), (17, 9)] {
+            let f: Vec<f32> = (0..w * h).map(|k| ((k * 31) % 19) as f32 * 0.7 - 4.0).collect();
+            for along_x in [true, false] {
+                assert_eq!(
+                    central_diff(&f, w, h, along_x),
+                    central_diff_reference(&f, w, h, along_x),
+                    "{w}x{h} {along_x}"
+                );
+            }
         }
     }
 
