@@ -69,10 +69,13 @@ pub const NAME: &str = "dis";
 
 /// OpenCV's border of the second frame for the inverse search.
 const BORDER: usize = 16;
-/// Rows per rayon task for a plane `w` wide: about 16k pixels, so the many small per-row loops
-/// of the coarse levels and the refinement run on one thread instead of paying a wake-up each.
+/// Rows per rayon task for a plane `w` wide: about 4k pixels. Small enough that the two finest
+/// levels split (at 1280x720 and `finest_scale` 2 they are 320x180 and 160x90, 94% of the
+/// per-level work), large enough that the many small per-row loops of the coarsest levels run
+/// as one task each. (The whole computation runs inside the pool, see [`in_pool`], so a task
+/// costs a deque push, not a thread hand-over.)
 fn rows_per_task(w: usize) -> usize {
-    (1usize << 14).div_ceil(w.max(1))
+    (1usize << 12).div_ceil(w.max(1))
 }
 
 /// Runs `f` on a thread of rayon's pool. DIS makes a few hundred small parallel calls per
