@@ -580,7 +580,10 @@ fn area_reduce(src: &GrayImage, f: usize) -> GrayImage {
                     *v = if f == 2 {
                         ((s + n / 2) / n) as u8
                     } else {
-                        (s as f32 * scale).round_ties_even() as u8
+                        // Half to even by the 2^23 trick (exact for 0 <= x <= 255, the
+                        // same as `round_ties_even`, which is a libm call without SSE4.1).
+                        let x = s as f32 * scale;
+                        ((x + 8_388_608.0) - 8_388_608.0) as u8
                     };
                 }
             },
