@@ -44,10 +44,14 @@
 //! less than 1e-4 px on average.
 //!
 //! Speed: the inverse search reads f32 copies of the frames and Sobel planes (exact
-//! conversions, no per-pixel casts in the hot loop); the refinement's loops run on padded
-//! planes without edge branches, and its SOR on a red-black split of the system (as OpenCV's
-//! `RedBlackBuffer`), contiguous per colour so it vectorises. Each of these keeps a test
-//! against a plain reference version of itself.
+//! conversions, no per-pixel casts in the hot loop); the refinement splits its derivatives and
+//! base flow once per scale into OpenCV's red-black layout and runs its weights, linear system
+//! and SOR sweeps there on contiguous rows (row kernels dispatched through `pulp`, the sweep in
+//! explicit SIMD vectors, no fused multiply-adds, so every path gives the same bits); the final
+//! upsampling writes straight into the field. The whole computation runs inside rayon's pool
+//! (see `in_pool`): called from outside, each of its few hundred small parallel steps would
+//! otherwise hand its work to a pool thread and wait. Each optimised step keeps a test against
+//! a plain reference version of itself.
 //!
 //! Conventions: flow from the first frame to the second, pixels, x right, y down. Every step
 //! runs on rayon over stripes or rows with order-preserving writes, so output is the same for
