@@ -10,6 +10,12 @@ use clap::{Parser, Subcommand};
 
 mod cli;
 
+/// mimalloc keeps freed pages for reuse, where glibc's malloc hands the frame-sized buffers that
+/// rayon workers allocate back to the OS after every call (measured: 380k page faults in 200
+/// Lucas-Kanade calls on 2 threads, a third of the time).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// Evaluation and benchmarking harness for optical-flow perception on small UAVs.
 #[derive(Parser)]
 #[command(name = "uavflow", version, about, long_about = None)]
