@@ -680,7 +680,8 @@ impl GroundScene {
         let mut sky = false;
         let mut mark_sky = |d0: &Vector3<f64>| {
             let last = d0.z + step.z * (w as f64 - 1.0);
-            if d0.z <= 1e-6 || last <= 1e-6 {
+            // Negated so that a NaN ray (a degenerate pose) counts as sky, never as ground.
+            if !(d0.z > 1e-6 && last > 1e-6) {
                 sky = true;
                 for (x, ok) in ground.iter_mut().enumerate() {
                     *ok &= d0.z + step.z * x as f64 > 1e-6;

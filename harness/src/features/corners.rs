@@ -447,7 +447,7 @@ mod tests {
     use super::*;
 
     /// Plain reference: per pixel, the box sum of the Sobel products with explicit reflection.
-    fn reference_min_eig(image: &GrayImage, block: usize) -> Vec<f32> {
+    fn reference_response(image: &GrayImage, block: usize, use_harris: bool, k: f32) -> Vec<f32> {
         let (w, h) = image.dimensions();
         let px = |x: isize, y: isize| f32::from(image.get(reflect101(x, w), reflect101(y, h)));
         let scale = 1.0 / (4.0 * block as f32 * 255.0);
@@ -476,7 +476,7 @@ mod tests {
                         c += gy * gy;
                     }
                 }
-                out[y as usize * w + x as usize] = response(a, b, c, false, 0.0);
+                out[y as usize * w + x as usize] = response(a, b, c, use_harris, k);
             }
         }
         out
@@ -494,9 +494,9 @@ mod tests {
     #[test]
     fn response_matches_the_plain_reference() {
         let img = texture(23, 17);
-        for block in [3, 5, 7] {
-            let fast = corner_response(&img, block, false, 0.0);
-            let slow = reference_min_eig(&img, block);
+        for (block, harris) in [(3, false), (5, false), (7, false), (3, true), (7, true)] {
+            let fast = corner_response(&img, block, harris, 0.04);
+            let slow = reference_response(&img, block, harris, 0.04);
             let scale = slow.iter().fold(0f32, |m, v| m.max(v.abs()));
             for (a, b) in fast.iter().zip(&slow) {
                 assert!((a - b).abs() <= 1e-5 * scale, "{a} vs {b}");

@@ -1839,26 +1839,30 @@ mod tests {
 
     #[test]
     fn variational_refinement_matches_the_plain_reference() {
-        let a = GrayImage::from_fn(37, 29, |x, y| {
-            (128.0
-                + 60.0 * ((x as f32) * 0.4).sin() * ((y as f32) * 0.3).cos()
-                + 20.0 * ((x * y) as f32 * 0.05).sin()) as u8
-        });
-        let b = GrayImage::from_fn(37, 29, |x, y| a.get((x + 1).min(36), y));
-        let p = DisParams::default();
-        let (l0, l1) = (DisLevel::new(&a, 8, 4), DisLevel::new(&b, 8, 4));
-        let u0: Vec<f32> = (0..37 * 29)
-            .map(|k| 0.6 + 0.3 * ((k % 37) as f32 * 0.2).sin())
-            .collect();
-        let v0: Vec<f32> = (0..37 * 29)
-            .map(|k| -0.2 + 0.1 * ((k / 37) as f32 * 0.3).cos())
-            .collect();
-        let (mut u, mut v) = (u0.clone(), v0.clone());
-        let (mut ru, mut rv) = (u0.clone(), v0.clone());
-        variational_refinement(&p, &l0, &l1, &mut u, &mut v);
-        variational_refinement_reference(&p, &l0, &l1, &mut ru, &mut rv);
-        assert_ne!(u, u0, "the refinement moves the flow");
-        assert_eq!((u, v), (ru, rv));
+        // Odd and even widths (patch 8 needs at least 8x8): with an even width the second colour
+        // owns the last column.
+        for (w, h) in [(37usize, 29usize), (36, 28), (10, 9), (9, 8)] {
+            let a = GrayImage::from_fn(w, h, |x, y| {
+                (128.0
+                    + 60.0 * ((x as f32) * 0.4).sin() * ((y as f32) * 0.3).cos()
+                    + 20.0 * ((x * y) as f32 * 0.05).sin()) as u8
+            });
+            let b = GrayImage::from_fn(w, h, |x, y| a.get((x + 1).min(w - 1), y));
+            let p = DisParams::default();
+            let (l0, l1) = (DisLevel::new(&a, 8, 4), DisLevel::new(&b, 8, 4));
+            let u0: Vec<f32> = (0..w * h)
+                .map(|k| 0.6 + 0.3 * ((k % w) as f32 * 0.2).sin())
+                .collect();
+            let v0: Vec<f32> = (0..w * h)
+                .map(|k| -0.2 + 0.1 * ((k / w) as f32 * 0.3).cos())
+                .collect();
+            let (mut u, mut v) = (u0.clone(), v0.clone());
+            let (mut ru, mut rv) = (u0.clone(), v0.clone());
+            variational_refinement(&p, &l0, &l1, &mut u, &mut v);
+            variational_refinement_reference(&p, &l0, &l1, &mut ru, &mut rv);
+            assert_ne!(u, u0, "the refinement moves the flow at {w}x{h}");
+            assert_eq!((u, v), (ru, rv), "{w}x{h}");
+        }
     }
 
     #[test]

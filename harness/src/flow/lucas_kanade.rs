@@ -743,9 +743,11 @@ impl pulp::WithSimd for TrackPoint<'_> {
     }
 }
 
-/// Tracks `points` from `prev` into `next` (pyramids built for the same parameters).
+/// Tracks `points` from `prev` into `next`. The pyramids must have been built for `params`'
+/// window (their padding is sized for it), which every caller in this module guarantees;
+/// hence crate-private.
 #[must_use]
-pub fn track_pyramids(
+pub(crate) fn track_pyramids(
     prev: &LkPyramid,
     next: &LkPyramid,
     points: &[[f32; 2]],
