@@ -469,7 +469,6 @@ pub struct DisFrame {
 struct DisLevel {
     w: usize,
     h: usize,
-    image: Vec<u8>,
     /// Patch grid size and per-patch sums xx, yy, xy, x, y (OpenCV `precomputeStructureTensor`).
     ws: usize,
     hs: usize,
@@ -525,7 +524,6 @@ impl DisLevel {
         Self {
             w,
             h,
-            image: img.as_slice().to_vec(),
             image_f: to_f32(img.as_slice()),
             ext_f: to_f32(&ext),
             gx_f: i16_f32(&gx),
@@ -928,6 +926,31 @@ fn data_terms(g: [f32; 3], h: [f32; 5], duk: f32, dvk: f32, weights: [f32; 3]) -
     m
 }
 
+/// `l1`'s image warped by the flow (u, v): bilinear, with a replicated border. The data term
+/// of the variational refinement and of its plain reference both linearise around it.
+fn warped_by_flow(l1: &DisLevel, u: &[f32], v: &[f32]) -> Vec<f32> {
+    let (w, h) = (l1.w, l1.h);
+    let mut warped = vec![0f32; w * h];
+    warped
+        .par_chunks_mut(w)
+        .enumerate()
+        .with_min_len(rows_per_task(w))
+        .for_each(|(y, row)| {
+            for (x, o) in row.iter_mut().enumerate() {
+                let k = y * w + x;
+                let sx = (x as f32 + u[k]).clamp(0.0, (w - 1) as f32);
+                let sy = (y as f32 + v[k]).clamp(0.0, (h - 1) as f32);
+                let (x0, y0) = (sx as usize, sy as usize);
+                let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+                let (fx, fy) = (sx - x0 as f32, sy - y0 as f32);
+                let px = |yy: usize, xx: usize| l1.image_f[yy * w + xx];
+                *o = (1.0 - fy) * ((1.0 - fx) * px(y0, x0) + fx * px(y0, x1))
+                    + fy * ((1.0 - fx) * px(y1, x0) + fx * px(y1, x1));
+            }
+        });
+    warped
+}
+
 /// OpenCV's `VariationalRefinement::calcUV` on one scale (see the module docs).
 ///
 /// After the derivatives everything runs on the red-black split ([`RedBlack`], as OpenCV's
@@ -945,30 +968,13 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
     // but not on the `zeta^2` regulariser of the diagonal.
     let (alpha2, delta2, gamma2) = (p.alpha / 2.0, p.delta / 2.0, p.gamma / 2.0);
     let (w, h) = (l0.w, l0.h);
-    let i0: Vec<f32> = l0.image.iter().map(|&x| f32::from(x)).collect();
-    // I1 warped by the current flow, bilinear with a replicated border.
-    let mut i1w = vec![0f32; w * h];
-    i1w.par_chunks_mut(w)
-        .enumerate()
-        .with_min_len(rows_per_task(w))
-        .for_each(|(y, row)| {
-            for (x, o) in row.iter_mut().enumerate() {
-                let k = y * w + x;
-                let sx = (x as f32 + u[k]).clamp(0.0, (w - 1) as f32);
-                let sy = (y as f32 + v[k]).clamp(0.0, (h - 1) as f32);
-                let (x0, y0) = (sx as usize, sy as usize);
-                let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
-                let (fx, fy) = (sx - x0 as f32, sy - y0 as f32);
-                let px = |yy: usize, xx: usize| f32::from(l1.image[yy * w + xx]);
-                *o = (1.0 - fy) * ((1.0 - fx) * px(y0, x0) + fx * px(y0, x1))
-                    + fy * ((1.0 - fx) * px(y1, x0) + fx * px(y1, x1));
-            }
-        });
-    let (i0x, i0y) = (central_diff(&i0, w, h, true), central_diff(&i0, w, h, false));
+    let i0 = &l0.image_f;
+    let i1w = warped_by_flow(l1, u, v);
+    let (i0x, i0y) = (central_diff(i0, w, h, true), central_diff(i0, w, h, false));
     let (i1x, i1y) = (central_diff(&i1w, w, h, true), central_diff(&i1w, w, h, false));
     let ix: Vec<f32> = i0x.iter().zip(&i1x).map(|(a, b)| 0.5 * (a + b)).collect();
     let iy: Vec<f32> = i0y.iter().zip(&i1y).map(|(a, b)| 0.5 * (a + b)).collect();
-    let iz: Vec<f32> = i1w.iter().zip(&i0).map(|(a, b)| a - b).collect();
+    let iz: Vec<f32> = i1w.iter().zip(i0).map(|(a, b)| a - b).collect();
     let ixx = central_diff(&ix, w, h, true);
     let ixy = central_diff(&ix, w, h, false);
     let iyy = central_diff(&iy, w, h, false);
@@ -1581,25 +1587,11 @@ fn variational_refinement_reference(
     let eps_sq = p.epsilon * p.epsilon;
     let (alpha2, delta2, gamma2) = (p.alpha / 2.0, p.delta / 2.0, p.gamma / 2.0);
     let (w, h) = (l0.w, l0.h);
-    let i0: Vec<f32> = l0.image.iter().map(|&x| f32::from(x)).collect();
-    // I1 warped by the current flow, bilinear with a replicated border.
-    let mut i1w = vec![0f32; w * h];
-    i1w.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        for (x, o) in row.iter_mut().enumerate() {
-            let k = y * w + x;
-            let sx = (x as f32 + u[k]).clamp(0.0, (w - 1) as f32);
-            let sy = (y as f32 + v[k]).clamp(0.0, (h - 1) as f32);
-            let (x0, y0) = (sx as usize, sy as usize);
-            let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
-            let (fx, fy) = (sx - x0 as f32, sy - y0 as f32);
-            let px = |yy: usize, xx: usize| f32::from(l1.image[yy * w + xx]);
-            *o = (1.0 - fy) * ((1.0 - fx) * px(y0, x0) + fx * px(y0, x1))
-                + fy * ((1.0 - fx) * px(y1, x0) + fx * px(y1, x1));
-        }
-    });
+    let i0 = &l0.image_f;
+    let i1w = warped_by_flow(l1, u, v);
     let (i0x, i0y) = (
-        central_diff_reference(&i0, w, h, true),
-        central_diff_reference(&i0, w, h, false),
+        central_diff_reference(i0, w, h, true),
+        central_diff_reference(i0, w, h, false),
     );
     let (i1x, i1y) = (
         central_diff_reference(&i1w, w, h, true),
@@ -1607,7 +1599,7 @@ fn variational_refinement_reference(
     );
     let ix: Vec<f32> = i0x.iter().zip(&i1x).map(|(a, b)| 0.5 * (a + b)).collect();
     let iy: Vec<f32> = i0y.iter().zip(&i1y).map(|(a, b)| 0.5 * (a + b)).collect();
-    let iz: Vec<f32> = i1w.iter().zip(&i0).map(|(a, b)| a - b).collect();
+    let iz: Vec<f32> = i1w.iter().zip(i0).map(|(a, b)| a - b).collect();
     let ixx = central_diff_reference(&ix, w, h, true);
     let ixy = central_diff_reference(&ix, w, h, false);
     let iyy = central_diff_reference(&iy, w, h, false);
