@@ -8,6 +8,11 @@
 
 use std::hint::black_box;
 
+/// The `uavflow` binary's allocator, so the figures are the command line's (with glibc's
+/// malloc every frame's buffers come back as fresh pages: see ARCHITECTURE.md, "Speed").
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use datasets::{Scenario, SceneKind};
 

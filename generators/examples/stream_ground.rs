@@ -9,6 +9,11 @@
 
 use std::time::Instant;
 
+/// The `uavflow` binary's allocator, so the figures are the command line's (with glibc's
+/// malloc every frame's buffers come back as fresh pages: see ARCHITECTURE.md, "Speed").
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use datasets::{Scenario, SceneKind, Sequence};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {

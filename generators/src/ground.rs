@@ -307,19 +307,52 @@ impl TexelFrame {
 /// The tile a run of lookups reads, kept across samples so a lookup costs one compare.
 /// `code` packs the tile indices relative to the level's origin (`(north << 16) | east`;
 /// coordinates are below 2^22, so indices below 2^16); `level` is the level it holds.
+/// The tile before it is kept as the spare: pixels on a tile edge read two tiles in turn, and
+/// swapping the two costs less than fetching from the memo (a reference-count update each).
 struct TileSlot {
     level: u32,
     code: u32,
     tile: Arc<TileData>,
+    spare: (u32, u32, Arc<TileData>),
 }
 
 impl Default for TileSlot {
     fn default() -> Self {
+        let empty = Arc::new([0.0; TILE_TEXELS]);
         Self {
             level: 0,
             // No lookup packs to this code, so the first one fetches.
             code: u32::MAX,
-            tile: Arc::new([0.0; TILE_TEXELS]),
+            tile: Arc::clone(&empty),
+            spare: (0, u32::MAX, empty),
+        }
+    }
+}
+
+impl TileSlot {
+    /// Makes the slot hold the tile of `code` in `level`: the spare when it is that tile,
+    /// else fetched (and the tile held until now becomes the spare).
+    #[inline(never)]
+    fn refill(
+        &mut self,
+        cache: &MipTextureCache,
+        memo: &mut TileMemo,
+        frame: &TexelFrame,
+        level: u32,
+        code: u32,
+    ) {
+        std::mem::swap(&mut self.level, &mut self.spare.0);
+        std::mem::swap(&mut self.code, &mut self.spare.1);
+        std::mem::swap(&mut self.tile, &mut self.spare.2);
+        if self.code != code || self.level != level {
+            let key = TileKey {
+                level: level as u8,
+                tile_north: (frame.tile_north >> level) + i64::from(code >> 16),
+                tile_east: (frame.tile_east >> level) + i64::from(code & 0xFFFF),
+            };
+            self.tile = cache.tile_handle(key, memo);
+            self.code = code;
+            self.level = level;
         }
     }
 }
@@ -425,14 +458,7 @@ fn bilinear(
     t: Texel,
 ) -> f32 {
     if slot.code != t.code || slot.level != level {
-        let key = TileKey {
-            level: level as u8,
-            tile_north: (frame.tile_north >> level) + i64::from(t.code >> 16),
-            tile_east: (frame.tile_east >> level) + i64::from(t.code & 0xFFFF),
-        };
-        slot.tile = cache.tile_handle(key, memo);
-        slot.code = t.code;
-        slot.level = level;
+        slot.refill(cache, memo, frame, level, t.code);
     }
     quad_lerp(&slot.tile, t.at, t.wu, t.wv)
 }

@@ -99,12 +99,35 @@ pub struct MipTextureCache {
     capacity_per_shard: usize,
 }
 
-/// A per-thread memo of recently used tiles (lock-free fast path). It is direct-mapped on the
-/// parities of (level, tile north, tile east): the two levels of a trilinear lookup and the
-/// up to four tiles around a tile corner never evict each other, and a hit costs one compare.
-#[derive(Default)]
+/// A per-thread memo of recently used tiles (lock-free fast path). It is direct-mapped on
+/// (level mod 2, tile north mod 16, tile east mod 16): the two levels of a trilinear lookup
+/// and any 16 x 16 block of tiles never evict each other, so a row of a 1280x720 view (about
+/// 15 tiles across) finds the tiles the row above fetched, and a hit costs one compare. (With
+/// only the parities, every tile change along a row went to the shared cache's lock.)
 pub struct TileMemo {
-    entries: [Option<(TileKey, Tile)>; 8],
+    entries: Box<[Option<(TileKey, Tile)>]>,
+}
+
+/// Tiles per axis of the memo's direct map (a power of two).
+const MEMO_SIDE: usize = 16;
+
+impl Default for TileMemo {
+    fn default() -> Self {
+        Self {
+            entries: (0..2 * MEMO_SIDE * MEMO_SIDE).map(|_| None).collect(),
+        }
+    }
+}
+
+impl TileMemo {
+    /// The entry of `key` in the direct map.
+    #[inline(always)]
+    fn slot_of(key: &TileKey) -> usize {
+        let mask = MEMO_SIDE as i64 - 1;
+        usize::from(key.level & 1)
+            | ((key.tile_east & mask) as usize) << 1
+            | ((key.tile_north & mask) as usize) << (1 + MEMO_SIDE.trailing_zeros())
+    }
 }
 
 impl MipTextureCache {
@@ -170,10 +193,8 @@ impl MipTextureCache {
     /// tile alive, so the slice is borrowed from it (no reference-count traffic per lookup).
     #[inline]
     fn tile<'m>(&self, key: TileKey, memo: &'m mut TileMemo) -> &'m [f32] {
-        let slot = usize::from(key.level & 1)
-            | ((key.tile_east & 1) as usize) << 1
-            | ((key.tile_north & 1) as usize) << 2;
-        let entry = &mut memo.entries[slot];
+        // In range: the slot is masked to the map's size.
+        let entry = &mut memo.entries[TileMemo::slot_of(&key)];
         if !matches!(entry, Some((k, _)) if *k == key) {
             *entry = Some((key, self.shared_tile(key)));
         }
@@ -188,10 +209,8 @@ impl MipTextureCache {
     /// east, both in 0..=TILE) is at index `i * (TILE + 1) + j`.
     #[must_use]
     pub fn tile_handle(&self, key: TileKey, memo: &mut TileMemo) -> Arc<TileData> {
-        let slot = usize::from(key.level & 1)
-            | ((key.tile_east & 1) as usize) << 1
-            | ((key.tile_north & 1) as usize) << 2;
-        let entry = &mut memo.entries[slot];
+        // In range: the slot is masked to the map's size.
+        let entry = &mut memo.entries[TileMemo::slot_of(&key)];
         match entry {
             Some((k, t)) if *k == key => Arc::clone(t),
             _ => {

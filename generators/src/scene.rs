@@ -223,7 +223,10 @@ impl Sequence for SceneSequence {
         let k = self.next_index;
         self.next_index += 1;
         let frame = self.render_frame_after(k, self.previous_image.as_ref());
-        if let Ok(f) = &frame {
+        // Only a degradation (a frozen frame) reads the previous image.
+        if let Ok(f) = &frame
+            && !self.info.degradations.is_empty()
+        {
             self.previous_image = Some(f.image.clone());
         }
         Some(frame)
@@ -236,13 +239,17 @@ impl Sequence for SceneSequence {
 pub fn to_gray_by_rows(image: &ImageF32) -> GrayImage {
     use rayon::prelude::*;
     let (width, height) = image.dimensions();
-    // Rayon's indexed collect keeps the order; pieces are at least a row long.
-    let data: Vec<u8> = image
-        .as_slice()
-        .par_iter()
-        .with_min_len(width.max(1))
-        .map(|&p| (p.clamp(0.0, 255.0) + 0.5) as u8)
-        .collect();
+    let row = width.max(1);
+    // Row slices converted by a plain loop, which vectorises (a per-pixel parallel collect
+    // did not, and cost a millisecond a 1280x720 frame).
+    let mut data = vec![0u8; width * height];
+    data.par_chunks_mut(row)
+        .zip(image.as_slice().par_chunks(row))
+        .for_each(|(out, pixels)| {
+            for (o, &p) in out.iter_mut().zip(pixels) {
+                *o = (p.clamp(0.0, 255.0) + 0.5) as u8;
+            }
+        });
     GrayImage::from_vec(width, height, data).unwrap_or_else(|_| image.to_gray())
 }
 
