@@ -624,21 +624,45 @@ fn lookup_quads(k: LookupQuads<'_>) {
     let w = k.acc.len().min(k.level.len()).min(CHUNK);
     let (lv, acc) = (&k.level[..w], &mut k.acc[..w]);
     let fine = k.slot;
+    let n = acc.len();
     let mut x = 0;
-    while x < acc.len() {
-        let (code, level) = (fine.code, fine.level);
-        let tile: &TileData = &fine.tile;
-        while x < acc.len() {
-            let c: [u32; 4] = std::array::from_fn(|s| quad[s].code[x]);
-            if ((c[0] ^ code) | (c[1] ^ code) | (c[2] ^ code) | (c[3] ^ code)) != 0 || lv[x] != level {
-                break;
+    while x < n {
+        let in_slot = {
+            let (code, level) = (fine.code, fine.level);
+            let tile: &TileData = &fine.tile;
+            let in_tile = |x: usize| {
+                let c: [u32; 4] = std::array::from_fn(|s| quad[s].code[x]);
+                ((c[0] ^ code) | (c[1] ^ code) | (c[2] ^ code) | (c[3] ^ code)) == 0 && lv[x] == level
+            };
+            let pixel = |x: usize| {
+                let v: [f32; 4] =
+                    std::array::from_fn(|s| quad_lerp(tile, quad[s].at[x], quad[s].wu[x], quad[s].wv[x]));
+                (((v[0] + v[1]) + v[2]) + v[3]) * k.scale
+            };
+            // Two pixels a step: their dependency chains (index, texel loads, lerps, sum)
+            // are independent, so the CPU overlaps them; one pixel a step waited on each.
+            while x + 3 < n && in_tile(x) && in_tile(x + 1) && in_tile(x + 2) && in_tile(x + 3) {
+                let (a, b, c, d) = (pixel(x), pixel(x + 1), pixel(x + 2), pixel(x + 3));
+                acc[x] = a;
+                acc[x + 1] = b;
+                acc[x + 2] = c;
+                acc[x + 3] = d;
+                x += 4;
             }
-            let v: [f32; 4] =
-                std::array::from_fn(|s| quad_lerp(tile, quad[s].at[x], quad[s].wu[x], quad[s].wv[x]));
-            acc[x] = (((v[0] + v[1]) + v[2]) + v[3]) * k.scale;
-            x += 1;
-        }
-        if x < acc.len() {
+            while x + 1 < n && in_tile(x) && in_tile(x + 1) {
+                let (a, b) = (pixel(x), pixel(x + 1));
+                acc[x] = a;
+                acc[x + 1] = b;
+                x += 2;
+            }
+            let ok = x < n && in_tile(x);
+            if ok {
+                acc[x] = pixel(x);
+                x += 1;
+            }
+            ok
+        };
+        if !in_slot && x < n {
             let v: [f32; 4] = std::array::from_fn(|s| {
                 let t = Texel {
                     code: quad[s].code[x],

@@ -247,7 +247,9 @@ pub fn to_gray_by_rows(image: &ImageF32) -> GrayImage {
         .zip(image.as_slice().par_chunks(row))
         .for_each(|(out, pixels)| {
             for (o, &p) in out.iter_mut().zip(pixels) {
-                *o = (p.clamp(0.0, 255.0) + 0.5) as u8;
+                // Through i32 (a vector conversion; the saturating `as u8` is not): the
+                // clamped value is below 256 and a NaN gives 0 either way.
+                *o = (p.clamp(0.0, 255.0) + 0.5) as i32 as u8;
             }
         });
     GrayImage::from_vec(width, height, data).unwrap_or_else(|_| image.to_gray())
