@@ -340,6 +340,9 @@ impl Fbm {
         }
         let mut xs = vec![Axis::default(); rows];
         let mut ys = vec![Axis::default(); cols];
+        let (mut y_offsets, mut y_fades) = (vec![0.0f64; cols], vec![0.0f64; cols]);
+        // Runs of columns in one lattice cell: (first column, end, cell index from cy0).
+        let mut runs: Vec<(usize, usize, usize)> = Vec::new();
         let mut table: Vec<(f64, f64)> = Vec::new();
         for o in self.octaves_through(footprint) {
             let k = o.index;
@@ -350,6 +353,8 @@ impl Fbm {
             }
             for (j, a) in ys.iter_mut().enumerate() {
                 *a = Axis::of(grid.y(j) * inv - 0.17 * f64::from(k));
+                y_offsets[j] = a.offset;
+                y_fades[j] = a.fade;
             }
             // Lattice points from the first row's and column's cell to one past the last's
             // (coordinates grow along the grid, so these bound every cell).
@@ -362,14 +367,29 @@ impl Fbm {
                     table.push(lattice_gradient(octave_seed, cx0 + a as i64, cy0 + b as i64));
                 }
             }
-            for (i, ax) in xs.iter().enumerate() {
+            runs.clear();
+            for (j, ay) in ys.iter().enumerate() {
+                let cell = (ay.cell - cy0) as usize;
+                match runs.last_mut() {
+                    Some((_, end, c)) if *c == cell => *end = j + 1,
+                    _ => runs.push((j, j + 1, cell)),
+                }
+            }
+            for (ax, out_row) in xs.iter().zip(out.chunks_exact_mut(cols)) {
                 let row_at = (ax.cell - cx0) as usize * ny;
                 let (dx, sx) = (ax.offset, ax.fade);
-                for (j, ay) in ys.iter().enumerate() {
-                    let at = row_at + (ay.cell - cy0) as usize;
+                // Within a run the corners are fixed, so the blend is a loop over the columns'
+                // offsets and fades that vectorises (the same arithmetic per point).
+                for &(start, end, cell) in &runs {
+                    let at = row_at + cell;
                     let corners = [table[at], table[at + ny], table[at + 1], table[at + ny + 1]];
-                    let g = perlin_blend(corners, dx, ay.offset, sx, ay.fade);
-                    out[i * cols + j] += o.weight * g;
+                    let columns = out_row[start..end]
+                        .iter_mut()
+                        .zip(&y_offsets[start..end])
+                        .zip(&y_fades[start..end]);
+                    for ((v, &dy), &sy) in columns {
+                        *v += o.weight * perlin_blend(corners, dx, dy, sx, sy);
+                    }
                 }
             }
         }

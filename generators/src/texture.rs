@@ -77,6 +77,12 @@ struct CrownLayer {
     salt: u64,
 }
 
+impl CrownLayer {
+    fn mean_radius(&self) -> f64 {
+        0.5 * (self.radius_min + self.radius_max)
+    }
+}
+
 /// Forest canopy (see the module docs).
 #[derive(Clone, Debug)]
 pub struct Forest {
@@ -145,32 +151,40 @@ impl Forest {
         }
     }
 
-    /// Colour of a layer over `below` at (n, e): crowns, their shadows, or the mean. `crown`
-    /// gives the crown of a cell, `leaves` the leaf noise at (n, e) (asked for only under a
-    /// crown).
+    /// The weight of a layer's crown detail at footprint `fp` (0 where the crowns are too
+    /// small to draw, see [`band_weight`]).
+    fn layer_detail(layer: &CrownLayer, fp: f64) -> f32 {
+        band_weight(2.0 * layer.mean_radius(), fp)
+    }
+
+    /// The share of the ground a layer's crowns cover on average where the clearing amount
+    /// is `clearing_here`. Poisson-like overlap: the covered share of crowns of density rho
+    /// and area a is 1 - exp(-rho a).
+    fn layer_cover(layer: &CrownLayer, clearing_here: f64) -> f32 {
+        let (c, r_mean) = (layer.cell_m, layer.mean_radius());
+        let density = layer.presence * (1.0 - clearing_here) / (c * c);
+        (1.0 - (-density * std::f64::consts::PI * r_mean * r_mean).exp()) as f32
+    }
+
+    /// Colour of a layer over `below` at (n, e): crowns, their shadows, or the mean. `detail`
+    /// is [`Forest::layer_detail`] and `cover` [`Forest::layer_cover`] at (n, e) (the tile
+    /// fill computes them once for many points), `crown` gives the crown of a cell, `leaves`
+    /// the leaf noise at (n, e) (asked for only under a crown).
     #[allow(clippy::too_many_arguments)]
     fn composite_layer(
         &self,
         layer: &CrownLayer,
-        n: f64,
-        e: f64,
+        (n, e): (f64, f64),
         fp: f64,
         below: f32,
-        clearing_here: f64,
+        (detail, cover): (f32, f32),
         crown: impl Fn(i64, i64) -> Crown,
         leaves: impl FnOnce() -> f32,
     ) -> f32 {
         let c = layer.cell_m;
-        let r_mean = 0.5 * (layer.radius_min + layer.radius_max);
-        let detail = band_weight(2.0 * r_mean, fp);
-        // Area-weighted mean of the layer, what a pixel much larger than a crown sees.
-        let mean = {
-            // Poisson-like overlap: the covered share of crowns of density rho and area a is
-            // 1 - exp(-rho a); the crowns' mean shade is about 0.95 of their mean base of 105.
-            let density = layer.presence * (1.0 - clearing_here) / (c * c);
-            let cover = (1.0 - (-density * std::f64::consts::PI * r_mean * r_mean).exp()) as f32;
-            lerp(below * (1.0 - 0.5 * cover), 99.0, cover)
-        };
+        // Area-weighted mean of the layer, what a pixel much larger than a crown sees; the
+        // crowns' mean shade is about 0.95 of their mean base of 105.
+        let mean = lerp(below * (1.0 - 0.5 * cover), 99.0, cover);
         if detail == 0.0 {
             return mean;
         }
@@ -260,13 +274,13 @@ impl GroundTexture for Forest {
         let mut colour = Self::floor_colour(clearing, under, grass);
         for layer in &self.layers {
             let leaves_seed = sub_seed(sub_seed(self.seed, layer.salt), 7);
+            let weights = (Self::layer_detail(layer, fp), Self::layer_cover(layer, clearing));
             colour = self.composite_layer(
                 layer,
-                n,
-                e,
+                (n, e),
                 fp,
                 colour,
-                clearing,
+                weights,
                 |i, j| self.crown(layer, i, j),
                 || self.leaves.sample(leaves_seed, n, e, fp),
             );
@@ -318,14 +332,28 @@ impl GroundTexture for Forest {
             let lookup = |i: i64, j: i64| crowns[(i - i0) as usize * span + (j - j0) as usize];
             let leaves_seed = sub_seed(sub_seed(self.seed, layer.salt), 7);
             self.leaves.sample_grid(leaves_seed, grid, fp, &mut leaves);
+            // Constant over the tile, and over the forest floor (no clearing, nearly every
+            // point): computed once, the same values as per point.
+            let detail = Self::layer_detail(layer, fp);
+            let cover_in_forest = Self::layer_cover(layer, 0.0);
             for i in 0..rows {
                 let n = grid.x(i);
                 for j in 0..cols {
                     let k = i * cols + j;
-                    out[k] =
-                        self.composite_layer(layer, n, grid.y(j), fp, out[k], clearing[k], lookup, || {
-                            leaves[k]
-                        });
+                    let cover = if clearing[k] == 0.0 {
+                        cover_in_forest
+                    } else {
+                        Self::layer_cover(layer, clearing[k])
+                    };
+                    out[k] = self.composite_layer(
+                        layer,
+                        (n, grid.y(j)),
+                        fp,
+                        out[k],
+                        (detail, cover),
+                        lookup,
+                        || leaves[k],
+                    );
                 }
             }
         }
