@@ -1358,6 +1358,24 @@ mod tests {
         let bits = |a: &[f32]| a.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         let (fast, plain) = (run(true), run(false));
         assert_eq!(bits(&fast), bits(&plain));
+        // And both are the per-sample bilinear lookups, summed in order.
+        let (mut memo, mut slot) = (TileMemo::default(), TileSlot::default());
+        let reference: Vec<f32> = (0..w)
+            .map(|x| {
+                let v: [f32; 4] = std::array::from_fn(|s| {
+                    let t = &texels[s];
+                    let texel = Texel {
+                        code: t.code[x],
+                        at: t.at[x],
+                        wu: t.wu[x],
+                        wv: t.wv[x],
+                    };
+                    bilinear(&cache, &mut memo, &mut slot, &frame, level[x], texel)
+                });
+                (((v[0] + v[1]) + v[2]) + v[3]) * 0.25
+            })
+            .collect();
+        assert_eq!(bits(&plain), bits(&reference));
         assert!(
             plain.iter().all(|v| (10.0..250.0).contains(v)),
             "forest albedo read"
