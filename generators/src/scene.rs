@@ -247,12 +247,25 @@ pub fn to_gray_by_rows(image: &ImageF32) -> GrayImage {
         .zip(image.as_slice().par_chunks(row))
         .for_each(|(out, pixels)| {
             for (o, &p) in out.iter_mut().zip(pixels) {
-                // Through i32 (a vector conversion; the saturating `as u8` is not): the
-                // clamped value is below 256 and a NaN gives 0 either way.
-                *o = (p.clamp(0.0, 255.0) + 0.5) as i32 as u8;
+                *o = gray_level(p);
             }
         });
     GrayImage::from_vec(width, height, data).unwrap_or_else(|_| image.to_gray())
+}
+
+/// `(p.clamp(0.0, 255.0) + 0.5) as u8` (0 for a NaN) in float operations that vectorise
+/// (the saturating float-to-int cast does not, and cost a millisecond a 1280x720 frame).
+/// With v = p clamped + 0.5 in [0.5, 255.5] (max/min turn a NaN into 0), adding 2^23 to
+/// v - 0.5 (exact) rounds it to an integer r in the low mantissa bits: r is floor(v), or
+/// floor(v) - 1 when v is an integer and the tie rounded to even below, which the last step
+/// corrects.
+#[inline(always)]
+fn gray_level(p: f32) -> u8 {
+    const SHIFTER: f32 = 8_388_608.0;
+    let v = p.max(0.0).min(255.0) + 0.5;
+    let r = (((v - 0.5) + SHIFTER).to_bits() & 0x1FF) as i32;
+    let below = i32::from(r as f32 + 1.0 <= v);
+    (r + below) as u8
 }
 
 /// Builds the sequence a scenario describes, after validating it.

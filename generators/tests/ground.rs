@@ -530,6 +530,19 @@ fn the_row_parallel_gray_conversion_equals_to_gray() {
     let img = ImageF32::from_fn(values.len(), 3, |x, y| values[x] + y as f32 * 0.25);
     let by_rows = generators::scene::to_gray_by_rows(&img);
     assert_eq!(by_rows.as_slice(), img.to_gray().as_slice());
+    // Every value from -2 to 258 in steps of 1/64 (all the ties), and their neighbours.
+    let sweep: Vec<f32> = (-128..=16_512)
+        .flat_map(|k| {
+            let v = k as f32 / 64.0;
+            [v, v.next_down(), v.next_up()]
+        })
+        .chain([f32::NEG_INFINITY, -f32::NAN, f32::MAX, f32::MIN_POSITIVE])
+        .collect();
+    let img = ImageF32::from_vec(sweep.len(), 1, sweep).unwrap();
+    assert_eq!(
+        generators::scene::to_gray_by_rows(&img).as_slice(),
+        img.to_gray().as_slice()
+    );
     // And the streamed frame is the rendered exposure converted by the plain rule.
     let seq = build(&scenario(SceneKind::Forest, 96, 54));
     let frame = seq.render_frame(1).unwrap();
