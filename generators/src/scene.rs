@@ -260,6 +260,8 @@ pub fn to_gray_by_rows(image: &ImageF32) -> GrayImage {
 /// floor(v) - 1 when v is an integer and the tie rounded to even below, which the last step
 /// corrects.
 #[inline(always)]
+// max/min, not clamp: they turn a NaN into 0, which the float steps below need.
+#[allow(clippy::manual_clamp)]
 fn gray_level(p: f32) -> u8 {
     const SHIFTER: f32 = 8_388_608.0;
     let v = p.max(0.0).min(255.0) + 0.5;
