@@ -22,7 +22,8 @@
 //! evicted. The cache is bounded: at most `capacity_tiles` tiles (default
 //! [`DEFAULT_CAPACITY_TILES`], about 69 MB of `f32`), evicting the least recently used tile of
 //! a shard when a shard is full. It is safe to use from many threads at once (sharded mutexes);
-//! each rendering thread keeps a [`TileMemo`] of the last few tiles so most lookups take no lock.
+//! each rendering thread keeps a [`TileMemo`] (a direct map of the tiles of a 16 x 16 block, per
+//! level parity) so most lookups take no lock.
 //!
 //! # Supersampling
 //! [`sample_offsets`] gives `n` sub-pixel offsets in (-0.5, 0.5)^2: a regular k x k grid when
