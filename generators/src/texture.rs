@@ -166,35 +166,41 @@ impl Forest {
         (1.0 - (-density * std::f64::consts::PI * r_mean * r_mean).exp()) as f32
     }
 
+    /// The crowns that can reach (n, e), in the order [`Forest::composite_layer`] takes them:
+    /// those of the point's cell and the eight around it, row by row.
+    fn crowns_around(&self, layer: &CrownLayer, n: f64, e: f64) -> impl Iterator<Item = Crown> + '_ {
+        let c = layer.cell_m;
+        let (ci, cj) = (floor_i64(n / c), floor_i64(e / c));
+        let layer = *layer;
+        (-1..=1).flat_map(move |di| (-1..=1).map(move |dj| self.crown(&layer, ci + di, cj + dj)))
+    }
+
     /// Colour of a layer over `below` at (n, e): crowns, their shadows, or the mean. `detail`
     /// is [`Forest::layer_detail`] and `cover` [`Forest::layer_cover`] at (n, e) (the tile
-    /// fill computes them once for many points), `crown` gives the crown of a cell, `leaves`
-    /// the leaf noise at (n, e) (asked for only under a crown).
-    #[allow(clippy::too_many_arguments)]
+    /// fill computes them once for many points); `crowns` are [`Forest::crowns_around`] the
+    /// point, in that order, or any part of them that keeps every crown that reaches it (the
+    /// tile fill drops, per run of points, those that reach none); `leaves` is the leaf noise
+    /// at (n, e) (asked for only under a crown).
     fn composite_layer(
         &self,
-        layer: &CrownLayer,
         (n, e): (f64, f64),
         fp: f64,
         below: f32,
         (detail, cover): (f32, f32),
-        crown: impl Fn(i64, i64) -> Crown,
+        crowns: impl IntoIterator<Item = Crown>,
         leaves: impl FnOnce() -> f32,
     ) -> f32 {
-        let c = layer.cell_m;
         // Area-weighted mean of the layer, what a pixel much larger than a crown sees; the
         // crowns' mean shade is about 0.95 of their mean base of 105.
         let mean = lerp(below * (1.0 - 0.5 * cover), 99.0, cover);
         if detail == 0.0 {
             return mean;
         }
-        let (ci, cj) = (floor_i64(n / c), floor_i64(e / c));
         let mut crown_cov = 0.0f32;
         let mut crown_col = 0.0f32;
         let mut shadow_cov = 0.0f32;
-        for di in -1..=1 {
-            for dj in -1..=1 {
-                let k = crown(ci + di, cj + dj);
+        {
+            for k in crowns {
                 if !k.present {
                     continue;
                 }
@@ -276,12 +282,11 @@ impl GroundTexture for Forest {
             let leaves_seed = sub_seed(sub_seed(self.seed, layer.salt), 7);
             let weights = (Self::layer_detail(layer, fp), Self::layer_cover(layer, clearing));
             colour = self.composite_layer(
-                layer,
                 (n, e),
                 fp,
                 colour,
                 weights,
-                |i, j| self.crown(layer, i, j),
+                self.crowns_around(layer, n, e),
                 || self.leaves.sample(leaves_seed, n, e, fp),
             );
         }
@@ -336,24 +341,53 @@ impl GroundTexture for Forest {
             // point): computed once, the same values as per point.
             let detail = Self::layer_detail(layer, fp);
             let cover_in_forest = Self::layer_cover(layer, 0.0);
+            // Runs of columns in one crown cell: (first column, end, cell).
+            let mut runs: Vec<(usize, usize, i64)> = Vec::new();
+            for j in 0..cols {
+                let cj = floor_i64(grid.y(j) / c);
+                match runs.last_mut() {
+                    Some((_, end, cell)) if *cell == cj => *end = j + 1,
+                    _ => runs.push((j, j + 1, cj)),
+                }
+            }
+            let mut near: Vec<Crown> = Vec::with_capacity(9);
             for i in 0..rows {
                 let n = grid.x(i);
-                for j in 0..cols {
-                    let k = i * cols + j;
-                    let cover = if clearing[k] == 0.0 {
-                        cover_in_forest
-                    } else {
-                        Self::layer_cover(layer, clearing[k])
-                    };
-                    out[k] = self.composite_layer(
-                        layer,
-                        (n, grid.y(j)),
-                        fp,
-                        out[k],
-                        (detail, cover),
-                        lookup,
-                        || leaves[k],
-                    );
+                let ci = floor_i64(n / c);
+                for &(start, end, cj) in &runs {
+                    // The crowns around the run's cell, in order, less those that reach no
+                    // point of the run: their squared distances to the run's segment exceed
+                    // (r + fp)^2 with a margin far above rounding, so every point would skip
+                    // them too.
+                    let (e0, e1) = (grid.y(start), grid.y(end - 1));
+                    near.clear();
+                    for di in -1..=1 {
+                        for dj in -1..=1 {
+                            let k = lookup(ci + di, cj + dj);
+                            let reach = k.r + fp;
+                            let limit = reach * reach * (1.0 + 1e-9);
+                            let gap2 = |cn: f64, ce: f64| (n - cn).powi(2) + (ce - ce.clamp(e0, e1)).powi(2);
+                            if k.present && (gap2(k.cn, k.ce) <= limit || gap2(k.sn, k.se) <= limit) {
+                                near.push(k);
+                            }
+                        }
+                    }
+                    for j in start..end {
+                        let k = i * cols + j;
+                        let cover = if clearing[k] == 0.0 {
+                            cover_in_forest
+                        } else {
+                            Self::layer_cover(layer, clearing[k])
+                        };
+                        out[k] = self.composite_layer(
+                            (n, grid.y(j)),
+                            fp,
+                            out[k],
+                            (detail, cover),
+                            near.iter().copied(),
+                            || leaves[k],
+                        );
+                    }
                 }
             }
         }
@@ -733,19 +767,22 @@ mod tests {
             Box::new(City::new(5)),
             Box::new(Water::new(5)),
         ];
-        // Level-0 and coarser tiles, one straddling a clearing edge and the grid origin.
-        for (x0, y0, step) in [
-            (-4.0, -4.0, 0.125),
-            (816.0, -1232.0, 0.125),
-            (-64.0, 128.0, 1.0),
-            (0.0, 0.0, 8.0),
+        // Level-0 and coarser tiles, one straddling a clearing edge and the grid origin, and
+        // whole level-0 and level-1 tiles (many crown cells and runs of them).
+        for (x0, y0, step, rows, cols) in [
+            (-4.0, -4.0, 0.125, 23, 19),
+            (816.0, -1232.0, 0.125, 23, 19),
+            (-64.0, 128.0, 1.0, 23, 19),
+            (0.0, 0.0, 8.0, 23, 19),
+            (296.0, 48.0, 0.125, 65, 65),
+            (-1000.0, 2040.0, 0.25, 65, 65),
         ] {
             let grid = Grid {
                 x0,
                 y0,
                 step,
-                rows: 23,
-                cols: 19,
+                rows,
+                cols,
             };
             for t in &textures {
                 let mut out = vec![0.0f32; grid.rows * grid.cols];
