@@ -508,19 +508,19 @@ impl City {
         cell: (i64, i64),
         local: (f64, f64),
         size: (f64, f64),
-        world: (f64, f64),
+        world_noise: &impl Fn(WorldNoise) -> f32,
         fp: f64,
     ) -> f32 {
-        let ((bi, bj), (n, e), (bn, be), (wn, we)) = (cell, local, size, world);
+        let ((bi, bj), (n, e), (bn, be)) = (cell, local, size);
         let h = hash2(sub_seed(self.seed, 30), bi, bj);
         let kind = unit_from_hash(h);
         if kind < 0.12 {
             // Park: large, nearly uniform lawn with a faint pattern.
-            return 112.0 + 5.0 * self.pavement.sample(sub_seed(self.seed, 31), wn, we, fp);
+            return 112.0 + 5.0 * world_noise(WorldNoise::Park);
         }
         if kind < 0.2 {
             // Paved plaza: a large uniform area.
-            return 165.0 + 3.0 * self.pavement.sample(sub_seed(self.seed, 32), wn, we, fp);
+            return 165.0 + 3.0 * world_noise(WorldNoise::Plaza);
         }
         let lots_n = 1 + (h >> 20) % 3;
         let lots_e = 1 + (h >> 30) % 2;
@@ -533,7 +533,7 @@ impl City {
         let lot = hash2(h, li, lj);
         let setback = 1.5 + 4.0 * unit_from_hash(lot);
         let (r0n, r1n, r0e, r1e) = (n0 + setback, n0 + ln - setback, e0 + setback, e0 + le - setback);
-        let ground = 140.0 + 6.0 * self.pavement.sample(sub_seed(self.seed, 33), wn, we, fp);
+        let ground = 140.0 + 6.0 * world_noise(WorldNoise::Lot);
         let height = 8.0 + 40.0 * unit_from_hash(lot.rotate_left(11));
         let (sn, se) = (self.shadow.0 * height, self.shadow.1 * height);
         let shadow = rect_coverage(n, e, r0n + sn, r1n + sn, r0e + se, r1e + se, fp)
@@ -544,7 +544,7 @@ impl City {
             return ground;
         }
         let roof_base = 80.0 + 130.0 * unit_from_hash(lot.rotate_left(23)) as f32;
-        let mut roof = roof_base + 3.0 * self.roof.sample(sub_seed(self.seed, 34), wn, we, fp);
+        let mut roof = roof_base + 3.0 * world_noise(WorldNoise::Roof);
         // Parapet: a 0.6 m rim of a different shade.
         let inner = rect_coverage(n, e, r0n + 0.6, r1n - 0.6, r0e + 0.6, r1e - 0.6, fp);
         roof = lerp(roof_base * 0.8 + 20.0, roof, inner);
@@ -573,15 +573,25 @@ impl City {
 impl GroundTexture for City {
     fn albedo(&self, n: f64, e: f64, fp: f64) -> f32 {
         let grain = self.grain.sample(sub_seed(self.seed, 35), n, e, fp);
-        Self::with_grain(self.layout(n, e, fp), grain)
+        let world_noise = |which: WorldNoise| {
+            let (fbm, seed) = self.world_noise(which);
+            fbm.sample(seed, n, e, fp)
+        };
+        Self::with_grain(self.layout(n, e, fp, &world_noise), grain)
     }
 
-    /// The same values as `albedo`, with the grain through [`Fbm::sample_grid`].
+    /// The same values as `albedo`, with the grain and the noises at world positions
+    /// (pavements, roofs) through [`Fbm::sample_grid`], each computed when a point of the
+    /// tile first needs it (a tile often lies in one block).
     fn fill(&self, grid: &Grid, fp: f64, out: &mut [f32]) {
         let count = grid.rows * grid.cols;
-        let mut grain = vec![0.0f32; count];
-        self.grain
-            .sample_grid(sub_seed(self.seed, 35), grid, fp, &mut grain);
+        let grid_of = |fbm: &Fbm, seed: u64| {
+            let mut values = vec![0.0f32; count];
+            fbm.sample_grid(seed, grid, fp, &mut values);
+            values
+        };
+        let grain = grid_of(&self.grain, sub_seed(self.seed, 35));
+        let world: [std::cell::OnceCell<Vec<f32>>; 4] = Default::default();
         for (i, (row, grain_row)) in out[..count]
             .chunks_exact_mut(grid.cols.max(1))
             .zip(grain.chunks_exact(grid.cols.max(1)))
@@ -589,15 +599,31 @@ impl GroundTexture for City {
         {
             let n = grid.x(i);
             for (j, (v, &g)) in row.iter_mut().zip(grain_row).enumerate() {
-                *v = Self::with_grain(self.layout(n, grid.y(j), fp), g);
+                let k = i * grid.cols + j;
+                let world_noise = |which: WorldNoise| {
+                    let (fbm, seed) = self.world_noise(which);
+                    world[which as usize].get_or_init(|| grid_of(fbm, seed))[k]
+                };
+                *v = Self::with_grain(self.layout(n, grid.y(j), fp, &world_noise), g);
             }
         }
     }
 }
 
 impl City {
-    /// The street grid, blocks, roofs and cars at (n, e), without the grain.
-    fn layout(&self, n: f64, e: f64, fp: f64) -> f32 {
+    /// The noise and seed of a [`WorldNoise`].
+    fn world_noise(&self, which: WorldNoise) -> (&Fbm, u64) {
+        match which {
+            WorldNoise::Park => (&self.pavement, sub_seed(self.seed, 31)),
+            WorldNoise::Plaza => (&self.pavement, sub_seed(self.seed, 32)),
+            WorldNoise::Lot => (&self.pavement, sub_seed(self.seed, 33)),
+            WorldNoise::Roof => (&self.roof, sub_seed(self.seed, 34)),
+        }
+    }
+
+    /// The street grid, blocks, roofs and cars at (n, e), without the grain; `world_noise`
+    /// gives the value of each [`WorldNoise`] at (n, e).
+    fn layout(&self, n: f64, e: f64, fp: f64, world_noise: &impl Fn(WorldNoise) -> f32) -> f32 {
         let (pn, pe, w) = (self.block_north_m, self.block_east_m, self.street_m);
         // A seeded offset of the grid, so different seeds do not share street positions.
         let on = unit_from_hash(hash2(self.seed, 1, 0)) * pn;
@@ -609,7 +635,7 @@ impl City {
         // street/block boundary is blended over the footprint like any other edge.
         let in_ns_street = edge_coverage(w - le, fp).max(edge_coverage(le - pe, fp));
         let in_ew_street = edge_coverage(w - ln, fp);
-        let block = self.block((bi, bj), (ln - w, le - w), (pn - w, pe - w), (n, e), fp);
+        let block = self.block((bi, bj), (ln - w, le - w), (pn - w, pe - w), world_noise, fp);
         if in_ns_street == 0.0 && in_ew_street == 0.0 {
             return block;
         }
@@ -621,6 +647,16 @@ impl City {
         };
         lerp(block, street, cov)
     }
+}
+
+/// The city's noises sampled at world positions (the street's asphalt is sampled in street
+/// coordinates instead), in the order of their seeds.
+#[derive(Clone, Copy)]
+enum WorldNoise {
+    Park,
+    Plaza,
+    Lot,
+    Roof,
 }
 
 /// Water surface albedo: a faint swell (see [`Glints`] for the view-dependent glints).
