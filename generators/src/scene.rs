@@ -36,6 +36,22 @@ pub trait Scene: Send + Sync {
         state: &BodyState,
     ) -> PairTruth;
 
+    /// [`Self::render`] into `out` and, when `next` is given, [`Self::pair_truth`] to it, with
+    /// the same values as the two calls; a scene may compute both in one pass (the truth's
+    /// rays are the image's centre rays).
+    fn render_with_truth(
+        &self,
+        cam: &Intrinsics,
+        pose: &CameraPose,
+        next: Option<&CameraPose>,
+        state: &BodyState,
+        samples: usize,
+        out: &mut ImageF32,
+    ) -> Option<PairTruth> {
+        self.render(cam, pose, samples, out);
+        next.map(|to| self.pair_truth(cam, pose, to, state))
+    }
+
     /// Adds the scene's own per-frame truth (obstacles, TTC at the principal point).
     /// `next` is the pose of the following frame when there is one.
     fn annotate(
@@ -135,7 +151,17 @@ impl SceneSequence {
         previous: Option<&GrayImage>,
         events: &mut Vec<String>,
     ) -> Result<GrayImage, DatasetError> {
-        let intensity = self.render_exposure(k);
+        self.degrade(k, self.render_exposure(k), previous, events)
+    }
+
+    /// Frame `k`'s degraded image from its rendered `intensity` (see [`Self::degraded_image`]).
+    fn degrade(
+        &self,
+        k: usize,
+        intensity: ImageF32,
+        previous: Option<&GrayImage>,
+        events: &mut Vec<String>,
+    ) -> Result<GrayImage, DatasetError> {
         let degradations = &self.info.degradations;
         if degradations.is_empty() {
             return Ok(to_gray_by_rows(&intensity));
@@ -201,8 +227,29 @@ impl SceneSequence {
         // One after the other, each parallel inside: computing them side by side (rayon::join)
         // moves their allocations into a worker thread's malloc arena, which returns the pages
         // every frame (thousands of page faults a frame, more than the overlap gains).
-        let image = self.degraded_image(k, previous, &mut events)?;
-        let pair = next.map(|to| self.scene.pair_truth(&cam, &pose, &to, &state));
+        let blurred = matches!(
+            crate::degrade::motion_blur_of(&self.info.degradations),
+            Some((exposure_s, n)) if exposure_s > 0.0 && n > 1
+        );
+        let (image, pair) = if blurred {
+            let image = self.degraded_image(k, previous, &mut events)?;
+            (
+                image,
+                next.map(|to| self.scene.pair_truth(&cam, &pose, &to, &state)),
+            )
+        } else {
+            // One render at the frame time: the scene may compute its truth in the same pass.
+            let mut intensity = ImageF32::new(cam.width, cam.height);
+            let pair = self.scene.render_with_truth(
+                &cam,
+                &pose,
+                next.as_ref(),
+                &state,
+                self.samples,
+                &mut intensity,
+            );
+            (self.degrade(k, intensity, previous, &mut events)?, pair)
+        };
         let mut truth = frame_truth(k, k as f64 / self.info.fps, &state, &self.mount, &cam);
         self.scene
             .annotate(&cam, &pose, next.as_ref(), &state, &mut truth);

@@ -196,6 +196,8 @@ impl FrontalScene {
     /// One row of a level camera's image with `N` samples a pixel: the same pixels as
     /// [`Self::shade_pixel`] with the rays taken from the column spans, and side hits shaded
     /// from the spans' surface data. `N` is a constant so the per-pixel loops unroll.
+    /// With `truth`, the row's pair truth is computed from the pixels' centre rays as well
+    /// ([`Self::pixel_truth`], the values of [`Scene::pair_truth`]).
     #[inline(always)]
     fn render_level_row<const N: usize>(
         &self,
@@ -204,6 +206,7 @@ impl FrontalScene {
         y: usize,
         row: &mut [f32],
         cursor: &mut TileCursor,
+        mut truth: Option<(&PairContext, TruthRow)>,
     ) {
         let origin = &view.origin;
         let slope_of = |oy: f64| level.down_per_v * ((y as f64 + oy - level.cy) / level.fy);
@@ -228,11 +231,13 @@ impl FrontalScene {
                 hits[i] = level.spans.trace(&self.world, origin, column, &d);
                 keys[i] = target_key(&hits[i]);
             }
+            let mut centre_hit = None;
             *px = if keys.iter().all(|&k| k == keys[0]) {
                 // One surface under the whole pixel: shade it once, at the pixel centre when the
                 // centre ray sees the same surface.
                 let (column, d) = ray(centre_slot, centre_slope);
                 let centre = level.spans.trace(&self.world, origin, column, &d);
+                centre_hit = Some(centre);
                 if target_key(&centre) == keys[0] {
                     self.shade_level(view, level.spans, column, &d, &centre, cursor)
                 } else {
@@ -258,6 +263,12 @@ impl FrontalScene {
                 }
                 sum * view.inv_samples
             };
+            if let Some((pair, rows)) = &mut truth {
+                let (column, d) = ray(centre_slot, centre_slope);
+                let hit = centre_hit.unwrap_or_else(|| level.spans.trace(&self.world, origin, column, &d));
+                let p = self.pixel_truth(pair, &d, &hit, x as f64, y as f64, pair.clear[x]);
+                rows.set(x, &p);
+            }
         }
     }
 
@@ -400,9 +411,12 @@ impl FrontalScene {
     /// The image traced ray by ray through the azimuth index, without the level-camera column
     /// spans: the plain reference the fast path is tested against.
     pub fn render_per_ray(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: &mut ImageF32) {
-        self.render_with(cam, pose, samples, out, false);
+        self.render_with(cam, pose, samples, out, false, None);
     }
 
+    /// The image, and with `truth` (the pose at t+1 and the state at t) the pair truth: for a
+    /// level camera computed in the same pass from the image's centre rays (the truth's rays are
+    /// those rays), otherwise by [`Scene::pair_truth`] afterwards.
     fn render_with(
         &self,
         cam: &Intrinsics,
@@ -410,7 +424,8 @@ impl FrontalScene {
         samples: usize,
         out: &mut ImageF32,
         use_columns: bool,
-    ) {
+        truth: Option<(&CameraPose, &BodyState)>,
+    ) -> Option<PairTruth> {
         let index = AzimuthIndex::new(&self.world, &pose.position);
         let offsets = sample_offsets(samples);
         // Sub-columns: the distinct horizontal sample offsets, then the pixel centre.
@@ -470,18 +485,41 @@ impl FrontalScene {
                 cy: cam.cy,
                 fy: cam.fy,
             };
+            let Some((to, state)) = truth else {
+                out.as_mut_slice()
+                    .par_chunks_mut(w)
+                    .enumerate()
+                    // One tile cursor per rayon job, shared by its rows (tiles are pure functions
+                    // of their keys, so which cursor remembers a tile does not change a value).
+                    .for_each_init(TileCursor::default, |cursor, (y, row)| {
+                        self.render_level_row_n(&view, &level, y, row, cursor, None);
+                    });
+                return None;
+            };
+            let h = cam.height;
+            let index_to = AzimuthIndex::new(&self.world, &to.position);
+            let centre_slot = slot_of[offsets.len()];
+            let pair = PairContext {
+                cam: *cam,
+                motion: PairMotion::new(cam, pose, to, &index_to),
+                vz: (pose.rotation.transpose() * state.velocity_world()).z,
+                // The centre rays' columns are the truth's (see `Scene::pair_truth`).
+                clear: (0..w)
+                    .map(|x| {
+                        let b = &bases[x * slots + centre_slot];
+                        index_to.unblocked_slopes(&self.world, b.x, b.y)
+                    })
+                    .collect(),
+            };
+            let mut planes = TruthPlanes::new(w * h);
             out.as_mut_slice()
                 .par_chunks_mut(w)
+                .zip(planes.rows(w))
                 .enumerate()
-                // One tile cursor per rayon job, shared by its rows (tiles are pure functions of
-                // their keys, so which cursor remembers a tile does not change a value).
-                .for_each_init(TileCursor::default, |cursor, (y, row)| match view.samples {
-                    1 => self.render_level_row::<1>(&view, &level, y, row, cursor),
-                    4 => self.render_level_row::<4>(&view, &level, y, row, cursor),
-                    9 => self.render_level_row::<9>(&view, &level, y, row, cursor),
-                    _ => self.render_level_row::<16>(&view, &level, y, row, cursor),
+                .for_each_init(TileCursor::default, |cursor, (y, (row, truth_row))| {
+                    self.render_level_row_n(&view, &level, y, row, cursor, Some((&pair, truth_row)));
                 });
-            return;
+            return Some(planes.into_pair_truth(w, h));
         }
         out.as_mut_slice()
             .par_chunks_mut(w)
@@ -517,12 +555,67 @@ impl FrontalScene {
                     *px = self.shade_pixel(&view, &rays, &mut groups, &mut cursor);
                 }
             });
+        truth.map(|(to, state)| self.pair_truth(cam, pose, to, state))
+    }
+
+    /// [`Self::render_level_row`] for the sample count of `view`.
+    #[inline(always)]
+    fn render_level_row_n(
+        &self,
+        view: &PixelView,
+        level: &LevelRays,
+        y: usize,
+        row: &mut [f32],
+        cursor: &mut TileCursor,
+        truth: Option<(&PairContext, TruthRow)>,
+    ) {
+        match view.samples {
+            1 => self.render_level_row::<1>(view, level, y, row, cursor, truth),
+            4 => self.render_level_row::<4>(view, level, y, row, cursor, truth),
+            9 => self.render_level_row::<9>(view, level, y, row, cursor, truth),
+            _ => self.render_level_row::<16>(view, level, y, row, cursor, truth),
+        }
+    }
+
+    /// The truth of one pixel centre from its ray `d` and hit at t ([`Scene::pair_truth`]).
+    #[inline(always)]
+    fn pixel_truth(
+        &self,
+        pair: &PairContext,
+        d: &Vector3<f64>,
+        hit: &Hit,
+        x: f64,
+        y: f64,
+        sky_clear: Option<(f64, f64)>,
+    ) -> PixelTruth {
+        PixelTruth {
+            flow: self.flow_of(&pair.cam, &pair.motion, d, hit, x, y, sky_clear),
+            depth: hit.t as f32,
+            ttc: if hit.t.is_finite() && pair.vz > 0.0 {
+                (hit.t / pair.vz) as f32
+            } else {
+                f32::INFINITY
+            },
+            id: self.id_of(hit),
+        }
     }
 }
 
 impl Scene for FrontalScene {
     fn render(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: &mut ImageF32) {
-        self.render_with(cam, pose, samples, out, true);
+        self.render_with(cam, pose, samples, out, true, None);
+    }
+
+    fn render_with_truth(
+        &self,
+        cam: &Intrinsics,
+        pose: &CameraPose,
+        next: Option<&CameraPose>,
+        state: &BodyState,
+        samples: usize,
+        out: &mut ImageF32,
+    ) -> Option<PairTruth> {
+        self.render_with(cam, pose, samples, out, true, next.map(|to| (to, state)))
     }
 
     fn pair_truth(
@@ -548,21 +641,18 @@ impl Scene for FrontalScene {
             None => Vec::new(),
         };
         let down_per_v = from.rotation[(2, 1)];
-        let vz = (from.rotation.transpose() * state.velocity_world()).z;
         let (w, h) = (cam.width, cam.height);
-        let motion = PairMotion {
-            from,
-            to,
-            to_rotation_t: to.rotation.transpose(),
-            index_to: &index_to,
-            view_end: (cam.width as f64 - 0.5, cam.height as f64 - 0.5),
+        let pair = PairContext {
+            cam: *cam,
+            motion: PairMotion::new(cam, from, to, &index_to),
+            vz: (from.rotation.transpose() * state.velocity_world()).z,
+            // Sky rays from the t+1 camera share their column's direction: slopes outside its
+            // unblocked bounds skip the occlusion query (which they would pass).
+            clear: bases
+                .iter()
+                .map(|b| index_to.unblocked_slopes(&self.world, b.x, b.y))
+                .collect(),
         };
-        // Sky rays from the t+1 camera share their column's direction: slopes outside its
-        // unblocked bounds skip the occlusion query (which they would pass).
-        let clear: Vec<Option<(f64, f64)>> = bases
-            .iter()
-            .map(|b| index_to.unblocked_slopes(&self.world, b.x, b.y))
-            .collect();
         let mut pixels = vec![PixelTruth::default(); w * h];
         pixels.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
             let slope = down_per_v * ((y as f64 - cam.cy) / cam.fy);
@@ -579,17 +669,7 @@ impl Scene for FrontalScene {
                         (d, index_from.trace(&self.world, &d))
                     }
                 };
-                let sky_clear = clear.get(x).copied().flatten();
-                *px = PixelTruth {
-                    flow: self.flow_of(cam, &motion, &d, &hit, xf, yf, sky_clear),
-                    depth: hit.t as f32,
-                    ttc: if hit.t.is_finite() && vz > 0.0 {
-                        (hit.t / vz) as f32
-                    } else {
-                        f32::INFINITY
-                    },
-                    id: self.id_of(&hit),
-                };
+                *px = self.pixel_truth(&pair, &d, &hit, xf, yf, pair.clear.get(x).copied().flatten());
             }
         });
         // The planes are filled from the pixels in one pass each (the per-pixel buffer also
@@ -678,6 +758,97 @@ struct PairMotion<'a> {
     view_end: (f64, f64),
 }
 
+impl<'a> PairMotion<'a> {
+    fn new(cam: &Intrinsics, from: &'a CameraPose, to: &'a CameraPose, index_to: &'a AzimuthIndex) -> Self {
+        Self {
+            from,
+            to,
+            to_rotation_t: to.rotation.transpose(),
+            index_to,
+            view_end: (cam.width as f64 - 0.5, cam.height as f64 - 0.5),
+        }
+    }
+}
+
+/// What every pixel's truth needs in the image's pass (see [`FrontalScene::render_with`]).
+struct PairContext<'a> {
+    cam: Intrinsics,
+    motion: PairMotion<'a>,
+    /// The camera's velocity along its optical axis at t.
+    vz: f64,
+    /// Per column, the unblocked slopes of its sky rays from the t+1 camera.
+    clear: Vec<Option<(f64, f64)>>,
+}
+
+/// The planes of a pair truth, filled row by row; an invalid flow vector is NaN in both
+/// planes until [`FlowField::from_planes`] marks it.
+struct TruthPlanes {
+    u: Vec<f32>,
+    v: Vec<f32>,
+    depth: Vec<f32>,
+    ttc: Vec<f32>,
+    ids: Vec<u16>,
+}
+
+/// One row of [`TruthPlanes`].
+struct TruthRow<'a> {
+    u: &'a mut [f32],
+    v: &'a mut [f32],
+    depth: &'a mut [f32],
+    ttc: &'a mut [f32],
+    ids: &'a mut [u16],
+}
+
+impl TruthPlanes {
+    fn new(n: usize) -> Self {
+        Self {
+            u: vec![0.0; n],
+            v: vec![0.0; n],
+            depth: vec![0.0; n],
+            ttc: vec![0.0; n],
+            ids: vec![0; n],
+        }
+    }
+
+    /// The rows of width `w`, in order.
+    fn rows(&mut self, w: usize) -> impl IndexedParallelIterator<Item = TruthRow<'_>> {
+        self.u
+            .par_chunks_mut(w)
+            .zip(self.v.par_chunks_mut(w))
+            .zip(self.depth.par_chunks_mut(w))
+            .zip(self.ttc.par_chunks_mut(w))
+            .zip(self.ids.par_chunks_mut(w))
+            .map(|((((u, v), depth), ttc), ids)| TruthRow {
+                u,
+                v,
+                depth,
+                ttc,
+                ids,
+            })
+    }
+
+    fn into_pair_truth(self, w: usize, h: usize) -> PairTruth {
+        PairTruth {
+            flow: FlowField::from_planes(w, h, self.u, self.v),
+            depth: DepthMap::from_vec(w, h, self.depth).ok(),
+            ttc: ImageF32::from_vec(w, h, self.ttc).ok(),
+            obstacle_ids: Some(self.ids),
+        }
+    }
+}
+
+impl TruthRow<'_> {
+    #[inline(always)]
+    fn set(&mut self, x: usize, p: &PixelTruth) {
+        let (u, v) = p.flow.unwrap_or((f32::NAN, f32::NAN));
+        self.u[x] = u;
+        self.v[x] = v;
+        self.depth[x] = p.depth;
+        self.ttc[x] = p.ttc;
+        self.ids[x] = p.id;
+    }
+}
+
 /// The truth of one pixel centre.
 #[derive(Clone, Copy, Debug, Default)]
 struct PixelTruth {
@@ -707,4 +878,83 @@ pub fn build(s: &Scenario) -> Result<SceneSequence, GenError> {
         CameraMount::Forward,
         s.samples,
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use datasets::SceneKind;
+
+    /// Frames t and t+1 of a scene with lateral and vertical motion (and, with `rates`, yaw
+    /// and a little pitch, so the camera is not level and the general path runs).
+    fn pair_of(
+        kind: SceneKind,
+        samples: usize,
+        rates: bool,
+    ) -> (FrontalScene, Intrinsics, [CameraPose; 2], BodyState) {
+        let mut s = Scenario {
+            width: 96,
+            height: 64,
+            samples,
+            frames: 3,
+            lateral_mps: 0.4,
+            vertical_mps: 0.1,
+            ..Scenario::for_scene(kind)
+        };
+        if rates {
+            s.yaw_rate_dps = 6.0;
+            s.pitch_rate_dps = 3.0;
+        }
+        let seq = build(&s).unwrap();
+        let scene = FrontalScene::from_scenario(&s).unwrap();
+        let (state, from) = seq.pose_of_frame(1);
+        let (_, to) = seq.pose_of_frame(2);
+        (scene, seq.sequence_info().intrinsics, [from, to], state)
+    }
+
+    /// The one-pass image and truth equal `render` followed by `pair_truth`, bit for bit, for
+    /// level cameras (the fused path) and tilted ones (the fallback), at several sample counts.
+    #[test]
+    fn image_and_truth_in_one_pass_equal_the_separate_passes() {
+        let mut fused_runs = 0;
+        for (kind, samples, rates) in [
+            (SceneKind::Trees, 4, false),
+            (SceneKind::Trees, 9, false),
+            (SceneKind::Trees, 1, false),
+            (SceneKind::Course, 4, false),
+            (SceneKind::Wall, 4, false),
+            (SceneKind::Pole, 3, false),
+            (SceneKind::Trees, 4, true),
+        ] {
+            let (scene, cam, [from, to], state) = pair_of(kind, samples, rates);
+            let mut image = ImageF32::new(cam.width, cam.height);
+            scene.render(&cam, &from, samples, &mut image);
+            let truth = scene.pair_truth(&cam, &from, &to, &state);
+            let mut image_fused = ImageF32::new(cam.width, cam.height);
+            let truth_fused = scene
+                .render_with_truth(&cam, &from, Some(&to), &state, samples, &mut image_fused)
+                .unwrap();
+            let bits = |im: &ImageF32| im.as_slice().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&image), bits(&image_fused), "{kind} {samples}");
+            assert_eq!(truth, truth_fused, "{kind} {samples}");
+            // The truth is not trivial: valid and invalid vectors, obstacles in view.
+            let valid = (0..cam.height)
+                .flat_map(|y| (0..cam.width).map(move |x| (x, y)))
+                .filter(|&(x, y)| truth.flow.get(x, y).is_some())
+                .count();
+            assert!(
+                valid > 100 && valid < cam.width * cam.height,
+                "{kind}: {valid} valid"
+            );
+            fused_runs += usize::from(!rates && matches!(samples, 1 | 4 | 9 | 16));
+            // The last frame has no pair.
+            assert!(
+                scene
+                    .render_with_truth(&cam, &from, None, &state, samples, &mut image_fused)
+                    .is_none()
+            );
+            assert_eq!(bits(&image), bits(&image_fused));
+        }
+        assert_eq!(fused_runs, 5);
+    }
 }
