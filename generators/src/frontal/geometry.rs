@@ -701,6 +701,9 @@ pub struct ColumnSpans {
     /// Per column: spans `spans[start..end]`, nearest first, and whether the column falls back
     /// to the exact trace.
     columns: Vec<(u32, u32, bool)>,
+    /// Per column: the smallest `s_lo` and the largest `s_hi` of its spans (see
+    /// [`Self::slope_hull`]).
+    hulls: Vec<(f64, f64)>,
     spans: Vec<SideSpan>,
     exact: ColumnIndex,
 }
@@ -712,6 +715,7 @@ impl ColumnIndex {
     pub fn spans(&self, world: &World, origin: &Vector3<f64>, directions: &[(f64, f64)]) -> ColumnSpans {
         let oz = origin.z;
         let mut columns = Vec::with_capacity(self.columns.len());
+        let mut hulls = Vec::with_capacity(self.columns.len());
         let mut spans = Vec::new();
         for (&(start, end, horizontal), &(dx, dy)) in self.columns.iter().zip(directions) {
             let first = spans.len();
@@ -749,9 +753,19 @@ impl ColumnIndex {
                 spans[first..].sort_by(|a, b| a.t.total_cmp(&b.t));
             }
             columns.push((first as u32, spans.len() as u32, exact));
+            hulls.push(if exact {
+                (f64::NEG_INFINITY, f64::INFINITY)
+            } else {
+                spans[first..]
+                    .iter()
+                    .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), span| {
+                        (lo.min(span.s_lo), hi.max(span.s_hi))
+                    })
+            });
         }
         ColumnSpans {
             columns,
+            hulls,
             spans,
             exact: self.clone(),
         }
@@ -788,6 +802,16 @@ impl ColumnSpans {
         } else {
             Hit::SKY
         }
+    }
+
+    /// Bounds (lo, hi) of `column`'s span slopes: a ray of the column whose slope s is not in
+    /// the open interval (lo, hi) meets no span, so [`Self::trace`] gives it the ground when
+    /// the world has one, s > 0 and the origin is above it, and the sky otherwise. A column
+    /// that falls back to the exact trace has the whole line as its bounds.
+    #[must_use]
+    #[inline(always)]
+    pub fn slope_hull(&self, column: usize) -> (f64, f64) {
+        self.hulls[column]
     }
 
     /// The exact trace of a column that has no spans (kept out of line: it is rare).
@@ -1082,6 +1106,42 @@ mod tests {
                     columns.trace(&world, &high, c, &d)
                 );
             }
+        }
+    }
+
+    /// Outside a column's slope hull the trace is the ground or the sky, as the hull promises.
+    #[test]
+    fn slope_hulls_bound_the_spans() {
+        let world = scattered_world();
+        for o in [Vector3::new(0.0, 0.3, -1.0), Vector3::new(0.0, 0.3, -2.0)] {
+            let index = AzimuthIndex::new(&world, &o);
+            let directions = column_fan();
+            let spans = index
+                .columns(&world, &directions)
+                .unwrap()
+                .spans(&world, &o, &directions);
+            let (mut outside, mut exact) = (0, 0);
+            for (c, &(dx, dy)) in directions.iter().enumerate() {
+                let (lo, hi) = spans.slope_hull(c);
+                exact += usize::from(lo == f64::NEG_INFINITY);
+                for j in 0..200 {
+                    let s = (f64::from(j) - 80.0) * 0.005;
+                    if s > lo && s < hi {
+                        continue;
+                    }
+                    outside += 1;
+                    let hit = spans.trace(&world, &o, c, &Vector3::new(dx, dy, s));
+                    let promised = if s > 0.0 {
+                        HitTarget::Ground
+                    } else {
+                        HitTarget::Sky
+                    };
+                    assert_eq!(hit.target, promised, "column {c} slope {s}");
+                }
+            }
+            assert!(outside > 100_000, "{outside} rays outside the hulls");
+            // Above the box tops some columns keep the exact trace (no hull).
+            assert_eq!(exact > 0, o.z < -1.5, "{exact} exact columns");
         }
     }
 

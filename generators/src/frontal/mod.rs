@@ -15,11 +15,15 @@
 //! ([`geometry::ColumnSpans`]): every ray of a column shares its horizontal direction, so a ray
 //! only compares its vertical slope with the column's few intervals, and a side hit's surface
 //! coordinate and incidence come from the interval too. They give the hits of the per-ray
-//! azimuth index ([`FrontalScene::render_per_ray`] is that plain path) up to rounding.
+//! azimuth index ([`FrontalScene::render_per_ray`] is that plain path) up to rounding. A pixel
+//! whose rays all lie outside their columns' slope hulls ([`geometry::ColumnSpans::slope_hull`])
+//! on one side of the horizon is ground or sky with no trace at all (the same hits).
 //! Rows are rendered in parallel and every pixel depends on its own rays only, so the bytes
 //! are the same for any thread count.
 //!
 //! # Truth (per pair t -> t+1, at pixel centres)
+//! For a level camera the truth is computed in the image's pass ([`Scene::render_with_truth`]):
+//! each image row keeps its centre rays' hits, and the row's truth is computed from them.
 //! - depth: the ray parameter of the nearest hit, the depth along the optical axis (the ray
 //!   direction is scaled to camera-z 1); infinite for the sky.
 //! - flow: the hit point P projected into the camera at t+1, minus the pixel; the sky (points
@@ -196,8 +200,7 @@ impl FrontalScene {
     /// One row of a level camera's image with `N` samples a pixel: the same pixels as
     /// [`Self::shade_pixel`] with the rays taken from the column spans, and side hits shaded
     /// from the spans' surface data. `N` is a constant so the per-pixel loops unroll.
-    /// With `truth`, the row's pair truth is computed from the pixels' centre rays as well
-    /// ([`Self::pixel_truth`], the values of [`Scene::pair_truth`]).
+    /// With `centre_hits` (one per pixel), the centre rays' hits are kept for the row's truth.
     #[inline(always)]
     fn render_level_row<const N: usize>(
         &self,
@@ -206,7 +209,7 @@ impl FrontalScene {
         y: usize,
         row: &mut [f32],
         cursor: &mut TileCursor,
-        mut truth: Option<(&PairContext, TruthRow)>,
+        mut centre_hits: Option<&mut [Hit]>,
     ) {
         let origin = &view.origin;
         let slope_of = |oy: f64| level.down_per_v * ((y as f64 + oy - level.cy) / level.fy);
@@ -217,6 +220,9 @@ impl FrontalScene {
             t: f64::INFINITY,
             target: HitTarget::Sky,
         };
+        // Rays outside their column's slope hull meet the ground or the sky
+        // (`ColumnSpans::slope_hull`); whether the ground is open is the same for every ray.
+        let open_ground = self.world.ground && origin.z < 0.0;
         for (x, px) in row.iter_mut().enumerate() {
             let first_column = x * level.slots;
             let ray = |slot: usize, slope: f64| {
@@ -224,6 +230,35 @@ impl FrontalScene {
                 let base = &level.bases[column];
                 (column, Vector3::new(base.x, base.y, base.z + slope))
             };
+            // A pixel whose rays all miss the spans and fall on the same side of the horizon
+            // is all ground or all sky: the trace's answer, without the trace.
+            let outside = |column: usize, s: f64| {
+                let (lo, hi) = level.spans.slope_hull(column);
+                !(s > lo && s < hi)
+            };
+            let (centre_column, centre_d) = ray(centre_slot, centre_slope);
+            let centre_ground = open_ground && centre_d.z > 0.0;
+            let mut uniform = outside(centre_column, centre_d.z);
+            for i in 0..N {
+                let column = first_column + slots[i];
+                let s = level.bases[column].z + slopes[i];
+                uniform &= outside(column, s) && (open_ground && s > 0.0) == centre_ground;
+            }
+            if uniform {
+                let hit = if centre_ground {
+                    Hit {
+                        t: -origin.z / centre_d.z,
+                        target: HitTarget::Ground,
+                    }
+                } else {
+                    Hit::SKY
+                };
+                *px = self.shade_level(view, level.spans, centre_column, &centre_d, &hit, cursor);
+                if let Some(hits) = &mut centre_hits {
+                    hits[x] = hit;
+                }
+                continue;
+            }
             let mut keys = [0u32; N];
             let mut hits = [sky; N];
             for i in 0..N {
@@ -263,11 +298,11 @@ impl FrontalScene {
                 }
                 sum * view.inv_samples
             };
-            if let Some((pair, rows)) = &mut truth {
-                let (column, d) = ray(centre_slot, centre_slope);
-                let hit = centre_hit.unwrap_or_else(|| level.spans.trace(&self.world, origin, column, &d));
-                let p = self.pixel_truth(pair, &d, &hit, x as f64, y as f64, pair.clear[x]);
-                rows.set(x, &p);
+            if let Some(hits) = &mut centre_hits {
+                hits[x] = centre_hit.unwrap_or_else(|| {
+                    let (column, d) = ray(centre_slot, centre_slope);
+                    level.spans.trace(&self.world, origin, column, &d)
+                });
             }
         }
     }
@@ -511,15 +546,26 @@ impl FrontalScene {
                     })
                     .collect(),
             };
-            let mut planes = TruthPlanes::new(w * h);
+            let mut pixels = vec![PixelTruth::default(); w * h];
             out.as_mut_slice()
                 .par_chunks_mut(w)
-                .zip(planes.rows(w))
+                .zip(pixels.par_chunks_mut(w))
                 .enumerate()
-                .for_each_init(TileCursor::default, |cursor, (y, (row, truth_row))| {
-                    self.render_level_row_n(&view, &level, y, row, cursor, Some((&pair, truth_row)));
-                });
-            return Some(planes.into_pair_truth(w, h));
+                .for_each_init(
+                    || (TileCursor::default(), vec![Hit::SKY; w]),
+                    |(cursor, hits), (y, (row, truth_row))| {
+                        // The image row keeps its centre hits, then the truth loop reads them:
+                        // two tight loops run faster than one holding both (measured).
+                        self.render_level_row_n(&view, &level, y, row, cursor, Some(hits));
+                        let slope = down_per_v * ((y as f64 - cam.cy) / cam.fy);
+                        for (x, (px, hit)) in truth_row.iter_mut().zip(hits.iter()).enumerate() {
+                            let base = &bases[x * slots + centre_slot];
+                            let d = Vector3::new(base.x, base.y, base.z + slope);
+                            *px = self.pixel_truth(&pair, &d, hit, x as f64, y as f64, pair.clear[x]);
+                        }
+                    },
+                );
+            return Some(pair_truth_of(&pixels, w, h));
         }
         out.as_mut_slice()
             .par_chunks_mut(w)
@@ -567,13 +613,13 @@ impl FrontalScene {
         y: usize,
         row: &mut [f32],
         cursor: &mut TileCursor,
-        truth: Option<(&PairContext, TruthRow)>,
+        centre_hits: Option<&mut [Hit]>,
     ) {
         match view.samples {
-            1 => self.render_level_row::<1>(view, level, y, row, cursor, truth),
-            4 => self.render_level_row::<4>(view, level, y, row, cursor, truth),
-            9 => self.render_level_row::<9>(view, level, y, row, cursor, truth),
-            _ => self.render_level_row::<16>(view, level, y, row, cursor, truth),
+            1 => self.render_level_row::<1>(view, level, y, row, cursor, centre_hits),
+            4 => self.render_level_row::<4>(view, level, y, row, cursor, centre_hits),
+            9 => self.render_level_row::<9>(view, level, y, row, cursor, centre_hits),
+            _ => self.render_level_row::<16>(view, level, y, row, cursor, centre_hits),
         }
     }
 
@@ -672,25 +718,7 @@ impl Scene for FrontalScene {
                 *px = self.pixel_truth(&pair, &d, &hit, xf, yf, pair.clear.get(x).copied().flatten());
             }
         });
-        // The planes are filled from the pixels in one pass each (the per-pixel buffer also
-        // keeps the allocator from returning the planes' pages between frames).
-        let mut flow = FlowField::new(w, h);
-        for (y, row) in pixels.chunks_exact(w).enumerate() {
-            for (x, p) in row.iter().enumerate() {
-                if let Some((u, v)) = p.flow {
-                    flow.set(x, y, u, v);
-                }
-            }
-        }
-        let depth: Vec<f32> = pixels.iter().map(|p| p.depth).collect();
-        let ttc: Vec<f32> = pixels.iter().map(|p| p.ttc).collect();
-        let ids: Vec<u16> = pixels.iter().map(|p| p.id).collect();
-        PairTruth {
-            flow,
-            depth: DepthMap::from_vec(w, h, depth).ok(),
-            ttc: ImageF32::from_vec(w, h, ttc).ok(),
-            obstacle_ids: Some(ids),
-        }
+        pair_truth_of(&pixels, w, h)
     }
 
     fn annotate(
@@ -780,72 +808,27 @@ struct PairContext<'a> {
     clear: Vec<Option<(f64, f64)>>,
 }
 
-/// The planes of a pair truth, filled row by row; an invalid flow vector is NaN in both
-/// planes until [`FlowField::from_planes`] marks it.
-struct TruthPlanes {
-    u: Vec<f32>,
-    v: Vec<f32>,
-    depth: Vec<f32>,
-    ttc: Vec<f32>,
-    ids: Vec<u16>,
-}
-
-/// One row of [`TruthPlanes`].
-struct TruthRow<'a> {
-    u: &'a mut [f32],
-    v: &'a mut [f32],
-    depth: &'a mut [f32],
-    ttc: &'a mut [f32],
-    ids: &'a mut [u16],
-}
-
-impl TruthPlanes {
-    fn new(n: usize) -> Self {
-        Self {
-            u: vec![0.0; n],
-            v: vec![0.0; n],
-            depth: vec![0.0; n],
-            ttc: vec![0.0; n],
-            ids: vec![0; n],
+/// The truth planes of per-pixel truths (row-major, `w` by `h`), filled in one pass each.
+/// The per-pixel buffer is kept (rather than writing the planes from the rows): it is the
+/// frame's largest allocation, which keeps glibc's allocator from returning the planes' pages
+/// to the system between frames (otherwise about 1400 page faults a frame).
+fn pair_truth_of(pixels: &[PixelTruth], w: usize, h: usize) -> PairTruth {
+    let mut flow = FlowField::new(w, h);
+    for (y, row) in pixels.chunks_exact(w).enumerate() {
+        for (x, p) in row.iter().enumerate() {
+            if let Some((u, v)) = p.flow {
+                flow.set(x, y, u, v);
+            }
         }
     }
-
-    /// The rows of width `w`, in order.
-    fn rows(&mut self, w: usize) -> impl IndexedParallelIterator<Item = TruthRow<'_>> {
-        self.u
-            .par_chunks_mut(w)
-            .zip(self.v.par_chunks_mut(w))
-            .zip(self.depth.par_chunks_mut(w))
-            .zip(self.ttc.par_chunks_mut(w))
-            .zip(self.ids.par_chunks_mut(w))
-            .map(|((((u, v), depth), ttc), ids)| TruthRow {
-                u,
-                v,
-                depth,
-                ttc,
-                ids,
-            })
-    }
-
-    fn into_pair_truth(self, w: usize, h: usize) -> PairTruth {
-        PairTruth {
-            flow: FlowField::from_planes(w, h, self.u, self.v),
-            depth: DepthMap::from_vec(w, h, self.depth).ok(),
-            ttc: ImageF32::from_vec(w, h, self.ttc).ok(),
-            obstacle_ids: Some(self.ids),
-        }
-    }
-}
-
-impl TruthRow<'_> {
-    #[inline(always)]
-    fn set(&mut self, x: usize, p: &PixelTruth) {
-        let (u, v) = p.flow.unwrap_or((f32::NAN, f32::NAN));
-        self.u[x] = u;
-        self.v[x] = v;
-        self.depth[x] = p.depth;
-        self.ttc[x] = p.ttc;
-        self.ids[x] = p.id;
+    let depth: Vec<f32> = pixels.iter().map(|p| p.depth).collect();
+    let ttc: Vec<f32> = pixels.iter().map(|p| p.ttc).collect();
+    let ids: Vec<u16> = pixels.iter().map(|p| p.id).collect();
+    PairTruth {
+        flow,
+        depth: DepthMap::from_vec(w, h, depth).ok(),
+        ttc: ImageF32::from_vec(w, h, ttc).ok(),
+        obstacle_ids: Some(ids),
     }
 }
 
