@@ -283,13 +283,15 @@ impl Sequence for SceneSequence {
 pub fn to_gray_by_rows(image: &ImageF32) -> GrayImage {
     use rayon::prelude::*;
     let (width, height) = image.dimensions();
-    // Rayon's indexed collect keeps the order; pieces are at least a row long.
-    let data: Vec<u8> = image
-        .as_slice()
-        .par_iter()
-        .with_min_len(width.max(1))
-        .map(|&p| (p.clamp(0.0, 255.0) + 0.5) as u8)
-        .collect();
+    let mut data = vec![0u8; width * height];
+    // Whole rows per job, each a plain loop the compiler vectorises.
+    data.par_chunks_mut(width.max(1))
+        .zip(image.as_slice().par_chunks(width.max(1)))
+        .for_each(|(out, row)| {
+            for (o, &p) in out.iter_mut().zip(row) {
+                *o = (p.clamp(0.0, 255.0) + 0.5) as u8;
+            }
+        });
     GrayImage::from_vec(width, height, data).unwrap_or_else(|_| image.to_gray())
 }
 

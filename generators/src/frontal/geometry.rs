@@ -884,6 +884,36 @@ impl AzimuthIndex {
 }
 
 impl AzimuthIndex {
+    /// A horizontal distance from the origin that no solid's footprint comes nearer than, in
+    /// the directions (north, east) on the shorter arc from `a` to `b`: the first candidate of
+    /// each azimuth bin the arc touches (padded by two bins against rounding), 0 when a
+    /// direction is zero. A ray toward a point of the arc closer than it horizontally meets no
+    /// solid before the point: [`Self::solid_before`] stops at its first candidate.
+    #[must_use]
+    pub fn clear_radius(&self, a: (f64, f64), b: (f64, f64)) -> f64 {
+        const PAD: usize = 2;
+        let nonzero = |(x, y): (f64, f64)| (x * x + y * y).sqrt() > 0.0;
+        if !(nonzero(a) && nonzero(b)) {
+            return 0.0;
+        }
+        let (ba, bb) = (
+            azimuth_bin(pseudo_angle(a.0, a.1)),
+            azimuth_bin(pseudo_angle(b.0, b.1)),
+        );
+        let (lo, hi) = (ba.min(bb), ba.max(bb));
+        // Bins from `start` for `count` bins, modulo the circle.
+        let (start, count) = if hi - lo <= AZIMUTH_BINS / 2 {
+            (lo + AZIMUTH_BINS - PAD, hi - lo + 2 * PAD + 1)
+        } else {
+            (hi - PAD, lo + AZIMUTH_BINS - hi + 2 * PAD + 1)
+        };
+        (0..count.min(AZIMUTH_BINS))
+            .map(|k| (start + k) % AZIMUTH_BINS)
+            .filter(|&bin| self.offsets[bin] < self.offsets[bin + 1])
+            .map(|bin| self.near_m[self.items[self.offsets[bin] as usize] as usize])
+            .fold(f64::INFINITY, f64::min)
+    }
+
     /// Slopes that no solid blocks, for the rays `origin + t (dx, dy, s)` (the index's origin)
     /// of one horizontal direction: `(lo, hi)` such that [`Self::solid_before`] with an
     /// infinite limit is false for every s < lo and every s > hi, or `None` when the bound is
@@ -1189,6 +1219,35 @@ mod tests {
                 .iter()
                 .any(|&(dx, dy)| index.unblocked_slopes(&world, dx, dy).is_none())
         );
+    }
+
+    /// Toward points of the arc nearer than the clear radius no solid blocks (many arcs of the
+    /// fan meet solids, so the radius is finite there).
+    #[test]
+    fn clear_radius_bounds_the_occlusion_query() {
+        let world = scattered_world();
+        let o = Vector3::new(0.0, 0.3, -1.0);
+        let index = AzimuthIndex::new(&world, &o);
+        let (mut tested, mut finite) = (0, 0);
+        for k in 0..400 {
+            let a0 = f64::from(k) * 0.0157;
+            let a1 = a0 + ((f64::from(k) * 0.37).fract() - 0.5) * 0.2;
+            let r = index.clear_radius((a0.cos(), a0.sin()), (a1.cos(), a1.sin()));
+            assert!(r > 0.0);
+            if r.is_finite() {
+                finite += 1;
+            }
+            for j in 0..=20 {
+                // Points on the arc, descending to the ground, inside the radius.
+                let a = a0 + (a1 - a0) * f64::from(j) / 20.0;
+                let dist = r.min(30.0) * (1.0 - 1e-6) * (0.5 + 0.5 * (f64::from(j) * 0.61).fract());
+                let d = Vector3::new(a.cos() * dist, a.sin() * dist, -o.z);
+                assert!(!index.solid_before(&world, &d, 1.0), "arc {k} point {j}");
+                tested += 1;
+            }
+        }
+        assert!(tested > 8000 && finite > 100, "{tested} tested, {finite} finite");
+        assert_eq!(index.clear_radius((0.0, 0.0), (1.0, 0.0)), 0.0);
     }
 
     #[test]

@@ -34,7 +34,9 @@
 //!   cannot hide a point above it from a camera above it. With a level camera a sky pixel's
 //!   ray shares its column's direction, and one whose slope lies outside the column's unblocked
 //!   slopes ([`geometry::AzimuthIndex::unblocked_slopes`], bounds with a wide rounding margin)
-//!   skips the query, which it would pass.
+//!   skips the query, which it would pass; so does a ground point
+//!   horizontally nearer to the t+1 camera than every footprint in the azimuths of its column's
+//!   ground points ([`geometry::AzimuthIndex::clear_radius`]).
 //! - per-pixel TTC: Z / V_z with Z the depth and V_z the camera's velocity along its optical
 //!   axis at t (DESIGN.md section 3); infinite when V_z <= 0 or for the sky.
 //! - obstacle ids (u16, 0 = ground, sky and background clutter).
@@ -540,10 +542,7 @@ impl FrontalScene {
                 vz: (pose.rotation.transpose() * state.velocity_world()).z,
                 // The centre rays' columns are the truth's (see `Scene::pair_truth`).
                 clear: (0..w)
-                    .map(|x| {
-                        let b = &bases[x * slots + centre_slot];
-                        index_to.unblocked_slopes(&self.world, b.x, b.y)
-                    })
+                    .map(|x| self.column_clear(cam, pose, &index_to, &bases[x * slots + centre_slot]))
                     .collect(),
             };
             let mut pixels = vec![PixelTruth::default(); w * h];
@@ -604,6 +603,71 @@ impl FrontalScene {
         truth.map(|(to, state)| self.pair_truth(cam, pose, to, state))
     }
 
+    /// [`Scene::pair_truth`]; with `skip_clear` false every pixel runs the occlusion query
+    /// (no [`ColumnClear`] shortcuts): the plain reference of the shortcuts.
+    fn pair_truth_with(
+        &self,
+        cam: &Intrinsics,
+        from: &CameraPose,
+        to: &CameraPose,
+        state: &BodyState,
+        skip_clear: bool,
+    ) -> PairTruth {
+        let index_from = AzimuthIndex::new(&self.world, &from.position);
+        let index_to = AzimuthIndex::new(&self.world, &to.position);
+        let columns = column_index(
+            &self.world,
+            &index_from,
+            cam,
+            from,
+            (0..cam.width).map(|x| x as f64),
+        );
+        let bases: Vec<Vector3<f64>> = match &columns {
+            Some(_) => (0..cam.width)
+                .map(|x| from.ray_world(cam, x as f64, cam.cy))
+                .collect(),
+            None => Vec::new(),
+        };
+        let down_per_v = from.rotation[(2, 1)];
+        let (w, h) = (cam.width, cam.height);
+        let pair = PairContext {
+            cam: *cam,
+            motion: PairMotion::new(cam, from, to, &index_to),
+            vz: (from.rotation.transpose() * state.velocity_world()).z,
+            clear: bases
+                .iter()
+                .map(|b| {
+                    if skip_clear {
+                        self.column_clear(cam, from, &index_to, b)
+                    } else {
+                        ColumnClear::default()
+                    }
+                })
+                .collect(),
+        };
+        let mut pixels = vec![PixelTruth::default(); w * h];
+        pixels.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+            let slope = down_per_v * ((y as f64 - cam.cy) / cam.fy);
+            for (x, px) in row.iter_mut().enumerate() {
+                let (xf, yf) = (x as f64, y as f64);
+                let (d, hit) = match &columns {
+                    Some(c) => {
+                        let base = &bases[x];
+                        let d = Vector3::new(base.x, base.y, base.z + slope);
+                        (d, c.trace(&self.world, &from.position, x, &d))
+                    }
+                    None => {
+                        let d = from.ray_world(cam, xf, yf);
+                        (d, index_from.trace(&self.world, &d))
+                    }
+                };
+                let clear = pair.clear.get(x).copied().unwrap_or_default();
+                *px = self.pixel_truth(&pair, &d, &hit, xf, yf, clear);
+            }
+        });
+        pair_truth_of(&pixels, w, h)
+    }
+
     /// [`Self::render_level_row`] for the sample count of `view`.
     #[inline(always)]
     fn render_level_row_n(
@@ -623,6 +687,37 @@ impl FrontalScene {
         }
     }
 
+    /// [`ColumnClear`] of the column whose centre rays from `from` have the horizontal part of
+    /// `base` (its ray through the principal row).
+    fn column_clear(
+        &self,
+        cam: &Intrinsics,
+        from: &CameraPose,
+        index_to: &AzimuthIndex,
+        base: &Vector3<f64>,
+    ) -> ColumnClear {
+        let sky = index_to.unblocked_slopes(&self.world, base.x, base.y);
+        let o = &from.position;
+        let down_per_v = from.rotation[(2, 1)];
+        // The column's ground points are o + t (base + slope e_down) for t from the steepest
+        // row's on: their azimuth from the t+1 camera runs monotonically from that point's to
+        // the column's own direction (t to infinity).
+        let steepest = [0.0, cam.height.saturating_sub(1) as f64]
+            .map(|y| base.z + down_per_v * ((y - cam.cy) / cam.fy))
+            .into_iter()
+            .fold(f64::NEG_INFINITY, f64::max);
+        let ground_r2 = if self.world.ground && o.z < 0.0 && steepest > 0.0 {
+            let t = -o.z / steepest;
+            let p = index_to.origin();
+            let near = (o.x + base.x * t - p.x, o.y + base.y * t - p.y);
+            let r = index_to.clear_radius(near, (base.x, base.y)) * (1.0 - 1e-9);
+            if r.is_finite() { r * r } else { f64::INFINITY }
+        } else {
+            0.0
+        };
+        ColumnClear { sky, ground_r2 }
+    }
+
     /// The truth of one pixel centre from its ray `d` and hit at t ([`Scene::pair_truth`]).
     #[inline(always)]
     fn pixel_truth(
@@ -632,10 +727,10 @@ impl FrontalScene {
         hit: &Hit,
         x: f64,
         y: f64,
-        sky_clear: Option<(f64, f64)>,
+        clear: ColumnClear,
     ) -> PixelTruth {
         PixelTruth {
-            flow: self.flow_of(&pair.cam, &pair.motion, d, hit, x, y, sky_clear),
+            flow: self.flow_of(&pair.cam, &pair.motion, d, hit, x, y, clear),
             depth: hit.t as f32,
             ttc: if hit.t.is_finite() && pair.vz > 0.0 {
                 (hit.t / pair.vz) as f32
@@ -671,54 +766,7 @@ impl Scene for FrontalScene {
         to: &CameraPose,
         state: &BodyState,
     ) -> PairTruth {
-        let index_from = AzimuthIndex::new(&self.world, &from.position);
-        let index_to = AzimuthIndex::new(&self.world, &to.position);
-        let columns = column_index(
-            &self.world,
-            &index_from,
-            cam,
-            from,
-            (0..cam.width).map(|x| x as f64),
-        );
-        let bases: Vec<Vector3<f64>> = match &columns {
-            Some(_) => (0..cam.width)
-                .map(|x| from.ray_world(cam, x as f64, cam.cy))
-                .collect(),
-            None => Vec::new(),
-        };
-        let down_per_v = from.rotation[(2, 1)];
-        let (w, h) = (cam.width, cam.height);
-        let pair = PairContext {
-            cam: *cam,
-            motion: PairMotion::new(cam, from, to, &index_to),
-            vz: (from.rotation.transpose() * state.velocity_world()).z,
-            // Sky rays from the t+1 camera share their column's direction: slopes outside its
-            // unblocked bounds skip the occlusion query (which they would pass).
-            clear: bases
-                .iter()
-                .map(|b| index_to.unblocked_slopes(&self.world, b.x, b.y))
-                .collect(),
-        };
-        let mut pixels = vec![PixelTruth::default(); w * h];
-        pixels.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-            let slope = down_per_v * ((y as f64 - cam.cy) / cam.fy);
-            for (x, px) in row.iter_mut().enumerate() {
-                let (xf, yf) = (x as f64, y as f64);
-                let (d, hit) = match &columns {
-                    Some(c) => {
-                        let base = &bases[x];
-                        let d = Vector3::new(base.x, base.y, base.z + slope);
-                        (d, c.trace(&self.world, &from.position, x, &d))
-                    }
-                    None => {
-                        let d = from.ray_world(cam, xf, yf);
-                        (d, index_from.trace(&self.world, &d))
-                    }
-                };
-                *px = self.pixel_truth(&pair, &d, &hit, xf, yf, pair.clear.get(x).copied().flatten());
-            }
-        });
-        pair_truth_of(&pixels, w, h)
+        self.pair_truth_with(cam, from, to, state, true)
     }
 
     fn annotate(
@@ -736,8 +784,8 @@ impl Scene for FrontalScene {
 
 impl FrontalScene {
     /// Forward flow of one pixel centre, `None` when the point leaves the view or is occluded.
-    /// `sky_clear` bounds the slopes of the sky rays no solid blocks from the t+1 camera
-    /// ([`AzimuthIndex::unblocked_slopes`]) in the ray's direction.
+    /// `clear` bounds, for the ray's column, the sky rays and the ground points that no solid
+    /// hides from the t+1 camera ([`ColumnClear`]).
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn flow_of(
@@ -748,7 +796,7 @@ impl FrontalScene {
         hit: &Hit,
         x: f64,
         y: f64,
-        sky_clear: Option<(f64, f64)>,
+        clear: ColumnClear,
     ) -> Option<(f32, f32)> {
         let sky = !hit.t.is_finite();
         let o = &motion.to.position;
@@ -764,8 +812,12 @@ impl FrontalScene {
         // itself); the sky is seen along the same direction from the t+1 camera.
         let visible = if sky {
             let ground = self.world.ground && d.z > 0.0 && o.z < 0.0;
-            let clear = sky_clear.is_some_and(|(lo, hi)| d.z < lo || d.z > hi);
+            let clear = clear.sky.is_some_and(|(lo, hi)| d.z < lo || d.z > hi);
             !ground && (clear || !motion.index_to.solid_before(&self.world, d, f64::INFINITY))
+        } else if matches!(hit.target, HitTarget::Ground)
+            && relative.x * relative.x + relative.y * relative.y < clear.ground_r2
+        {
+            true
         } else {
             let towards = relative * (1.0 / q.z);
             !motion
@@ -804,8 +856,19 @@ struct PairContext<'a> {
     motion: PairMotion<'a>,
     /// The camera's velocity along its optical axis at t.
     vz: f64,
-    /// Per column, the unblocked slopes of its sky rays from the t+1 camera.
-    clear: Vec<Option<(f64, f64)>>,
+    /// Per column, what no solid hides from the t+1 camera.
+    clear: Vec<ColumnClear>,
+}
+
+/// For one image column at t, what no solid hides from the t+1 camera, so the occlusion query
+/// (which would pass) is skipped: sky rays with slopes outside `sky`
+/// ([`AzimuthIndex::unblocked_slopes`]), and ground points at a squared horizontal distance
+/// from the t+1 camera below `ground_r2` ([`AzimuthIndex::clear_radius`] over the directions of
+/// the column's ground points, shrunk by a relative 1e-9 against rounding).
+#[derive(Clone, Copy, Debug, Default)]
+struct ColumnClear {
+    sky: Option<(f64, f64)>,
+    ground_r2: f64,
 }
 
 /// The truth planes of per-pixel truths (row-major, `w` by `h`), filled in one pass each.
@@ -939,5 +1002,35 @@ mod tests {
             assert_eq!(bits(&image), bits(&image_fused));
         }
         assert_eq!(fused_runs, 5);
+    }
+
+    /// The occlusion shortcuts (sky slopes and ground radii no solid blocks) give the truth of
+    /// the full query at every pixel, and most columns have them.
+    #[test]
+    fn occlusion_shortcuts_equal_the_full_query() {
+        let mut with_shortcuts = 0;
+        for (kind, rates) in [
+            (SceneKind::Trees, false),
+            (SceneKind::Course, false),
+            (SceneKind::Pole, false),
+            (SceneKind::Trees, true),
+        ] {
+            let (scene, cam, [from, to], state) = pair_of(kind, 1, rates);
+            let full = scene.pair_truth_with(&cam, &from, &to, &state, false);
+            assert_eq!(scene.pair_truth(&cam, &from, &to, &state), full, "{kind}");
+            if !rates {
+                let index_to = AzimuthIndex::new(&scene.world, &to.position);
+                with_shortcuts += (0..cam.width)
+                    .map(|x| {
+                        scene.column_clear(&cam, &from, &index_to, &from.ray_world(&cam, x as f64, cam.cy))
+                    })
+                    .filter(|c| c.ground_r2 > 0.0 && c.sky.is_some())
+                    .count();
+            }
+        }
+        assert!(
+            with_shortcuts > 3 * 96 / 2,
+            "{with_shortcuts} columns with both shortcuts"
+        );
     }
 }
