@@ -871,24 +871,31 @@ struct ColumnClear {
     ground_r2: f64,
 }
 
-/// The truth planes of per-pixel truths (row-major, `w` by `h`), filled in one pass each.
-/// The per-pixel buffer is kept (rather than writing the planes from the rows): it is the
-/// frame's largest allocation, which keeps glibc's allocator from returning the planes' pages
-/// to the system between frames (otherwise about 1400 page faults a frame).
+/// The truth planes of per-pixel truths (row-major, `w` by `h`), filled in one pass over them
+/// (the buffer is larger than the last-level cache). The per-pixel buffer is kept (rather than
+/// writing the planes from the rows): it is the frame's largest allocation, which keeps
+/// glibc's allocator from returning the planes' pages to the system between frames (otherwise
+/// over a thousand page faults a frame).
 fn pair_truth_of(pixels: &[PixelTruth], w: usize, h: usize) -> PairTruth {
-    let mut flow = FlowField::new(w, h);
-    for (y, row) in pixels.chunks_exact(w).enumerate() {
-        for (x, p) in row.iter().enumerate() {
-            if let Some((u, v)) = p.flow {
-                flow.set(x, y, u, v);
-            }
-        }
+    let n = pixels.len();
+    let (mut u, mut v) = (vec![0.0f32; n], vec![0.0f32; n]);
+    let (mut depth, mut ttc, mut ids) = (vec![0.0f32; n], vec![0.0f32; n], vec![0u16; n]);
+    for (p, ((((u, v), depth), ttc), id)) in pixels.iter().zip(
+        u.iter_mut()
+            .zip(v.iter_mut())
+            .zip(depth.iter_mut())
+            .zip(ttc.iter_mut())
+            .zip(ids.iter_mut()),
+    ) {
+        // An invalid vector is NaN, which `FlowField::from_planes` marks invalid (valid ones
+        // are within the view, so finite and small).
+        (*u, *v) = p.flow.unwrap_or((f32::NAN, f32::NAN));
+        *depth = p.depth;
+        *ttc = p.ttc;
+        *id = p.id;
     }
-    let depth: Vec<f32> = pixels.iter().map(|p| p.depth).collect();
-    let ttc: Vec<f32> = pixels.iter().map(|p| p.ttc).collect();
-    let ids: Vec<u16> = pixels.iter().map(|p| p.id).collect();
     PairTruth {
-        flow,
+        flow: FlowField::from_planes(w, h, u, v),
         depth: DepthMap::from_vec(w, h, depth).ok(),
         ttc: ImageF32::from_vec(w, h, ttc).ok(),
         obstacle_ids: Some(ids),
