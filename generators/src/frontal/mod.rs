@@ -878,24 +878,28 @@ struct ColumnClear {
 /// over a thousand page faults a frame).
 fn pair_truth_of(pixels: &[PixelTruth], w: usize, h: usize) -> PairTruth {
     let n = pixels.len();
-    let (mut u, mut v) = (vec![0.0f32; n], vec![0.0f32; n]);
+    let mut flow = FlowField::new(w, h);
     let (mut depth, mut ttc, mut ids) = (vec![0.0f32; n], vec![0.0f32; n], vec![0u16; n]);
-    for (p, ((((u, v), depth), ttc), id)) in pixels.iter().zip(
-        u.iter_mut()
-            .zip(v.iter_mut())
-            .zip(depth.iter_mut())
-            .zip(ttc.iter_mut())
-            .zip(ids.iter_mut()),
-    ) {
-        // An invalid vector is NaN, which `FlowField::from_planes` marks invalid (valid ones
-        // are within the view, so finite and small).
-        (*u, *v) = p.flow.unwrap_or((f32::NAN, f32::NAN));
-        *depth = p.depth;
-        *ttc = p.ttc;
-        *id = p.id;
+    let planes = depth
+        .chunks_exact_mut(w)
+        .zip(ttc.chunks_exact_mut(w))
+        .zip(ids.chunks_exact_mut(w));
+    for (y, (row, ((depth, ttc), ids))) in pixels.chunks_exact(w).zip(planes).enumerate() {
+        for (x, (p, ((depth, ttc), id))) in row
+            .iter()
+            .zip(depth.iter_mut().zip(ttc.iter_mut()).zip(ids.iter_mut()))
+            .enumerate()
+        {
+            if let Some((u, v)) = p.flow {
+                flow.set(x, y, u, v);
+            }
+            *depth = p.depth;
+            *ttc = p.ttc;
+            *id = p.id;
+        }
     }
     PairTruth {
-        flow: FlowField::from_planes(w, h, u, v),
+        flow,
         depth: DepthMap::from_vec(w, h, depth).ok(),
         ttc: ImageF32::from_vec(w, h, ttc).ok(),
         obstacle_ids: Some(ids),

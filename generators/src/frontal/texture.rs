@@ -428,7 +428,9 @@ impl CachedTextures {
         } else {
             0.0
         };
-        let level = lf as usize;
+        // lf is in [0, MIP_LEVELS - 1]: the conversion through i32 is the same truncation, in
+        // fewer instructions than a saturating conversion to usize.
+        let level = lf as i32 as usize;
         let frac = (lf - level as f64) as f32;
         self.bilinear(surface, level, a, b, frac, cursor)
     }
