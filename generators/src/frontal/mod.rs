@@ -15,11 +15,15 @@
 //! ([`geometry::ColumnSpans`]): every ray of a column shares its horizontal direction, so a ray
 //! only compares its vertical slope with the column's few intervals, and a side hit's surface
 //! coordinate and incidence come from the interval too. They give the hits of the per-ray
-//! azimuth index ([`FrontalScene::render_per_ray`] is that plain path) up to rounding.
+//! azimuth index ([`FrontalScene::render_per_ray`] is that plain path) up to rounding. A pixel
+//! whose rays all lie outside their columns' slope hulls ([`geometry::ColumnSpans::slope_hull`])
+//! on one side of the horizon is ground or sky with no trace at all (the same hits).
 //! Rows are rendered in parallel and every pixel depends on its own rays only, so the bytes
 //! are the same for any thread count.
 //!
 //! # Truth (per pair t -> t+1, at pixel centres)
+//! For a level camera the truth is computed in the image's pass ([`Scene::render_with_truth`]):
+//! each image row keeps its centre rays' hits, and the row's truth is computed from them.
 //! - depth: the ray parameter of the nearest hit, the depth along the optical axis (the ray
 //!   direction is scaled to camera-z 1); infinite for the sky.
 //! - flow: the hit point P projected into the camera at t+1, minus the pixel; the sky (points
@@ -30,7 +34,9 @@
 //!   cannot hide a point above it from a camera above it. With a level camera a sky pixel's
 //!   ray shares its column's direction, and one whose slope lies outside the column's unblocked
 //!   slopes ([`geometry::AzimuthIndex::unblocked_slopes`], bounds with a wide rounding margin)
-//!   skips the query, which it would pass.
+//!   skips the query, which it would pass; so does a ground point
+//!   horizontally nearer to the t+1 camera than every footprint in the azimuths of its column's
+//!   ground points ([`geometry::AzimuthIndex::clear_radius`]).
 //! - per-pixel TTC: Z / V_z with Z the depth and V_z the camera's velocity along its optical
 //!   axis at t (DESIGN.md section 3); infinite when V_z <= 0 or for the sky.
 //! - obstacle ids (u16, 0 = ground, sky and background clutter).
@@ -196,6 +202,7 @@ impl FrontalScene {
     /// One row of a level camera's image with `N` samples a pixel: the same pixels as
     /// [`Self::shade_pixel`] with the rays taken from the column spans, and side hits shaded
     /// from the spans' surface data. `N` is a constant so the per-pixel loops unroll.
+    /// With `centre_hits` (one per pixel), the centre rays' hits are kept for the row's truth.
     #[inline(always)]
     fn render_level_row<const N: usize>(
         &self,
@@ -204,6 +211,7 @@ impl FrontalScene {
         y: usize,
         row: &mut [f32],
         cursor: &mut TileCursor,
+        mut centre_hits: Option<&mut [Hit]>,
     ) {
         let origin = &view.origin;
         let slope_of = |oy: f64| level.down_per_v * ((y as f64 + oy - level.cy) / level.fy);
@@ -214,6 +222,9 @@ impl FrontalScene {
             t: f64::INFINITY,
             target: HitTarget::Sky,
         };
+        // Rays outside their column's slope hull meet the ground or the sky
+        // (`ColumnSpans::slope_hull`); whether the ground is open is the same for every ray.
+        let open_ground = self.world.ground && origin.z < 0.0;
         for (x, px) in row.iter_mut().enumerate() {
             let first_column = x * level.slots;
             let ray = |slot: usize, slope: f64| {
@@ -221,6 +232,35 @@ impl FrontalScene {
                 let base = &level.bases[column];
                 (column, Vector3::new(base.x, base.y, base.z + slope))
             };
+            // A pixel whose rays all miss the spans and fall on the same side of the horizon
+            // is all ground or all sky: the trace's answer, without the trace.
+            let outside = |column: usize, s: f64| {
+                let (lo, hi) = level.spans.slope_hull(column);
+                !(s > lo && s < hi)
+            };
+            let (centre_column, centre_d) = ray(centre_slot, centre_slope);
+            let centre_ground = open_ground && centre_d.z > 0.0;
+            let mut uniform = outside(centre_column, centre_d.z);
+            for i in 0..N {
+                let column = first_column + slots[i];
+                let s = level.bases[column].z + slopes[i];
+                uniform &= outside(column, s) && (open_ground && s > 0.0) == centre_ground;
+            }
+            if uniform {
+                let hit = if centre_ground {
+                    Hit {
+                        t: -origin.z / centre_d.z,
+                        target: HitTarget::Ground,
+                    }
+                } else {
+                    Hit::SKY
+                };
+                *px = self.shade_level(view, level.spans, centre_column, &centre_d, &hit, cursor);
+                if let Some(hits) = &mut centre_hits {
+                    hits[x] = hit;
+                }
+                continue;
+            }
             let mut keys = [0u32; N];
             let mut hits = [sky; N];
             for i in 0..N {
@@ -228,11 +268,13 @@ impl FrontalScene {
                 hits[i] = level.spans.trace(&self.world, origin, column, &d);
                 keys[i] = target_key(&hits[i]);
             }
+            let mut centre_hit = None;
             *px = if keys.iter().all(|&k| k == keys[0]) {
                 // One surface under the whole pixel: shade it once, at the pixel centre when the
                 // centre ray sees the same surface.
                 let (column, d) = ray(centre_slot, centre_slope);
                 let centre = level.spans.trace(&self.world, origin, column, &d);
+                centre_hit = Some(centre);
                 if target_key(&centre) == keys[0] {
                     self.shade_level(view, level.spans, column, &d, &centre, cursor)
                 } else {
@@ -258,6 +300,12 @@ impl FrontalScene {
                 }
                 sum * view.inv_samples
             };
+            if let Some(hits) = &mut centre_hits {
+                hits[x] = centre_hit.unwrap_or_else(|| {
+                    let (column, d) = ray(centre_slot, centre_slope);
+                    level.spans.trace(&self.world, origin, column, &d)
+                });
+            }
         }
     }
 
@@ -400,9 +448,12 @@ impl FrontalScene {
     /// The image traced ray by ray through the azimuth index, without the level-camera column
     /// spans: the plain reference the fast path is tested against.
     pub fn render_per_ray(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: &mut ImageF32) {
-        self.render_with(cam, pose, samples, out, false);
+        self.render_with(cam, pose, samples, out, false, None);
     }
 
+    /// The image, and with `truth` (the pose at t+1 and the state at t) the pair truth: for a
+    /// level camera computed in the same pass from the image's centre rays (the truth's rays are
+    /// those rays), otherwise by [`Scene::pair_truth`] afterwards.
     fn render_with(
         &self,
         cam: &Intrinsics,
@@ -410,7 +461,8 @@ impl FrontalScene {
         samples: usize,
         out: &mut ImageF32,
         use_columns: bool,
-    ) {
+        truth: Option<(&CameraPose, &BodyState)>,
+    ) -> Option<PairTruth> {
         let index = AzimuthIndex::new(&self.world, &pose.position);
         let offsets = sample_offsets(samples);
         // Sub-columns: the distinct horizontal sample offsets, then the pixel centre.
@@ -470,18 +522,49 @@ impl FrontalScene {
                 cy: cam.cy,
                 fy: cam.fy,
             };
+            let Some((to, state)) = truth else {
+                out.as_mut_slice()
+                    .par_chunks_mut(w)
+                    .enumerate()
+                    // One tile cursor per rayon job, shared by its rows (tiles are pure functions
+                    // of their keys, so which cursor remembers a tile does not change a value).
+                    .for_each_init(TileCursor::default, |cursor, (y, row)| {
+                        self.render_level_row_n(&view, &level, y, row, cursor, None);
+                    });
+                return None;
+            };
+            let h = cam.height;
+            let index_to = AzimuthIndex::new(&self.world, &to.position);
+            let centre_slot = slot_of[offsets.len()];
+            let pair = PairContext {
+                cam: *cam,
+                motion: PairMotion::new(cam, pose, to, &index_to),
+                vz: (pose.rotation.transpose() * state.velocity_world()).z,
+                // The centre rays' columns are the truth's (see `Scene::pair_truth`).
+                clear: (0..w)
+                    .map(|x| self.column_clear(cam, pose, &index_to, &bases[x * slots + centre_slot]))
+                    .collect(),
+            };
+            let mut pixels = vec![PixelTruth::default(); w * h];
             out.as_mut_slice()
                 .par_chunks_mut(w)
+                .zip(pixels.par_chunks_mut(w))
                 .enumerate()
-                // One tile cursor per rayon job, shared by its rows (tiles are pure functions of
-                // their keys, so which cursor remembers a tile does not change a value).
-                .for_each_init(TileCursor::default, |cursor, (y, row)| match view.samples {
-                    1 => self.render_level_row::<1>(&view, &level, y, row, cursor),
-                    4 => self.render_level_row::<4>(&view, &level, y, row, cursor),
-                    9 => self.render_level_row::<9>(&view, &level, y, row, cursor),
-                    _ => self.render_level_row::<16>(&view, &level, y, row, cursor),
-                });
-            return;
+                .for_each_init(
+                    || (TileCursor::default(), vec![Hit::SKY; w]),
+                    |(cursor, hits), (y, (row, truth_row))| {
+                        // The image row keeps its centre hits, then the truth loop reads them:
+                        // two tight loops run faster than one holding both (measured).
+                        self.render_level_row_n(&view, &level, y, row, cursor, Some(hits));
+                        let slope = down_per_v * ((y as f64 - cam.cy) / cam.fy);
+                        for (x, (px, hit)) in truth_row.iter_mut().zip(hits.iter()).enumerate() {
+                            let base = &bases[x * slots + centre_slot];
+                            let d = Vector3::new(base.x, base.y, base.z + slope);
+                            *px = self.pixel_truth(&pair, &d, hit, x as f64, y as f64, pair.clear[x]);
+                        }
+                    },
+                );
+            return Some(pair_truth_of(&pixels, w, h));
         }
         out.as_mut_slice()
             .par_chunks_mut(w)
@@ -517,20 +600,18 @@ impl FrontalScene {
                     *px = self.shade_pixel(&view, &rays, &mut groups, &mut cursor);
                 }
             });
-    }
-}
-
-impl Scene for FrontalScene {
-    fn render(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: &mut ImageF32) {
-        self.render_with(cam, pose, samples, out, true);
+        truth.map(|(to, state)| self.pair_truth(cam, pose, to, state))
     }
 
-    fn pair_truth(
+    /// [`Scene::pair_truth`]; with `skip_clear` false every pixel runs the occlusion query
+    /// (no [`ColumnClear`] shortcuts): the plain reference of the shortcuts.
+    fn pair_truth_with(
         &self,
         cam: &Intrinsics,
         from: &CameraPose,
         to: &CameraPose,
         state: &BodyState,
+        skip_clear: bool,
     ) -> PairTruth {
         let index_from = AzimuthIndex::new(&self.world, &from.position);
         let index_to = AzimuthIndex::new(&self.world, &to.position);
@@ -548,21 +629,22 @@ impl Scene for FrontalScene {
             None => Vec::new(),
         };
         let down_per_v = from.rotation[(2, 1)];
-        let vz = (from.rotation.transpose() * state.velocity_world()).z;
         let (w, h) = (cam.width, cam.height);
-        let motion = PairMotion {
-            from,
-            to,
-            to_rotation_t: to.rotation.transpose(),
-            index_to: &index_to,
-            view_end: (cam.width as f64 - 0.5, cam.height as f64 - 0.5),
+        let pair = PairContext {
+            cam: *cam,
+            motion: PairMotion::new(cam, from, to, &index_to),
+            vz: (from.rotation.transpose() * state.velocity_world()).z,
+            clear: bases
+                .iter()
+                .map(|b| {
+                    if skip_clear {
+                        self.column_clear(cam, from, &index_to, b)
+                    } else {
+                        ColumnClear::default()
+                    }
+                })
+                .collect(),
         };
-        // Sky rays from the t+1 camera share their column's direction: slopes outside its
-        // unblocked bounds skip the occlusion query (which they would pass).
-        let clear: Vec<Option<(f64, f64)>> = bases
-            .iter()
-            .map(|b| index_to.unblocked_slopes(&self.world, b.x, b.y))
-            .collect();
         let mut pixels = vec![PixelTruth::default(); w * h];
         pixels.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
             let slope = down_per_v * ((y as f64 - cam.cy) / cam.fy);
@@ -579,38 +661,112 @@ impl Scene for FrontalScene {
                         (d, index_from.trace(&self.world, &d))
                     }
                 };
-                let sky_clear = clear.get(x).copied().flatten();
-                *px = PixelTruth {
-                    flow: self.flow_of(cam, &motion, &d, &hit, xf, yf, sky_clear),
-                    depth: hit.t as f32,
-                    ttc: if hit.t.is_finite() && vz > 0.0 {
-                        (hit.t / vz) as f32
-                    } else {
-                        f32::INFINITY
-                    },
-                    id: self.id_of(&hit),
-                };
+                let clear = pair.clear.get(x).copied().unwrap_or_default();
+                *px = self.pixel_truth(&pair, &d, &hit, xf, yf, clear);
             }
         });
-        // The planes are filled from the pixels in one pass each (the per-pixel buffer also
-        // keeps the allocator from returning the planes' pages between frames).
-        let mut flow = FlowField::new(w, h);
-        for (y, row) in pixels.chunks_exact(w).enumerate() {
-            for (x, p) in row.iter().enumerate() {
-                if let Some((u, v)) = p.flow {
-                    flow.set(x, y, u, v);
-                }
-            }
+        pair_truth_of(&pixels, w, h)
+    }
+
+    /// [`Self::render_level_row`] for the sample count of `view`.
+    #[inline(always)]
+    fn render_level_row_n(
+        &self,
+        view: &PixelView,
+        level: &LevelRays,
+        y: usize,
+        row: &mut [f32],
+        cursor: &mut TileCursor,
+        centre_hits: Option<&mut [Hit]>,
+    ) {
+        match view.samples {
+            1 => self.render_level_row::<1>(view, level, y, row, cursor, centre_hits),
+            4 => self.render_level_row::<4>(view, level, y, row, cursor, centre_hits),
+            9 => self.render_level_row::<9>(view, level, y, row, cursor, centre_hits),
+            _ => self.render_level_row::<16>(view, level, y, row, cursor, centre_hits),
         }
-        let depth: Vec<f32> = pixels.iter().map(|p| p.depth).collect();
-        let ttc: Vec<f32> = pixels.iter().map(|p| p.ttc).collect();
-        let ids: Vec<u16> = pixels.iter().map(|p| p.id).collect();
-        PairTruth {
-            flow,
-            depth: DepthMap::from_vec(w, h, depth).ok(),
-            ttc: ImageF32::from_vec(w, h, ttc).ok(),
-            obstacle_ids: Some(ids),
+    }
+
+    /// [`ColumnClear`] of the column whose centre rays from `from` have the horizontal part of
+    /// `base` (its ray through the principal row).
+    fn column_clear(
+        &self,
+        cam: &Intrinsics,
+        from: &CameraPose,
+        index_to: &AzimuthIndex,
+        base: &Vector3<f64>,
+    ) -> ColumnClear {
+        let sky = index_to.unblocked_slopes(&self.world, base.x, base.y);
+        let o = &from.position;
+        let down_per_v = from.rotation[(2, 1)];
+        // The column's ground points are o + t (base + slope e_down) for t from the steepest
+        // row's on: their azimuth from the t+1 camera runs monotonically from that point's to
+        // the column's own direction (t to infinity).
+        let steepest = [0.0, cam.height.saturating_sub(1) as f64]
+            .map(|y| base.z + down_per_v * ((y - cam.cy) / cam.fy))
+            .into_iter()
+            .fold(f64::NEG_INFINITY, f64::max);
+        let ground_r2 = if self.world.ground && o.z < 0.0 && steepest > 0.0 {
+            let t = -o.z / steepest;
+            let p = index_to.origin();
+            let near = (o.x + base.x * t - p.x, o.y + base.y * t - p.y);
+            let r = index_to.clear_radius(near, (base.x, base.y)) * (1.0 - 1e-9);
+            if r.is_finite() { r * r } else { f64::INFINITY }
+        } else {
+            0.0
+        };
+        ColumnClear { sky, ground_r2 }
+    }
+
+    /// The truth of one pixel centre from its ray `d` and hit at t ([`Scene::pair_truth`]).
+    #[inline(always)]
+    fn pixel_truth(
+        &self,
+        pair: &PairContext,
+        d: &Vector3<f64>,
+        hit: &Hit,
+        x: f64,
+        y: f64,
+        clear: ColumnClear,
+    ) -> PixelTruth {
+        PixelTruth {
+            flow: self.flow_of(&pair.cam, &pair.motion, d, hit, x, y, clear),
+            depth: hit.t as f32,
+            ttc: if hit.t.is_finite() && pair.vz > 0.0 {
+                (hit.t / pair.vz) as f32
+            } else {
+                f32::INFINITY
+            },
+            id: self.id_of(hit),
         }
+    }
+}
+
+impl Scene for FrontalScene {
+    fn render(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: &mut ImageF32) {
+        self.render_with(cam, pose, samples, out, true, None);
+    }
+
+    fn render_with_truth(
+        &self,
+        cam: &Intrinsics,
+        pose: &CameraPose,
+        next: Option<&CameraPose>,
+        state: &BodyState,
+        samples: usize,
+        out: &mut ImageF32,
+    ) -> Option<PairTruth> {
+        self.render_with(cam, pose, samples, out, true, next.map(|to| (to, state)))
+    }
+
+    fn pair_truth(
+        &self,
+        cam: &Intrinsics,
+        from: &CameraPose,
+        to: &CameraPose,
+        state: &BodyState,
+    ) -> PairTruth {
+        self.pair_truth_with(cam, from, to, state, true)
     }
 
     fn annotate(
@@ -628,8 +784,8 @@ impl Scene for FrontalScene {
 
 impl FrontalScene {
     /// Forward flow of one pixel centre, `None` when the point leaves the view or is occluded.
-    /// `sky_clear` bounds the slopes of the sky rays no solid blocks from the t+1 camera
-    /// ([`AzimuthIndex::unblocked_slopes`]) in the ray's direction.
+    /// `clear` bounds, for the ray's column, the sky rays and the ground points that no solid
+    /// hides from the t+1 camera ([`ColumnClear`]).
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn flow_of(
@@ -640,7 +796,7 @@ impl FrontalScene {
         hit: &Hit,
         x: f64,
         y: f64,
-        sky_clear: Option<(f64, f64)>,
+        clear: ColumnClear,
     ) -> Option<(f32, f32)> {
         let sky = !hit.t.is_finite();
         let o = &motion.to.position;
@@ -656,8 +812,12 @@ impl FrontalScene {
         // itself); the sky is seen along the same direction from the t+1 camera.
         let visible = if sky {
             let ground = self.world.ground && d.z > 0.0 && o.z < 0.0;
-            let clear = sky_clear.is_some_and(|(lo, hi)| d.z < lo || d.z > hi);
+            let clear = clear.sky.is_some_and(|(lo, hi)| d.z < lo || d.z > hi);
             !ground && (clear || !motion.index_to.solid_before(&self.world, d, f64::INFINITY))
+        } else if matches!(hit.target, HitTarget::Ground)
+            && relative.x * relative.x + relative.y * relative.y < clear.ground_r2
+        {
+            true
         } else {
             let towards = relative * (1.0 / q.z);
             !motion
@@ -676,6 +836,74 @@ struct PairMotion<'a> {
     index_to: &'a AzimuthIndex,
     /// The exclusive ends of the pixel-centre rectangle (see `Intrinsics::contains`).
     view_end: (f64, f64),
+}
+
+impl<'a> PairMotion<'a> {
+    fn new(cam: &Intrinsics, from: &'a CameraPose, to: &'a CameraPose, index_to: &'a AzimuthIndex) -> Self {
+        Self {
+            from,
+            to,
+            to_rotation_t: to.rotation.transpose(),
+            index_to,
+            view_end: (cam.width as f64 - 0.5, cam.height as f64 - 0.5),
+        }
+    }
+}
+
+/// What every pixel's truth needs in the image's pass (see [`FrontalScene::render_with`]).
+struct PairContext<'a> {
+    cam: Intrinsics,
+    motion: PairMotion<'a>,
+    /// The camera's velocity along its optical axis at t.
+    vz: f64,
+    /// Per column, what no solid hides from the t+1 camera.
+    clear: Vec<ColumnClear>,
+}
+
+/// For one image column at t, what no solid hides from the t+1 camera, so the occlusion query
+/// (which would pass) is skipped: sky rays with slopes outside `sky`
+/// ([`AzimuthIndex::unblocked_slopes`]), and ground points at a squared horizontal distance
+/// from the t+1 camera below `ground_r2` ([`AzimuthIndex::clear_radius`] over the directions of
+/// the column's ground points, shrunk by a relative 1e-9 against rounding).
+#[derive(Clone, Copy, Debug, Default)]
+struct ColumnClear {
+    sky: Option<(f64, f64)>,
+    ground_r2: f64,
+}
+
+/// The truth planes of per-pixel truths (row-major, `w` by `h`), filled in one pass over them
+/// (the buffer is larger than the last-level cache). The per-pixel buffer is kept (rather than
+/// writing the planes from the rows): it is the frame's largest allocation, which keeps
+/// glibc's allocator from returning the planes' pages to the system between frames (otherwise
+/// over a thousand page faults a frame).
+fn pair_truth_of(pixels: &[PixelTruth], w: usize, h: usize) -> PairTruth {
+    let n = pixels.len();
+    let mut flow = FlowField::new(w, h);
+    let (mut depth, mut ttc, mut ids) = (vec![0.0f32; n], vec![0.0f32; n], vec![0u16; n]);
+    let planes = depth
+        .chunks_exact_mut(w)
+        .zip(ttc.chunks_exact_mut(w))
+        .zip(ids.chunks_exact_mut(w));
+    for (y, (row, ((depth, ttc), ids))) in pixels.chunks_exact(w).zip(planes).enumerate() {
+        for (x, (p, ((depth, ttc), id))) in row
+            .iter()
+            .zip(depth.iter_mut().zip(ttc.iter_mut()).zip(ids.iter_mut()))
+            .enumerate()
+        {
+            if let Some((u, v)) = p.flow {
+                flow.set(x, y, u, v);
+            }
+            *depth = p.depth;
+            *ttc = p.ttc;
+            *id = p.id;
+        }
+    }
+    PairTruth {
+        flow,
+        depth: DepthMap::from_vec(w, h, depth).ok(),
+        ttc: ImageF32::from_vec(w, h, ttc).ok(),
+        obstacle_ids: Some(ids),
+    }
 }
 
 /// The truth of one pixel centre.
@@ -707,4 +935,113 @@ pub fn build(s: &Scenario) -> Result<SceneSequence, GenError> {
         CameraMount::Forward,
         s.samples,
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use datasets::SceneKind;
+
+    /// Frames t and t+1 of a scene with lateral and vertical motion (and, with `rates`, yaw
+    /// and a little pitch, so the camera is not level and the general path runs).
+    fn pair_of(
+        kind: SceneKind,
+        samples: usize,
+        rates: bool,
+    ) -> (FrontalScene, Intrinsics, [CameraPose; 2], BodyState) {
+        let mut s = Scenario {
+            width: 96,
+            height: 64,
+            samples,
+            frames: 3,
+            lateral_mps: 0.4,
+            vertical_mps: 0.1,
+            ..Scenario::for_scene(kind)
+        };
+        if rates {
+            s.yaw_rate_dps = 6.0;
+            s.pitch_rate_dps = 3.0;
+        }
+        let seq = build(&s).unwrap();
+        let scene = FrontalScene::from_scenario(&s).unwrap();
+        let (state, from) = seq.pose_of_frame(1);
+        let (_, to) = seq.pose_of_frame(2);
+        (scene, seq.sequence_info().intrinsics, [from, to], state)
+    }
+
+    /// The one-pass image and truth equal `render` followed by `pair_truth`, bit for bit, for
+    /// level cameras (the fused path) and tilted ones (the fallback), at several sample counts.
+    #[test]
+    fn image_and_truth_in_one_pass_equal_the_separate_passes() {
+        let mut fused_runs = 0;
+        for (kind, samples, rates) in [
+            (SceneKind::Trees, 4, false),
+            (SceneKind::Trees, 9, false),
+            (SceneKind::Trees, 1, false),
+            (SceneKind::Course, 4, false),
+            (SceneKind::Wall, 4, false),
+            (SceneKind::Pole, 3, false),
+            (SceneKind::Trees, 4, true),
+        ] {
+            let (scene, cam, [from, to], state) = pair_of(kind, samples, rates);
+            let mut image = ImageF32::new(cam.width, cam.height);
+            scene.render(&cam, &from, samples, &mut image);
+            let truth = scene.pair_truth(&cam, &from, &to, &state);
+            let mut image_fused = ImageF32::new(cam.width, cam.height);
+            let truth_fused = scene
+                .render_with_truth(&cam, &from, Some(&to), &state, samples, &mut image_fused)
+                .unwrap();
+            let bits = |im: &ImageF32| im.as_slice().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&image), bits(&image_fused), "{kind} {samples}");
+            assert_eq!(truth, truth_fused, "{kind} {samples}");
+            // The truth is not trivial: valid and invalid vectors, obstacles in view.
+            let valid = (0..cam.height)
+                .flat_map(|y| (0..cam.width).map(move |x| (x, y)))
+                .filter(|&(x, y)| truth.flow.get(x, y).is_some())
+                .count();
+            assert!(
+                valid > 100 && valid < cam.width * cam.height,
+                "{kind}: {valid} valid"
+            );
+            fused_runs += usize::from(!rates && matches!(samples, 1 | 4 | 9 | 16));
+            // The last frame has no pair.
+            assert!(
+                scene
+                    .render_with_truth(&cam, &from, None, &state, samples, &mut image_fused)
+                    .is_none()
+            );
+            assert_eq!(bits(&image), bits(&image_fused));
+        }
+        assert_eq!(fused_runs, 5);
+    }
+
+    /// The occlusion shortcuts (sky slopes and ground radii no solid blocks) give the truth of
+    /// the full query at every pixel, and most columns have them.
+    #[test]
+    fn occlusion_shortcuts_equal_the_full_query() {
+        let mut with_shortcuts = 0;
+        for (kind, rates) in [
+            (SceneKind::Trees, false),
+            (SceneKind::Course, false),
+            (SceneKind::Pole, false),
+            (SceneKind::Trees, true),
+        ] {
+            let (scene, cam, [from, to], state) = pair_of(kind, 1, rates);
+            let full = scene.pair_truth_with(&cam, &from, &to, &state, false);
+            assert_eq!(scene.pair_truth(&cam, &from, &to, &state), full, "{kind}");
+            if !rates {
+                let index_to = AzimuthIndex::new(&scene.world, &to.position);
+                with_shortcuts += (0..cam.width)
+                    .map(|x| {
+                        scene.column_clear(&cam, &from, &index_to, &from.ray_world(&cam, x as f64, cam.cy))
+                    })
+                    .filter(|c| c.ground_r2 > 0.0 && c.sky.is_some())
+                    .count();
+            }
+        }
+        assert!(
+            with_shortcuts > 3 * 96 / 2,
+            "{with_shortcuts} columns with both shortcuts"
+        );
+    }
 }
