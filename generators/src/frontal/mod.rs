@@ -546,21 +546,38 @@ impl FrontalScene {
                     .collect(),
             };
             let mut pixels = vec![PixelTruth::default(); w * h];
+            let centre_bases: Vec<Vector3<f64>> = (0..w).map(|x| bases[x * slots + centre_slot]).collect();
+            let centre_soa = [0, 1, 2].map(|k| centre_bases.iter().map(|b| b[k]).collect::<Vec<f64>>());
+            let arch = pulp::Arch::new();
             out.as_mut_slice()
                 .par_chunks_mut(w)
                 .zip(pixels.par_chunks_mut(w))
                 .enumerate()
                 .for_each_init(
-                    || (TileCursor::default(), vec![Hit::SKY; w]),
-                    |(cursor, hits), (y, (row, truth_row))| {
-                        // The image row keeps its centre hits, then the truth loop reads them:
-                        // two tight loops run faster than one holding both (measured).
+                    || (TileCursor::default(), vec![Hit::SKY; w], ProjectedRow::new(w)),
+                    |(cursor, hits, projected), (y, (row, truth_row))| {
+                        // The image row keeps its centre hits, then the truth's loops read them:
+                        // tight loops run faster than one holding everything (measured).
                         self.render_level_row_n(&view, &level, y, row, cursor, Some(hits));
                         let slope = down_per_v * ((y as f64 - cam.cy) / cam.fy);
+                        let yf = y as f64;
+                        for (t, hit) in projected.t.iter_mut().zip(hits.iter()) {
+                            *t = hit.t;
+                        }
+                        arch.dispatch(ProjectRow {
+                            cam,
+                            motion: &pair.motion,
+                            bases: &centre_soa,
+                            slope,
+                            y: yf,
+                            row: projected,
+                        });
                         for (x, (px, hit)) in truth_row.iter_mut().zip(hits.iter()).enumerate() {
-                            let base = &bases[x * slots + centre_slot];
+                            let base = &centre_bases[x];
                             let d = Vector3::new(base.x, base.y, base.z + slope);
-                            *px = self.pixel_truth(&pair, &d, hit, x as f64, y as f64, pair.clear[x]);
+                            let flow =
+                                self.flow_if_visible(&pair.motion, &d, hit, &projected.get(x), pair.clear[x]);
+                            *px = self.pixel_truth_with_flow(&pair, hit, flow);
                         }
                     },
                 );
@@ -729,8 +746,18 @@ impl FrontalScene {
         y: f64,
         clear: ColumnClear,
     ) -> PixelTruth {
+        self.pixel_truth_with_flow(
+            pair,
+            hit,
+            self.flow_of(&pair.cam, &pair.motion, d, hit, x, y, clear),
+        )
+    }
+
+    /// [`Self::pixel_truth`] with the flow computed.
+    #[inline(always)]
+    fn pixel_truth_with_flow(&self, pair: &PairContext, hit: &Hit, flow: Option<(f32, f32)>) -> PixelTruth {
         PixelTruth {
-            flow: self.flow_of(&pair.cam, &pair.motion, d, hit, x, y, clear),
+            flow,
             depth: hit.t as f32,
             ttc: if hit.t.is_finite() && pair.vz > 0.0 {
                 (hit.t / pair.vz) as f32
@@ -798,16 +825,27 @@ impl FrontalScene {
         y: f64,
         clear: ColumnClear,
     ) -> Option<(f32, f32)> {
-        let sky = !hit.t.is_finite();
-        let o = &motion.to.position;
-        let relative = motion.from.position + d * hit.t - o;
-        let q = motion.to_rotation_t * if sky { *d } else { relative };
-        let [x1, y1] = cam.project([q.x, q.y, q.z])?;
-        // `Intrinsics::contains` with its ends computed once per pair.
-        let (x_end, y_end) = motion.view_end;
-        if !(x1 >= -0.5 && y1 >= -0.5 && x1 < x_end && y1 < y_end) {
+        let projected = project_to_next(cam, motion, d, hit.t, x, y);
+        self.flow_if_visible(motion, d, hit, &projected, clear)
+    }
+
+    /// The flow of a pixel projected by [`project_to_next`], `None` when it leaves the view or
+    /// is occluded at t+1.
+    #[inline(always)]
+    fn flow_if_visible(
+        &self,
+        motion: &PairMotion,
+        d: &Vector3<f64>,
+        hit: &Hit,
+        projected: &Projected,
+        clear: ColumnClear,
+    ) -> Option<(f32, f32)> {
+        if !projected.in_view {
             return None;
         }
+        let sky = !hit.t.is_finite();
+        let o = &motion.to.position;
+        let relative = &projected.relative;
         // Visible when no solid lies between the t+1 camera and P (the re-traced ray meets P
         // itself); the sky is seen along the same direction from the t+1 camera.
         let visible = if sky {
@@ -819,12 +857,160 @@ impl FrontalScene {
         {
             true
         } else {
-            let towards = relative * (1.0 / q.z);
+            let qz = projected.qz;
+            let towards = relative * (1.0 / qz);
             !motion
                 .index_to
-                .solid_before(&self.world, &towards, q.z * (1.0 - OCCLUSION_REL_TOL))
+                .solid_before(&self.world, &towards, qz * (1.0 - OCCLUSION_REL_TOL))
         };
-        visible.then_some(((x1 - x) as f32, (y1 - y) as f32))
+        visible.then_some(projected.flow)
+    }
+}
+
+/// A pixel centre's point carried to the t+1 camera (see [`project_to_next`]).
+#[derive(Clone, Copy, Debug, Default)]
+struct Projected {
+    /// P minus the t+1 camera position (world axes).
+    relative: Vector3<f64>,
+    /// Depth of P (or, for the sky, of its direction) in the t+1 camera.
+    qz: f64,
+    /// The flow vector if P is visible.
+    flow: (f32, f32),
+    /// Whether P projects in front of the t+1 camera inside the pixel-centre rectangle.
+    in_view: bool,
+}
+
+/// The point seen at pixel (x, y) along `d` at `t` (the sky at infinite t: its direction)
+/// projected into the t+1 camera: the branch-free half of the flow, so a row of it runs as a
+/// tight loop.
+#[inline(always)]
+fn project_to_next(
+    cam: &Intrinsics,
+    motion: &PairMotion,
+    d: &Vector3<f64>,
+    t: f64,
+    x: f64,
+    y: f64,
+) -> Projected {
+    let sky = !t.is_finite();
+    let o = &motion.to.position;
+    let relative = motion.from.position + d * t - o;
+    let q = motion.to_rotation_t * if sky { *d } else { relative };
+    // `Intrinsics::project` and `Intrinsics::contains`, with the view's ends computed once.
+    let (x1, y1) = (cam.cx + cam.fx * q.x / q.z, cam.cy + cam.fy * q.y / q.z);
+    let (x_end, y_end) = motion.view_end;
+    Projected {
+        relative,
+        qz: q.z,
+        flow: ((x1 - x) as f32, (y1 - y) as f32),
+        in_view: q.z > 0.0 && x1 >= -0.5 && y1 >= -0.5 && x1 < x_end && y1 < y_end,
+    }
+}
+
+/// [`project_to_next`] for a row of pixel centres, as structure-of-arrays planes.
+struct ProjectedRow {
+    /// Input: the ray parameter of each pixel's hit.
+    t: Vec<f64>,
+    relative: [Vec<f64>; 3],
+    qz: Vec<f64>,
+    flow: [Vec<f32>; 2],
+    in_view: Vec<bool>,
+}
+
+impl ProjectedRow {
+    fn new(w: usize) -> Self {
+        Self {
+            t: vec![0.0; w],
+            relative: std::array::from_fn(|_| vec![0.0; w]),
+            qz: vec![0.0; w],
+            flow: std::array::from_fn(|_| vec![0.0; w]),
+            in_view: vec![false; w],
+        }
+    }
+
+    #[inline(always)]
+    fn get(&self, x: usize) -> Projected {
+        Projected {
+            relative: Vector3::new(self.relative[0][x], self.relative[1][x], self.relative[2][x]),
+            qz: self.qz[x],
+            flow: (self.flow[0][x], self.flow[1][x]),
+            in_view: self.in_view[x],
+        }
+    }
+}
+
+/// The row kernel of [`project_to_next`] (the rays of a level camera's row: the columns'
+/// directions `bases` plus `slope` down), dispatched to the CPU's widest vectors.
+struct ProjectRow<'a> {
+    cam: &'a Intrinsics,
+    motion: &'a PairMotion<'a>,
+    bases: &'a [Vec<f64>; 3],
+    slope: f64,
+    y: f64,
+    row: &'a mut ProjectedRow,
+}
+
+impl pulp::WithSimd for ProjectRow<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        project_row(self);
+    }
+}
+
+/// [`project_to_next`] with the vector operations written out per component in nalgebra's
+/// order (so the values are the same, bit for bit), over plain arrays the compiler vectorises.
+#[inline(always)]
+fn project_row(k: ProjectRow<'_>) {
+    let w = k.row.t.len();
+    let (cam, m) = (k.cam, k.motion);
+    // Every constant in a local, so the loop body reads only the planes.
+    let (fx, fy, cx, cy) = (cam.fx, cam.fy, cam.cx, cam.cy);
+    let [fx0, fy0, fz0] = [m.from.position.x, m.from.position.y, m.from.position.z];
+    let [ox, oy, oz] = [m.to.position.x, m.to.position.y, m.to.position.z];
+    let r = &m.to_rotation_t;
+    let [r00, r01, r02, r10, r11, r12, r20, r21, r22] = [
+        r[(0, 0)],
+        r[(0, 1)],
+        r[(0, 2)],
+        r[(1, 0)],
+        r[(1, 1)],
+        r[(1, 2)],
+        r[(2, 0)],
+        r[(2, 1)],
+        r[(2, 2)],
+    ];
+    let (x_end, y_end) = m.view_end;
+    let (slope, y) = (k.slope, k.y);
+    let (bx, by, bz) = (&k.bases[0][..w], &k.bases[1][..w], &k.bases[2][..w]);
+    let row = &mut *k.row;
+    let t = &row.t[..w];
+    let [rx, ry, rz] = &mut row.relative;
+    let (rx, ry, rz) = (&mut rx[..w], &mut ry[..w], &mut rz[..w]);
+    let qz_out = &mut row.qz[..w];
+    let [fu, fv] = &mut row.flow;
+    let (fu, fv) = (&mut fu[..w], &mut fv[..w]);
+    let in_view = &mut row.in_view[..w];
+    for x in 0..w {
+        let (dx, dy, dz) = (bx[x], by[x], bz[x] + slope);
+        let tx = t[x];
+        let sky = !tx.is_finite();
+        let (px, py, pz) = ((fx0 + dx * tx) - ox, (fy0 + dy * tx) - oy, (fz0 + dz * tx) - oz);
+        let vx = if sky { dx } else { px };
+        let vy = if sky { dy } else { py };
+        let vz = if sky { dz } else { pz };
+        let q0 = r00 * vx + r01 * vy + r02 * vz;
+        let q1 = r10 * vx + r11 * vy + r12 * vz;
+        let q2 = r20 * vx + r21 * vy + r22 * vz;
+        let (x1, y1) = (cx + fx * q0 / q2, cy + fy * q1 / q2);
+        rx[x] = px;
+        ry[x] = py;
+        rz[x] = pz;
+        qz_out[x] = q2;
+        fu[x] = (x1 - x as f64) as f32;
+        fv[x] = (y1 - y) as f32;
+        in_view[x] = q2 > 0.0 && x1 >= -0.5 && y1 >= -0.5 && x1 < x_end && y1 < y_end;
     }
 }
 
@@ -1013,6 +1199,63 @@ mod tests {
             assert_eq!(bits(&image), bits(&image_fused));
         }
         assert_eq!(fused_runs, 5);
+    }
+
+    /// The row projection kernel, dispatched to the CPU's vectors and called plainly, equals
+    /// [`project_to_next`] pixel by pixel, bit for bit (sky, ground and trunk pixels, some
+    /// leaving the view).
+    #[test]
+    fn row_projection_equals_the_pixel_projection() {
+        let (scene, cam, [from, to], _) = pair_of(SceneKind::Trees, 1, false);
+        let index_from = AzimuthIndex::new(&scene.world, &from.position);
+        let index_to = AzimuthIndex::new(&scene.world, &to.position);
+        let motion = PairMotion::new(&cam, &from, &to, &index_to);
+        let w = cam.width;
+        let bases: Vec<Vector3<f64>> = (0..w).map(|x| from.ray_world(&cam, x as f64, cam.cy)).collect();
+        let soa = [0, 1, 2].map(|k| bases.iter().map(|b| b[k]).collect::<Vec<f64>>());
+        let bits = |p: &Projected| {
+            (
+                [p.relative.x, p.relative.y, p.relative.z, p.qz].map(f64::to_bits),
+                [p.flow.0, p.flow.1].map(f32::to_bits),
+                p.in_view,
+            )
+        };
+        let (mut kinds, mut outside) = (std::collections::HashSet::new(), 0);
+        for y in 0..cam.height {
+            let slope = from.rotation[(2, 1)] * ((y as f64 - cam.cy) / cam.fy);
+            let rays: Vec<Vector3<f64>> = bases
+                .iter()
+                .map(|b| Vector3::new(b.x, b.y, b.z + slope))
+                .collect();
+            let (mut dispatched, mut plain) = (ProjectedRow::new(w), ProjectedRow::new(w));
+            for (x, d) in rays.iter().enumerate() {
+                let hit = index_from.trace(&scene.world, d);
+                kinds.insert(match hit.target {
+                    HitTarget::Solid { .. } => 0,
+                    HitTarget::Ground => 1,
+                    HitTarget::Sky => 2,
+                });
+                dispatched.t[x] = hit.t;
+                plain.t[x] = hit.t;
+            }
+            let kernel = |row| ProjectRow {
+                cam: &cam,
+                motion: &motion,
+                bases: &soa,
+                slope,
+                y: y as f64,
+                row,
+            };
+            pulp::Arch::new().dispatch(kernel(&mut dispatched));
+            project_row(kernel(&mut plain));
+            for (x, d) in rays.iter().enumerate() {
+                let single = project_to_next(&cam, &motion, d, plain.t[x], x as f64, y as f64);
+                assert_eq!(bits(&dispatched.get(x)), bits(&single), "({x}, {y})");
+                assert_eq!(bits(&plain.get(x)), bits(&single), "({x}, {y})");
+                outside += usize::from(!single.in_view);
+            }
+        }
+        assert!(kinds.len() == 3 && outside > 0, "{kinds:?} {outside}");
     }
 
     /// The occlusion shortcuts (sky slopes and ground radii no solid blocks) give the truth of
