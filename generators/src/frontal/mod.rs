@@ -210,9 +210,10 @@ impl FrontalScene {
         level: &LevelRays,
         y: usize,
         row: &mut [f32],
-        cursor: &mut TileCursor,
+        scratch: &mut RowScratch,
         mut centre_hits: Option<&mut [Hit]>,
     ) {
+        let (cursor, classes) = (&mut scratch.cursor, &mut scratch.classes);
         let origin = &view.origin;
         let slope_of = |oy: f64| level.down_per_v * ((y as f64 + oy - level.cy) / level.fy);
         let slopes: [f64; N] = std::array::from_fn(|i| slope_of(level.offsets_y[i]));
@@ -225,6 +226,14 @@ impl FrontalScene {
         // Rays outside their column's slope hull meet the ground or the sky
         // (`ColumnSpans::slope_hull`); whether the ground is open is the same for every ray.
         let open_ground = self.world.ground && origin.z < 0.0;
+        level.arch.dispatch(ClassifyRow::<N> {
+            planes: std::array::from_fn(|i| &level.by_slot[slots[i]]),
+            centre: &level.by_slot[centre_slot],
+            slopes,
+            centre_slope,
+            open_ground,
+            classes,
+        });
         for (x, px) in row.iter_mut().enumerate() {
             let first_column = x * level.slots;
             let ray = |slot: usize, slope: f64| {
@@ -234,20 +243,9 @@ impl FrontalScene {
             };
             // A pixel whose rays all miss the spans and fall on the same side of the horizon
             // is all ground or all sky: the trace's answer, without the trace.
-            let outside = |column: usize, s: f64| {
-                let (lo, hi) = level.spans.slope_hull(column);
-                !(s > lo && s < hi)
-            };
-            let (centre_column, centre_d) = ray(centre_slot, centre_slope);
-            let centre_ground = open_ground && centre_d.z > 0.0;
-            let mut uniform = outside(centre_column, centre_d.z);
-            for i in 0..N {
-                let column = first_column + slots[i];
-                let s = level.bases[column].z + slopes[i];
-                uniform &= outside(column, s) && (open_ground && s > 0.0) == centre_ground;
-            }
-            if uniform {
-                let hit = if centre_ground {
+            if classes.uniform[x] {
+                let (centre_column, centre_d) = ray(centre_slot, centre_slope);
+                let hit = if classes.ground[x] {
                     Hit {
                         t: -origin.z / centre_d.z,
                         target: HitTarget::Ground,
@@ -380,6 +378,85 @@ struct LevelRays<'a> {
     down_per_v: f64,
     cy: f64,
     fy: f64,
+    /// Per sub-column slot, over the image columns: the rays' down component at the principal
+    /// row and the slope hull's ends ([`ColumnSpans::slope_hull`]), for [`classify_row`].
+    by_slot: Vec<[Vec<f64>; 3]>,
+    arch: pulp::Arch,
+}
+
+/// What a rayon job of a level render keeps between its rows: one tile cursor (tiles are pure
+/// functions of their keys, so which cursor remembers a tile does not change a value) and the
+/// row classes.
+struct RowScratch {
+    cursor: TileCursor,
+    classes: RowClasses,
+}
+
+impl RowScratch {
+    fn new(w: usize) -> Self {
+        Self {
+            cursor: TileCursor::default(),
+            classes: RowClasses::new(w),
+        }
+    }
+}
+
+/// Per-row scratch of a level render: which pixels [`classify_row`] found all ground or all sky.
+struct RowClasses {
+    uniform: Vec<bool>,
+    ground: Vec<bool>,
+}
+
+impl RowClasses {
+    fn new(w: usize) -> Self {
+        Self {
+            uniform: vec![false; w],
+            ground: vec![false; w],
+        }
+    }
+}
+
+/// Which pixels of a row have every sample ray and the centre ray outside their columns'
+/// slope hulls and on one side of the horizon (see [`FrontalScene::render_level_row`]): the
+/// same tests as the row's loop made per pixel, over contiguous planes so they vectorise.
+struct ClassifyRow<'a, const N: usize> {
+    /// (down component, hull low, hull high) planes of each sample's slot, then the centre's.
+    planes: [&'a [Vec<f64>; 3]; N],
+    centre: &'a [Vec<f64>; 3],
+    slopes: [f64; N],
+    centre_slope: f64,
+    open_ground: bool,
+    classes: &'a mut RowClasses,
+}
+
+impl<const N: usize> pulp::WithSimd for ClassifyRow<'_, N> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        classify_row(self);
+    }
+}
+
+#[inline(always)]
+fn classify_row<const N: usize>(k: ClassifyRow<'_, N>) {
+    let w = k.classes.uniform.len();
+    let (uniform, ground) = (&mut k.classes.uniform[..w], &mut k.classes.ground[..w]);
+    let [cz, clo, chi] = k.centre;
+    let (cz, clo, chi) = (&cz[..w], &clo[..w], &chi[..w]);
+    let open_ground = k.open_ground;
+    for x in 0..w {
+        let sc = cz[x] + k.centre_slope;
+        let centre_ground = open_ground && sc > 0.0;
+        let mut all = !(sc > clo[x] && sc < chi[x]);
+        for i in 0..N {
+            let [z, lo, hi] = k.planes[i];
+            let s = z[x] + k.slopes[i];
+            all &= !(s > lo[x] && s < hi[x]) & ((open_ground && s > 0.0) == centre_ground);
+        }
+        uniform[x] = all;
+        ground[x] = centre_ground;
+    }
 }
 
 /// Which surface a ray met, as one number (solids by index, then the ground, then the sky).
@@ -521,16 +598,23 @@ impl FrontalScene {
                 down_per_v,
                 cy: cam.cy,
                 fy: cam.fy,
+                by_slot: (0..slots)
+                    .map(|slot| {
+                        let columns = || (0..w).map(|x| x * slots + slot);
+                        [
+                            columns().map(|c| bases[c].z).collect(),
+                            columns().map(|c| spans.slope_hull(c).0).collect(),
+                            columns().map(|c| spans.slope_hull(c).1).collect(),
+                        ]
+                    })
+                    .collect(),
+                arch: pulp::Arch::new(),
             };
             let Some((to, state)) = truth else {
-                out.as_mut_slice()
-                    .par_chunks_mut(w)
-                    .enumerate()
-                    // One tile cursor per rayon job, shared by its rows (tiles are pure functions
-                    // of their keys, so which cursor remembers a tile does not change a value).
-                    .for_each_init(TileCursor::default, |cursor, (y, row)| {
-                        self.render_level_row_n(&view, &level, y, row, cursor, None);
-                    });
+                out.as_mut_slice().par_chunks_mut(w).enumerate().for_each_init(
+                    || RowScratch::new(w),
+                    |scratch, (y, row)| self.render_level_row_n(&view, &level, y, row, scratch, None),
+                );
                 return None;
             };
             let h = cam.height;
@@ -554,11 +638,11 @@ impl FrontalScene {
                 .zip(pixels.par_chunks_mut(w))
                 .enumerate()
                 .for_each_init(
-                    || (TileCursor::default(), vec![Hit::SKY; w], ProjectedRow::new(w)),
-                    |(cursor, hits, projected), (y, (row, truth_row))| {
+                    || (RowScratch::new(w), vec![Hit::SKY; w], ProjectedRow::new(w)),
+                    |(scratch, hits, projected), (y, (row, truth_row))| {
                         // The image row keeps its centre hits, then the truth's loops read them:
                         // tight loops run faster than one holding everything (measured).
-                        self.render_level_row_n(&view, &level, y, row, cursor, Some(hits));
+                        self.render_level_row_n(&view, &level, y, row, scratch, Some(hits));
                         let slope = down_per_v * ((y as f64 - cam.cy) / cam.fy);
                         let yf = y as f64;
                         for (t, hit) in projected.t.iter_mut().zip(hits.iter()) {
@@ -693,14 +777,14 @@ impl FrontalScene {
         level: &LevelRays,
         y: usize,
         row: &mut [f32],
-        cursor: &mut TileCursor,
+        scratch: &mut RowScratch,
         centre_hits: Option<&mut [Hit]>,
     ) {
         match view.samples {
-            1 => self.render_level_row::<1>(view, level, y, row, cursor, centre_hits),
-            4 => self.render_level_row::<4>(view, level, y, row, cursor, centre_hits),
-            9 => self.render_level_row::<9>(view, level, y, row, cursor, centre_hits),
-            _ => self.render_level_row::<16>(view, level, y, row, cursor, centre_hits),
+            1 => self.render_level_row::<1>(view, level, y, row, scratch, centre_hits),
+            4 => self.render_level_row::<4>(view, level, y, row, scratch, centre_hits),
+            9 => self.render_level_row::<9>(view, level, y, row, scratch, centre_hits),
+            _ => self.render_level_row::<16>(view, level, y, row, scratch, centre_hits),
         }
     }
 
@@ -1256,6 +1340,80 @@ mod tests {
             }
         }
         assert!(kinds.len() == 3 && outside > 0, "{kinds:?} {outside}");
+    }
+
+    /// The row classification, dispatched and plain, marks a pixel all ground (or all sky)
+    /// only when the column-span trace of each of its 4 sample rays and of its centre ray
+    /// meets the ground (the sky), and it marks most pixels of a trees frame.
+    #[test]
+    fn row_classes_agree_with_the_traces() {
+        let (scene, cam, [from, _], _) = pair_of(SceneKind::Trees, 4, false);
+        let (w, o) = (cam.width, from.position);
+        let index = AzimuthIndex::new(&scene.world, &o);
+        let sub_x = [-0.25, 0.25, 0.0];
+        let xs = || (0..w).flat_map(|x| sub_x.iter().map(move |&ox| x as f64 + ox));
+        let spans = column_index(&scene.world, &index, &cam, &from, xs()).unwrap();
+        let bases: Vec<Vector3<f64>> = xs().map(|xf| from.ray_world(&cam, xf, cam.cy)).collect();
+        let by_slot: Vec<[Vec<f64>; 3]> = (0..3)
+            .map(|slot| {
+                let columns = || (0..w).map(move |x| x * 3 + slot);
+                [
+                    columns().map(|c| bases[c].z).collect(),
+                    columns().map(|c| spans.slope_hull(c).0).collect(),
+                    columns().map(|c| spans.slope_hull(c).1).collect(),
+                ]
+            })
+            .collect();
+        let (slots, oys) = ([0, 1, 0, 1], [-0.25, -0.25, 0.25, 0.25]);
+        let slope = |y: f64| from.rotation[(2, 1)] * ((y - cam.cy) / cam.fy);
+        let mut marked = 0;
+        for y in 0..cam.height {
+            let yf = y as f64;
+            let run = |classes: &mut RowClasses, dispatch: bool| {
+                let k = ClassifyRow::<4> {
+                    planes: slots.map(|slot| &by_slot[slot]),
+                    centre: &by_slot[2],
+                    slopes: oys.map(|oy| slope(yf + oy)),
+                    centre_slope: slope(yf),
+                    open_ground: scene.world.ground && o.z < 0.0,
+                    classes,
+                };
+                if dispatch {
+                    pulp::Arch::new().dispatch(k);
+                } else {
+                    classify_row(k);
+                }
+            };
+            let (mut dispatched, mut plain) = (RowClasses::new(w), RowClasses::new(w));
+            run(&mut dispatched, true);
+            run(&mut plain, false);
+            assert_eq!(
+                (&dispatched.uniform, &dispatched.ground),
+                (&plain.uniform, &plain.ground)
+            );
+            for x in 0..w {
+                if !plain.uniform[x] {
+                    continue;
+                }
+                marked += 1;
+                let expected = if plain.ground[x] {
+                    HitTarget::Ground
+                } else {
+                    HitTarget::Sky
+                };
+                let rays = slots.iter().zip(oys).map(|(&slot, oy)| (slot, slope(yf + oy)));
+                for (slot, s) in rays.chain(std::iter::once((2, slope(yf)))) {
+                    let c = x * 3 + slot;
+                    let d = Vector3::new(bases[c].x, bases[c].y, bases[c].z + s);
+                    assert_eq!(
+                        spans.trace(&scene.world, &o, c, &d).target,
+                        expected,
+                        "({x}, {y})"
+                    );
+                }
+            }
+        }
+        assert!(marked * 2 > w * cam.height, "{marked} pixels marked");
     }
 
     /// The occlusion shortcuts (sky slopes and ground radii no solid blocks) give the truth of
