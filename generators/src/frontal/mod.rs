@@ -17,13 +17,17 @@
 //! coordinate and incidence come from the interval too. They give the hits of the per-ray
 //! azimuth index ([`FrontalScene::render_per_ray`] is that plain path) up to rounding. A pixel
 //! whose rays all lie outside their columns' slope hulls ([`geometry::ColumnSpans::slope_hull`])
-//! on one side of the horizon is ground or sky with no trace at all (the same hits).
+//! on one side of the horizon is ground or sky with no trace at all (the same hits); a row's
+//! such pixels are found by one pass over contiguous per-slot planes (`classify_row`,
+//! dispatched with `pulp` to the CPU's widest vectors) before the row's loop.
 //! Rows are rendered in parallel and every pixel depends on its own rays only, so the bytes
 //! are the same for any thread count.
 //!
 //! # Truth (per pair t -> t+1, at pixel centres)
 //! For a level camera the truth is computed in the image's pass ([`Scene::render_with_truth`]):
-//! each image row keeps its centre rays' hits, and the row's truth is computed from them.
+//! each image row keeps its centre rays' hits, then the row's points are carried to the t+1
+//! camera by a vectorised kernel (`project_row`, the same arithmetic as the per-pixel
+//! `project_to_next`) and the visibility tests run per pixel.
 //! - depth: the ray parameter of the nearest hit, the depth along the optical axis (the ray
 //!   direction is scaled to camera-z 1); infinite for the sky.
 //! - flow: the hit point P projected into the camera at t+1, minus the pixel; the sky (points
@@ -34,9 +38,9 @@
 //!   cannot hide a point above it from a camera above it. With a level camera a sky pixel's
 //!   ray shares its column's direction, and one whose slope lies outside the column's unblocked
 //!   slopes ([`geometry::AzimuthIndex::unblocked_slopes`], bounds with a wide rounding margin)
-//!   skips the query, which it would pass; so does a ground point
-//!   horizontally nearer to the t+1 camera than every footprint in the azimuths of its column's
-//!   ground points ([`geometry::AzimuthIndex::clear_radius`]).
+//!   skips the query, which it would pass; so does a ground point horizontally nearer to the
+//!   t+1 camera than every footprint in the azimuths of its column's ground points
+//!   ([`geometry::AzimuthIndex::clear_radius`]).
 //! - per-pixel TTC: Z / V_z with Z the depth and V_z the camera's velocity along its optical
 //!   axis at t (DESIGN.md section 3); infinite when V_z <= 0 or for the sky.
 //! - obstacle ids (u16, 0 = ground, sky and background clutter).
