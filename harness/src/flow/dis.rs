@@ -442,14 +442,17 @@ fn upsample_to_field(
                 }
                 let [(_, u0, v0), (_, u1, v1)] = &*slots;
                 let b0 = 1.0 - fy;
+                let (u0, u1, v0, v1, rv, rk) =
+                    (&u0[..w], &u1[..w], &v0[..w], &v1[..w], &mut rv[..w], &mut rk[..w]);
+                // Branch-free (selects, not jumps), so that the loop vectorises.
                 for x in 0..w {
-                    ru[x] = (b0 * u0[x] + fy * u1[x]) * factor;
-                    rv[x] = (b0 * v0[x] + fy * v1[x]) * factor;
+                    let a = (b0 * u0[x] + fy * u1[x]) * factor;
+                    let b = (b0 * v0[x] + fy * v1[x]) * factor;
                     // `abs() < 1e9` is false for NaN and infinities too.
-                    rk[x] = ru[x].abs() < 1e9 && rv[x].abs() < 1e9;
-                    if !rk[x] {
-                        (ru[x], rv[x]) = (0.0, 0.0);
-                    }
+                    let ok = (a.abs() < 1e9) & (b.abs() < 1e9);
+                    ru[x] = if ok { a } else { 0.0 };
+                    rv[x] = if ok { b } else { 0.0 };
+                    rk[x] = ok;
                 }
             },
         );
@@ -821,6 +824,7 @@ fn densify(p: &DisParams, l0: &DisLevel, l1: &DisLevel, sx: &[f32], sy: &[f32]) 
     };
     // The column ranges once, not per pixel (two integer divisions each).
     let columns: Vec<(usize, usize)> = (0..w).map(|j| range(j, ws)).collect();
+    let img1 = &l1.image_f[..];
     let mut u = vec![0f32; w * h];
     let mut v = vec![0f32; w * h];
     u.par_chunks_mut(w)
@@ -837,13 +841,17 @@ fn densify(p: &DisParams, l0: &DisLevel, l1: &DisLevel, sx: &[f32], sy: &[f32]) 
                         let k = is * ws + js;
                         let jm = (j as f32 + sx[k]).clamp(0.0, w as f32 - 1.0 - EPS);
                         let im = (i as f32 + sy[k]).clamp(0.0, h as f32 - 1.0 - EPS);
-                        let (jl, il) = (jm as usize, im as usize);
-                        let (ju, iu) = (jl + 1, il + 1);
-                        let px = |y: usize, x: usize| l1.image_f[y * w + x];
-                        let diff = (jm - jl as f32) * (im - il as f32) * px(iu, ju)
-                            + (ju as f32 - jm) * (im - il as f32) * px(iu, jl)
-                            + (jm - jl as f32) * (iu as f32 - im) * px(il, ju)
-                            + (ju as f32 - jm) * (iu as f32 - im) * px(il, jl)
+                        // Both are clamped non-negative (a NaN gives 0 either way), so the
+                        // truncation is the floor; through i32 it is one instruction.
+                        let (jn, in_) = (jm as i32, im as i32);
+                        let (jl, il) = (jn as f32, in_ as f32);
+                        let (ju, iu) = (jl + 1.0, il + 1.0);
+                        let base = in_ as usize * w + jn as usize;
+                        let (top, bottom) = (&img1[base..base + 2], &img1[base + w..base + w + 2]);
+                        let diff = (jm - jl) * (im - il) * bottom[1]
+                            + (ju - jm) * (im - il) * bottom[0]
+                            + (jm - jl) * (iu - im) * top[1]
+                            + (ju - jm) * (iu - im) * top[0]
                             - i0;
                         let coef = 1.0 / diff.abs().max(1.0);
                         su += coef * sx[k];
@@ -892,14 +900,42 @@ fn central_diff(f: &[f32], w: usize, h: usize, along_x: bool) -> Vec<f32> {
 /// OpenCV's `zeta^2` regulariser of the refinement's diagonal (zeta = 0.1).
 const ZETA_SQ: f32 = 0.1 * 0.1;
 
+/// The gradient-constancy products that do not depend on the increment, per pixel:
+/// `[xx xx / n1 + xy xy / n2, xx xy / n1 + xy yy / n2, xy xy / n1 + yy yy / n2,
+/// xx xz / n1 + xy yz / n2, xy xz / n1 + yy yz / n2]` with `h = [Ixx, Ixy, Iyy, Ixz, Iyz]` and
+/// `n1`, `n2` their normalisers. [`data_terms`] scales them by the robust weight; computing them
+/// once per scale instead of once per fixed-point iteration saves ten of its eighteen divisions
+/// and gives the same bits (the same operations on the same values).
+#[inline(always)]
+fn gradient_constancy_products(h: [f32; 5]) -> [f32; 5] {
+    let [xx, xy, yy, xz, yz] = h;
+    let n1 = xx * xx + xy * xy + ZETA_SQ;
+    let n2 = yy * yy + xy * xy + ZETA_SQ;
+    [
+        xx * xx / n1 + xy * xy / n2,
+        xx * xy / n1 + xy * yy / n2,
+        xy * xy / n1 + yy * yy / n2,
+        xx * xz / n1 + xy * yz / n2,
+        xy * xz / n1 + yy * yz / n2,
+    ]
+}
+
 /// One pixel's linearised data terms at the current increment (du, dv), before the
 /// smoothness: [a11, a12, a22, b1, b2] of the brightness-constancy term (image gradients
 /// g = [Ix, Iy, Iz]) plus the gradient-constancy term (second derivatives
-/// h = [Ixx, Ixy, Iyy, Ixz, Iyz]), each robustly weighted as OpenCV's `VariationalRefinement`
-/// does; `weights` = [delta / 2, gamma / 2, epsilon^2]. Shared by the fast path and its
-/// reference, which differ in memory layout only.
+/// h = [Ixx, Ixy, Iyy, Ixz, Iyz], `products` = [`gradient_constancy_products`] of them), each
+/// robustly weighted as OpenCV's `VariationalRefinement` does; `weights` = [delta / 2,
+/// gamma / 2, epsilon^2]. Shared by the fast path and its reference, which differ in memory
+/// layout only.
 #[inline(always)]
-fn data_terms(g: [f32; 3], h: [f32; 5], duk: f32, dvk: f32, weights: [f32; 3]) -> [f32; 5] {
+fn data_terms(
+    g: [f32; 3],
+    h: [f32; 5],
+    products: [f32; 5],
+    duk: f32,
+    dvk: f32,
+    weights: [f32; 3],
+) -> [f32; 5] {
     let [delta2, gamma2, eps_sq] = weights;
     let [gx, gy, gz] = g;
     let norm = gx * gx + gy * gy + ZETA_SQ;
@@ -918,11 +954,12 @@ fn data_terms(g: [f32; 3], h: [f32; 5], duk: f32, dvk: f32, weights: [f32; 3]) -
     let rx = xz + xx * duk + xy * dvk;
     let ry = yz + xy * duk + yy * dvk;
     let wg = gamma2 / (rx * rx / n1 + ry * ry / n2 + eps_sq).sqrt();
-    m[0] += wg * (xx * xx / n1 + xy * xy / n2);
-    m[1] += wg * (xx * xy / n1 + xy * yy / n2);
-    m[2] += wg * (xy * xy / n1 + yy * yy / n2);
-    m[3] -= wg * (xx * xz / n1 + xy * yz / n2);
-    m[4] -= wg * (xy * xz / n1 + yy * yz / n2);
+    let [p0, p1, p2, p3, p4] = products;
+    m[0] += wg * p0;
+    m[1] += wg * p1;
+    m[2] += wg * p2;
+    m[3] -= wg * p3;
+    m[4] -= wg * p4;
     m
 }
 
@@ -991,6 +1028,17 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
         .collect();
     let (base_u, base_v) = rayon::join(|| rb.split_plain(u), || rb.split_plain(v));
     let len = rb.len();
+    // Per colour, the gradient-constancy products (zero in the padding).
+    let products: Vec<[Vec<f32>; 5]> = (0..2)
+        .into_par_iter()
+        .map(|c| {
+            let mut out = [(); 5].map(|()| vec![0f32; len]);
+            let [o0, o1, o2, o3, o4] = &mut out;
+            let h = [3, 4, 5, 6, 7].map(|k| &derivs[k][c][..]);
+            arch.dispatch(Kernel::Products(h, [o0, o1, o2, o3, o4]));
+            out
+        })
+        .collect();
     let zeros = || [vec![0f32; len], vec![0f32; len]];
     let (mut du, mut dv) = (zeros(), zeros());
     let (mut wr, mut wd) = (zeros(), zeros());
@@ -1039,6 +1087,7 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
                     let row = SystemRow {
                         g: [d(0), d(1), d(2)],
                         hh: [d(3), d(4), d(5), d(6), d(7)],
+                        products: [0, 1, 2, 3, 4].map(|k| cells.of(&products[c][k], py, 1)),
                         du: cells.of(&du[c], py, 1),
                         dv: cells.of(&dv[c], py, 1),
                         edges: [
@@ -1160,11 +1209,13 @@ fn five_planes(block: &mut [f32], stride: usize, n: usize) -> [&mut [f32]; 5] {
     [p0, p1, p2, p3, p4].map(|p| &mut p[1..=n])
 }
 
-/// One colour row's inputs for the linear system: the derivatives, the increments, the edge
+/// One colour row's inputs for the linear system: the derivatives and their
+/// [`gradient_constancy_products`], the increments, the edge
 /// weights (right, left, down, up) and the base flow (centre, right, left, down, up).
 struct SystemRow<'a> {
     g: [&'a [f32]; 3],
     hh: [&'a [f32]; 5],
+    products: [&'a [f32]; 5],
     du: &'a [f32],
     dv: &'a [f32],
     edges: [&'a [f32]; 4],
@@ -1182,6 +1233,7 @@ impl SystemRow<'_> {
         let (b2, a12, i11, i22) = (&mut b2[..n], &mut a12[..n], &mut i11[..n], &mut i22[..n]);
         let [gx, gy, gz] = self.g.map(|s| &s[..n]);
         let [xx, xy, yy, xz, yz] = self.hh.map(|s| &s[..n]);
+        let [p0, p1, p2, p3, p4] = self.products.map(|s| &s[..n]);
         let [er, el, ed, eu] = self.edges.map(|s| &s[..n]);
         let [uc, ur, ul, ud, uu] = self.u.map(|s| &s[..n]);
         let [vc, vr, vl, vd, vu] = self.v.map(|s| &s[..n]);
@@ -1190,6 +1242,7 @@ impl SystemRow<'_> {
             let m = data_terms(
                 [gx[x], gy[x], gz[x]],
                 [xx[x], xy[x], yy[x], xz[x], yz[x]],
+                [p0[x], p1[x], p2[x], p3[x], p4[x]],
                 dus[x],
                 dvs[x],
                 self.weights,
@@ -1475,6 +1528,8 @@ impl pulp::WithSimd for SweepKernel<'_, '_> {
 enum Kernel<'a, 'b> {
     Weights(&'a SmoothnessRow<'b>, &'a mut [f32], &'a mut [f32]),
     Constants(&'a SystemRow<'b>, [&'a mut [f32]; 5]),
+    /// [`gradient_constancy_products`] of planes [Ixx, Ixy, Iyy, Ixz, Iyz].
+    Products([&'b [f32]; 5], [&'a mut [f32]; 5]),
 }
 
 impl pulp::WithSimd for Kernel<'_, '_> {
@@ -1485,7 +1540,32 @@ impl pulp::WithSimd for Kernel<'_, '_> {
         match self {
             Self::Weights(row, wr, wd) => row.weights(wr, wd),
             Self::Constants(row, [b1, b2, a12, i11, i22]) => row.constants(b1, b2, a12, i11, i22),
+            Self::Products(h, [o0, o1, o2, o3, o4]) => products_of(h, o0, o1, o2, o3, o4),
         }
+    }
+}
+
+/// [`gradient_constancy_products`] cell by cell; separate outputs, as
+/// [`SystemRow::constants`], so that the loop vectorises.
+#[inline(always)]
+fn products_of(
+    h: [&[f32]; 5],
+    o0: &mut [f32],
+    o1: &mut [f32],
+    o2: &mut [f32],
+    o3: &mut [f32],
+    o4: &mut [f32],
+) {
+    let n = o0.len();
+    let [xx, xy, yy, xz, yz] = h.map(|s| &s[..n]);
+    let (o1, o2, o3, o4) = (&mut o1[..n], &mut o2[..n], &mut o3[..n], &mut o4[..n]);
+    for x in 0..n {
+        let p = gradient_constancy_products([xx[x], xy[x], yy[x], xz[x], yz[x]]);
+        o0[x] = p[0];
+        o1[x] = p[1];
+        o2[x] = p[2];
+        o3[x] = p[3];
+        o4[x] = p[4];
     }
 }
 
@@ -1654,9 +1734,11 @@ fn variational_refinement_reference(
             for (x, out) in row.iter_mut().enumerate() {
                 let (k, kp) = (y * w + x, (y + 1) * pw + x + 1);
                 let (duk, dvk) = (du[kp], dv[kp]);
+                let hk = [ixx[k], ixy[k], iyy[k], ixz[k], iyz[k]];
                 let m = data_terms(
                     [ix[k], iy[k], iz[k]],
-                    [ixx[k], ixy[k], iyy[k], ixz[k], iyz[k]],
+                    hk,
+                    gradient_constancy_products(hk),
                     duk,
                     dvk,
                     [delta2, gamma2, eps_sq],
