@@ -90,6 +90,122 @@ fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
     rayon::scope(|_| f())
 }
 
+/// f32 planes reused across calls on the same thread: a frame pair allocates some 50 planes
+/// (about 5 MB at 640x480, freed at the end of the call), and fresh memory costs a page fault
+/// per 4 KiB (glibc, which returns the freed heap top to the OS) or a zeroing pass (allocators
+/// that keep freed pages), about 2 ms a pair here, 15% of the method. A [`Scratch`] returns its
+/// buffer to its thread's pool when dropped; the pool keeps at most [`scratch::MAX_BUFFERS`]
+/// buffers and [`scratch::MAX_BYTES`] bytes.
+mod scratch {
+    use std::cell::RefCell;
+    use std::ops::{Deref, DerefMut};
+
+    pub(super) const MAX_BUFFERS: usize = 128;
+    pub(super) const MAX_BYTES: usize = 32 << 20;
+
+    thread_local! {
+        static POOL: RefCell<Vec<Vec<f32>>> = const { RefCell::new(Vec::new()) };
+    }
+
+    /// A pooled `Vec<f32>`.
+    #[derive(Debug, Default, PartialEq)]
+    pub(super) struct Scratch(Vec<f32>);
+
+    impl Scratch {
+        /// `len` zeros.
+        pub(super) fn zeros(len: usize) -> Self {
+            let mut v = take(len);
+            v.clear();
+            v.resize(len, 0.0);
+            Self(v)
+        }
+
+        /// `len` values for a caller that overwrites every one of them: a reused buffer keeps
+        /// its old values (any f32s), saving the zeroing pass.
+        pub(super) fn overwritten(len: usize) -> Self {
+            let mut v = take(len);
+            v.truncate(len);
+            v.resize(len, 0.0);
+            Self(v)
+        }
+
+        /// Adopts a vector (returned to the pool when dropped).
+        pub(super) fn from_vec(v: Vec<f32>) -> Self {
+            Self(v)
+        }
+    }
+
+    /// The smallest pooled buffer that holds `len` values (and is at most twice that), or a
+    /// new one.
+    fn take(len: usize) -> Vec<f32> {
+        POOL.try_with(|pool| {
+            let mut pool = pool.try_borrow_mut().ok()?;
+            let best = (0..pool.len())
+                .filter(|&i| (len..=2 * len + 1024).contains(&pool[i].capacity()))
+                .min_by_key(|&i| pool[i].capacity())?;
+            Some(pool.swap_remove(best))
+        })
+        .ok()
+        .flatten()
+        .unwrap_or_else(|| Vec::with_capacity(len))
+    }
+
+    impl Drop for Scratch {
+        fn drop(&mut self) {
+            let v = std::mem::take(&mut self.0);
+            if v.capacity() == 0 {
+                return;
+            }
+            // During thread teardown the pool may be gone: the vector is then simply freed.
+            let _ = POOL.try_with(|pool| {
+                if let Ok(mut pool) = pool.try_borrow_mut() {
+                    let bytes: usize = pool.iter().map(|b| b.capacity() * 4).sum();
+                    if pool.len() < MAX_BUFFERS && bytes + v.capacity() * 4 <= MAX_BYTES {
+                        pool.push(v);
+                    }
+                }
+            });
+        }
+    }
+
+    impl Clone for Scratch {
+        fn clone(&self) -> Self {
+            let mut out = Self::overwritten(self.0.len());
+            out.0.copy_from_slice(&self.0);
+            out
+        }
+    }
+
+    impl Deref for Scratch {
+        type Target = Vec<f32>;
+        fn deref(&self) -> &Vec<f32> {
+            &self.0
+        }
+    }
+
+    impl DerefMut for Scratch {
+        fn deref_mut(&mut self) -> &mut Vec<f32> {
+            &mut self.0
+        }
+    }
+}
+
+use scratch::Scratch;
+
+/// `f(a, b)` element by element into a scratch plane, rows in parallel.
+fn zip_map(a: &[f32], b: &[f32], w: usize, f: impl Fn(f32, f32) -> f32 + Sync) -> Scratch {
+    let mut out = Scratch::overwritten(a.len());
+    out.par_chunks_mut(w.max(1))
+        .zip(a.par_chunks(w.max(1)).zip(b.par_chunks(w.max(1))))
+        .with_min_len(rows_per_task(w))
+        .for_each(|(o, (a, b))| {
+            for ((o, &a), &b) in o.iter_mut().zip(a).zip(b) {
+                *o = f(a, b);
+            }
+        });
+    out
+}
+
 /// OpenCV's fixed stripe count of the inverse search with spatial propagation.
 const STRIPES: usize = 8;
 const EPS: f32 = 0.001;
@@ -344,7 +460,7 @@ impl Dis {
         let n = prev.levels.len();
         let (mut ux, mut uy) = {
             let l = &prev.levels[n - 1];
-            (vec![0f32; l.w * l.h], vec![0f32; l.w * l.h])
+            (Scratch::zeros(l.w * l.h), Scratch::zeros(l.w * l.h))
         };
         for k in (0..n).rev() {
             let (l0, l1) = (&prev.levels[k], &next.levels[k]);
@@ -355,8 +471,8 @@ impl Dis {
             }
             if k > 0 {
                 let c = &prev.levels[k - 1];
-                ux = resize_linear(&ux, l0.w, l0.h, 1, c.w, c.h);
-                uy = resize_linear(&uy, l0.w, l0.h, 1, c.w, c.h);
+                ux = Scratch::from_vec(resize_linear(&ux, l0.w, l0.h, 1, c.w, c.h));
+                uy = Scratch::from_vec(resize_linear(&uy, l0.w, l0.h, 1, c.w, c.h));
                 ux.par_iter_mut().chain(uy.par_iter_mut()).for_each(|v| *v *= 2.0);
             }
         }
@@ -479,10 +595,10 @@ struct DisLevel {
     /// As f32 (exact conversions, for the inverse search's inner loop): the image, the image
     /// with a replicated border of `BORDER` pixels, and its 3x3 Sobel derivatives (OpenCV
     /// `spatialGradient`, reflect-101, `i16` there).
-    image_f: Vec<f32>,
-    ext_f: Vec<f32>,
-    gx_f: Vec<f32>,
-    gy_f: Vec<f32>,
+    image_f: Scratch,
+    ext_f: Scratch,
+    gx_f: Scratch,
+    gy_f: Scratch,
 }
 
 impl DisLevel {
@@ -522,8 +638,16 @@ impl DisLevel {
                 s.map(|v| v as f32)
             })
             .collect();
-        let to_f32 = |v: &[u8]| v.iter().map(|&x| f32::from(x)).collect::<Vec<f32>>();
-        let i16_f32 = |v: &[i16]| v.iter().map(|&x| f32::from(x)).collect::<Vec<f32>>();
+        let to_f32 = |v: &[u8]| {
+            let mut out = Scratch::overwritten(v.len());
+            out.iter_mut().zip(v).for_each(|(o, &x)| *o = f32::from(x));
+            out
+        };
+        let i16_f32 = |v: &[i16]| {
+            let mut out = Scratch::overwritten(v.len());
+            out.iter_mut().zip(v).for_each(|(o, &x)| *o = f32::from(x));
+            out
+        };
         Self {
             w,
             h,
@@ -721,13 +845,7 @@ fn patch_sums_any(
 
 /// OpenCV's `PatchInverseSearch_ParBody`: sparse flow per patch, 8 stripes in parallel.
 #[inline(never)] // a phase of its own in profiles
-fn inverse_search(
-    p: &DisParams,
-    l0: &DisLevel,
-    l1: &DisLevel,
-    ux: &[f32],
-    uy: &[f32],
-) -> (Vec<f32>, Vec<f32>) {
+fn inverse_search(p: &DisParams, l0: &DisLevel, l1: &DisLevel, ux: &[f32], uy: &[f32]) -> (Scratch, Scratch) {
     let (ws, hs, psz, pstr) = (l0.ws, l0.hs, p.patch_size, p.patch_stride);
     let psz2 = psz / 2;
     let mut s = vec![[0f32; 2]; ws * hs];
@@ -808,12 +926,16 @@ fn inverse_search(
                 }
             }
         });
-    s.into_iter().map(|v| (v[0], v[1])).unzip()
+    let (mut sx, mut sy) = (Scratch::overwritten(s.len()), Scratch::overwritten(s.len()));
+    for ((x, y), v) in sx.iter_mut().zip(sy.iter_mut()).zip(&s) {
+        (*x, *y) = (v[0], v[1]);
+    }
+    (sx, sy)
 }
 
 /// OpenCV's `Densification_ParBody`: weighted average of the covering patches' vectors.
 #[inline(never)] // a phase of its own in profiles
-fn densify(p: &DisParams, l0: &DisLevel, l1: &DisLevel, sx: &[f32], sy: &[f32]) -> (Vec<f32>, Vec<f32>) {
+fn densify(p: &DisParams, l0: &DisLevel, l1: &DisLevel, sx: &[f32], sy: &[f32]) -> (Scratch, Scratch) {
     let (w, h, ws, hs) = (l0.w, l0.h, l0.ws, l0.hs);
     let (psz, pstr) = (p.patch_size, p.patch_stride);
     // The patches covering index i start in (i - psz, i]; at the far edge OpenCV keeps the last.
@@ -825,8 +947,8 @@ fn densify(p: &DisParams, l0: &DisLevel, l1: &DisLevel, sx: &[f32], sy: &[f32]) 
     // The column ranges once, not per pixel (two integer divisions each).
     let columns: Vec<(usize, usize)> = (0..w).map(|j| range(j, ws)).collect();
     let img1 = &l1.image_f[..];
-    let mut u = vec![0f32; w * h];
-    let mut v = vec![0f32; w * h];
+    let mut u = Scratch::overwritten(w * h);
+    let mut v = Scratch::overwritten(w * h);
     u.par_chunks_mut(w)
         .zip(v.par_chunks_mut(w))
         .enumerate()
@@ -870,8 +992,8 @@ fn densify(p: &DisParams, l0: &DisLevel, l1: &DisLevel, sx: &[f32], sy: &[f32]) 
 /// `Sobel(ksize = 1)`, kernel `[-1, 0, 1]` without the 1/2 of a central difference. The
 /// refinement's linearisation `Iz + Ix du` therefore sees twice the true gradient and takes
 /// half a Gauss-Newton step per fixed-point iteration, as OpenCV does.
-fn central_diff(f: &[f32], w: usize, h: usize, along_x: bool) -> Vec<f32> {
-    let mut out = vec![0f32; w * h];
+fn central_diff(f: &[f32], w: usize, h: usize, along_x: bool) -> Scratch {
+    let mut out = Scratch::overwritten(w * h);
     out.par_chunks_mut(w)
         .enumerate()
         .with_min_len(rows_per_task(w))
@@ -965,9 +1087,9 @@ fn data_terms(
 
 /// `l1`'s image warped by the flow (u, v): bilinear, with a replicated border. The data term
 /// of the variational refinement and of its plain reference both linearise around it.
-fn warped_by_flow(l1: &DisLevel, u: &[f32], v: &[f32]) -> Vec<f32> {
+fn warped_by_flow(l1: &DisLevel, u: &[f32], v: &[f32]) -> Scratch {
     let (w, h) = (l1.w, l1.h);
-    let mut warped = vec![0f32; w * h];
+    let mut warped = Scratch::overwritten(w * h);
     warped
         .par_chunks_mut(w)
         .enumerate()
@@ -1009,40 +1131,40 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
     let i1w = warped_by_flow(l1, u, v);
     let (i0x, i0y) = (central_diff(i0, w, h, true), central_diff(i0, w, h, false));
     let (i1x, i1y) = (central_diff(&i1w, w, h, true), central_diff(&i1w, w, h, false));
-    let ix: Vec<f32> = i0x.iter().zip(&i1x).map(|(a, b)| 0.5 * (a + b)).collect();
-    let iy: Vec<f32> = i0y.iter().zip(&i1y).map(|(a, b)| 0.5 * (a + b)).collect();
-    let iz: Vec<f32> = i1w.iter().zip(i0).map(|(a, b)| a - b).collect();
+    let ix = zip_map(&i0x, &i1x, w, |a, b| 0.5 * (a + b));
+    let iy = zip_map(&i0y, &i1y, w, |a, b| 0.5 * (a + b));
+    let iz = zip_map(&i1w, i0, w, |a, b| a - b);
     let ixx = central_diff(&ix, w, h, true);
     let ixy = central_diff(&ix, w, h, false);
     let iyy = central_diff(&iy, w, h, false);
-    let ixz: Vec<f32> = i1x.iter().zip(&i0x).map(|(a, b)| a - b).collect();
-    let iyz: Vec<f32> = i1y.iter().zip(&i0y).map(|(a, b)| a - b).collect();
+    let ixz = zip_map(&i1x, &i0x, w, |a, b| a - b);
+    let iyz = zip_map(&i1y, &i0y, w, |a, b| a - b);
 
     let rb = RedBlack::new(w, h);
     let arch = pulp::Arch::new();
     // Per colour: the derivatives [Ix, Iy, Iz, Ixx, Ixy, Iyy, Ixz, Iyz] and the base flow, all
     // zero in the padding (every weight that reads the padding is zero too).
-    let derivs: Vec<[Vec<f32>; 2]> = [&ix, &iy, &iz, &ixx, &ixy, &iyy, &ixz, &iyz]
+    let derivs: Vec<[Scratch; 2]> = [&ix, &iy, &iz, &ixx, &ixy, &iyy, &ixz, &iyz]
         .par_iter()
         .map(|f| rb.split_plain(f))
         .collect();
     let (base_u, base_v) = rayon::join(|| rb.split_plain(u), || rb.split_plain(v));
     let len = rb.len();
     // Per colour, the gradient-constancy products (zero in the padding).
-    let products: Vec<[Vec<f32>; 5]> = (0..2)
+    let products: Vec<[Scratch; 5]> = (0..2)
         .into_par_iter()
         .map(|c| {
-            let mut out = [(); 5].map(|()| vec![0f32; len]);
+            let mut out = [(); 5].map(|()| Scratch::overwritten(len));
             let [o0, o1, o2, o3, o4] = &mut out;
             let h = [3, 4, 5, 6, 7].map(|k| &derivs[k][c][..]);
             arch.dispatch(Kernel::Products(h, [o0, o1, o2, o3, o4]));
             out
         })
         .collect();
-    let zeros = || [vec![0f32; len], vec![0f32; len]];
+    let zeros = || [Scratch::zeros(len), Scratch::zeros(len)];
     let (mut du, mut dv) = (zeros(), zeros());
     let (mut wr, mut wd) = (zeros(), zeros());
-    let mut consts = [vec![0f32; 5 * len], vec![0f32; 5 * len]];
+    let mut consts = [Scratch::zeros(5 * len), Scratch::zeros(5 * len)];
     let l = rb.stride;
     let task = rows_per_task(w);
     for _ in 0..p.variational_refinement_iterations {
@@ -1117,11 +1239,11 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
             OMEGA,
         );
     }
-    let (mut pu, mut pv) = (vec![0f32; w * h], vec![0f32; w * h]);
+    let (mut pu, mut pv) = (Scratch::overwritten(w * h), Scratch::overwritten(w * h));
     rayon::join(|| rb.merge_plain(&du, &mut pu), || rb.merge_plain(&dv, &mut pv));
     u.par_iter_mut()
         .zip(v.par_iter_mut())
-        .zip(pu.par_iter().zip(&pv))
+        .zip(pu.par_iter().zip(&pv[..]))
         .with_min_len(1 << 14)
         .for_each(|((a, b), (c, d))| {
             *a += c;
@@ -1284,9 +1406,9 @@ struct SorSystem<'a> {
 /// The same system on the red-black split, per colour: the edge weights, and the constants as
 /// rows of five planes (plane `k` of padded row `r` at `(5 r + k) * stride`).
 struct SorPlanes<'a> {
-    wr: &'a [Vec<f32>; 2],
-    wd: &'a [Vec<f32>; 2],
-    consts: &'a [Vec<f32>; 2],
+    wr: &'a [Scratch; 2],
+    wd: &'a [Scratch; 2],
+    consts: &'a [Scratch; 2],
 }
 
 /// The red-black split of a `w x h` plane (OpenCV's `RedBlackBuffer`): colour `c` holds the
@@ -1321,8 +1443,8 @@ impl RedBlack {
     }
 
     /// Colour `c` of a plane whose pixel (x, y) is at `offset + y * row + x`, zero-padded.
-    fn split_from(&self, c: usize, src: &[f32], row: usize, offset: usize) -> Vec<f32> {
-        let mut out = vec![0f32; self.len()];
+    fn split_from(&self, c: usize, src: &[f32], row: usize, offset: usize) -> Scratch {
+        let mut out = Scratch::zeros(self.len());
         out.par_chunks_mut(self.stride)
             .skip(1)
             .take(self.h)
@@ -1339,12 +1461,12 @@ impl RedBlack {
     }
 
     /// Both colours of an unpadded plane (`y * w + x`).
-    fn split_plain(&self, plane: &[f32]) -> [Vec<f32>; 2] {
+    fn split_plain(&self, plane: &[f32]) -> [Scratch; 2] {
         [0, 1].map(|c| self.split_from(c, plane, self.w, 0))
     }
 
     /// Both colours back into an unpadded plane.
-    fn merge_plain(&self, split: &[Vec<f32>; 2], out: &mut [f32]) {
+    fn merge_plain(&self, split: &[Scratch; 2], out: &mut [f32]) {
         out.par_chunks_mut(self.w)
             .enumerate()
             .with_min_len(rows_per_task(self.w))
@@ -1387,7 +1509,7 @@ fn red_black_sor(
     arch: &pulp::Arch,
     rb: &RedBlack,
     sys: &SorPlanes<'_>,
-    [u, v]: [&mut [Vec<f32>; 2]; 2],
+    [u, v]: [&mut [Scratch; 2]; 2],
     iterations: usize,
     omega: f32,
 ) {
@@ -1585,8 +1707,8 @@ impl Cells {
     /// lower neighbours, each as (base, increment).
     fn centre_right_down<'a>(
         &self,
-        base: &'a [Vec<f32>; 2],
-        inc: &'a [Vec<f32>; 2],
+        base: &'a [Scratch; 2],
+        inc: &'a [Scratch; 2],
         c: usize,
         p: usize,
         py: usize,
@@ -1601,7 +1723,7 @@ impl Cells {
 
     /// Colour `c`'s row `py` (first column `p`) and its right, left, lower and upper
     /// neighbours from the other colour.
-    fn neighbours<'a>(&self, planes: &'a [Vec<f32>; 2], c: usize, p: usize, py: usize) -> [&'a [f32]; 5] {
+    fn neighbours<'a>(&self, planes: &'a [Scratch; 2], c: usize, p: usize, py: usize) -> [&'a [f32]; 5] {
         let o = 1 - c;
         [
             self.of(&planes[c], py, 1),
@@ -1614,7 +1736,7 @@ impl Cells {
 }
 
 /// `(&mut planes[c], &planes[1 - c])`.
-fn split_pair(planes: &mut [Vec<f32>; 2], c: usize) -> (&mut [f32], &[f32]) {
+fn split_pair(planes: &mut [Scratch; 2], c: usize) -> (&mut [f32], &[f32]) {
     let (a, b) = planes.split_at_mut(1);
     if c == 0 {
         (&mut a[0], &b[0])
@@ -1679,7 +1801,7 @@ fn variational_refinement_reference(
     );
     let ix: Vec<f32> = i0x.iter().zip(&i1x).map(|(a, b)| 0.5 * (a + b)).collect();
     let iy: Vec<f32> = i0y.iter().zip(&i1y).map(|(a, b)| 0.5 * (a + b)).collect();
-    let iz: Vec<f32> = i1w.iter().zip(i0).map(|(a, b)| a - b).collect();
+    let iz: Vec<f32> = i1w.iter().zip(i0.iter()).map(|(a, b)| a - b).collect();
     let ixx = central_diff_reference(&ix, w, h, true);
     let ixy = central_diff_reference(&ix, w, h, false);
     let iyy = central_diff_reference(&iy, w, h, false);
@@ -1886,6 +2008,34 @@ mod tests {
     use super::*;
 
     #[test]
+    fn scratch_planes_are_reused_and_zeros_are_zero() {
+        let mut a = Scratch::zeros(10_000);
+        assert!(a.iter().all(|&x| x == 0.0));
+        a.fill(7.0);
+        let ptr = a.as_ptr();
+        drop(a);
+        // The same buffer comes back (same thread), cleared for `zeros`...
+        let b = Scratch::zeros(9000);
+        assert_eq!(b.as_ptr(), ptr);
+        assert_eq!(b.len(), 9000);
+        assert!(b.iter().all(|&x| x == 0.0));
+        drop(b);
+        // ... and with its old values, at the asked length, for `overwritten`.
+        let mut c = Scratch::overwritten(10_000);
+        assert_eq!((c.as_ptr(), c.len()), (ptr, 10_000));
+        c.fill(3.0);
+        drop(c);
+        // A much smaller request does not take a large buffer.
+        let d = Scratch::overwritten(10);
+        assert_ne!(d.as_ptr(), ptr);
+        assert_eq!(d.len(), 10);
+        // Clones are independent copies.
+        let e = d.clone();
+        assert_eq!(*e, *d);
+        assert_ne!(e.as_ptr(), d.as_ptr());
+    }
+
+    #[test]
     fn area_reduce_matches_a_plain_mean() {
         let img = GrayImage::from_fn(13, 9, |x, y| ((x * 29 + y * 53) % 256) as u8);
         for f in [2, 4] {
@@ -1995,7 +2145,7 @@ mod tests {
             let rb = RedBlack::new(w, h);
             let split = |f: &[f32]| [0, 1].map(|c| rb.split_from(c, f, pw, pw + 1));
             let (wr_s, wd_s) = (split(&wr), split(&wd));
-            let consts = [rb.split_rhs(0, &rhs), rb.split_rhs(1, &rhs)];
+            let consts = [0, 1].map(|c| Scratch::from_vec(rb.split_rhs(c, &rhs)));
             let (mut su, mut sv) = (split(&du), split(&dv));
             let planes = SorPlanes {
                 wr: &wr_s,
@@ -2059,7 +2209,7 @@ mod tests {
             let f: Vec<f32> = (0..w * h).map(|k| ((k * 31) % 19) as f32 * 0.7 - 4.0).collect();
             for along_x in [true, false] {
                 assert_eq!(
-                    central_diff(&f, w, h, along_x),
+                    *central_diff(&f, w, h, along_x),
                     central_diff_reference(&f, w, h, along_x),
                     "{w}x{h} {along_x}"
                 );
