@@ -732,8 +732,10 @@ fn sample_at(l: &DisLevel, psz: usize, i: usize, j: usize, ux: f32, uy: f32) -> 
     let ii = (i as f32 + uy + b).clamp(b - psz as f32 + 1.0, b + l.h as f32 - 1.0);
     let jj = (j as f32 + ux + b).clamp(b - psz as f32 + 1.0, b + l.w as f32 - 1.0);
     // Both are positive (clamped above), so truncation is the floor (and no libm call).
-    let (iu, ju) = (ii as usize, jj as usize);
+    // Through i32: one instruction each way (usize conversions need range fix-ups).
+    let (iu, ju) = (ii as i32, jj as i32);
     let (fi, fj) = (ii - iu as f32, jj - ju as f32);
+    let (iu, ju) = (iu as usize, ju as usize);
     Sample {
         base: iu * (l.w + 2 * BORDER) + ju,
         w: [(1.0 - fi) * (1.0 - fj), (1.0 - fi) * fj, fi * (1.0 - fj), fi * fj],
@@ -1099,9 +1101,11 @@ fn warped_by_flow(l1: &DisLevel, u: &[f32], v: &[f32]) -> Scratch {
                 let k = y * w + x;
                 let sx = (x as f32 + u[k]).clamp(0.0, (w - 1) as f32);
                 let sy = (y as f32 + v[k]).clamp(0.0, (h - 1) as f32);
-                let (x0, y0) = (sx as usize, sy as usize);
-                let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+                // Through i32: one instruction each way (usize conversions need range fix-ups).
+                let (x0, y0) = (sx as i32, sy as i32);
                 let (fx, fy) = (sx - x0 as f32, sy - y0 as f32);
+                let (x0, y0) = (x0 as usize, y0 as usize);
+                let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
                 let px = |yy: usize, xx: usize| l1.image_f[yy * w + xx];
                 *o = (1.0 - fy) * ((1.0 - fx) * px(y0, x0) + fx * px(y0, x1))
                     + fy * ((1.0 - fx) * px(y1, x0) + fx * px(y1, x1));
@@ -1157,7 +1161,7 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
             let mut out = [(); 5].map(|()| Scratch::overwritten(len));
             let [o0, o1, o2, o3, o4] = &mut out;
             let h = [3, 4, 5, 6, 7].map(|k| &derivs[k][c][..]);
-            arch.dispatch(Kernel::Products(h, [o0, o1, o2, o3, o4]));
+            arch.dispatch(|| products_of(h, o0, o1, o2, o3, o4));
             out
         })
         .collect();
@@ -1170,60 +1174,69 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
     for _ in 0..p.variational_refinement_iterations {
         // Robust smoothness weights from forward differences of the full flow u + du, as the
         // right and down edge weights of each pixel.
+        // One task and one `pulp` dispatch per `task` rows (per row, they cost about as much
+        // as a short row's work).
         for (c, (wr_c, wd_c)) in wr.iter_mut().zip(wd.iter_mut()).enumerate() {
-            wr_c.par_chunks_mut(l)
-                .zip(wd_c.par_chunks_mut(l))
+            wr_c[l..l * (h + 1)]
+                .par_chunks_mut(l * task)
+                .zip(wd_c[l..l * (h + 1)].par_chunks_mut(l * task))
                 .enumerate()
-                .skip(1)
-                .take(h)
-                .with_min_len(task)
-                .for_each(|(py, (rr, rd))| {
-                    let y = py - 1;
-                    let (pp, n) = rb.row_span(y, c);
-                    let cells = Cells { stride: l, n };
-                    // Centre, right and down neighbours: base and increment.
-                    let row = SmoothnessRow {
-                        u: cells.centre_right_down(&base_u, &du, c, pp, py),
-                        v: cells.centre_right_down(&base_v, &dv, c, pp, py),
-                        alpha2,
-                        eps_sq,
-                    };
-                    let (rr, rd) = (&mut rr[1..=n], &mut rd[1..=n]);
-                    arch.dispatch(Kernel::Weights(&row, rr, rd));
-                    row.edges(y + 1 == h, n > 0 && 2 * (n - 1) + pp == w - 1, rr, rd);
+                .for_each(|(t, (rrs, rds))| {
+                    arch.dispatch(|| {
+                        for (r, (rr, rd)) in rrs.chunks_exact_mut(l).zip(rds.chunks_exact_mut(l)).enumerate()
+                        {
+                            let py = 1 + t * task + r;
+                            let y = py - 1;
+                            let (pp, n) = rb.row_span(y, c);
+                            let cells = Cells { stride: l, n };
+                            // Centre, right and down neighbours: base and increment.
+                            let row = SmoothnessRow {
+                                u: cells.centre_right_down(&base_u, &du, c, pp, py),
+                                v: cells.centre_right_down(&base_v, &dv, c, pp, py),
+                                alpha2,
+                                eps_sq,
+                            };
+                            let (rr, rd) = (&mut rr[1..=n], &mut rd[1..=n]);
+                            row.weights(rr, rd);
+                            row.edges(y + 1 == h, n > 0 && 2 * (n - 1) + pp == w - 1, rr, rd);
+                        }
+                    });
                 });
         }
         // Data term linearised about the current increment, plus the smoothness of the base
         // flow, folded into constants: [b1, b2, a12, 1 / (a11 + sum w), 1 / (a22 + sum w)].
         for (c, k_c) in consts.iter_mut().enumerate() {
             let o = 1 - c;
-            k_c.par_chunks_mut(5 * l)
+            k_c[5 * l..5 * l * (h + 1)]
+                .par_chunks_mut(5 * l * task)
                 .enumerate()
-                .skip(1)
-                .take(h)
-                .with_min_len(task)
-                .for_each(|(py, block)| {
-                    let (pp, n) = rb.row_span(py - 1, c);
-                    let cells = Cells { stride: l, n };
-                    let d = |k: usize| cells.of(&derivs[k][c], py, 1);
-                    let row = SystemRow {
-                        g: [d(0), d(1), d(2)],
-                        hh: [d(3), d(4), d(5), d(6), d(7)],
-                        products: [0, 1, 2, 3, 4].map(|k| cells.of(&products[c][k], py, 1)),
-                        du: cells.of(&du[c], py, 1),
-                        dv: cells.of(&dv[c], py, 1),
-                        edges: [
-                            cells.of(&wr[c], py, 1),
-                            cells.of(&wr[o], py, pp),
-                            cells.of(&wd[c], py, 1),
-                            cells.of(&wd[o], py - 1, 1),
-                        ],
-                        u: cells.neighbours(&base_u, c, pp, py),
-                        v: cells.neighbours(&base_v, c, pp, py),
-                        weights: [delta2, gamma2, eps_sq],
-                    };
-                    let [b1, b2, a12, i11, i22] = five_planes(block, l, n);
-                    arch.dispatch(Kernel::Constants(&row, [b1, b2, a12, i11, i22]));
+                .for_each(|(t, blocks)| {
+                    arch.dispatch(|| {
+                        for (r, block) in blocks.chunks_exact_mut(5 * l).enumerate() {
+                            let py = 1 + t * task + r;
+                            let (pp, n) = rb.row_span(py - 1, c);
+                            let cells = Cells { stride: l, n };
+                            let d = |k: usize| cells.of(&derivs[k][c], py, 1);
+                            let row = SystemRow {
+                                g: [d(0), d(1), d(2)],
+                                hh: [d(3), d(4), d(5), d(6), d(7)],
+                                products: [0, 1, 2, 3, 4].map(|k| cells.of(&products[c][k], py, 1)),
+                                du: cells.of(&du[c], py, 1),
+                                dv: cells.of(&dv[c], py, 1),
+                                edges: [
+                                    cells.of(&wr[c], py, 1),
+                                    cells.of(&wr[o], py, pp),
+                                    cells.of(&wd[c], py, 1),
+                                    cells.of(&wd[o], py - 1, 1),
+                                ],
+                                u: cells.neighbours(&base_u, c, pp, py),
+                                v: cells.neighbours(&base_v, c, pp, py),
+                                weights: [delta2, gamma2, eps_sq],
+                            };
+                            let [b1, b2, a12, i11, i22] = five_planes(block, l, n);
+                            row.constants(b1, b2, a12, i11, i22);
+                        }
+                    });
                 });
         }
         red_black_sor(
@@ -1514,48 +1527,108 @@ fn red_black_sor(
     omega: f32,
 ) {
     let l = rb.stride;
+    let rows = rows_per_task(rb.w);
+    let interior = l..l * (rb.h + 1);
     for _ in 0..iterations {
         for c in 0..2 {
             let o = 1 - c;
             let (cur_u, other_u) = split_pair(u, c);
             let (cur_v, other_v) = split_pair(v, c);
-            let (owr, owd) = (&sys.wr[o], &sys.wd[o]);
-            let (cwr, cwd) = (&sys.wr[c], &sys.wd[c]);
-            let k = &sys.consts[c];
-            cur_u
-                .par_chunks_mut(l)
-                .zip(cur_v.par_chunks_mut(l))
+            let colour = SweepColour {
+                rb,
+                c,
+                // Right, left, down, up.
+                edge_planes: [&sys.wr[c], &sys.wr[o], &sys.wd[c], &sys.wd[o]],
+                other_u,
+                other_v,
+                consts: &sys.consts[c],
+                omega,
+            };
+            // One task and one dispatch per `rows` rows: per row, both cost about as much as
+            // the sweep of a short row itself.
+            cur_u[interior.clone()]
+                .par_chunks_mut(l * rows)
+                .zip(cur_v[interior.clone()].par_chunks_mut(l * rows))
                 .enumerate()
-                .skip(1)
-                .take(rb.h)
-                .with_min_len(rows_per_task(rb.w))
-                .for_each(|(py, (ru, rv))| {
-                    let (p, n) = rb.row_span(py - 1, c);
-                    let cells = Cells { stride: l, n };
-                    let at = |a, r, from| cells.of(a, r, from);
-                    let kr = &k[5 * l * py..5 * l * (py + 1)];
-                    let plane = |i: usize| &kr[i * l + 1..=i * l + n];
-                    let row = SorRow {
-                        // Right, left, down, up.
-                        edges: [at(cwr, py, 1), at(owr, py, p), at(cwd, py, 1), at(owd, py - 1, 1)],
-                        u: [
-                            at(other_u, py, p + 1),
-                            at(other_u, py, p),
-                            at(other_u, py + 1, 1),
-                            at(other_u, py - 1, 1),
-                        ],
-                        v: [
-                            at(other_v, py, p + 1),
-                            at(other_v, py, p),
-                            at(other_v, py + 1, 1),
-                            at(other_v, py - 1, 1),
-                        ],
-                        consts: [plane(0), plane(1), plane(2), plane(3), plane(4)],
-                        omega,
-                    };
-                    let (ru, rv) = (&mut ru[1..=n], &mut rv[1..=n]);
-                    arch.dispatch(SweepKernel { row: &row, ru, rv });
+                .for_each(|(t, (ru, rv))| {
+                    arch.dispatch(SweepRows {
+                        colour: &colour,
+                        first_row: 1 + t * rows,
+                        ru,
+                        rv,
+                    });
                 });
+        }
+    }
+}
+
+/// One colour's half-sweep inputs: the edge weight planes (right, left, down, up, the left
+/// and up ones of the other colour), the other colour's increments and this colour's
+/// constants.
+struct SweepColour<'a> {
+    rb: &'a RedBlack,
+    c: usize,
+    edge_planes: [&'a [f32]; 4],
+    other_u: &'a [f32],
+    other_v: &'a [f32],
+    consts: &'a [f32],
+    omega: f32,
+}
+
+/// Padded rows `first_row..` of colour `c`'s increments (`ru`, `rv` hold whole padded rows).
+struct SweepRows<'a, 'b> {
+    colour: &'a SweepColour<'b>,
+    first_row: usize,
+    ru: &'a mut [f32],
+    rv: &'a mut [f32],
+}
+
+impl pulp::WithSimd for SweepRows<'_, '_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, simd: S) {
+        let SweepColour {
+            rb,
+            c,
+            edge_planes: [cwr, owr, cwd, owd],
+            other_u,
+            other_v,
+            consts: k,
+            omega,
+        } = *self.colour;
+        let l = rb.stride;
+        for (r, (ru, rv)) in self
+            .ru
+            .chunks_exact_mut(l)
+            .zip(self.rv.chunks_exact_mut(l))
+            .enumerate()
+        {
+            let py = self.first_row + r;
+            let (p, n) = rb.row_span(py - 1, c);
+            let cells = Cells { stride: l, n };
+            let at = |a, r, from| cells.of(a, r, from);
+            let kr = &k[5 * l * py..5 * l * (py + 1)];
+            let plane = |i: usize| &kr[i * l + 1..=i * l + n];
+            let row = SorRow {
+                edges: [at(cwr, py, 1), at(owr, py, p), at(cwd, py, 1), at(owd, py - 1, 1)],
+                u: [
+                    at(other_u, py, p + 1),
+                    at(other_u, py, p),
+                    at(other_u, py + 1, 1),
+                    at(other_u, py - 1, 1),
+                ],
+                v: [
+                    at(other_v, py, p + 1),
+                    at(other_v, py, p),
+                    at(other_v, py + 1, 1),
+                    at(other_v, py - 1, 1),
+                ],
+                consts: [plane(0), plane(1), plane(2), plane(3), plane(4)],
+                omega,
+            };
+            let (ru, rv) = (&mut ru[1..=n], &mut rv[1..=n]);
+            SweepKernel { row: &row, ru, rv }.with_simd(simd);
         }
     }
 }
@@ -1642,28 +1715,6 @@ impl pulp::WithSimd for SweepKernel<'_, '_> {
         }
         let done = n - S::as_simd_f32s(&self.ru[..n]).1.len();
         r.sweep(done, &mut self.ru[done..], &mut self.rv[done..n]);
-    }
-}
-
-/// The refinement's row kernels, run through `pulp` so that they are compiled (and vectorised)
-/// for the best instruction set the CPU has; the arithmetic is the same on every path.
-enum Kernel<'a, 'b> {
-    Weights(&'a SmoothnessRow<'b>, &'a mut [f32], &'a mut [f32]),
-    Constants(&'a SystemRow<'b>, [&'a mut [f32]; 5]),
-    /// [`gradient_constancy_products`] of planes [Ixx, Ixy, Iyy, Ixz, Iyz].
-    Products([&'b [f32]; 5], [&'a mut [f32]; 5]),
-}
-
-impl pulp::WithSimd for Kernel<'_, '_> {
-    type Output = ();
-
-    #[inline(always)]
-    fn with_simd<S: pulp::Simd>(self, _simd: S) {
-        match self {
-            Self::Weights(row, wr, wd) => row.weights(wr, wd),
-            Self::Constants(row, [b1, b2, a12, i11, i22]) => row.constants(b1, b2, a12, i11, i22),
-            Self::Products(h, [o0, o1, o2, o3, o4]) => products_of(h, o0, o1, o2, o3, o4),
-        }
     }
 }
 
@@ -2100,6 +2151,8 @@ mod tests {
             (13, 10),
             (37, 9),
             (40, 4),
+            // Several tasks of `rows_per_task` rows.
+            (300, 40),
         ] {
             let pw = w + 2;
             let n = pw * (h + 2);
