@@ -620,24 +620,7 @@ impl DisLevel {
             .for_each(|(y, (rx, ry))| sobel_row_i16(img, y, rx, ry));
         let ws = 1 + (w - psz) / stride;
         let hs = 1 + (h - psz) / stride;
-        let tensor: Vec<[f32; 5]> = (0..hs * ws)
-            .into_par_iter()
-            .map(|k| {
-                let (i0, j0) = ((k / ws) * stride, (k % ws) * stride);
-                let mut s = [0i64; 5];
-                for i in i0..i0 + psz {
-                    for j in j0..j0 + psz {
-                        let (x, y) = (i64::from(gx[i * w + j]), i64::from(gy[i * w + j]));
-                        s[0] += x * x;
-                        s[1] += y * y;
-                        s[2] += x * y;
-                        s[3] += x;
-                        s[4] += y;
-                    }
-                }
-                s.map(|v| v as f32)
-            })
-            .collect();
+        let tensor = patch_tensor_sums(&gx, &gy, w, psz, stride, (ws, hs));
         let to_f32 = |v: &[u8]| {
             let mut out = Scratch::overwritten(v.len());
             out.iter_mut().zip(v).for_each(|(o, &x)| *o = f32::from(x));
@@ -662,6 +645,49 @@ impl DisLevel {
     }
 }
 
+/// Per patch of the `ws x hs` grid (side `psz`, step `stride`), the sums of gx^2, gy^2, gx gy,
+/// gx, gy of the Sobel planes (OpenCV `precomputeStructureTensor`). Separable and exact: per
+/// patch row, column sums over the patch's rows (contiguous, vectorised), then `psz` of them
+/// per patch. Every sum is an integer below 2^31 (`|g| <= 1020`, at most 16^2 terms), so i32
+/// holds it exactly and the order does not matter.
+fn patch_tensor_sums(
+    gx: &[i16],
+    gy: &[i16],
+    w: usize,
+    psz: usize,
+    stride: usize,
+    (ws, hs): (usize, usize),
+) -> Vec<[f32; 5]> {
+    let mut tensor = vec![[0f32; 5]; ws * hs];
+    tensor.par_chunks_mut(ws.max(1)).enumerate().for_each_init(
+        || vec![[0i32; 5]; w],
+        |cols, (is, out)| {
+            cols.fill([0; 5]);
+            for i in is * stride..is * stride + psz {
+                let (rx, ry) = (&gx[i * w..(i + 1) * w], &gy[i * w..(i + 1) * w]);
+                for ((c, &x), &y) in cols.iter_mut().zip(rx).zip(ry) {
+                    let (x, y) = (i32::from(x), i32::from(y));
+                    c[0] += x * x;
+                    c[1] += y * y;
+                    c[2] += x * y;
+                    c[3] += x;
+                    c[4] += y;
+                }
+            }
+            for (js, t) in out.iter_mut().enumerate() {
+                let mut s = [0i32; 5];
+                for c in &cols[js * stride..js * stride + psz] {
+                    for q in 0..5 {
+                        s[q] += c[q];
+                    }
+                }
+                *t = s.map(|v| v as f32);
+            }
+        },
+    );
+    tensor
+}
+
 /// 3x3 Sobel of one row, reflect-101 (OpenCV `spatialGradient`).
 fn sobel_row_i16(img: &GrayImage, y: usize, dx: &mut [i16], dy: &mut [i16]) {
     let (w, h) = img.dimensions();
@@ -669,10 +695,26 @@ fn sobel_row_i16(img: &GrayImage, y: usize, dx: &mut [i16], dy: &mut [i16]) {
     let r1 = img.row(y);
     let r2 = img.row(reflect101(y as isize + 1, h));
     let p = |r: &[u8], x: usize| i32::from(r[x]);
-    for x in 0..w {
+    let mut at = |x: usize| {
         let (l, r) = (reflect101(x as isize - 1, w), reflect101(x as isize + 1, w));
         dx[x] = ((p(r0, r) - p(r0, l)) + 2 * (p(r1, r) - p(r1, l)) + (p(r2, r) - p(r2, l))) as i16;
         dy[x] = ((p(r2, l) + 2 * p(r2, x) + p(r2, r)) - (p(r0, l) + 2 * p(r0, x) + p(r0, r))) as i16;
+    };
+    at(0);
+    at(w - 1);
+    if w < 3 {
+        return;
+    }
+    // The interior without reflections, on equal-length slices (vectorises); integer
+    // arithmetic, so the same values as the edge formula.
+    let n = w - 2;
+    let [(l0, c0, q0), (l1, _, q1), (l2, c2, q2)] =
+        [r0, r1, r2].map(|r| (&r[..n], &r[1..n + 1], &r[2..n + 2]));
+    let (dx, dy) = (&mut dx[1..n + 1], &mut dy[1..n + 1]);
+    let v = |r: &[u8], k: usize| i32::from(r[k]);
+    for k in 0..n {
+        dx[k] = ((v(q0, k) - v(l0, k)) + 2 * (v(q1, k) - v(l1, k)) + (v(q2, k) - v(l2, k))) as i16;
+        dy[k] = ((v(l2, k) + 2 * v(c2, k) + v(q2, k)) - (v(l0, k) + 2 * v(c0, k) + v(q0, k))) as i16;
     }
 }
 
@@ -2084,6 +2126,55 @@ mod tests {
         let e = d.clone();
         assert_eq!(*e, *d);
         assert_ne!(e.as_ptr(), d.as_ptr());
+    }
+
+    #[test]
+    fn sobel_and_patch_sums_match_plain_loops() {
+        for (w, h) in [(1usize, 3usize), (2, 2), (3, 5), (17, 11), (24, 20)] {
+            let img = GrayImage::from_fn(w, h, |x, y| ((x * 97 + y * 57 + x * y * 13) % 256) as u8);
+            let (mut gx, mut gy) = (vec![0i16; w * h], vec![0i16; w * h]);
+            for y in 0..h {
+                sobel_row_i16(&img, y, &mut gx[y * w..(y + 1) * w], &mut gy[y * w..(y + 1) * w]);
+            }
+            let at = |x: isize, y: isize| i32::from(img.get(reflect101(x, w), reflect101(y, h)));
+            for y in 0..h as isize {
+                for x in 0..w as isize {
+                    let want_x = (at(x + 1, y - 1) - at(x - 1, y - 1))
+                        + 2 * (at(x + 1, y) - at(x - 1, y))
+                        + (at(x + 1, y + 1) - at(x - 1, y + 1));
+                    let want_y = (at(x - 1, y + 1) + 2 * at(x, y + 1) + at(x + 1, y + 1))
+                        - (at(x - 1, y - 1) + 2 * at(x, y - 1) + at(x + 1, y - 1));
+                    let k = y as usize * w + x as usize;
+                    assert_eq!(
+                        (i32::from(gx[k]), i32::from(gy[k])),
+                        (want_x, want_y),
+                        "{w}x{h} ({x}, {y})"
+                    );
+                }
+            }
+            for (psz, stride) in [(2usize, 1usize), (3, 2), (8, 4), (8, 3)] {
+                if w < psz || h < psz {
+                    continue;
+                }
+                let (ws, hs) = (1 + (w - psz) / stride, 1 + (h - psz) / stride);
+                let t = patch_tensor_sums(&gx, &gy, w, psz, stride, (ws, hs));
+                for (k, got) in t.iter().enumerate() {
+                    let (i0, j0) = ((k / ws) * stride, (k % ws) * stride);
+                    let mut s = [0i64; 5];
+                    for i in i0..i0 + psz {
+                        for j in j0..j0 + psz {
+                            let (x, y) = (i64::from(gx[i * w + j]), i64::from(gy[i * w + j]));
+                            s = [s[0] + x * x, s[1] + y * y, s[2] + x * y, s[3] + x, s[4] + y];
+                        }
+                    }
+                    assert_eq!(
+                        *got,
+                        s.map(|v| v as f32),
+                        "{w}x{h} psz {psz} stride {stride} patch {k}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]
