@@ -516,6 +516,7 @@ fn upsample_to_field(
         return field;
     }
     let (xt, yt) = (linear_taps(sw, w), linear_taps(sh, h));
+    let arch = pulp::Arch::new();
     // One source row of both planes, interpolated horizontally as `resize_linear` does.
     let horizontal = |y: usize, out_u: &mut [f32], out_v: &mut [f32]| {
         let (ru, rv) = (&u[y * sw..(y + 1) * sw], &v[y * sw..(y + 1) * sw]);
@@ -557,22 +558,30 @@ fn upsample_to_field(
                     slots[1].0 = sy1;
                 }
                 let [(_, u0, v0), (_, u1, v1)] = &*slots;
-                let b0 = 1.0 - fy;
-                let (u0, u1, v0, v1, rv, rk) =
-                    (&u0[..w], &u1[..w], &v0[..w], &v1[..w], &mut rv[..w], &mut rk[..w]);
-                // Branch-free (selects, not jumps), so that the loop vectorises.
-                for x in 0..w {
-                    let a = (b0 * u0[x] + fy * u1[x]) * factor;
-                    let b = (b0 * v0[x] + fy * v1[x]) * factor;
-                    // `abs() < 1e9` is false for NaN and infinities too.
-                    let ok = (a.abs() < 1e9) & (b.abs() < 1e9);
-                    ru[x] = if ok { a } else { 0.0 };
-                    rv[x] = if ok { b } else { 0.0 };
-                    rk[x] = ok;
-                }
+                arch.dispatch(|| blend_rows([u0, u1, v0, v1], fy, factor, ru, rv, rk));
             },
         );
     field
+}
+
+/// One output row of [`upsample_to_field`]: rows `[u0, u1, v0, v1]` blended with weight `fy`
+/// on the second, scaled, and invalid (zero) where a component is not finite or `>= 1e9`.
+/// Branch-free (selects, not jumps) on equal-length slices, so that it vectorises.
+#[inline(always)]
+fn blend_rows(rows: [&[f32]; 4], fy: f32, factor: f32, ru: &mut [f32], rv: &mut [f32], rk: &mut [bool]) {
+    let w = ru.len();
+    let [u0, u1, v0, v1] = rows.map(|r| &r[..w]);
+    let (rv, rk) = (&mut rv[..w], &mut rk[..w]);
+    let b0 = 1.0 - fy;
+    for x in 0..w {
+        let a = (b0 * u0[x] + fy * u1[x]) * factor;
+        let b = (b0 * v0[x] + fy * v1[x]) * factor;
+        // `abs() < 1e9` is false for NaN and infinities too.
+        let ok = (a.abs() < 1e9) & (b.abs() < 1e9);
+        ru[x] = if ok { a } else { 0.0 };
+        rv[x] = if ok { b } else { 0.0 };
+        rk[x] = ok;
+    }
 }
 
 /// The per-frame data DIS needs, reusable as either frame of a pair.
