@@ -1006,27 +1006,37 @@ fn densify(p: &DisParams, l0: &DisLevel, l1: &DisLevel, sx: &[f32], sy: &[f32]) 
         .zip(v.par_chunks_mut(w))
         .enumerate()
         .with_min_len(rows_per_task(w))
-        .for_each(|(i, (ru, rv))| {
+        .for_each_init(Vec::new, |vertical, (i, (ru, rv))| {
             let (is0, is1) = range(i, hs);
             let i0_row = &l0.image_f[i * w..(i + 1) * w];
+            // The vertical half of each covering patch's bilinear sample depends on the row
+            // and the patch only: once per row, not once per pixel. Per patch: the offset of
+            // the sample's upper row, and the weights of its lower and upper rows.
+            vertical.clear();
+            vertical.extend((is0 * ws..(is1 + 1) * ws).map(|k| {
+                let im = (i as f32 + sy[k]).clamp(0.0, h as f32 - 1.0 - EPS);
+                // Clamped non-negative (a NaN gives 0 either way), so the truncation is the
+                // floor; through i32 it is one instruction.
+                let il = im as i32;
+                let (ilf, iuf) = (il as f32, il as f32 + 1.0);
+                (il as usize * w, im - ilf, iuf - im)
+            }));
             for (j, (&(js0, js1), &i0)) in columns.iter().zip(i0_row).enumerate() {
                 let (mut su, mut sv, mut sc) = (0f32, 0f32, 0f32);
                 for is in is0..=is1 {
                     for js in js0..=js1 {
                         let k = is * ws + js;
+                        let (row, fi, gi) = vertical[k - is0 * ws];
                         let jm = (j as f32 + sx[k]).clamp(0.0, w as f32 - 1.0 - EPS);
-                        let im = (i as f32 + sy[k]).clamp(0.0, h as f32 - 1.0 - EPS);
-                        // Both are clamped non-negative (a NaN gives 0 either way), so the
-                        // truncation is the floor; through i32 it is one instruction.
-                        let (jn, in_) = (jm as i32, im as i32);
-                        let (jl, il) = (jn as f32, in_ as f32);
-                        let (ju, iu) = (jl + 1.0, il + 1.0);
-                        let base = in_ as usize * w + jn as usize;
+                        let jn = jm as i32;
+                        let jl = jn as f32;
+                        let ju = jl + 1.0;
+                        let base = row + jn as usize;
                         let (top, bottom) = (&img1[base..base + 2], &img1[base + w..base + w + 2]);
-                        let diff = (jm - jl) * (im - il) * bottom[1]
-                            + (ju - jm) * (im - il) * bottom[0]
-                            + (jm - jl) * (iu - im) * top[1]
-                            + (ju - jm) * (iu - im) * top[0]
+                        let diff = (jm - jl) * fi * bottom[1]
+                            + (ju - jm) * fi * bottom[0]
+                            + (jm - jl) * gi * top[1]
+                            + (ju - jm) * gi * top[0]
                             - i0;
                         let coef = 1.0 / diff.abs().max(1.0);
                         su += coef * sx[k];
@@ -1765,7 +1775,10 @@ impl pulp::WithSimd for SweepKernel<'_, '_> {
             ru[j] = nu;
         }
         let done = n - S::as_simd_f32s(&self.ru[..n]).1.len();
-        r.sweep(done, &mut self.ru[done..], &mut self.rv[done..n]);
+        // The tail (its slicing costs about as much as a few vectors, so only when there is one).
+        if done < n {
+            r.sweep(done, &mut self.ru[done..], &mut self.rv[done..n]);
+        }
     }
 }
 
@@ -2183,6 +2196,75 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    /// The densification pixel by pixel and patch by patch (OpenCV's loop), for the test below.
+    fn densify_reference(
+        p: &DisParams,
+        l0: &DisLevel,
+        l1: &DisLevel,
+        sx: &[f32],
+        sy: &[f32],
+    ) -> Vec<[f32; 2]> {
+        let (w, h, ws, hs) = (l0.w, l0.h, l0.ws, l0.hs);
+        let (psz, pstr) = (p.patch_size, p.patch_stride);
+        let range = |i: usize, n: usize| {
+            let end = (i / pstr).min(n - 1);
+            let start = if i >= psz { (i - psz) / pstr + 1 } else { 0 };
+            (start.min(end), end)
+        };
+        let px = |y: usize, x: usize| l1.image_f[y * w + x];
+        let mut out = Vec::new();
+        for i in 0..h {
+            for j in 0..w {
+                let ((is0, is1), (js0, js1)) = (range(i, hs), range(j, ws));
+                let (mut su, mut sv, mut sc) = (0f32, 0f32, 0f32);
+                for is in is0..=is1 {
+                    for js in js0..=js1 {
+                        let k = is * ws + js;
+                        let jm = (j as f32 + sx[k]).clamp(0.0, w as f32 - 1.0 - EPS);
+                        let im = (i as f32 + sy[k]).clamp(0.0, h as f32 - 1.0 - EPS);
+                        let (jl, il) = (jm.floor() as usize, im.floor() as usize);
+                        let (ju, iu) = (jl + 1, il + 1);
+                        let diff = (jm - jl as f32) * (im - il as f32) * px(iu, ju)
+                            + (ju as f32 - jm) * (im - il as f32) * px(iu, jl)
+                            + (jm - jl as f32) * (iu as f32 - im) * px(il, ju)
+                            + (ju as f32 - jm) * (iu as f32 - im) * px(il, jl)
+                            - l0.image_f[i * w + j];
+                        let coef = 1.0 / diff.abs().max(1.0);
+                        su += coef * sx[k];
+                        sv += coef * sy[k];
+                        sc += coef;
+                    }
+                }
+                out.push([su / sc, sv / sc]);
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn densify_matches_the_plain_reference() {
+        for (w, h, stride) in [(37usize, 29usize, 4usize), (24, 16, 3), (8, 8, 8)] {
+            let a = GrayImage::from_fn(w, h, |x, y| ((x * 37 + y * 91 + x * y * 7) % 256) as u8);
+            let b = GrayImage::from_fn(w, h, |x, y| ((x * 41 + y * 83 + x * y * 5) % 256) as u8);
+            let p = DisParams {
+                patch_stride: stride,
+                ..DisParams::default()
+            };
+            let (l0, l1) = (DisLevel::new(&a, 8, stride), DisLevel::new(&b, 8, stride));
+            let n = l0.ws * l0.hs;
+            // Vectors that reach past every border, so the clamps are exercised too.
+            let sx: Vec<f32> = (0..n).map(|k| ((k * 13) % 29) as f32 * 0.9 - 12.3).collect();
+            let sy: Vec<f32> = (0..n).map(|k| ((k * 7) % 23) as f32 * -0.8 + 8.6).collect();
+            let (u, v) = densify(&p, &l0, &l1, &sx, &sy);
+            let got: Vec<[f32; 2]> = u.iter().zip(v.iter()).map(|(&a, &b)| [a, b]).collect();
+            assert_eq!(
+                got,
+                densify_reference(&p, &l0, &l1, &sx, &sy),
+                "{w}x{h} stride {stride}"
+            );
         }
     }
 
