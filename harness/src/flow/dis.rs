@@ -47,10 +47,15 @@
 //! conversions, no per-pixel casts in the hot loop); the refinement splits its derivatives and
 //! base flow once per scale into OpenCV's red-black layout and runs its weights, linear system
 //! and SOR sweeps there on contiguous rows (row kernels dispatched through `pulp`, the sweep in
-//! explicit SIMD vectors, no fused multiply-adds, so every path gives the same bits); the final
-//! upsampling writes straight into the field. The whole computation runs inside rayon's pool
-//! (see `in_pool`): called from outside, each of its few hundred small parallel steps would
-//! otherwise hand its work to a pool thread and wait. Each optimised step keeps a test against
+//! explicit SIMD vectors, no fused multiply-adds, so every path gives the same bits), one rayon
+//! task and one dispatch per block of rows; the increment-independent gradient-constancy
+//! products are computed once per scale (ten of the eighteen divisions per pixel and
+//! iteration). Patch structure-tensor sums are separable exact integer sums; densification
+//! computes each patch's vertical sample weights once per row. The final upsampling writes
+//! straight into the field, vectorised. Planes come from a per-thread pool (`Scratch`) so that
+//! repeated calls do not pay page faults or zeroing for fresh memory. The whole computation
+//! runs inside rayon's pool (see `in_pool`): called from outside, each of its few hundred small
+//! parallel steps would otherwise hand its work to a pool thread and wait. Each optimised step keeps a test against
 //! a plain reference version of itself.
 //!
 //! Conventions: flow from the first frame to the second, pixels, x right, y down. Every step
