@@ -109,64 +109,88 @@ mod scratch {
     pub(super) const MAX_BYTES: usize = 32 << 20;
 
     thread_local! {
-        static POOL: RefCell<Vec<Vec<f32>>> = const { RefCell::new(Vec::new()) };
+        static POOL: RefCell<Vec<(Vec<f32>, usize)>> = const { RefCell::new(Vec::new()) };
     }
 
-    /// A pooled `Vec<f32>`.
-    #[derive(Debug, Default, PartialEq)]
-    pub(super) struct Scratch(Vec<f32>);
+    /// Start offsets of successive new buffers, in f32s: multiples of 64 bytes up to 4 KiB
+    /// apart, so that the dozen planes a kernel streams through in lockstep do not all map to
+    /// the same cache sets (allocators that align large blocks to pages would otherwise do that).
+    const STAGGER_STEP: usize = 16;
+    const STAGGER_STEPS: usize = 64;
+
+    thread_local! {
+        static NEXT_STAGGER: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+    }
+
+    /// A pooled buffer seen as `len` f32s from `offset`. The vector itself is always
+    /// initialised to its full length, so that a reused buffer never needs filling beyond what
+    /// its user asks.
+    #[derive(Default)]
+    pub(super) struct Scratch {
+        buf: Vec<f32>,
+        offset: usize,
+        len: usize,
+    }
 
     impl Scratch {
         /// `len` zeros.
         pub(super) fn zeros(len: usize) -> Self {
-            let mut v = take(len);
-            v.clear();
-            v.resize(len, 0.0);
-            Self(v)
+            let mut out = Self::overwritten(len);
+            out.fill(0.0);
+            out
         }
 
         /// `len` values for a caller that overwrites every one of them: a reused buffer keeps
         /// its old values (any f32s), saving the zeroing pass.
         pub(super) fn overwritten(len: usize) -> Self {
-            let mut v = take(len);
-            v.truncate(len);
-            v.resize(len, 0.0);
-            Self(v)
+            let (buf, offset) = take(len);
+            Self { buf, offset, len }
         }
 
         /// Adopts a vector (returned to the pool when dropped).
-        pub(super) fn from_vec(v: Vec<f32>) -> Self {
-            Self(v)
+        pub(super) fn from_vec(buf: Vec<f32>) -> Self {
+            let len = buf.len();
+            Self { buf, offset: 0, len }
         }
     }
 
-    /// The smallest pooled buffer that holds `len` values (and is at most twice that), or a
-    /// new one.
-    fn take(len: usize) -> Vec<f32> {
+    /// The smallest pooled buffer that holds `len` values after its offset (and at most about
+    /// twice that), or a new one (zeroed by the allocator, often for free) with the next
+    /// stagger.
+    fn take(len: usize) -> (Vec<f32>, usize) {
         POOL.try_with(|pool| {
             let mut pool = pool.try_borrow_mut().ok()?;
             let best = (0..pool.len())
-                .filter(|&i| (len..=2 * len + 1024).contains(&pool[i].capacity()))
-                .min_by_key(|&i| pool[i].capacity())?;
+                .filter(|&i| (len..=2 * len + 1024).contains(&(pool[i].0.len() - pool[i].1)))
+                .min_by_key(|&i| pool[i].0.len())?;
             Some(pool.swap_remove(best))
         })
         .ok()
         .flatten()
-        .unwrap_or_else(|| Vec::with_capacity(len))
+        .unwrap_or_else(|| {
+            let k = NEXT_STAGGER.try_with(|n| {
+                let k = n.get();
+                n.set((k + 1) % STAGGER_STEPS);
+                k
+            });
+            // Successive offsets 0, 37, 10, ... (times 64 bytes): 37 is prime to 64.
+            let offset = k.map_or(0, |k| (k * 37) % STAGGER_STEPS) * STAGGER_STEP;
+            (vec![0.0; offset + len], offset)
+        })
     }
 
     impl Drop for Scratch {
         fn drop(&mut self) {
-            let v = std::mem::take(&mut self.0);
-            if v.capacity() == 0 {
+            let v = std::mem::take(&mut self.buf);
+            if v.is_empty() {
                 return;
             }
             // During thread teardown the pool may be gone: the vector is then simply freed.
             let _ = POOL.try_with(|pool| {
                 if let Ok(mut pool) = pool.try_borrow_mut() {
-                    let bytes: usize = pool.iter().map(|b| b.capacity() * 4).sum();
-                    if pool.len() < MAX_BUFFERS && bytes + v.capacity() * 4 <= MAX_BYTES {
-                        pool.push(v);
+                    let bytes: usize = pool.iter().map(|b| b.0.len() * 4).sum();
+                    if pool.len() < MAX_BUFFERS && bytes + v.len() * 4 <= MAX_BYTES {
+                        pool.push((v, self.offset));
                     }
                 }
             });
@@ -175,22 +199,34 @@ mod scratch {
 
     impl Clone for Scratch {
         fn clone(&self) -> Self {
-            let mut out = Self::overwritten(self.0.len());
-            out.0.copy_from_slice(&self.0);
+            let mut out = Self::overwritten(self.len);
+            out.copy_from_slice(self);
             out
         }
     }
 
+    impl std::fmt::Debug for Scratch {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            f.debug_list().entries(self.iter()).finish()
+        }
+    }
+
+    impl PartialEq for Scratch {
+        fn eq(&self, other: &Self) -> bool {
+            **self == **other
+        }
+    }
+
     impl Deref for Scratch {
-        type Target = Vec<f32>;
-        fn deref(&self) -> &Vec<f32> {
-            &self.0
+        type Target = [f32];
+        fn deref(&self) -> &[f32] {
+            &self.buf[self.offset..self.offset + self.len]
         }
     }
 
     impl DerefMut for Scratch {
-        fn deref_mut(&mut self) -> &mut Vec<f32> {
-            &mut self.0
+        fn deref_mut(&mut self) -> &mut [f32] {
+            &mut self.buf[self.offset..self.offset + self.len]
         }
     }
 }
