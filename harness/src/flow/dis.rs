@@ -875,12 +875,14 @@ fn patch_distance(
 #[inline]
 fn patch_sums_8(l0: &DisLevel, l1: &DisLevel, i: usize, j: usize, s: &Sample, with_grad: bool) -> [f32; 4] {
     let we = l1.w + 2 * BORDER;
+    // The planes once (each deref of a pooled plane is a bounds check).
+    let (ext, img, gxs, gys) = (&l1.ext_f[..], &l0.image_f[..], &l0.gx_f[..], &l0.gy_f[..]);
     let (mut d4, mut q4, mut x4, mut y4) = ([0f32; 4], [0f32; 4], [0f32; 4], [0f32; 4]);
     for r in 0..8 {
-        let a: &[f32; 9] = l1.ext_f[s.base + r * we..][..9].try_into().expect("9 taps");
-        let b: &[f32; 9] = l1.ext_f[s.base + (r + 1) * we..][..9].try_into().expect("9 taps");
+        let a: &[f32; 9] = ext[s.base + r * we..][..9].try_into().expect("9 taps");
+        let b: &[f32; 9] = ext[s.base + (r + 1) * we..][..9].try_into().expect("9 taps");
         let o = (i + r) * l0.w + j;
-        let i0: &[f32; 8] = l0.image_f[o..o + 8].try_into().expect("8 pixels");
+        let i0: &[f32; 8] = img[o..o + 8].try_into().expect("8 pixels");
         let mut diff = [0f32; 8];
         for c in 0..8 {
             diff[c] = s.w[0] * a[c] + s.w[1] * a[c + 1] + s.w[2] * b[c] + s.w[3] * b[c + 1] - i0[c];
@@ -891,8 +893,8 @@ fn patch_sums_8(l0: &DisLevel, l1: &DisLevel, i: usize, j: usize, s: &Sample, wi
             d4[l] += dl + dr;
         }
         if with_grad {
-            let gx: &[f32; 8] = l0.gx_f[o..o + 8].try_into().expect("8 pixels");
-            let gy: &[f32; 8] = l0.gy_f[o..o + 8].try_into().expect("8 pixels");
+            let gx: &[f32; 8] = gxs[o..o + 8].try_into().expect("8 pixels");
+            let gy: &[f32; 8] = gys[o..o + 8].try_into().expect("8 pixels");
             for l in 0..4 {
                 x4[l] += diff[l] * gx[l] + diff[l + 4] * gx[l + 4];
                 y4[l] += diff[l] * gy[l] + diff[l + 4] * gy[l + 4];
