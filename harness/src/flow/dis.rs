@@ -47,10 +47,15 @@
 //! conversions, no per-pixel casts in the hot loop); the refinement splits its derivatives and
 //! base flow once per scale into OpenCV's red-black layout and runs its weights, linear system
 //! and SOR sweeps there on contiguous rows (row kernels dispatched through `pulp`, the sweep in
-//! explicit SIMD vectors, no fused multiply-adds, so every path gives the same bits); the final
-//! upsampling writes straight into the field. The whole computation runs inside rayon's pool
-//! (see `in_pool`): called from outside, each of its few hundred small parallel steps would
-//! otherwise hand its work to a pool thread and wait. Each optimised step keeps a test against
+//! explicit SIMD vectors, no fused multiply-adds, so every path gives the same bits), one rayon
+//! task and one dispatch per block of rows; the increment-independent gradient-constancy
+//! products are computed once per scale (ten of the eighteen divisions per pixel and
+//! iteration). Patch structure-tensor sums are separable exact integer sums; densification
+//! computes each patch's vertical sample weights once per row. The final upsampling writes
+//! straight into the field, vectorised. Planes come from a per-thread pool (`Scratch`) so that
+//! repeated calls do not pay page faults or zeroing for fresh memory. The whole computation
+//! runs inside rayon's pool (see `in_pool`): called from outside, each of its few hundred small
+//! parallel steps would otherwise hand its work to a pool thread and wait. Each optimised step keeps a test against
 //! a plain reference version of itself.
 //!
 //! Conventions: flow from the first frame to the second, pixels, x right, y down. Every step
@@ -88,6 +93,158 @@ fn rows_per_task(w: usize) -> usize {
 /// long as the work itself at these sizes), while inside the pool they run on the spot.
 fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
     rayon::scope(|_| f())
+}
+
+/// f32 planes reused across calls on the same thread: a frame pair allocates some 50 planes
+/// (about 5 MB at 640x480, freed at the end of the call), and fresh memory costs a page fault
+/// per 4 KiB (glibc, which returns the freed heap top to the OS) or a zeroing pass (allocators
+/// that keep freed pages), about 2 ms a pair here, 15% of the method. A [`Scratch`] returns its
+/// buffer to its thread's pool when dropped; the pool keeps at most [`scratch::MAX_BUFFERS`]
+/// buffers and [`scratch::MAX_BYTES`] bytes.
+mod scratch {
+    use std::cell::RefCell;
+    use std::ops::{Deref, DerefMut};
+
+    pub(super) const MAX_BUFFERS: usize = 128;
+    pub(super) const MAX_BYTES: usize = 32 << 20;
+
+    thread_local! {
+        static POOL: RefCell<Vec<(Vec<f32>, usize)>> = const { RefCell::new(Vec::new()) };
+    }
+
+    /// Start offsets of successive new buffers, in f32s: multiples of 64 bytes up to 4 KiB
+    /// apart, so that the dozen planes a kernel streams through in lockstep do not all map to
+    /// the same cache sets (allocators that align large blocks to pages would otherwise do that).
+    const STAGGER_STEP: usize = 16;
+    const STAGGER_STEPS: usize = 64;
+
+    thread_local! {
+        static NEXT_STAGGER: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+    }
+
+    /// A pooled buffer seen as `len` f32s from `offset`. The vector itself is always
+    /// initialised to its full length, so that a reused buffer never needs filling beyond what
+    /// its user asks.
+    #[derive(Default)]
+    pub(super) struct Scratch {
+        buf: Vec<f32>,
+        offset: usize,
+        len: usize,
+    }
+
+    impl Scratch {
+        /// `len` zeros.
+        pub(super) fn zeros(len: usize) -> Self {
+            let mut out = Self::overwritten(len);
+            out.fill(0.0);
+            out
+        }
+
+        /// `len` values for a caller that overwrites every one of them: a reused buffer keeps
+        /// its old values (any f32s), saving the zeroing pass.
+        pub(super) fn overwritten(len: usize) -> Self {
+            let (buf, offset) = take(len);
+            Self { buf, offset, len }
+        }
+
+        /// Adopts a vector (returned to the pool when dropped).
+        pub(super) fn from_vec(buf: Vec<f32>) -> Self {
+            let len = buf.len();
+            Self { buf, offset: 0, len }
+        }
+    }
+
+    /// The smallest pooled buffer that holds `len` values after its offset (and at most about
+    /// twice that), or a new one (zeroed by the allocator, often for free) with the next
+    /// stagger.
+    fn take(len: usize) -> (Vec<f32>, usize) {
+        POOL.try_with(|pool| {
+            let mut pool = pool.try_borrow_mut().ok()?;
+            let best = (0..pool.len())
+                .filter(|&i| (len..=2 * len + 1024).contains(&(pool[i].0.len() - pool[i].1)))
+                .min_by_key(|&i| pool[i].0.len())?;
+            Some(pool.swap_remove(best))
+        })
+        .ok()
+        .flatten()
+        .unwrap_or_else(|| {
+            let k = NEXT_STAGGER.try_with(|n| {
+                let k = n.get();
+                n.set((k + 1) % STAGGER_STEPS);
+                k
+            });
+            // Successive offsets 0, 37, 10, ... (times 64 bytes): 37 is prime to 64.
+            let offset = k.map_or(0, |k| (k * 37) % STAGGER_STEPS) * STAGGER_STEP;
+            (vec![0.0; offset + len], offset)
+        })
+    }
+
+    impl Drop for Scratch {
+        fn drop(&mut self) {
+            let v = std::mem::take(&mut self.buf);
+            if v.is_empty() {
+                return;
+            }
+            // During thread teardown the pool may be gone: the vector is then simply freed.
+            let _ = POOL.try_with(|pool| {
+                if let Ok(mut pool) = pool.try_borrow_mut() {
+                    let bytes: usize = pool.iter().map(|b| b.0.len() * 4).sum();
+                    if pool.len() < MAX_BUFFERS && bytes + v.len() * 4 <= MAX_BYTES {
+                        pool.push((v, self.offset));
+                    }
+                }
+            });
+        }
+    }
+
+    impl Clone for Scratch {
+        fn clone(&self) -> Self {
+            let mut out = Self::overwritten(self.len);
+            out.copy_from_slice(self);
+            out
+        }
+    }
+
+    impl std::fmt::Debug for Scratch {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            f.debug_list().entries(self.iter()).finish()
+        }
+    }
+
+    impl PartialEq for Scratch {
+        fn eq(&self, other: &Self) -> bool {
+            **self == **other
+        }
+    }
+
+    impl Deref for Scratch {
+        type Target = [f32];
+        fn deref(&self) -> &[f32] {
+            &self.buf[self.offset..self.offset + self.len]
+        }
+    }
+
+    impl DerefMut for Scratch {
+        fn deref_mut(&mut self) -> &mut [f32] {
+            &mut self.buf[self.offset..self.offset + self.len]
+        }
+    }
+}
+
+use scratch::Scratch;
+
+/// `f(a, b)` element by element into a scratch plane, rows in parallel.
+fn zip_map(a: &[f32], b: &[f32], w: usize, f: impl Fn(f32, f32) -> f32 + Sync) -> Scratch {
+    let mut out = Scratch::overwritten(a.len());
+    out.par_chunks_mut(w.max(1))
+        .zip(a.par_chunks(w.max(1)).zip(b.par_chunks(w.max(1))))
+        .with_min_len(rows_per_task(w))
+        .for_each(|(o, (a, b))| {
+            for ((o, &a), &b) in o.iter_mut().zip(a).zip(b) {
+                *o = f(a, b);
+            }
+        });
+    out
 }
 
 /// OpenCV's fixed stripe count of the inverse search with spatial propagation.
@@ -344,7 +501,7 @@ impl Dis {
         let n = prev.levels.len();
         let (mut ux, mut uy) = {
             let l = &prev.levels[n - 1];
-            (vec![0f32; l.w * l.h], vec![0f32; l.w * l.h])
+            (Scratch::zeros(l.w * l.h), Scratch::zeros(l.w * l.h))
         };
         for k in (0..n).rev() {
             let (l0, l1) = (&prev.levels[k], &next.levels[k]);
@@ -355,8 +512,8 @@ impl Dis {
             }
             if k > 0 {
                 let c = &prev.levels[k - 1];
-                ux = resize_linear(&ux, l0.w, l0.h, 1, c.w, c.h);
-                uy = resize_linear(&uy, l0.w, l0.h, 1, c.w, c.h);
+                ux = Scratch::from_vec(resize_linear(&ux, l0.w, l0.h, 1, c.w, c.h));
+                uy = Scratch::from_vec(resize_linear(&uy, l0.w, l0.h, 1, c.w, c.h));
                 ux.par_iter_mut().chain(uy.par_iter_mut()).for_each(|v| *v *= 2.0);
             }
         }
@@ -400,6 +557,7 @@ fn upsample_to_field(
         return field;
     }
     let (xt, yt) = (linear_taps(sw, w), linear_taps(sh, h));
+    let arch = pulp::Arch::new();
     // One source row of both planes, interpolated horizontally as `resize_linear` does.
     let horizontal = |y: usize, out_u: &mut [f32], out_v: &mut [f32]| {
         let (ru, rv) = (&u[y * sw..(y + 1) * sw], &v[y * sw..(y + 1) * sw]);
@@ -441,19 +599,30 @@ fn upsample_to_field(
                     slots[1].0 = sy1;
                 }
                 let [(_, u0, v0), (_, u1, v1)] = &*slots;
-                let b0 = 1.0 - fy;
-                for x in 0..w {
-                    ru[x] = (b0 * u0[x] + fy * u1[x]) * factor;
-                    rv[x] = (b0 * v0[x] + fy * v1[x]) * factor;
-                    // `abs() < 1e9` is false for NaN and infinities too.
-                    rk[x] = ru[x].abs() < 1e9 && rv[x].abs() < 1e9;
-                    if !rk[x] {
-                        (ru[x], rv[x]) = (0.0, 0.0);
-                    }
-                }
+                arch.dispatch(|| blend_rows([u0, u1, v0, v1], fy, factor, ru, rv, rk));
             },
         );
     field
+}
+
+/// One output row of [`upsample_to_field`]: rows `[u0, u1, v0, v1]` blended with weight `fy`
+/// on the second, scaled, and invalid (zero) where a component is not finite or `>= 1e9`.
+/// Branch-free (selects, not jumps) on equal-length slices, so that it vectorises.
+#[inline(always)]
+fn blend_rows(rows: [&[f32]; 4], fy: f32, factor: f32, ru: &mut [f32], rv: &mut [f32], rk: &mut [bool]) {
+    let w = ru.len();
+    let [u0, u1, v0, v1] = rows.map(|r| &r[..w]);
+    let (rv, rk) = (&mut rv[..w], &mut rk[..w]);
+    let b0 = 1.0 - fy;
+    for x in 0..w {
+        let a = (b0 * u0[x] + fy * u1[x]) * factor;
+        let b = (b0 * v0[x] + fy * v1[x]) * factor;
+        // `abs() < 1e9` is false for NaN and infinities too.
+        let ok = (a.abs() < 1e9) & (b.abs() < 1e9);
+        ru[x] = if ok { a } else { 0.0 };
+        rv[x] = if ok { b } else { 0.0 };
+        rk[x] = ok;
+    }
 }
 
 /// The per-frame data DIS needs, reusable as either frame of a pair.
@@ -476,10 +645,10 @@ struct DisLevel {
     /// As f32 (exact conversions, for the inverse search's inner loop): the image, the image
     /// with a replicated border of `BORDER` pixels, and its 3x3 Sobel derivatives (OpenCV
     /// `spatialGradient`, reflect-101, `i16` there).
-    image_f: Vec<f32>,
-    ext_f: Vec<f32>,
-    gx_f: Vec<f32>,
-    gy_f: Vec<f32>,
+    image_f: Scratch,
+    ext_f: Scratch,
+    gx_f: Scratch,
+    gy_f: Scratch,
 }
 
 impl DisLevel {
@@ -501,26 +670,17 @@ impl DisLevel {
             .for_each(|(y, (rx, ry))| sobel_row_i16(img, y, rx, ry));
         let ws = 1 + (w - psz) / stride;
         let hs = 1 + (h - psz) / stride;
-        let tensor: Vec<[f32; 5]> = (0..hs * ws)
-            .into_par_iter()
-            .map(|k| {
-                let (i0, j0) = ((k / ws) * stride, (k % ws) * stride);
-                let mut s = [0i64; 5];
-                for i in i0..i0 + psz {
-                    for j in j0..j0 + psz {
-                        let (x, y) = (i64::from(gx[i * w + j]), i64::from(gy[i * w + j]));
-                        s[0] += x * x;
-                        s[1] += y * y;
-                        s[2] += x * y;
-                        s[3] += x;
-                        s[4] += y;
-                    }
-                }
-                s.map(|v| v as f32)
-            })
-            .collect();
-        let to_f32 = |v: &[u8]| v.iter().map(|&x| f32::from(x)).collect::<Vec<f32>>();
-        let i16_f32 = |v: &[i16]| v.iter().map(|&x| f32::from(x)).collect::<Vec<f32>>();
+        let tensor = patch_tensor_sums(&gx, &gy, w, psz, stride, (ws, hs));
+        let to_f32 = |v: &[u8]| {
+            let mut out = Scratch::overwritten(v.len());
+            out.iter_mut().zip(v).for_each(|(o, &x)| *o = f32::from(x));
+            out
+        };
+        let i16_f32 = |v: &[i16]| {
+            let mut out = Scratch::overwritten(v.len());
+            out.iter_mut().zip(v).for_each(|(o, &x)| *o = f32::from(x));
+            out
+        };
         Self {
             w,
             h,
@@ -535,6 +695,49 @@ impl DisLevel {
     }
 }
 
+/// Per patch of the `ws x hs` grid (side `psz`, step `stride`), the sums of gx^2, gy^2, gx gy,
+/// gx, gy of the Sobel planes (OpenCV `precomputeStructureTensor`). Separable and exact: per
+/// patch row, column sums over the patch's rows (contiguous, vectorised), then `psz` of them
+/// per patch. Every sum is an integer below 2^31 (`|g| <= 1020`, at most 16^2 terms), so i32
+/// holds it exactly and the order does not matter.
+fn patch_tensor_sums(
+    gx: &[i16],
+    gy: &[i16],
+    w: usize,
+    psz: usize,
+    stride: usize,
+    (ws, hs): (usize, usize),
+) -> Vec<[f32; 5]> {
+    let mut tensor = vec![[0f32; 5]; ws * hs];
+    tensor.par_chunks_mut(ws.max(1)).enumerate().for_each_init(
+        || vec![[0i32; 5]; w],
+        |cols, (is, out)| {
+            cols.fill([0; 5]);
+            for i in is * stride..is * stride + psz {
+                let (rx, ry) = (&gx[i * w..(i + 1) * w], &gy[i * w..(i + 1) * w]);
+                for ((c, &x), &y) in cols.iter_mut().zip(rx).zip(ry) {
+                    let (x, y) = (i32::from(x), i32::from(y));
+                    c[0] += x * x;
+                    c[1] += y * y;
+                    c[2] += x * y;
+                    c[3] += x;
+                    c[4] += y;
+                }
+            }
+            for (js, t) in out.iter_mut().enumerate() {
+                let mut s = [0i32; 5];
+                for c in &cols[js * stride..js * stride + psz] {
+                    for q in 0..5 {
+                        s[q] += c[q];
+                    }
+                }
+                *t = s.map(|v| v as f32);
+            }
+        },
+    );
+    tensor
+}
+
 /// 3x3 Sobel of one row, reflect-101 (OpenCV `spatialGradient`).
 fn sobel_row_i16(img: &GrayImage, y: usize, dx: &mut [i16], dy: &mut [i16]) {
     let (w, h) = img.dimensions();
@@ -542,10 +745,26 @@ fn sobel_row_i16(img: &GrayImage, y: usize, dx: &mut [i16], dy: &mut [i16]) {
     let r1 = img.row(y);
     let r2 = img.row(reflect101(y as isize + 1, h));
     let p = |r: &[u8], x: usize| i32::from(r[x]);
-    for x in 0..w {
+    let mut at = |x: usize| {
         let (l, r) = (reflect101(x as isize - 1, w), reflect101(x as isize + 1, w));
         dx[x] = ((p(r0, r) - p(r0, l)) + 2 * (p(r1, r) - p(r1, l)) + (p(r2, r) - p(r2, l))) as i16;
         dy[x] = ((p(r2, l) + 2 * p(r2, x) + p(r2, r)) - (p(r0, l) + 2 * p(r0, x) + p(r0, r))) as i16;
+    };
+    at(0);
+    at(w - 1);
+    if w < 3 {
+        return;
+    }
+    // The interior without reflections, on equal-length slices (vectorises); integer
+    // arithmetic, so the same values as the edge formula.
+    let n = w - 2;
+    let [(l0, c0, q0), (l1, _, q1), (l2, c2, q2)] =
+        [r0, r1, r2].map(|r| (&r[..n], &r[1..n + 1], &r[2..n + 2]));
+    let (dx, dy) = (&mut dx[1..n + 1], &mut dy[1..n + 1]);
+    let v = |r: &[u8], k: usize| i32::from(r[k]);
+    for k in 0..n {
+        dx[k] = ((v(q0, k) - v(l0, k)) + 2 * (v(q1, k) - v(l1, k)) + (v(q2, k) - v(l2, k))) as i16;
+        dy[k] = ((v(l2, k) + 2 * v(c2, k) + v(q2, k)) - (v(l0, k) + 2 * v(c0, k) + v(q0, k))) as i16;
     }
 }
 
@@ -605,8 +824,10 @@ fn sample_at(l: &DisLevel, psz: usize, i: usize, j: usize, ux: f32, uy: f32) -> 
     let ii = (i as f32 + uy + b).clamp(b - psz as f32 + 1.0, b + l.h as f32 - 1.0);
     let jj = (j as f32 + ux + b).clamp(b - psz as f32 + 1.0, b + l.w as f32 - 1.0);
     // Both are positive (clamped above), so truncation is the floor (and no libm call).
-    let (iu, ju) = (ii as usize, jj as usize);
+    // Through i32: one instruction each way (usize conversions need range fix-ups).
+    let (iu, ju) = (ii as i32, jj as i32);
     let (fi, fj) = (ii - iu as f32, jj - ju as f32);
+    let (iu, ju) = (iu as usize, ju as usize);
     Sample {
         base: iu * (l.w + 2 * BORDER) + ju,
         w: [(1.0 - fi) * (1.0 - fj), (1.0 - fi) * fj, fi * (1.0 - fj), fi * fj],
@@ -654,12 +875,14 @@ fn patch_distance(
 #[inline]
 fn patch_sums_8(l0: &DisLevel, l1: &DisLevel, i: usize, j: usize, s: &Sample, with_grad: bool) -> [f32; 4] {
     let we = l1.w + 2 * BORDER;
+    // The planes once (each deref of a pooled plane is a bounds check).
+    let (ext, img, gxs, gys) = (&l1.ext_f[..], &l0.image_f[..], &l0.gx_f[..], &l0.gy_f[..]);
     let (mut d4, mut q4, mut x4, mut y4) = ([0f32; 4], [0f32; 4], [0f32; 4], [0f32; 4]);
     for r in 0..8 {
-        let a: &[f32; 9] = l1.ext_f[s.base + r * we..][..9].try_into().expect("9 taps");
-        let b: &[f32; 9] = l1.ext_f[s.base + (r + 1) * we..][..9].try_into().expect("9 taps");
+        let a: &[f32; 9] = ext[s.base + r * we..][..9].try_into().expect("9 taps");
+        let b: &[f32; 9] = ext[s.base + (r + 1) * we..][..9].try_into().expect("9 taps");
         let o = (i + r) * l0.w + j;
-        let i0: &[f32; 8] = l0.image_f[o..o + 8].try_into().expect("8 pixels");
+        let i0: &[f32; 8] = img[o..o + 8].try_into().expect("8 pixels");
         let mut diff = [0f32; 8];
         for c in 0..8 {
             diff[c] = s.w[0] * a[c] + s.w[1] * a[c + 1] + s.w[2] * b[c] + s.w[3] * b[c + 1] - i0[c];
@@ -670,8 +893,8 @@ fn patch_sums_8(l0: &DisLevel, l1: &DisLevel, i: usize, j: usize, s: &Sample, wi
             d4[l] += dl + dr;
         }
         if with_grad {
-            let gx: &[f32; 8] = l0.gx_f[o..o + 8].try_into().expect("8 pixels");
-            let gy: &[f32; 8] = l0.gy_f[o..o + 8].try_into().expect("8 pixels");
+            let gx: &[f32; 8] = gxs[o..o + 8].try_into().expect("8 pixels");
+            let gy: &[f32; 8] = gys[o..o + 8].try_into().expect("8 pixels");
             for l in 0..4 {
                 x4[l] += diff[l] * gx[l] + diff[l + 4] * gx[l + 4];
                 y4[l] += diff[l] * gy[l] + diff[l + 4] * gy[l + 4];
@@ -718,13 +941,7 @@ fn patch_sums_any(
 
 /// OpenCV's `PatchInverseSearch_ParBody`: sparse flow per patch, 8 stripes in parallel.
 #[inline(never)] // a phase of its own in profiles
-fn inverse_search(
-    p: &DisParams,
-    l0: &DisLevel,
-    l1: &DisLevel,
-    ux: &[f32],
-    uy: &[f32],
-) -> (Vec<f32>, Vec<f32>) {
+fn inverse_search(p: &DisParams, l0: &DisLevel, l1: &DisLevel, ux: &[f32], uy: &[f32]) -> (Scratch, Scratch) {
     let (ws, hs, psz, pstr) = (l0.ws, l0.hs, p.patch_size, p.patch_stride);
     let psz2 = psz / 2;
     let mut s = vec![[0f32; 2]; ws * hs];
@@ -805,12 +1022,16 @@ fn inverse_search(
                 }
             }
         });
-    s.into_iter().map(|v| (v[0], v[1])).unzip()
+    let (mut sx, mut sy) = (Scratch::overwritten(s.len()), Scratch::overwritten(s.len()));
+    for ((x, y), v) in sx.iter_mut().zip(sy.iter_mut()).zip(&s) {
+        (*x, *y) = (v[0], v[1]);
+    }
+    (sx, sy)
 }
 
 /// OpenCV's `Densification_ParBody`: weighted average of the covering patches' vectors.
 #[inline(never)] // a phase of its own in profiles
-fn densify(p: &DisParams, l0: &DisLevel, l1: &DisLevel, sx: &[f32], sy: &[f32]) -> (Vec<f32>, Vec<f32>) {
+fn densify(p: &DisParams, l0: &DisLevel, l1: &DisLevel, sx: &[f32], sy: &[f32]) -> (Scratch, Scratch) {
     let (w, h, ws, hs) = (l0.w, l0.h, l0.ws, l0.hs);
     let (psz, pstr) = (p.patch_size, p.patch_stride);
     // The patches covering index i start in (i - psz, i]; at the far edge OpenCV keeps the last.
@@ -821,29 +1042,44 @@ fn densify(p: &DisParams, l0: &DisLevel, l1: &DisLevel, sx: &[f32], sy: &[f32]) 
     };
     // The column ranges once, not per pixel (two integer divisions each).
     let columns: Vec<(usize, usize)> = (0..w).map(|j| range(j, ws)).collect();
-    let mut u = vec![0f32; w * h];
-    let mut v = vec![0f32; w * h];
+    let img1 = &l1.image_f[..];
+    let mut u = Scratch::overwritten(w * h);
+    let mut v = Scratch::overwritten(w * h);
     u.par_chunks_mut(w)
         .zip(v.par_chunks_mut(w))
         .enumerate()
         .with_min_len(rows_per_task(w))
-        .for_each(|(i, (ru, rv))| {
+        .for_each_init(Vec::new, |vertical, (i, (ru, rv))| {
             let (is0, is1) = range(i, hs);
             let i0_row = &l0.image_f[i * w..(i + 1) * w];
+            // The vertical half of each covering patch's bilinear sample depends on the row
+            // and the patch only: once per row, not once per pixel. Per patch: the offset of
+            // the sample's upper row, and the weights of its lower and upper rows.
+            vertical.clear();
+            vertical.extend((is0 * ws..(is1 + 1) * ws).map(|k| {
+                let im = (i as f32 + sy[k]).clamp(0.0, h as f32 - 1.0 - EPS);
+                // Clamped non-negative (a NaN gives 0 either way), so the truncation is the
+                // floor; through i32 it is one instruction.
+                let il = im as i32;
+                let (ilf, iuf) = (il as f32, il as f32 + 1.0);
+                (il as usize * w, im - ilf, iuf - im)
+            }));
             for (j, (&(js0, js1), &i0)) in columns.iter().zip(i0_row).enumerate() {
                 let (mut su, mut sv, mut sc) = (0f32, 0f32, 0f32);
                 for is in is0..=is1 {
                     for js in js0..=js1 {
                         let k = is * ws + js;
+                        let (row, fi, gi) = vertical[k - is0 * ws];
                         let jm = (j as f32 + sx[k]).clamp(0.0, w as f32 - 1.0 - EPS);
-                        let im = (i as f32 + sy[k]).clamp(0.0, h as f32 - 1.0 - EPS);
-                        let (jl, il) = (jm as usize, im as usize);
-                        let (ju, iu) = (jl + 1, il + 1);
-                        let px = |y: usize, x: usize| l1.image_f[y * w + x];
-                        let diff = (jm - jl as f32) * (im - il as f32) * px(iu, ju)
-                            + (ju as f32 - jm) * (im - il as f32) * px(iu, jl)
-                            + (jm - jl as f32) * (iu as f32 - im) * px(il, ju)
-                            + (ju as f32 - jm) * (iu as f32 - im) * px(il, jl)
+                        let jn = jm as i32;
+                        let jl = jn as f32;
+                        let ju = jl + 1.0;
+                        let base = row + jn as usize;
+                        let (top, bottom) = (&img1[base..base + 2], &img1[base + w..base + w + 2]);
+                        let diff = (jm - jl) * fi * bottom[1]
+                            + (ju - jm) * fi * bottom[0]
+                            + (jm - jl) * gi * top[1]
+                            + (ju - jm) * gi * top[0]
                             - i0;
                         let coef = 1.0 / diff.abs().max(1.0);
                         su += coef * sx[k];
@@ -862,8 +1098,8 @@ fn densify(p: &DisParams, l0: &DisLevel, l1: &DisLevel, sx: &[f32], sy: &[f32]) 
 /// `Sobel(ksize = 1)`, kernel `[-1, 0, 1]` without the 1/2 of a central difference. The
 /// refinement's linearisation `Iz + Ix du` therefore sees twice the true gradient and takes
 /// half a Gauss-Newton step per fixed-point iteration, as OpenCV does.
-fn central_diff(f: &[f32], w: usize, h: usize, along_x: bool) -> Vec<f32> {
-    let mut out = vec![0f32; w * h];
+fn central_diff(f: &[f32], w: usize, h: usize, along_x: bool) -> Scratch {
+    let mut out = Scratch::overwritten(w * h);
     out.par_chunks_mut(w)
         .enumerate()
         .with_min_len(rows_per_task(w))
@@ -892,14 +1128,42 @@ fn central_diff(f: &[f32], w: usize, h: usize, along_x: bool) -> Vec<f32> {
 /// OpenCV's `zeta^2` regulariser of the refinement's diagonal (zeta = 0.1).
 const ZETA_SQ: f32 = 0.1 * 0.1;
 
+/// The gradient-constancy products that do not depend on the increment, per pixel:
+/// `[xx xx / n1 + xy xy / n2, xx xy / n1 + xy yy / n2, xy xy / n1 + yy yy / n2,
+/// xx xz / n1 + xy yz / n2, xy xz / n1 + yy yz / n2]` with `h = [Ixx, Ixy, Iyy, Ixz, Iyz]` and
+/// `n1`, `n2` their normalisers. [`data_terms`] scales them by the robust weight; computing them
+/// once per scale instead of once per fixed-point iteration saves ten of its eighteen divisions
+/// and gives the same bits (the same operations on the same values).
+#[inline(always)]
+fn gradient_constancy_products(h: [f32; 5]) -> [f32; 5] {
+    let [xx, xy, yy, xz, yz] = h;
+    let n1 = xx * xx + xy * xy + ZETA_SQ;
+    let n2 = yy * yy + xy * xy + ZETA_SQ;
+    [
+        xx * xx / n1 + xy * xy / n2,
+        xx * xy / n1 + xy * yy / n2,
+        xy * xy / n1 + yy * yy / n2,
+        xx * xz / n1 + xy * yz / n2,
+        xy * xz / n1 + yy * yz / n2,
+    ]
+}
+
 /// One pixel's linearised data terms at the current increment (du, dv), before the
 /// smoothness: [a11, a12, a22, b1, b2] of the brightness-constancy term (image gradients
 /// g = [Ix, Iy, Iz]) plus the gradient-constancy term (second derivatives
-/// h = [Ixx, Ixy, Iyy, Ixz, Iyz]), each robustly weighted as OpenCV's `VariationalRefinement`
-/// does; `weights` = [delta / 2, gamma / 2, epsilon^2]. Shared by the fast path and its
-/// reference, which differ in memory layout only.
+/// h = [Ixx, Ixy, Iyy, Ixz, Iyz], `products` = [`gradient_constancy_products`] of them), each
+/// robustly weighted as OpenCV's `VariationalRefinement` does; `weights` = [delta / 2,
+/// gamma / 2, epsilon^2]. Shared by the fast path and its reference, which differ in memory
+/// layout only.
 #[inline(always)]
-fn data_terms(g: [f32; 3], h: [f32; 5], duk: f32, dvk: f32, weights: [f32; 3]) -> [f32; 5] {
+fn data_terms(
+    g: [f32; 3],
+    h: [f32; 5],
+    products: [f32; 5],
+    duk: f32,
+    dvk: f32,
+    weights: [f32; 3],
+) -> [f32; 5] {
     let [delta2, gamma2, eps_sq] = weights;
     let [gx, gy, gz] = g;
     let norm = gx * gx + gy * gy + ZETA_SQ;
@@ -918,19 +1182,20 @@ fn data_terms(g: [f32; 3], h: [f32; 5], duk: f32, dvk: f32, weights: [f32; 3]) -
     let rx = xz + xx * duk + xy * dvk;
     let ry = yz + xy * duk + yy * dvk;
     let wg = gamma2 / (rx * rx / n1 + ry * ry / n2 + eps_sq).sqrt();
-    m[0] += wg * (xx * xx / n1 + xy * xy / n2);
-    m[1] += wg * (xx * xy / n1 + xy * yy / n2);
-    m[2] += wg * (xy * xy / n1 + yy * yy / n2);
-    m[3] -= wg * (xx * xz / n1 + xy * yz / n2);
-    m[4] -= wg * (xy * xz / n1 + yy * yz / n2);
+    let [p0, p1, p2, p3, p4] = products;
+    m[0] += wg * p0;
+    m[1] += wg * p1;
+    m[2] += wg * p2;
+    m[3] -= wg * p3;
+    m[4] -= wg * p4;
     m
 }
 
 /// `l1`'s image warped by the flow (u, v): bilinear, with a replicated border. The data term
 /// of the variational refinement and of its plain reference both linearise around it.
-fn warped_by_flow(l1: &DisLevel, u: &[f32], v: &[f32]) -> Vec<f32> {
+fn warped_by_flow(l1: &DisLevel, u: &[f32], v: &[f32]) -> Scratch {
     let (w, h) = (l1.w, l1.h);
-    let mut warped = vec![0f32; w * h];
+    let mut warped = Scratch::overwritten(w * h);
     warped
         .par_chunks_mut(w)
         .enumerate()
@@ -940,9 +1205,11 @@ fn warped_by_flow(l1: &DisLevel, u: &[f32], v: &[f32]) -> Vec<f32> {
                 let k = y * w + x;
                 let sx = (x as f32 + u[k]).clamp(0.0, (w - 1) as f32);
                 let sy = (y as f32 + v[k]).clamp(0.0, (h - 1) as f32);
-                let (x0, y0) = (sx as usize, sy as usize);
-                let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+                // Through i32: one instruction each way (usize conversions need range fix-ups).
+                let (x0, y0) = (sx as i32, sy as i32);
                 let (fx, fy) = (sx - x0 as f32, sy - y0 as f32);
+                let (x0, y0) = (x0 as usize, y0 as usize);
+                let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
                 let px = |yy: usize, xx: usize| l1.image_f[yy * w + xx];
                 *o = (1.0 - fy) * ((1.0 - fx) * px(y0, x0) + fx * px(y0, x1))
                     + fy * ((1.0 - fx) * px(y1, x0) + fx * px(y1, x1));
@@ -972,87 +1239,108 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
     let i1w = warped_by_flow(l1, u, v);
     let (i0x, i0y) = (central_diff(i0, w, h, true), central_diff(i0, w, h, false));
     let (i1x, i1y) = (central_diff(&i1w, w, h, true), central_diff(&i1w, w, h, false));
-    let ix: Vec<f32> = i0x.iter().zip(&i1x).map(|(a, b)| 0.5 * (a + b)).collect();
-    let iy: Vec<f32> = i0y.iter().zip(&i1y).map(|(a, b)| 0.5 * (a + b)).collect();
-    let iz: Vec<f32> = i1w.iter().zip(i0).map(|(a, b)| a - b).collect();
+    let ix = zip_map(&i0x, &i1x, w, |a, b| 0.5 * (a + b));
+    let iy = zip_map(&i0y, &i1y, w, |a, b| 0.5 * (a + b));
+    let iz = zip_map(&i1w, i0, w, |a, b| a - b);
     let ixx = central_diff(&ix, w, h, true);
     let ixy = central_diff(&ix, w, h, false);
     let iyy = central_diff(&iy, w, h, false);
-    let ixz: Vec<f32> = i1x.iter().zip(&i0x).map(|(a, b)| a - b).collect();
-    let iyz: Vec<f32> = i1y.iter().zip(&i0y).map(|(a, b)| a - b).collect();
+    let ixz = zip_map(&i1x, &i0x, w, |a, b| a - b);
+    let iyz = zip_map(&i1y, &i0y, w, |a, b| a - b);
 
     let rb = RedBlack::new(w, h);
     let arch = pulp::Arch::new();
     // Per colour: the derivatives [Ix, Iy, Iz, Ixx, Ixy, Iyy, Ixz, Iyz] and the base flow, all
     // zero in the padding (every weight that reads the padding is zero too).
-    let derivs: Vec<[Vec<f32>; 2]> = [&ix, &iy, &iz, &ixx, &ixy, &iyy, &ixz, &iyz]
+    let derivs: Vec<[Scratch; 2]> = [&ix, &iy, &iz, &ixx, &ixy, &iyy, &ixz, &iyz]
         .par_iter()
         .map(|f| rb.split_plain(f))
         .collect();
     let (base_u, base_v) = rayon::join(|| rb.split_plain(u), || rb.split_plain(v));
     let len = rb.len();
-    let zeros = || [vec![0f32; len], vec![0f32; len]];
+    // Per colour, the gradient-constancy products (zero in the padding).
+    let products: Vec<[Scratch; 5]> = (0..2)
+        .into_par_iter()
+        .map(|c| {
+            let mut out = [(); 5].map(|()| Scratch::overwritten(len));
+            let [o0, o1, o2, o3, o4] = &mut out;
+            let h = [3, 4, 5, 6, 7].map(|k| &derivs[k][c][..]);
+            arch.dispatch(|| products_of(h, o0, o1, o2, o3, o4));
+            out
+        })
+        .collect();
+    let zeros = || [Scratch::zeros(len), Scratch::zeros(len)];
     let (mut du, mut dv) = (zeros(), zeros());
     let (mut wr, mut wd) = (zeros(), zeros());
-    let mut consts = [vec![0f32; 5 * len], vec![0f32; 5 * len]];
+    let mut consts = [Scratch::zeros(5 * len), Scratch::zeros(5 * len)];
     let l = rb.stride;
     let task = rows_per_task(w);
     for _ in 0..p.variational_refinement_iterations {
         // Robust smoothness weights from forward differences of the full flow u + du, as the
         // right and down edge weights of each pixel.
+        // One task and one `pulp` dispatch per `task` rows (per row, they cost about as much
+        // as a short row's work).
         for (c, (wr_c, wd_c)) in wr.iter_mut().zip(wd.iter_mut()).enumerate() {
-            wr_c.par_chunks_mut(l)
-                .zip(wd_c.par_chunks_mut(l))
+            wr_c[l..l * (h + 1)]
+                .par_chunks_mut(l * task)
+                .zip(wd_c[l..l * (h + 1)].par_chunks_mut(l * task))
                 .enumerate()
-                .skip(1)
-                .take(h)
-                .with_min_len(task)
-                .for_each(|(py, (rr, rd))| {
-                    let y = py - 1;
-                    let (pp, n) = rb.row_span(y, c);
-                    let cells = Cells { stride: l, n };
-                    // Centre, right and down neighbours: base and increment.
-                    let row = SmoothnessRow {
-                        u: cells.centre_right_down(&base_u, &du, c, pp, py),
-                        v: cells.centre_right_down(&base_v, &dv, c, pp, py),
-                        alpha2,
-                        eps_sq,
-                    };
-                    let (rr, rd) = (&mut rr[1..=n], &mut rd[1..=n]);
-                    arch.dispatch(Kernel::Weights(&row, rr, rd));
-                    row.edges(y + 1 == h, n > 0 && 2 * (n - 1) + pp == w - 1, rr, rd);
+                .for_each(|(t, (rrs, rds))| {
+                    arch.dispatch(|| {
+                        for (r, (rr, rd)) in rrs.chunks_exact_mut(l).zip(rds.chunks_exact_mut(l)).enumerate()
+                        {
+                            let py = 1 + t * task + r;
+                            let y = py - 1;
+                            let (pp, n) = rb.row_span(y, c);
+                            let cells = Cells { stride: l, n };
+                            // Centre, right and down neighbours: base and increment.
+                            let row = SmoothnessRow {
+                                u: cells.centre_right_down(&base_u, &du, c, pp, py),
+                                v: cells.centre_right_down(&base_v, &dv, c, pp, py),
+                                alpha2,
+                                eps_sq,
+                            };
+                            let (rr, rd) = (&mut rr[1..=n], &mut rd[1..=n]);
+                            row.weights(rr, rd);
+                            row.edges(y + 1 == h, n > 0 && 2 * (n - 1) + pp == w - 1, rr, rd);
+                        }
+                    });
                 });
         }
         // Data term linearised about the current increment, plus the smoothness of the base
         // flow, folded into constants: [b1, b2, a12, 1 / (a11 + sum w), 1 / (a22 + sum w)].
         for (c, k_c) in consts.iter_mut().enumerate() {
             let o = 1 - c;
-            k_c.par_chunks_mut(5 * l)
+            k_c[5 * l..5 * l * (h + 1)]
+                .par_chunks_mut(5 * l * task)
                 .enumerate()
-                .skip(1)
-                .take(h)
-                .with_min_len(task)
-                .for_each(|(py, block)| {
-                    let (pp, n) = rb.row_span(py - 1, c);
-                    let cells = Cells { stride: l, n };
-                    let d = |k: usize| cells.of(&derivs[k][c], py, 1);
-                    let row = SystemRow {
-                        g: [d(0), d(1), d(2)],
-                        hh: [d(3), d(4), d(5), d(6), d(7)],
-                        du: cells.of(&du[c], py, 1),
-                        dv: cells.of(&dv[c], py, 1),
-                        edges: [
-                            cells.of(&wr[c], py, 1),
-                            cells.of(&wr[o], py, pp),
-                            cells.of(&wd[c], py, 1),
-                            cells.of(&wd[o], py - 1, 1),
-                        ],
-                        u: cells.neighbours(&base_u, c, pp, py),
-                        v: cells.neighbours(&base_v, c, pp, py),
-                        weights: [delta2, gamma2, eps_sq],
-                    };
-                    let [b1, b2, a12, i11, i22] = five_planes(block, l, n);
-                    arch.dispatch(Kernel::Constants(&row, [b1, b2, a12, i11, i22]));
+                .for_each(|(t, blocks)| {
+                    arch.dispatch(|| {
+                        for (r, block) in blocks.chunks_exact_mut(5 * l).enumerate() {
+                            let py = 1 + t * task + r;
+                            let (pp, n) = rb.row_span(py - 1, c);
+                            let cells = Cells { stride: l, n };
+                            let d = |k: usize| cells.of(&derivs[k][c], py, 1);
+                            let row = SystemRow {
+                                g: [d(0), d(1), d(2)],
+                                hh: [d(3), d(4), d(5), d(6), d(7)],
+                                products: [0, 1, 2, 3, 4].map(|k| cells.of(&products[c][k], py, 1)),
+                                du: cells.of(&du[c], py, 1),
+                                dv: cells.of(&dv[c], py, 1),
+                                edges: [
+                                    cells.of(&wr[c], py, 1),
+                                    cells.of(&wr[o], py, pp),
+                                    cells.of(&wd[c], py, 1),
+                                    cells.of(&wd[o], py - 1, 1),
+                                ],
+                                u: cells.neighbours(&base_u, c, pp, py),
+                                v: cells.neighbours(&base_v, c, pp, py),
+                                weights: [delta2, gamma2, eps_sq],
+                            };
+                            let [b1, b2, a12, i11, i22] = five_planes(block, l, n);
+                            row.constants(b1, b2, a12, i11, i22);
+                        }
+                    });
                 });
         }
         red_black_sor(
@@ -1068,11 +1356,11 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
             OMEGA,
         );
     }
-    let (mut pu, mut pv) = (vec![0f32; w * h], vec![0f32; w * h]);
+    let (mut pu, mut pv) = (Scratch::overwritten(w * h), Scratch::overwritten(w * h));
     rayon::join(|| rb.merge_plain(&du, &mut pu), || rb.merge_plain(&dv, &mut pv));
     u.par_iter_mut()
         .zip(v.par_iter_mut())
-        .zip(pu.par_iter().zip(&pv))
+        .zip(pu.par_iter().zip(&pv[..]))
         .with_min_len(1 << 14)
         .for_each(|((a, b), (c, d))| {
             *a += c;
@@ -1160,11 +1448,13 @@ fn five_planes(block: &mut [f32], stride: usize, n: usize) -> [&mut [f32]; 5] {
     [p0, p1, p2, p3, p4].map(|p| &mut p[1..=n])
 }
 
-/// One colour row's inputs for the linear system: the derivatives, the increments, the edge
+/// One colour row's inputs for the linear system: the derivatives and their
+/// [`gradient_constancy_products`], the increments, the edge
 /// weights (right, left, down, up) and the base flow (centre, right, left, down, up).
 struct SystemRow<'a> {
     g: [&'a [f32]; 3],
     hh: [&'a [f32]; 5],
+    products: [&'a [f32]; 5],
     du: &'a [f32],
     dv: &'a [f32],
     edges: [&'a [f32]; 4],
@@ -1182,6 +1472,7 @@ impl SystemRow<'_> {
         let (b2, a12, i11, i22) = (&mut b2[..n], &mut a12[..n], &mut i11[..n], &mut i22[..n]);
         let [gx, gy, gz] = self.g.map(|s| &s[..n]);
         let [xx, xy, yy, xz, yz] = self.hh.map(|s| &s[..n]);
+        let [p0, p1, p2, p3, p4] = self.products.map(|s| &s[..n]);
         let [er, el, ed, eu] = self.edges.map(|s| &s[..n]);
         let [uc, ur, ul, ud, uu] = self.u.map(|s| &s[..n]);
         let [vc, vr, vl, vd, vu] = self.v.map(|s| &s[..n]);
@@ -1190,6 +1481,7 @@ impl SystemRow<'_> {
             let m = data_terms(
                 [gx[x], gy[x], gz[x]],
                 [xx[x], xy[x], yy[x], xz[x], yz[x]],
+                [p0[x], p1[x], p2[x], p3[x], p4[x]],
                 dus[x],
                 dvs[x],
                 self.weights,
@@ -1231,9 +1523,9 @@ struct SorSystem<'a> {
 /// The same system on the red-black split, per colour: the edge weights, and the constants as
 /// rows of five planes (plane `k` of padded row `r` at `(5 r + k) * stride`).
 struct SorPlanes<'a> {
-    wr: &'a [Vec<f32>; 2],
-    wd: &'a [Vec<f32>; 2],
-    consts: &'a [Vec<f32>; 2],
+    wr: &'a [Scratch; 2],
+    wd: &'a [Scratch; 2],
+    consts: &'a [Scratch; 2],
 }
 
 /// The red-black split of a `w x h` plane (OpenCV's `RedBlackBuffer`): colour `c` holds the
@@ -1268,8 +1560,8 @@ impl RedBlack {
     }
 
     /// Colour `c` of a plane whose pixel (x, y) is at `offset + y * row + x`, zero-padded.
-    fn split_from(&self, c: usize, src: &[f32], row: usize, offset: usize) -> Vec<f32> {
-        let mut out = vec![0f32; self.len()];
+    fn split_from(&self, c: usize, src: &[f32], row: usize, offset: usize) -> Scratch {
+        let mut out = Scratch::zeros(self.len());
         out.par_chunks_mut(self.stride)
             .skip(1)
             .take(self.h)
@@ -1286,12 +1578,12 @@ impl RedBlack {
     }
 
     /// Both colours of an unpadded plane (`y * w + x`).
-    fn split_plain(&self, plane: &[f32]) -> [Vec<f32>; 2] {
+    fn split_plain(&self, plane: &[f32]) -> [Scratch; 2] {
         [0, 1].map(|c| self.split_from(c, plane, self.w, 0))
     }
 
     /// Both colours back into an unpadded plane.
-    fn merge_plain(&self, split: &[Vec<f32>; 2], out: &mut [f32]) {
+    fn merge_plain(&self, split: &[Scratch; 2], out: &mut [f32]) {
         out.par_chunks_mut(self.w)
             .enumerate()
             .with_min_len(rows_per_task(self.w))
@@ -1334,53 +1626,113 @@ fn red_black_sor(
     arch: &pulp::Arch,
     rb: &RedBlack,
     sys: &SorPlanes<'_>,
-    [u, v]: [&mut [Vec<f32>; 2]; 2],
+    [u, v]: [&mut [Scratch; 2]; 2],
     iterations: usize,
     omega: f32,
 ) {
     let l = rb.stride;
+    let rows = rows_per_task(rb.w);
+    let interior = l..l * (rb.h + 1);
     for _ in 0..iterations {
         for c in 0..2 {
             let o = 1 - c;
             let (cur_u, other_u) = split_pair(u, c);
             let (cur_v, other_v) = split_pair(v, c);
-            let (owr, owd) = (&sys.wr[o], &sys.wd[o]);
-            let (cwr, cwd) = (&sys.wr[c], &sys.wd[c]);
-            let k = &sys.consts[c];
-            cur_u
-                .par_chunks_mut(l)
-                .zip(cur_v.par_chunks_mut(l))
+            let colour = SweepColour {
+                rb,
+                c,
+                // Right, left, down, up.
+                edge_planes: [&sys.wr[c], &sys.wr[o], &sys.wd[c], &sys.wd[o]],
+                other_u,
+                other_v,
+                consts: &sys.consts[c],
+                omega,
+            };
+            // One task and one dispatch per `rows` rows: per row, both cost about as much as
+            // the sweep of a short row itself.
+            cur_u[interior.clone()]
+                .par_chunks_mut(l * rows)
+                .zip(cur_v[interior.clone()].par_chunks_mut(l * rows))
                 .enumerate()
-                .skip(1)
-                .take(rb.h)
-                .with_min_len(rows_per_task(rb.w))
-                .for_each(|(py, (ru, rv))| {
-                    let (p, n) = rb.row_span(py - 1, c);
-                    let cells = Cells { stride: l, n };
-                    let at = |a, r, from| cells.of(a, r, from);
-                    let kr = &k[5 * l * py..5 * l * (py + 1)];
-                    let plane = |i: usize| &kr[i * l + 1..=i * l + n];
-                    let row = SorRow {
-                        // Right, left, down, up.
-                        edges: [at(cwr, py, 1), at(owr, py, p), at(cwd, py, 1), at(owd, py - 1, 1)],
-                        u: [
-                            at(other_u, py, p + 1),
-                            at(other_u, py, p),
-                            at(other_u, py + 1, 1),
-                            at(other_u, py - 1, 1),
-                        ],
-                        v: [
-                            at(other_v, py, p + 1),
-                            at(other_v, py, p),
-                            at(other_v, py + 1, 1),
-                            at(other_v, py - 1, 1),
-                        ],
-                        consts: [plane(0), plane(1), plane(2), plane(3), plane(4)],
-                        omega,
-                    };
-                    let (ru, rv) = (&mut ru[1..=n], &mut rv[1..=n]);
-                    arch.dispatch(SweepKernel { row: &row, ru, rv });
+                .for_each(|(t, (ru, rv))| {
+                    arch.dispatch(SweepRows {
+                        colour: &colour,
+                        first_row: 1 + t * rows,
+                        ru,
+                        rv,
+                    });
                 });
+        }
+    }
+}
+
+/// One colour's half-sweep inputs: the edge weight planes (right, left, down, up, the left
+/// and up ones of the other colour), the other colour's increments and this colour's
+/// constants.
+struct SweepColour<'a> {
+    rb: &'a RedBlack,
+    c: usize,
+    edge_planes: [&'a [f32]; 4],
+    other_u: &'a [f32],
+    other_v: &'a [f32],
+    consts: &'a [f32],
+    omega: f32,
+}
+
+/// Padded rows `first_row..` of colour `c`'s increments (`ru`, `rv` hold whole padded rows).
+struct SweepRows<'a, 'b> {
+    colour: &'a SweepColour<'b>,
+    first_row: usize,
+    ru: &'a mut [f32],
+    rv: &'a mut [f32],
+}
+
+impl pulp::WithSimd for SweepRows<'_, '_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, simd: S) {
+        let SweepColour {
+            rb,
+            c,
+            edge_planes: [cwr, owr, cwd, owd],
+            other_u,
+            other_v,
+            consts: k,
+            omega,
+        } = *self.colour;
+        let l = rb.stride;
+        for (r, (ru, rv)) in self
+            .ru
+            .chunks_exact_mut(l)
+            .zip(self.rv.chunks_exact_mut(l))
+            .enumerate()
+        {
+            let py = self.first_row + r;
+            let (p, n) = rb.row_span(py - 1, c);
+            let cells = Cells { stride: l, n };
+            let at = |a, r, from| cells.of(a, r, from);
+            let kr = &k[5 * l * py..5 * l * (py + 1)];
+            let plane = |i: usize| &kr[i * l + 1..=i * l + n];
+            let row = SorRow {
+                edges: [at(cwr, py, 1), at(owr, py, p), at(cwd, py, 1), at(owd, py - 1, 1)],
+                u: [
+                    at(other_u, py, p + 1),
+                    at(other_u, py, p),
+                    at(other_u, py + 1, 1),
+                    at(other_u, py - 1, 1),
+                ],
+                v: [
+                    at(other_v, py, p + 1),
+                    at(other_v, py, p),
+                    at(other_v, py + 1, 1),
+                    at(other_v, py - 1, 1),
+                ],
+                consts: [plane(0), plane(1), plane(2), plane(3), plane(4)],
+                omega,
+            };
+            let (ru, rv) = (&mut ru[1..=n], &mut rv[1..=n]);
+            SweepKernel { row: &row, ru, rv }.with_simd(simd);
         }
     }
 }
@@ -1466,26 +1818,34 @@ impl pulp::WithSimd for SweepKernel<'_, '_> {
             ru[j] = nu;
         }
         let done = n - S::as_simd_f32s(&self.ru[..n]).1.len();
-        r.sweep(done, &mut self.ru[done..], &mut self.rv[done..n]);
+        // The tail (its slicing costs about as much as a few vectors, so only when there is one).
+        if done < n {
+            r.sweep(done, &mut self.ru[done..], &mut self.rv[done..n]);
+        }
     }
 }
 
-/// The refinement's row kernels, run through `pulp` so that they are compiled (and vectorised)
-/// for the best instruction set the CPU has; the arithmetic is the same on every path.
-enum Kernel<'a, 'b> {
-    Weights(&'a SmoothnessRow<'b>, &'a mut [f32], &'a mut [f32]),
-    Constants(&'a SystemRow<'b>, [&'a mut [f32]; 5]),
-}
-
-impl pulp::WithSimd for Kernel<'_, '_> {
-    type Output = ();
-
-    #[inline(always)]
-    fn with_simd<S: pulp::Simd>(self, _simd: S) {
-        match self {
-            Self::Weights(row, wr, wd) => row.weights(wr, wd),
-            Self::Constants(row, [b1, b2, a12, i11, i22]) => row.constants(b1, b2, a12, i11, i22),
-        }
+/// [`gradient_constancy_products`] cell by cell; separate outputs, as
+/// [`SystemRow::constants`], so that the loop vectorises.
+#[inline(always)]
+fn products_of(
+    h: [&[f32]; 5],
+    o0: &mut [f32],
+    o1: &mut [f32],
+    o2: &mut [f32],
+    o3: &mut [f32],
+    o4: &mut [f32],
+) {
+    let n = o0.len();
+    let [xx, xy, yy, xz, yz] = h.map(|s| &s[..n]);
+    let (o1, o2, o3, o4) = (&mut o1[..n], &mut o2[..n], &mut o3[..n], &mut o4[..n]);
+    for x in 0..n {
+        let p = gradient_constancy_products([xx[x], xy[x], yy[x], xz[x], yz[x]]);
+        o0[x] = p[0];
+        o1[x] = p[1];
+        o2[x] = p[2];
+        o3[x] = p[3];
+        o4[x] = p[4];
     }
 }
 
@@ -1505,8 +1865,8 @@ impl Cells {
     /// lower neighbours, each as (base, increment).
     fn centre_right_down<'a>(
         &self,
-        base: &'a [Vec<f32>; 2],
-        inc: &'a [Vec<f32>; 2],
+        base: &'a [Scratch; 2],
+        inc: &'a [Scratch; 2],
         c: usize,
         p: usize,
         py: usize,
@@ -1521,7 +1881,7 @@ impl Cells {
 
     /// Colour `c`'s row `py` (first column `p`) and its right, left, lower and upper
     /// neighbours from the other colour.
-    fn neighbours<'a>(&self, planes: &'a [Vec<f32>; 2], c: usize, p: usize, py: usize) -> [&'a [f32]; 5] {
+    fn neighbours<'a>(&self, planes: &'a [Scratch; 2], c: usize, p: usize, py: usize) -> [&'a [f32]; 5] {
         let o = 1 - c;
         [
             self.of(&planes[c], py, 1),
@@ -1534,7 +1894,7 @@ impl Cells {
 }
 
 /// `(&mut planes[c], &planes[1 - c])`.
-fn split_pair(planes: &mut [Vec<f32>; 2], c: usize) -> (&mut [f32], &[f32]) {
+fn split_pair(planes: &mut [Scratch; 2], c: usize) -> (&mut [f32], &[f32]) {
     let (a, b) = planes.split_at_mut(1);
     if c == 0 {
         (&mut a[0], &b[0])
@@ -1599,7 +1959,7 @@ fn variational_refinement_reference(
     );
     let ix: Vec<f32> = i0x.iter().zip(&i1x).map(|(a, b)| 0.5 * (a + b)).collect();
     let iy: Vec<f32> = i0y.iter().zip(&i1y).map(|(a, b)| 0.5 * (a + b)).collect();
-    let iz: Vec<f32> = i1w.iter().zip(i0).map(|(a, b)| a - b).collect();
+    let iz: Vec<f32> = i1w.iter().zip(i0.iter()).map(|(a, b)| a - b).collect();
     let ixx = central_diff_reference(&ix, w, h, true);
     let ixy = central_diff_reference(&ix, w, h, false);
     let iyy = central_diff_reference(&iy, w, h, false);
@@ -1654,9 +2014,11 @@ fn variational_refinement_reference(
             for (x, out) in row.iter_mut().enumerate() {
                 let (k, kp) = (y * w + x, (y + 1) * pw + x + 1);
                 let (duk, dvk) = (du[kp], dv[kp]);
+                let hk = [ixx[k], ixy[k], iyy[k], ixz[k], iyz[k]];
                 let m = data_terms(
                     [ix[k], iy[k], iz[k]],
-                    [ixx[k], ixy[k], iyy[k], ixz[k], iyz[k]],
+                    hk,
+                    gradient_constancy_products(hk),
                     duk,
                     dvk,
                     [delta2, gamma2, eps_sq],
@@ -1804,6 +2166,152 @@ mod tests {
     use super::*;
 
     #[test]
+    fn scratch_planes_are_reused_and_zeros_are_zero() {
+        let mut a = Scratch::zeros(10_000);
+        assert!(a.iter().all(|&x| x == 0.0));
+        a.fill(7.0);
+        let ptr = a.as_ptr();
+        drop(a);
+        // The same buffer comes back (same thread), cleared for `zeros`...
+        let b = Scratch::zeros(9000);
+        assert_eq!(b.as_ptr(), ptr);
+        assert_eq!(b.len(), 9000);
+        assert!(b.iter().all(|&x| x == 0.0));
+        drop(b);
+        // ... and with its old values, at the asked length, for `overwritten`.
+        let mut c = Scratch::overwritten(10_000);
+        assert_eq!((c.as_ptr(), c.len()), (ptr, 10_000));
+        c.fill(3.0);
+        drop(c);
+        // A much smaller request does not take a large buffer.
+        let d = Scratch::overwritten(10);
+        assert_ne!(d.as_ptr(), ptr);
+        assert_eq!(d.len(), 10);
+        // Clones are independent copies.
+        let e = d.clone();
+        assert_eq!(*e, *d);
+        assert_ne!(e.as_ptr(), d.as_ptr());
+    }
+
+    #[test]
+    fn sobel_and_patch_sums_match_plain_loops() {
+        for (w, h) in [(1usize, 3usize), (2, 2), (3, 5), (17, 11), (24, 20)] {
+            let img = GrayImage::from_fn(w, h, |x, y| ((x * 97 + y * 57 + x * y * 13) % 256) as u8);
+            let (mut gx, mut gy) = (vec![0i16; w * h], vec![0i16; w * h]);
+            for y in 0..h {
+                sobel_row_i16(&img, y, &mut gx[y * w..(y + 1) * w], &mut gy[y * w..(y + 1) * w]);
+            }
+            let at = |x: isize, y: isize| i32::from(img.get(reflect101(x, w), reflect101(y, h)));
+            for y in 0..h as isize {
+                for x in 0..w as isize {
+                    let want_x = (at(x + 1, y - 1) - at(x - 1, y - 1))
+                        + 2 * (at(x + 1, y) - at(x - 1, y))
+                        + (at(x + 1, y + 1) - at(x - 1, y + 1));
+                    let want_y = (at(x - 1, y + 1) + 2 * at(x, y + 1) + at(x + 1, y + 1))
+                        - (at(x - 1, y - 1) + 2 * at(x, y - 1) + at(x + 1, y - 1));
+                    let k = y as usize * w + x as usize;
+                    assert_eq!(
+                        (i32::from(gx[k]), i32::from(gy[k])),
+                        (want_x, want_y),
+                        "{w}x{h} ({x}, {y})"
+                    );
+                }
+            }
+            for (psz, stride) in [(2usize, 1usize), (3, 2), (8, 4), (8, 3)] {
+                if w < psz || h < psz {
+                    continue;
+                }
+                let (ws, hs) = (1 + (w - psz) / stride, 1 + (h - psz) / stride);
+                let t = patch_tensor_sums(&gx, &gy, w, psz, stride, (ws, hs));
+                for (k, got) in t.iter().enumerate() {
+                    let (i0, j0) = ((k / ws) * stride, (k % ws) * stride);
+                    let mut s = [0i64; 5];
+                    for i in i0..i0 + psz {
+                        for j in j0..j0 + psz {
+                            let (x, y) = (i64::from(gx[i * w + j]), i64::from(gy[i * w + j]));
+                            s = [s[0] + x * x, s[1] + y * y, s[2] + x * y, s[3] + x, s[4] + y];
+                        }
+                    }
+                    assert_eq!(
+                        *got,
+                        s.map(|v| v as f32),
+                        "{w}x{h} psz {psz} stride {stride} patch {k}"
+                    );
+                }
+            }
+        }
+    }
+
+    /// The densification pixel by pixel and patch by patch (OpenCV's loop), for the test below.
+    fn densify_reference(
+        p: &DisParams,
+        l0: &DisLevel,
+        l1: &DisLevel,
+        sx: &[f32],
+        sy: &[f32],
+    ) -> Vec<[f32; 2]> {
+        let (w, h, ws, hs) = (l0.w, l0.h, l0.ws, l0.hs);
+        let (psz, pstr) = (p.patch_size, p.patch_stride);
+        let range = |i: usize, n: usize| {
+            let end = (i / pstr).min(n - 1);
+            let start = if i >= psz { (i - psz) / pstr + 1 } else { 0 };
+            (start.min(end), end)
+        };
+        let px = |y: usize, x: usize| l1.image_f[y * w + x];
+        let mut out = Vec::new();
+        for i in 0..h {
+            for j in 0..w {
+                let ((is0, is1), (js0, js1)) = (range(i, hs), range(j, ws));
+                let (mut su, mut sv, mut sc) = (0f32, 0f32, 0f32);
+                for is in is0..=is1 {
+                    for js in js0..=js1 {
+                        let k = is * ws + js;
+                        let jm = (j as f32 + sx[k]).clamp(0.0, w as f32 - 1.0 - EPS);
+                        let im = (i as f32 + sy[k]).clamp(0.0, h as f32 - 1.0 - EPS);
+                        let (jl, il) = (jm.floor() as usize, im.floor() as usize);
+                        let (ju, iu) = (jl + 1, il + 1);
+                        let diff = (jm - jl as f32) * (im - il as f32) * px(iu, ju)
+                            + (ju as f32 - jm) * (im - il as f32) * px(iu, jl)
+                            + (jm - jl as f32) * (iu as f32 - im) * px(il, ju)
+                            + (ju as f32 - jm) * (iu as f32 - im) * px(il, jl)
+                            - l0.image_f[i * w + j];
+                        let coef = 1.0 / diff.abs().max(1.0);
+                        su += coef * sx[k];
+                        sv += coef * sy[k];
+                        sc += coef;
+                    }
+                }
+                out.push([su / sc, sv / sc]);
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn densify_matches_the_plain_reference() {
+        for (w, h, stride) in [(37usize, 29usize, 4usize), (24, 16, 3), (8, 8, 8)] {
+            let a = GrayImage::from_fn(w, h, |x, y| ((x * 37 + y * 91 + x * y * 7) % 256) as u8);
+            let b = GrayImage::from_fn(w, h, |x, y| ((x * 41 + y * 83 + x * y * 5) % 256) as u8);
+            let p = DisParams {
+                patch_stride: stride,
+                ..DisParams::default()
+            };
+            let (l0, l1) = (DisLevel::new(&a, 8, stride), DisLevel::new(&b, 8, stride));
+            let n = l0.ws * l0.hs;
+            // Vectors that reach past every border, so the clamps are exercised too.
+            let sx: Vec<f32> = (0..n).map(|k| ((k * 13) % 29) as f32 * 0.9 - 12.3).collect();
+            let sy: Vec<f32> = (0..n).map(|k| ((k * 7) % 23) as f32 * -0.8 + 8.6).collect();
+            let (u, v) = densify(&p, &l0, &l1, &sx, &sy);
+            let got: Vec<[f32; 2]> = u.iter().zip(v.iter()).map(|(&a, &b)| [a, b]).collect();
+            assert_eq!(
+                got,
+                densify_reference(&p, &l0, &l1, &sx, &sy),
+                "{w}x{h} stride {stride}"
+            );
+        }
+    }
+
+    #[test]
     fn area_reduce_matches_a_plain_mean() {
         let img = GrayImage::from_fn(13, 9, |x, y| ((x * 29 + y * 53) % 256) as u8);
         for f in [2, 4] {
@@ -1868,6 +2376,8 @@ mod tests {
             (13, 10),
             (37, 9),
             (40, 4),
+            // Several tasks of `rows_per_task` rows.
+            (300, 40),
         ] {
             let pw = w + 2;
             let n = pw * (h + 2);
@@ -1913,7 +2423,7 @@ mod tests {
             let rb = RedBlack::new(w, h);
             let split = |f: &[f32]| [0, 1].map(|c| rb.split_from(c, f, pw, pw + 1));
             let (wr_s, wd_s) = (split(&wr), split(&wd));
-            let consts = [rb.split_rhs(0, &rhs), rb.split_rhs(1, &rhs)];
+            let consts = [0, 1].map(|c| Scratch::from_vec(rb.split_rhs(c, &rhs)));
             let (mut su, mut sv) = (split(&du), split(&dv));
             let planes = SorPlanes {
                 wr: &wr_s,
@@ -1977,7 +2487,7 @@ mod tests {
             let f: Vec<f32> = (0..w * h).map(|k| ((k * 31) % 19) as f32 * 0.7 - 4.0).collect();
             for along_x in [true, false] {
                 assert_eq!(
-                    central_diff(&f, w, h, along_x),
+                    *central_diff(&f, w, h, along_x),
                     central_diff_reference(&f, w, h, along_x),
                     "{w}x{h} {along_x}"
                 );
