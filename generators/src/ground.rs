@@ -30,7 +30,8 @@
 //! when read), a vectorised pass locates every sample (tile, texel index and bilinear weights;
 //! dispatched with [`pulp`] to the CPU's widest vectors) and a second pass does the lookups,
 //! keeping the current tile at hand so a lookup costs one compare (with the default 4
-//! samples, the four lookups of a pixel run side by side while they share a tile).
+//! samples, the four lookups of a pixel run side by side, four pixels a step, while they
+//! share a tile).
 //! [`GroundScene::render_reference`] is the same rule evaluated plainly, per sample in `f64`,
 //! and the tests hold the two together.
 //! Rows are rendered in parallel with rayon; every value is a pure function of the pixel and
@@ -639,8 +640,9 @@ fn lookup_quads(k: LookupQuads<'_>) {
                     std::array::from_fn(|s| quad_lerp(tile, quad[s].at[x], quad[s].wu[x], quad[s].wv[x]));
                 (((v[0] + v[1]) + v[2]) + v[3]) * k.scale
             };
-            // Two pixels a step: their dependency chains (index, texel loads, lerps, sum)
-            // are independent, so the CPU overlaps them; one pixel a step waited on each.
+            // Four pixels a step, then two: their dependency chains (index, texel loads,
+            // lerps, sum) are independent, so the CPU overlaps them; one pixel a step waited
+            // on each (9% slower at 1280x720).
             while x + 3 < n && in_tile(x) && in_tile(x + 1) && in_tile(x + 2) && in_tile(x + 3) {
                 let (a, b, c, d) = (pixel(x), pixel(x + 1), pixel(x + 2), pixel(x + 3));
                 acc[x] = a;
