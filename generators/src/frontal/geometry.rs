@@ -193,26 +193,36 @@ impl Entry {
 }
 
 impl Cylinder {
+    /// Where the horizontal motion `o + t (dx, dy)` (not both zero) is inside the cylinder's
+    /// circle: `(t_in, t_out)`, `None` when it misses the circle.
+    #[must_use]
+    #[inline(always)]
+    pub fn side_interval(&self, o: &Vector3<f64>, dx: f64, dy: f64) -> Option<(f64, f64)> {
+        let (px, py) = (o.x - self.north_m, o.y - self.east_m);
+        let a = dx * dx + dy * dy;
+        let c0 = px * px + py * py - self.radius_m * self.radius_m;
+        let b = px * dx + py * dy;
+        let disc = b * b - a * c0;
+        if disc < 0.0 {
+            return None;
+        }
+        let s = disc.sqrt();
+        Some(((-b - s) / a, (-b + s) / a))
+    }
+
     /// The ray parameter and face of the entry, `None` for a miss or a ray starting inside.
     #[must_use]
     #[inline(always)]
     pub fn entry(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<(f64, Entry)> {
-        let (px, py) = (o.x - self.north_m, o.y - self.east_m);
-        let a = d.x * d.x + d.y * d.y;
-        let c0 = px * px + py * py - self.radius_m * self.radius_m;
-        let (side_in, side_out) = if a == 0.0 {
-            if c0 > 0.0 {
+        let (side_in, side_out) = if d.x * d.x + d.y * d.y == 0.0 {
+            // A vertical ray: inside the circle or not at all.
+            let (px, py) = (o.x - self.north_m, o.y - self.east_m);
+            if px * px + py * py - self.radius_m * self.radius_m > 0.0 {
                 return None;
             }
             (f64::NEG_INFINITY, f64::INFINITY)
         } else {
-            let b = px * d.x + py * d.y;
-            let disc = b * b - a * c0;
-            if disc < 0.0 {
-                return None;
-            }
-            let s = disc.sqrt();
-            ((-b - s) / a, (-b + s) / a)
+            self.side_interval(o, d.x, d.y)?
         };
         let (z_in, z_out) = slab(o.z, d.z, -self.height_m, 0.0)?;
         let enter = side_in.max(z_in);
@@ -557,31 +567,12 @@ impl AzimuthIndex {
                 let near_m = self.near_m[i as usize];
                 let cand = match &world.solids[i as usize] {
                     Shape::Cylinder(c) => {
-                        let (px, py) = (o.x - c.north_m, o.y - c.east_m);
-                        let a = dx * dx + dy * dy;
-                        let c0 = px * px + py * py - c.radius_m * c.radius_m;
-                        let bq = px * dx + py * dy;
-                        let disc = bq * bq - a * c0;
-                        if disc < 0.0 {
-                            // A horizontal miss, but it still bounds the search like a
-                            // candidate does: keep it with an empty interval.
-                            (
-                                f64::INFINITY,
-                                f64::NEG_INFINITY,
-                                Entry::CylinderSide,
-                                -c.height_m,
-                                0.0,
-                            )
-                        } else {
-                            let sq = disc.sqrt();
-                            (
-                                (-bq - sq) / a,
-                                (-bq + sq) / a,
-                                Entry::CylinderSide,
-                                -c.height_m,
-                                0.0,
-                            )
-                        }
+                        // A horizontal miss still bounds the search like a candidate does:
+                        // it is kept with an empty interval.
+                        let (t0, t1) = c
+                            .side_interval(o, dx, dy)
+                            .unwrap_or((f64::INFINITY, f64::NEG_INFINITY));
+                        (t0, t1, Entry::CylinderSide, -c.height_m, 0.0)
                     }
                     Shape::Box(bx) => {
                         match (
@@ -925,7 +916,7 @@ impl AzimuthIndex {
     /// there: a rising ray hits when s > (z_top - o_z) / t_in, a descending one when
     /// s < (0 - o_z) / t_in. Widened by a relative 1e-9 (rounding is about 1e-16), the extreme
     /// thresholds over the candidates bound the blocked slopes; candidates the direction misses
-    /// horizontally (the same quadratic as [`Cylinder::entry`]) block no slope.
+    /// horizontally ([`Cylinder::side_interval`]) block no slope.
     #[must_use]
     pub fn unblocked_slopes(&self, world: &World, dx: f64, dy: f64) -> Option<(f64, f64)> {
         const MARGIN: f64 = 1e-9;
@@ -942,15 +933,9 @@ impl AzimuthIndex {
             if !(-c.height_m < o.z && o.z < 0.0) {
                 return None;
             }
-            let (px, py) = (o.x - c.north_m, o.y - c.east_m);
-            let a = dx * dx + dy * dy;
-            let c0 = px * px + py * py - c.radius_m * c.radius_m;
-            let bq = px * dx + py * dy;
-            let disc = bq * bq - a * c0;
-            if disc < 0.0 {
+            let Some((side_in, _)) = c.side_interval(o, dx, dy) else {
                 continue;
-            }
-            let side_in = (-bq - disc.sqrt()) / a;
+            };
             if !(side_in > 0.0) {
                 return None;
             }
