@@ -156,8 +156,6 @@ struct BandScratch {
     dy: Vec<f32>,
     /// Vertical box sums with `block_size / 2` reflected columns either side.
     column_sums: [Vec<f32>; 3],
-    /// Horizontal box sums of one row.
-    box_sums: [Vec<f32>; 3],
 }
 
 impl BandScratch {
@@ -172,7 +170,6 @@ impl BandScratch {
             dx: vec![0.0; w],
             dy: vec![0.0; w],
             column_sums: std::array::from_fn(|_| vec![0.0; bw]),
-            box_sums: std::array::from_fn(|_| vec![0.0; w]),
         }
     }
 }
@@ -221,7 +218,6 @@ fn response_band(band: ResponseBand<'_>) {
         dx,
         dy,
         column_sums: [sa, sb, sc],
-        box_sums: [aa, ab, ac],
     } = scratch;
     // Products of derivatives of the rows the band's boxes cover (OpenCV's anchor is the box
     // centre; rows beyond the image reflected).
@@ -246,43 +242,109 @@ fn response_band(band: ResponseBand<'_>) {
         // (the same sum as from 0.0: the products are non-negative, or enter squared), then
         // the margins get the reflected columns, so the horizontal sums read contiguous
         // slices.
-        let (ta, tb, tc) = (
-            &mut sa[half..half + w],
-            &mut sb[half..half + w],
-            &mut sc[half..half + w],
+        let products = [&xx[i * w..], &xy[i * w..], &yy[i * w..]];
+        column_box_sums(
+            products,
+            w,
+            block_size,
+            [
+                &mut sa[half..half + w],
+                &mut sb[half..half + w],
+                &mut sc[half..half + w],
+            ],
         );
-        ta.copy_from_slice(&xx[i * w..][..w]);
-        tb.copy_from_slice(&xy[i * w..][..w]);
-        tc.copy_from_slice(&yy[i * w..][..w]);
-        for r in i + 1..i + block_size {
-            let (pa, pb, pc) = (&xx[r * w..][..w], &xy[r * w..][..w], &yy[r * w..][..w]);
-            for x in 0..w {
-                ta[x] += pa[x];
-                tb[x] += pb[x];
-                tc[x] += pc[x];
-            }
-        }
         for s in [&mut *sa, &mut *sb, &mut *sc] {
             for i in (0..half).chain(half + w..bw) {
                 s[i] = s[half + reflect101(i as isize - half as isize, w)];
             }
         }
-        aa.copy_from_slice(&sa[..w]);
-        ab.copy_from_slice(&sb[..w]);
-        ac.copy_from_slice(&sc[..w]);
+        row_box_responses([&sa[..bw], &sb[..bw], &sc[..bw]], block_size, use_harris, k, row);
+    }
+}
+
+/// Lanes of the register-blocked box sums: a chunk's partial sums stay in one vector register
+/// while every row (or column offset) of the box is added, so each output is stored once
+/// instead of once per term (the stores, not the adds, bound the plain row-by-row loop).
+const BOX_LANES: usize = 8;
+
+/// The [`BOX_LANES`] values of `src` from `start`.
+#[inline(always)]
+fn lanes(src: &[f32], start: usize) -> [f32; BOX_LANES] {
+    let mut chunk = [0.0; BOX_LANES];
+    chunk.copy_from_slice(&src[start..start + BOX_LANES]);
+    chunk
+}
+
+/// Adds the first [`BOX_LANES`] values of `src` to `acc`, lane by lane.
+#[inline(always)]
+fn add_lanes(acc: &mut [f32; BOX_LANES], src: &[f32]) {
+    for (a, s) in acc.iter_mut().zip(&src[..BOX_LANES]) {
+        *a += s;
+    }
+}
+
+/// `out[c][x]` = the sum over rows `r = 0..rows` of `products[c][r * w + x]`, added in row
+/// order from row 0: the same sums, bit for bit, as accumulating whole rows in turn.
+#[inline(always)]
+fn column_box_sums(products: [&[f32]; 3], w: usize, rows: usize, out: [&mut [f32]; 3]) {
+    let [pa, pb, pc] = products;
+    let [oa, ob, oc] = out;
+    let (oa, ob, oc) = (&mut oa[..w], &mut ob[..w], &mut oc[..w]);
+    let full = w - w % BOX_LANES;
+    for x0 in (0..full).step_by(BOX_LANES) {
+        let (mut a, mut b, mut c) = (lanes(pa, x0), lanes(pb, x0), lanes(pc, x0));
+        for r in 1..rows {
+            add_lanes(&mut a, &pa[r * w + x0..]);
+            add_lanes(&mut b, &pb[r * w + x0..]);
+            add_lanes(&mut c, &pc[r * w + x0..]);
+        }
+        oa[x0..x0 + BOX_LANES].copy_from_slice(&a);
+        ob[x0..x0 + BOX_LANES].copy_from_slice(&b);
+        oc[x0..x0 + BOX_LANES].copy_from_slice(&c);
+    }
+    for x in full..w {
+        let (mut a, mut b, mut c) = (pa[x], pb[x], pc[x]);
+        for r in 1..rows {
+            a += pa[r * w + x];
+            b += pb[r * w + x];
+            c += pc[r * w + x];
+        }
+        (oa[x], ob[x], oc[x]) = (a, b, c);
+    }
+}
+
+/// The responses of one row from its vertical sums with their reflected margins
+/// (`sums[c].len() == row.len() + block_size - 1`): each horizontal box sum starts from its
+/// leftmost column and adds the others left to right, as a whole-row accumulation would.
+#[inline(always)]
+fn row_box_responses(sums: [&[f32]; 3], block_size: usize, use_harris: bool, k: f32, row: &mut [f32]) {
+    let [sa, sb, sc] = sums;
+    let w = row.len();
+    let (sa, sb, sc) = (
+        &sa[..w + block_size - 1],
+        &sb[..w + block_size - 1],
+        &sc[..w + block_size - 1],
+    );
+    let full = w - w % BOX_LANES;
+    for x0 in (0..full).step_by(BOX_LANES) {
+        let (mut a, mut b, mut c) = (lanes(sa, x0), lanes(sb, x0), lanes(sc, x0));
         for d in 1..block_size {
-            let (pa, pb, pc) = (&sa[d..d + w], &sb[d..d + w], &sc[d..d + w]);
-            let (aa, ab, ac) = (&mut aa[..w], &mut ab[..w], &mut ac[..w]);
-            for x in 0..w {
-                aa[x] += pa[x];
-                ab[x] += pb[x];
-                ac[x] += pc[x];
-            }
+            add_lanes(&mut a, &sa[x0 + d..]);
+            add_lanes(&mut b, &sb[x0 + d..]);
+            add_lanes(&mut c, &sc[x0 + d..]);
         }
-        let (aa, ab, ac) = (&aa[..w], &ab[..w], &ac[..w]);
-        for (x, out) in row.iter_mut().enumerate() {
-            *out = response(aa[x], ab[x], ac[x], use_harris, k);
+        for (l, out) in row[x0..x0 + BOX_LANES].iter_mut().enumerate() {
+            *out = response(a[l], b[l], c[l], use_harris, k);
         }
+    }
+    for (x, out) in row.iter_mut().enumerate().skip(full) {
+        let (mut a, mut b, mut c) = (sa[x], sb[x], sc[x]);
+        for d in 1..block_size {
+            a += sa[x + d];
+            b += sb[x + d];
+            c += sc[x + d];
+        }
+        *out = response(a, b, c, use_harris, k);
     }
 }
 
@@ -500,6 +562,66 @@ mod tests {
             let scale = slow.iter().fold(0f32, |m, v| m.max(v.abs()));
             for (a, b) in fast.iter().zip(&slow) {
                 assert!((a - b).abs() <= 1e-5 * scale, "{a} vs {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn register_blocked_box_sums_equal_whole_row_accumulation_bit_for_bit() {
+        // Widths with and without a tail past the last full chunk of lanes.
+        for (w, block) in [(37, 5), (16, 7), (5, 3), (64, 7)] {
+            let value = |c: usize, i: usize| ((i * 7919 + c * 104_729) % 1000) as f32 / 997.0 + 1e-3;
+            let planes: Vec<Vec<f32>> = (0..3)
+                .map(|c| (0..w * block).map(|i| value(c, i)).collect())
+                .collect();
+            let mut sums: Vec<Vec<f32>> = (0..3).map(|_| vec![0.0; w]).collect();
+            let [sa, sb, sc] = &mut sums[..] else {
+                unreachable!()
+            };
+            column_box_sums([&planes[0], &planes[1], &planes[2]], w, block, [sa, sb, sc]);
+            for (c, plane) in planes.iter().enumerate() {
+                let mut acc = plane[..w].to_vec();
+                for r in 1..block {
+                    for x in 0..w {
+                        acc[x] += plane[r * w + x];
+                    }
+                }
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(
+                    bits(&sums[c]),
+                    bits(&acc),
+                    "column sums, w {w}, block {block}, plane {c}"
+                );
+            }
+            // Horizontal: the margins are part of the input here.
+            let bw = w + block - 1;
+            let margins: Vec<Vec<f32>> = (0..3)
+                .map(|c| (0..bw).map(|i| value(c + 3, i)).collect())
+                .collect();
+            for harris in [false, true] {
+                let mut row = vec![0f32; w];
+                row_box_responses(
+                    [&margins[0], &margins[1], &margins[2]],
+                    block,
+                    harris,
+                    0.04,
+                    &mut row,
+                );
+                for x in 0..w {
+                    let total = |m: &[f32]| (1..block).fold(m[x], |acc, d| acc + m[x + d]);
+                    let want = response(
+                        total(&margins[0]),
+                        total(&margins[1]),
+                        total(&margins[2]),
+                        harris,
+                        0.04,
+                    );
+                    assert_eq!(
+                        row[x].to_bits(),
+                        want.to_bits(),
+                        "row, w {w}, block {block}, x {x}"
+                    );
+                }
             }
         }
     }

@@ -186,8 +186,22 @@ impl Level {
         padded.par_chunks_mut(stride).enumerate().for_each(|(py, row)| {
             let src = image.row(reflect101(py as isize - pad as isize, h));
             row[pad..pad + w].copy_from_slice(src);
-            for px in (0..pad).chain(pad + w..stride) {
-                row[px] = src[reflect101(px as isize - pad as isize, w)];
+            if pad < w {
+                // One reflection reaches every margin pixel: the margins are the mirrored
+                // runs next to the edge pixels (reflect-101), copied without per-pixel
+                // index arithmetic.
+                let (left, rest) = row.split_at_mut(pad);
+                let right = &mut rest[w..];
+                for (dst, &v) in left.iter_mut().rev().zip(&src[1..=pad]) {
+                    *dst = v;
+                }
+                for (dst, &v) in right.iter_mut().zip(src[w - 1 - pad..w - 1].iter().rev()) {
+                    *dst = v;
+                }
+            } else {
+                for px in (0..pad).chain(pad + w..stride) {
+                    row[px] = src[reflect101(px as isize - pad as isize, w)];
+                }
             }
         });
         if !derivatives {
@@ -1058,6 +1072,33 @@ mod tests {
         for (w, h) in [(31, 20), (32, 17), (5, 5), (1, 3), (2, 2), (3, 4), (4, 1), (6, 7)] {
             let img = texture(w, h);
             assert_eq!(pyr_down(&img), pyr_down_reference(&img));
+        }
+    }
+
+    #[test]
+    fn padded_levels_hold_the_reflect_101_image_in_their_margins() {
+        // Widths on both sides of the pad (the mirrored-run copy, its limit pad = w - 1, and
+        // the general fallback); pad = padded_win(win) + 1.
+        for (w, h, win) in [(40, 30, 9), (9, 9, 9), (12, 11, 11), (18, 12, 9), (23, 11, 7)] {
+            let img = texture(w, h);
+            let params = PyrLkParams {
+                win_size: win,
+                max_level: 0,
+                ..Default::default()
+            };
+            let pyr = LkPyramid::new("t", &img, &params).unwrap();
+            let l = &pyr.levels[0];
+            for py in 0..h + 2 * l.pad {
+                for px in 0..l.stride {
+                    let x = reflect101(px as isize - l.pad as isize, w);
+                    let y = reflect101(py as isize - l.pad as isize, h);
+                    assert_eq!(
+                        l.image[py * l.stride + px],
+                        img.get(x, y),
+                        "{w}x{h} win {win} at ({px}, {py})"
+                    );
+                }
+            }
         }
     }
 
