@@ -100,7 +100,7 @@ fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
 /// per 4 KiB (glibc, which returns the freed heap top to the OS) or a zeroing pass (allocators
 /// that keep freed pages), about 2 ms a pair here, 15% of the method. A [`Scratch`] returns its
 /// buffer to its thread's pool when dropped; the pool keeps at most [`scratch::MAX_BUFFERS`]
-/// buffers and [`scratch::MAX_BYTES`] bytes.
+/// buffers and [`scratch::MAX_BYTES`] bytes, dropping its smallest buffers first.
 mod scratch {
     use std::cell::RefCell;
     use std::ops::{Deref, DerefMut};
@@ -188,9 +188,19 @@ mod scratch {
             // During thread teardown the pool may be gone: the vector is then simply freed.
             let _ = POOL.try_with(|pool| {
                 if let Ok(mut pool) = pool.try_borrow_mut() {
-                    let bytes: usize = pool.iter().map(|b| b.0.len() * 4).sum();
-                    if pool.len() < MAX_BUFFERS && bytes + v.len() * 4 <= MAX_BYTES {
-                        pool.push((v, self.offset));
+                    if v.len() * 4 > MAX_BYTES {
+                        return;
+                    }
+                    pool.push((v, self.offset));
+                    // Over a limit, the smallest buffers go first: the large ones are the
+                    // expensive ones to get fresh, and a call frees its finest (largest)
+                    // level's planes last, when a first-come pool would already be full.
+                    let mut bytes: usize = pool.iter().map(|b| b.0.len() * 4).sum();
+                    while pool.len() > MAX_BUFFERS || bytes > MAX_BYTES {
+                        let Some(smallest) = (0..pool.len()).min_by_key(|&i| pool[i].0.len()) else {
+                            break;
+                        };
+                        bytes -= pool.swap_remove(smallest).0.len() * 4;
                     }
                 }
             });
@@ -2191,6 +2201,23 @@ mod tests {
         let e = d.clone();
         assert_eq!(*e, *d);
         assert_ne!(e.as_ptr(), d.as_ptr());
+    }
+
+    #[test]
+    fn a_full_pool_drops_its_smallest_buffers_first() {
+        // More small planes than the pool keeps, freed before a large one: the large one must
+        // still be kept (a call frees its finest, largest planes last).
+        let small: Vec<Scratch> = (0..scratch::MAX_BUFFERS + 8)
+            .map(|_| Scratch::overwritten(64))
+            .collect();
+        let big = Scratch::overwritten(100_000);
+        let ptr = big.as_ptr();
+        drop(small);
+        drop(big);
+        // Had the pool freed it, this plain vector would likely reuse its memory.
+        let plain = vec![1f32; 100_000];
+        assert_eq!(Scratch::overwritten(100_000).as_ptr(), ptr);
+        drop(plain);
     }
 
     #[test]
