@@ -609,7 +609,14 @@ fn upsample_to_field(
                     slots[1].0 = sy1;
                 }
                 let [(_, u0, v0), (_, u1, v1)] = &*slots;
-                arch.dispatch(|| blend_rows([u0, u1, v0, v1], fy, factor, ru, rv, rk));
+                arch.dispatch(BlendRows {
+                    rows: [u0, u1, v0, v1],
+                    fy,
+                    factor,
+                    ru,
+                    rv,
+                    rk,
+                });
             },
         );
     field
@@ -1275,7 +1282,10 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
             let mut out = [(); 5].map(|()| Scratch::overwritten(len));
             let [o0, o1, o2, o3, o4] = &mut out;
             let h = [3, 4, 5, 6, 7].map(|k| &derivs[k][c][..]);
-            arch.dispatch(|| products_of(h, o0, o1, o2, o3, o4));
+            arch.dispatch(ProductsOf {
+                h,
+                out: [o0, o1, o2, o3, o4],
+            });
             out
         })
         .collect();
@@ -1296,60 +1306,37 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
                 .zip(wd_c[l..l * (h + 1)].par_chunks_mut(l * task))
                 .enumerate()
                 .for_each(|(t, (rrs, rds))| {
-                    arch.dispatch(|| {
-                        for (r, (rr, rd)) in rrs.chunks_exact_mut(l).zip(rds.chunks_exact_mut(l)).enumerate()
-                        {
-                            let py = 1 + t * task + r;
-                            let y = py - 1;
-                            let (pp, n) = rb.row_span(y, c);
-                            let cells = Cells { stride: l, n };
-                            // Centre, right and down neighbours: base and increment.
-                            let row = SmoothnessRow {
-                                u: cells.centre_right_down(&base_u, &du, c, pp, py),
-                                v: cells.centre_right_down(&base_v, &dv, c, pp, py),
-                                alpha2,
-                                eps_sq,
-                            };
-                            let (rr, rd) = (&mut rr[1..=n], &mut rd[1..=n]);
-                            row.weights(rr, rd);
-                            row.edges(y + 1 == h, n > 0 && 2 * (n - 1) + pp == w - 1, rr, rd);
-                        }
+                    arch.dispatch(SmoothnessTask {
+                        rb: &rb,
+                        base: [&base_u, &base_v],
+                        inc: [&du, &dv],
+                        c,
+                        first_row: 1 + t * task,
+                        alpha2,
+                        eps_sq,
+                        wr: rrs,
+                        wd: rds,
                     });
                 });
         }
         // Data term linearised about the current increment, plus the smoothness of the base
         // flow, folded into constants: [b1, b2, a12, 1 / (a11 + sum w), 1 / (a22 + sum w)].
         for (c, k_c) in consts.iter_mut().enumerate() {
-            let o = 1 - c;
             k_c[5 * l..5 * l * (h + 1)]
                 .par_chunks_mut(5 * l * task)
                 .enumerate()
                 .for_each(|(t, blocks)| {
-                    arch.dispatch(|| {
-                        for (r, block) in blocks.chunks_exact_mut(5 * l).enumerate() {
-                            let py = 1 + t * task + r;
-                            let (pp, n) = rb.row_span(py - 1, c);
-                            let cells = Cells { stride: l, n };
-                            let d = |k: usize| cells.of(&derivs[k][c], py, 1);
-                            let row = SystemRow {
-                                g: [d(0), d(1), d(2)],
-                                hh: [d(3), d(4), d(5), d(6), d(7)],
-                                products: [0, 1, 2, 3, 4].map(|k| cells.of(&products[c][k], py, 1)),
-                                du: cells.of(&du[c], py, 1),
-                                dv: cells.of(&dv[c], py, 1),
-                                edges: [
-                                    cells.of(&wr[c], py, 1),
-                                    cells.of(&wr[o], py, pp),
-                                    cells.of(&wd[c], py, 1),
-                                    cells.of(&wd[o], py - 1, 1),
-                                ],
-                                u: cells.neighbours(&base_u, c, pp, py),
-                                v: cells.neighbours(&base_v, c, pp, py),
-                                weights: [delta2, gamma2, eps_sq],
-                            };
-                            let [b1, b2, a12, i11, i22] = five_planes(block, l, n);
-                            row.constants(b1, b2, a12, i11, i22);
-                        }
+                    arch.dispatch(SystemTask {
+                        rb: &rb,
+                        derivs: &derivs,
+                        products: &products[c],
+                        inc: [&du, &dv],
+                        edges: [&wr, &wd],
+                        base: [&base_u, &base_v],
+                        c,
+                        first_row: 1 + t * task,
+                        weights: [delta2, gamma2, eps_sq],
+                        blocks,
                     });
                 });
         }
@@ -1376,6 +1363,159 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
             *a += c;
             *b += d;
         });
+}
+
+// The refinement's row kernels as [`pulp::WithSimd`] operations. Structs with
+// `#[inline(always)]` methods, not closures: a closure's body is not reliably inlined into
+// pulp's `#[target_feature]` function, and then runs as baseline SSE2 code.
+
+/// The smoothness weights (right and down edges) of one task's rows of colour `c`, padded rows
+/// `first_row..`, from the base flow and its increment ([`SmoothnessRow`]).
+struct SmoothnessTask<'a> {
+    rb: &'a RedBlack,
+    /// `[u, v]`, each per colour.
+    base: [&'a [Scratch; 2]; 2],
+    inc: [&'a [Scratch; 2]; 2],
+    c: usize,
+    first_row: usize,
+    alpha2: f32,
+    eps_sq: f32,
+    wr: &'a mut [f32],
+    wd: &'a mut [f32],
+}
+
+impl pulp::WithSimd for SmoothnessTask<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        let Self {
+            rb,
+            base: [base_u, base_v],
+            inc: [du, dv],
+            c,
+            first_row,
+            alpha2,
+            eps_sq,
+            wr,
+            wd,
+        } = self;
+        let l = rb.stride;
+        for (r, (rr, rd)) in wr.chunks_exact_mut(l).zip(wd.chunks_exact_mut(l)).enumerate() {
+            let py = first_row + r;
+            let y = py - 1;
+            let (pp, n) = rb.row_span(y, c);
+            let cells = Cells { stride: l, n };
+            // Centre, right and down neighbours: base and increment.
+            let row = SmoothnessRow {
+                u: cells.centre_right_down(base_u, du, c, pp, py),
+                v: cells.centre_right_down(base_v, dv, c, pp, py),
+                alpha2,
+                eps_sq,
+            };
+            let (rr, rd) = (&mut rr[1..=n], &mut rd[1..=n]);
+            row.weights(rr, rd);
+            row.edges(y + 1 == rb.h, n > 0 && 2 * (n - 1) + pp == rb.w - 1, rr, rd);
+        }
+    }
+}
+
+/// The system constants ([`SystemRow::constants`]) of one task's rows of colour `c`, padded
+/// rows `first_row..`, into `blocks` (rows of five planes).
+struct SystemTask<'a> {
+    rb: &'a RedBlack,
+    /// Per derivative `[Ix, Iy, Iz, Ixx, Ixy, Iyy, Ixz, Iyz]`, per colour.
+    derivs: &'a [[Scratch; 2]],
+    /// Colour `c`'s gradient-constancy products.
+    products: &'a [Scratch; 5],
+    /// `[du, dv]`, `[wr, wd]` and `[u, v]` (the base flow), each per colour.
+    inc: [&'a [Scratch; 2]; 2],
+    edges: [&'a [Scratch; 2]; 2],
+    base: [&'a [Scratch; 2]; 2],
+    c: usize,
+    first_row: usize,
+    weights: [f32; 3],
+    blocks: &'a mut [f32],
+}
+
+impl pulp::WithSimd for SystemTask<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        let Self {
+            rb,
+            derivs,
+            products,
+            inc: [du, dv],
+            edges: [wr, wd],
+            base: [base_u, base_v],
+            c,
+            first_row,
+            weights,
+            blocks,
+        } = self;
+        let (l, o) = (rb.stride, 1 - c);
+        for (r, block) in blocks.chunks_exact_mut(5 * l).enumerate() {
+            let py = first_row + r;
+            let (pp, n) = rb.row_span(py - 1, c);
+            let cells = Cells { stride: l, n };
+            let d = |k: usize| cells.of(&derivs[k][c], py, 1);
+            let row = SystemRow {
+                g: [d(0), d(1), d(2)],
+                hh: [d(3), d(4), d(5), d(6), d(7)],
+                products: [0, 1, 2, 3, 4].map(|k| cells.of(&products[k], py, 1)),
+                du: cells.of(&du[c], py, 1),
+                dv: cells.of(&dv[c], py, 1),
+                edges: [
+                    cells.of(&wr[c], py, 1),
+                    cells.of(&wr[o], py, pp),
+                    cells.of(&wd[c], py, 1),
+                    cells.of(&wd[o], py - 1, 1),
+                ],
+                u: cells.neighbours(base_u, c, pp, py),
+                v: cells.neighbours(base_v, c, pp, py),
+                weights,
+            };
+            let [b1, b2, a12, i11, i22] = five_planes(block, l, n);
+            row.constants(b1, b2, a12, i11, i22);
+        }
+    }
+}
+
+/// [`products_of`] of the second derivatives `h` into `out`.
+struct ProductsOf<'a> {
+    h: [&'a [f32]; 5],
+    out: [&'a mut Scratch; 5],
+}
+
+impl pulp::WithSimd for ProductsOf<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        let [o0, o1, o2, o3, o4] = self.out;
+        products_of(self.h, o0, o1, o2, o3, o4);
+    }
+}
+
+/// [`blend_rows`] of one output row of [`upsample_to_field`].
+struct BlendRows<'a> {
+    rows: [&'a [f32]; 4],
+    fy: f32,
+    factor: f32,
+    ru: &'a mut [f32],
+    rv: &'a mut [f32],
+    rk: &'a mut [bool],
+}
+
+impl pulp::WithSimd for BlendRows<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        blend_rows(self.rows, self.fy, self.factor, self.ru, self.rv, self.rk);
+    }
 }
 
 /// The smoothness weight `alpha / 2 / Psi'` of one pixel from its flow's forward differences.
@@ -1571,18 +1711,24 @@ impl RedBlack {
 
     /// Colour `c` of a plane whose pixel (x, y) is at `offset + y * row + x`, zero-padded.
     fn split_from(&self, c: usize, src: &[f32], row: usize, offset: usize) -> Scratch {
-        let mut out = Scratch::zeros(self.len());
-        out.par_chunks_mut(self.stride)
-            .skip(1)
-            .take(self.h)
+        // Every cell is written (the padding as zeros), so a reused buffer needs no clearing.
+        let mut out = Scratch::overwritten(self.len());
+        let l = self.stride;
+        let h = self.h;
+        out[..l].fill(0.0);
+        out[(h + 1) * l..].fill(0.0);
+        out[l..(h + 1) * l]
+            .par_chunks_mut(l)
             .enumerate()
             .with_min_len(rows_per_task(self.w))
             .for_each(|(y, dst)| {
                 let (p, n) = self.row_span(y, c);
                 let src = &src[offset + y * row + p..][..(2 * n).saturating_sub(1)];
+                dst[0] = 0.0;
                 for (o, v) in dst[1..=n].iter_mut().zip(src.iter().step_by(2)) {
                     *o = *v;
                 }
+                dst[n + 1..].fill(0.0);
             });
         out
     }
@@ -2201,6 +2347,41 @@ mod tests {
         let e = d.clone();
         assert_eq!(*e, *d);
         assert_ne!(e.as_ptr(), d.as_ptr());
+    }
+
+    #[test]
+    fn split_planes_are_zero_padded_even_in_reused_buffers() {
+        let (w, h) = (7, 5);
+        let rb = RedBlack::new(w, h);
+        let plane: Vec<f32> = (0..w * h).map(|i| i as f32 + 1.0).collect();
+        for c in 0..2 {
+            // A dirty buffer of the right size in this thread's pool, for the split to reuse.
+            let mut dirty = Scratch::overwritten(rb.len());
+            dirty.fill(f32::NAN);
+            let ptr = dirty.as_ptr();
+            drop(dirty);
+            let split = rb.split_from(c, &plane, w, 0);
+            assert_eq!(split.as_ptr(), ptr);
+            for py in 0..h + 2 {
+                for j in 0..rb.stride {
+                    let want = if (1..=h).contains(&py) {
+                        let (p, n) = rb.row_span(py - 1, c);
+                        if (1..=n).contains(&j) {
+                            plane[(py - 1) * w + p + 2 * (j - 1)]
+                        } else {
+                            0.0
+                        }
+                    } else {
+                        0.0
+                    };
+                    assert_eq!(
+                        split[py * rb.stride + j].to_bits(),
+                        want.to_bits(),
+                        "colour {c} at ({j}, {py})"
+                    );
+                }
+            }
+        }
     }
 
     #[test]
