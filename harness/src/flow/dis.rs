@@ -1723,10 +1723,15 @@ impl RedBlack {
             .with_min_len(rows_per_task(self.w))
             .for_each(|(y, dst)| {
                 let (p, n) = self.row_span(y, c);
-                let src = &src[offset + y * row + p..][..(2 * n).saturating_sub(1)];
                 dst[0] = 0.0;
-                for (o, v) in dst[1..=n].iter_mut().zip(src.iter().step_by(2)) {
-                    *o = *v;
+                if n > 0 {
+                    let src = &src[offset + y * row + p..][..2 * n - 1];
+                    // Every other value: pairs (the first of each) and the last one alone,
+                    // so the loop is a vectorisable de-interleave.
+                    for (o, pair) in dst[1..n].iter_mut().zip(src.chunks_exact(2)) {
+                        *o = pair[0];
+                    }
+                    dst[n] = src[2 * n - 2];
                 }
                 dst[n + 1..].fill(0.0);
             });
