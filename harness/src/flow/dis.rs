@@ -1081,34 +1081,110 @@ fn densify(p: &DisParams, l0: &DisLevel, l1: &DisLevel, sx: &[f32], sy: &[f32]) 
                 let (ilf, iuf) = (il as f32, il as f32 + 1.0);
                 (il as usize * w, im - ilf, iuf - im)
             }));
-            for (j, (&(js0, js1), &i0)) in columns.iter().zip(i0_row).enumerate() {
-                let (mut su, mut sv, mut sc) = (0f32, 0f32, 0f32);
-                for is in is0..=is1 {
-                    for js in js0..=js1 {
-                        let k = is * ws + js;
-                        let (row, fi, gi) = vertical[k - is0 * ws];
-                        let jm = (j as f32 + sx[k]).clamp(0.0, w as f32 - 1.0 - EPS);
-                        let jn = jm as i32;
-                        let jl = jn as f32;
-                        let ju = jl + 1.0;
-                        let base = row + jn as usize;
-                        let (top, bottom) = (&img1[base..base + 2], &img1[base + w..base + w + 2]);
-                        let diff = (jm - jl) * fi * bottom[1]
-                            + (ju - jm) * fi * bottom[0]
-                            + (jm - jl) * gi * top[1]
-                            + (ju - jm) * gi * top[0]
-                            - i0;
-                        let coef = 1.0 / diff.abs().max(1.0);
-                        su += coef * sx[k];
-                        sv += coef * sy[k];
-                        sc += coef;
-                    }
+            let vertical = &vertical[..];
+            let mut j = 0;
+            while j < w {
+                // Four pixels whose covering patches are the same (the ranges only grow with
+                // j, so the first and last agreeing suffices) go together, lane by lane with
+                // the per-pixel arithmetic; the rest one by one.
+                if j + DENSIFY_LANES <= w && columns[j] == columns[j + DENSIFY_LANES - 1] {
+                    let (u4, v4) = densify_pixels::<DENSIFY_LANES>(
+                        j,
+                        (is0, is1),
+                        columns[j],
+                        ws,
+                        vertical,
+                        (sx, sy),
+                        img1,
+                        &i0_row[j..j + DENSIFY_LANES],
+                        w,
+                    );
+                    ru[j..j + DENSIFY_LANES].copy_from_slice(&u4);
+                    rv[j..j + DENSIFY_LANES].copy_from_slice(&v4);
+                    j += DENSIFY_LANES;
+                } else {
+                    let ([u1], [v1]) = densify_pixels::<1>(
+                        j,
+                        (is0, is1),
+                        columns[j],
+                        ws,
+                        vertical,
+                        (sx, sy),
+                        img1,
+                        &i0_row[j..=j],
+                        w,
+                    );
+                    (ru[j], rv[j]) = (u1, v1);
+                    j += 1;
                 }
-                ru[j] = su / sc;
-                rv[j] = sv / sc;
             }
         });
     (u, v)
+}
+
+/// Pixels densified together by [`densify`] where their covering patches agree.
+const DENSIFY_LANES: usize = 4;
+
+/// The densified flow of the `N` pixels `j..j + N` of one row: per covering patch `k` (rows
+/// `is0..=is1`, columns `js0..=js1` of the patch grid), the bilinear sample of the second
+/// image at the pixel moved by the patch's vector, and the patch's vector weighted by
+/// `1 / max(|I1 - I0|, 1)`. `vertical[k - is0 * ws]` holds the sample's vertical part (row
+/// offset and weights). The lanes are independent and each runs OpenCV's per-pixel
+/// arithmetic, so any `N` gives the same values.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)] // the hot loop's inputs, kept flat for speed
+fn densify_pixels<const N: usize>(
+    j: usize,
+    (is0, is1): (usize, usize),
+    (js0, js1): (usize, usize),
+    ws: usize,
+    vertical: &[(usize, f32, f32)],
+    (sx, sy): (&[f32], &[f32]),
+    img1: &[f32],
+    i0: &[f32],
+    w: usize,
+) -> ([f32; N], [f32; N]) {
+    let i0 = &i0[..N];
+    let (mut su, mut sv, mut sc) = ([0f32; N], [0f32; N], [0f32; N]);
+    for is in is0..=is1 {
+        for js in js0..=js1 {
+            let k = is * ws + js;
+            let (row, fi, gi) = vertical[k - is0 * ws];
+            let (kx, ky) = (sx[k], sy[k]);
+            // Positions, then the four taps (gathered), then the arithmetic: the first and
+            // last loops vectorise.
+            let jm: [f32; N] =
+                std::array::from_fn(|l| ((j + l) as f32 + kx).clamp(0.0, w as f32 - 1.0 - EPS));
+            let jn: [i32; N] = std::array::from_fn(|l| jm[l] as i32);
+            let (mut t0, mut t1, mut b0, mut b1) = ([0f32; N], [0f32; N], [0f32; N], [0f32; N]);
+            for l in 0..N {
+                let base = row + jn[l] as usize;
+                let (top, bottom) = (&img1[base..base + 2], &img1[base + w..base + w + 2]);
+                (t0[l], t1[l], b0[l], b1[l]) = (top[0], top[1], bottom[0], bottom[1]);
+            }
+            let mut diff = [0f32; N];
+            for l in 0..N {
+                let jl = jn[l] as f32;
+                let ju = jl + 1.0;
+                let jm = jm[l];
+                diff[l] = (jm - jl) * fi * b1[l]
+                    + (ju - jm) * fi * b0[l]
+                    + (jm - jl) * gi * t1[l]
+                    + (ju - jm) * gi * t0[l]
+                    - i0[l];
+            }
+            for l in 0..N {
+                let coef = 1.0 / diff[l].abs().max(1.0);
+                su[l] += coef * kx;
+                sv[l] += coef * ky;
+                sc[l] += coef;
+            }
+        }
+    }
+    (
+        std::array::from_fn(|l| su[l] / sc[l]),
+        std::array::from_fn(|l| sv[l] / sc[l]),
+    )
 }
 
 /// The difference `f(x + 1) - f(x - 1)` along x or y with a replicated border: OpenCV's
