@@ -53,6 +53,10 @@ fn timed<T>(repeat: u32, mut f: impl FnMut() -> Result<T>) -> Result<(T, f64)> {
     let mut times = Vec::with_capacity(repeat as usize);
     let mut last = None;
     for _ in 0..repeat {
+        // The previous result is dropped before the next call, as a consumer of one pair after
+        // another would drop it (and as the OpenCV side of tools/compare_opencv.py does), so
+        // the allocator can hand its memory straight back.
+        drop(last.take());
         let t = Instant::now();
         let out = f()?;
         times.push(t.elapsed().as_secs_f64() * 1e3);
