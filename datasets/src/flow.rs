@@ -4,6 +4,8 @@
 //! in frame t is seen at (x + u, y + v) in frame t+1. Invalid vectors (out of view,
 //! occluded, or not estimated) are marked in the mask; their stored (u, v) is zero.
 
+use rayon::prelude::*;
+
 /// A dense flow field: u and v as f32 with a per-pixel validity flag.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FlowField {
@@ -62,28 +64,35 @@ impl FlowField {
     /// Builds a field from u and v planes; non-finite or |component| >= 1e9 vectors are
     /// invalid (the Middlebury convention for unknown flow).
     ///
+    /// Runs in parallel over blocks of the planes, and the mask is written as it is computed
+    /// (no zero-filled buffer first): producers hand over freshly computed planes, and a
+    /// serial pass over them is a large share of a fast method's time on two threads.
+    ///
     /// # Panics
     /// When the planes do not both hold `width * height` values.
     #[must_use]
-    pub fn from_planes(width: usize, height: usize, u: Vec<f32>, v: Vec<f32>) -> Self {
+    pub fn from_planes(width: usize, height: usize, mut u: Vec<f32>, mut v: Vec<f32>) -> Self {
         assert_eq!(u.len(), width * height, "u plane size");
         assert_eq!(v.len(), width * height, "v plane size");
-        let mut field = Self {
+        let mut valid = Vec::with_capacity(u.len());
+        u.par_iter_mut()
+            .zip(v.par_iter_mut())
+            .with_min_len(FROM_PLANES_BLOCK)
+            .map(|(a, b)| {
+                let ok = is_known(*a) & is_known(*b);
+                if !ok {
+                    (*a, *b) = (0.0, 0.0);
+                }
+                ok
+            })
+            .collect_into_vec(&mut valid);
+        Self {
             width,
             height,
-            valid: vec![false; u.len()],
             u,
             v,
-        };
-        for i in 0..field.u.len() {
-            let ok = is_known(field.u[i]) && is_known(field.v[i]);
-            field.valid[i] = ok;
-            if !ok {
-                field.u[i] = 0.0;
-                field.v[i] = 0.0;
-            }
+            valid,
         }
-        field
     }
 
     /// Width in pixels.
@@ -198,6 +207,9 @@ impl FlowField {
     }
 }
 
+/// Values per parallel block of [`FlowField::from_planes`].
+const FROM_PLANES_BLOCK: usize = 1 << 14;
+
 /// Whether a stored component is a known value (Middlebury stores unknown as >= 1e9).
 #[inline]
 fn is_known(c: f32) -> bool {
@@ -216,6 +228,27 @@ mod tests {
         assert_eq!(f.get(2, 0), None);
         assert_eq!(f.valid_count(), 1);
         assert_eq!(f.get(3, 0), None);
+    }
+
+    #[test]
+    fn from_planes_over_many_blocks_matches_the_per_vector_rule() {
+        // Several parallel blocks and a partial last one, unknown values scattered through.
+        let (w, h) = (301, 170);
+        let value = |i: usize| match i % 97 {
+            3 => f32::NAN,
+            17 => 2e9,
+            40 => f32::NEG_INFINITY,
+            _ => i as f32 * 0.25 - 900.0,
+        };
+        let u: Vec<f32> = (0..w * h).map(value).collect();
+        let v: Vec<f32> = (0..w * h).map(|i| value(i + 50)).collect();
+        let f = FlowField::from_planes(w, h, u.clone(), v.clone());
+        for i in 0..w * h {
+            let known = is_known(u[i]) && is_known(v[i]);
+            assert_eq!(f.valid()[i], known, "vector {i}");
+            let want = if known { (u[i], v[i]) } else { (0.0, 0.0) };
+            assert_eq!((f.u()[i], f.v()[i]), want, "vector {i}");
+        }
     }
 
     #[test]
