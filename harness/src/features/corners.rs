@@ -23,6 +23,7 @@ use datasets::GrayImage;
 use rayon::prelude::*;
 
 use crate::error::MethodError;
+use crate::imgproc::pool;
 
 /// Parameters of [`good_features_to_track`], named as OpenCV's.
 #[derive(Clone, Debug, PartialEq)]
@@ -128,7 +129,8 @@ pub fn corner_response(image: &GrayImage, block_size: usize, use_harris: bool, k
         return vec![0.0; w * h];
     }
     let arch = pulp::Arch::new();
-    let mut out = vec![0f32; w * h];
+    // Every value is written below, so a pooled buffer needs no clearing.
+    let mut out = pool::take::<f32>(w * h);
     out.par_chunks_mut(w * BAND_ROWS).enumerate().for_each_init(
         || BandScratch::new(w, block_size),
         |scratch, (band, out)| {
@@ -382,6 +384,7 @@ pub fn good_features_to_track(
     let max = eig.par_chunks(w).map(row_max).reduce(|| f32::MIN, f32::max);
     let threshold = max * params.quality_level;
     let mut candidates = local_maxima(&eig, w, h, threshold);
+    pool::give(eig);
     // Decreasing response; ties broken by decreasing address as OpenCV's `greaterThanPtr`.
     candidates.par_sort_unstable_by(|a, b| b.0.total_cmp(&a.0).then(b.1.cmp(&a.1)));
     Ok(select_spread(

@@ -41,6 +41,7 @@ use crate::error::MethodError;
 use crate::features::corners::{ShiTomasiParams, good_features_to_track, reflect101};
 use crate::flow::registry::{MethodKind, MethodSpec, ParamSpec};
 use crate::flow::{FlowMethod, SparseFlow, Track, TrackStatus};
+use crate::imgproc::pool;
 use crate::params::{ParamMap, ParamReader, ParamValue};
 
 /// The registry name.
@@ -94,6 +95,15 @@ struct Level {
     dy: Vec<i16>,
 }
 
+impl Drop for Level {
+    /// The planes go back to their pools for the next pyramid.
+    fn drop(&mut self) {
+        pool::give(std::mem::take(&mut self.image));
+        pool::give(std::mem::take(&mut self.dx));
+        pool::give(std::mem::take(&mut self.dy));
+    }
+}
+
 /// The image pyramid of one frame for a given window, with derivatives per level.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LkPyramid {
@@ -128,13 +138,15 @@ impl LkPyramid {
         // Room for the window rows read in whole chunks (`padded_win(win) + 1` pixels).
         let pad = padded_win(win) + 1;
         let mut levels = Vec::with_capacity(params.max_level + 1);
-        let mut current = frame.clone();
+        // Level 0 is the frame itself (no copy); each further one is reduced from the last.
+        let mut reduced: Option<GrayImage> = None;
         for level in 0..=params.max_level {
             if level > 0 {
-                current = pyr_down(&current);
+                reduced = Some(pyr_down(reduced.as_ref().unwrap_or(frame)));
             }
+            let current = reduced.as_ref().unwrap_or(frame);
             let (cw, ch) = current.dimensions();
-            levels.push(Level::new(&current, pad, derivatives));
+            levels.push(Level::new(current, pad, derivatives));
             // OpenCV's buildOpticalFlowPyramid: stop when the next level is no larger than
             // the window.
             if cw.div_ceil(2) <= win || ch.div_ceil(2) <= win {
@@ -182,7 +194,9 @@ impl Level {
         let (w, h) = image.dimensions();
         let stride = w + 2 * pad;
         let rows = h + 2 * pad;
-        let mut padded = vec![0u8; stride * rows];
+        // Pooled buffers (see `imgproc::pool`): the image is written whole below, and so are
+        // the derivative planes, their padding with explicit zeros.
+        let mut padded = pool::take::<u8>(stride * rows);
         padded.par_chunks_mut(stride).enumerate().for_each(|(py, row)| {
             let src = image.row(reflect101(py as isize - pad as isize, h));
             row[pad..pad + w].copy_from_slice(src);
@@ -215,8 +229,12 @@ impl Level {
                 dy: Vec::new(),
             };
         }
-        let mut dx = vec![0i16; stride * rows];
-        let mut dy = vec![0i16; stride * rows];
+        let mut dx = pool::take::<i16>(stride * rows);
+        let mut dy = pool::take::<i16>(stride * rows);
+        for plane in [&mut dx, &mut dy] {
+            plane[..pad * stride].fill(0);
+            plane[(pad + h) * stride..].fill(0);
+        }
         let arch = pulp::Arch::new();
         dx[pad * stride..(pad + h) * stride]
             .par_chunks_mut(stride)
@@ -225,6 +243,10 @@ impl Level {
             .for_each_init(
                 || (vec![0i16; w + 2], vec![0i16; w + 2]),
                 |(t0, t1), (y, (rx, ry))| {
+                    for row in [&mut *rx, &mut *ry] {
+                        row[..pad].fill(0);
+                        row[pad + w..].fill(0);
+                    }
                     arch.dispatch(ScharrRow {
                         image,
                         y,

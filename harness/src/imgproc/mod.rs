@@ -6,9 +6,11 @@
 //! - [`resize`]: bilinear resampling (`INTER_LINEAR`) and whole-factor area reduction.
 //! - [`pyramid`]: `pyrDown` and Gaussian pyramids.
 //! - [`gradient`]: 3x3 Sobel and Scharr derivatives.
+//! - `pool`: process-wide pools of plane buffers reused across calls.
 
 pub mod filter;
 pub mod gradient;
 pub mod integral;
+pub(crate) mod pool;
 pub mod pyramid;
 pub mod resize;
