@@ -28,6 +28,21 @@ impl FlowField {
         }
     }
 
+    /// This field's buffers as a field of `width` x `height`, for a caller that overwrites
+    /// every vector (a stream refilling last frame's truth): no zero-filling when the size is
+    /// unchanged. The vectors keep whatever the buffers held (new entries are invalid zeros),
+    /// so the caller must write each one, keeping invalid ones at zero.
+    #[must_use]
+    pub fn reuse(mut self, width: usize, height: usize) -> Self {
+        let n = width * height;
+        self.u.resize(n, 0.0);
+        self.v.resize(n, 0.0);
+        self.valid.resize(n, false);
+        self.width = width;
+        self.height = height;
+        self
+    }
+
     /// A field where every vector is valid and equal to (u, v).
     #[must_use]
     pub fn uniform(width: usize, height: usize, u: f32, v: f32) -> Self {
@@ -216,6 +231,20 @@ mod tests {
         assert_eq!(f.get(2, 0), None);
         assert_eq!(f.valid_count(), 1);
         assert_eq!(f.get(3, 0), None);
+    }
+
+    #[test]
+    fn reuse_resizes_and_keeps_the_buffers_values() {
+        let f = FlowField::uniform(3, 2, 1.5, -2.0);
+        let same = f.clone().reuse(3, 2);
+        assert_eq!(same, f);
+        let grown = f.clone().reuse(4, 2);
+        assert_eq!(grown.dimensions(), (4, 2));
+        assert_eq!((grown.u().len(), grown.v().len(), grown.valid().len()), (8, 8, 8));
+        assert_eq!(grown.valid_count(), 6, "new entries are invalid");
+        let shrunk = f.reuse(1, 1);
+        assert_eq!(shrunk.get(0, 0), Some((1.5, -2.0)));
+        assert_eq!(shrunk.u().len(), 1);
     }
 
     #[test]

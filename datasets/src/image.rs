@@ -28,6 +28,18 @@ macro_rules! plain_image {
                 Self { width, height, data: vec![value; width * height] }
             }
 
+            /// This image's buffer as an image of `width` x `height`, for a caller that
+            /// overwrites every pixel (a stream refilling last frame's buffers): no filling
+            /// when the size is unchanged. Pixels keep whatever the buffer held (new ones are
+            /// zero).
+            #[must_use]
+            pub fn reuse(mut self, width: usize, height: usize) -> Self {
+                self.data.resize(width * height, $zero);
+                self.width = width;
+                self.height = height;
+                self
+            }
+
             /// Wraps row-major pixels; fails when `data.len() != width * height`.
             pub fn from_vec(width: usize, height: usize, data: Vec<$pixel>) -> Result<Self, DatasetError> {
                 if data.len() != width * height {
@@ -187,6 +199,16 @@ mod tests {
         let img = GrayImage::from_vec(3, 2, vec![1, 2, 3, 4, 5, 6]).unwrap();
         assert_eq!(img.get(2, 1), 6);
         assert_eq!(img.row(1), &[4, 5, 6]);
+    }
+
+    #[test]
+    fn reuse_resizes_and_keeps_the_pixels() {
+        let img = GrayImage::from_vec(3, 2, vec![1, 2, 3, 4, 5, 6]).unwrap();
+        assert_eq!(img.clone().reuse(3, 2), img);
+        let other = img.clone().reuse(2, 4);
+        assert_eq!(other.dimensions(), (2, 4));
+        assert_eq!(other.as_slice(), &[1, 2, 3, 4, 5, 6, 0, 0]);
+        assert_eq!(img.reuse(1, 1).as_slice(), &[1]);
     }
 
     #[test]

@@ -47,6 +47,14 @@ pub trait Sequence: Send {
 
     /// The next frame, `None` at the end.
     fn next_frame(&mut self) -> Option<Result<Frame, DatasetError>>;
+
+    /// Hands a frame the caller has finished with back to the stream, which may reuse its
+    /// buffers for a later frame (a generated flight then refills the image and truth
+    /// buffers instead of allocating and zero-filling about 13 MB a 1280x720 frame). The
+    /// frames delivered are the same either way. The default drops it.
+    fn recycle(&mut self, frame: Frame) {
+        drop(frame);
+    }
 }
 
 impl<S: Sequence + ?Sized> Sequence for Box<S> {
@@ -55,6 +63,9 @@ impl<S: Sequence + ?Sized> Sequence for Box<S> {
     }
     fn next_frame(&mut self) -> Option<Result<Frame, DatasetError>> {
         (**self).next_frame()
+    }
+    fn recycle(&mut self, frame: Frame) {
+        (**self).recycle(frame);
     }
 }
 

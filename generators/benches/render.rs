@@ -50,10 +50,15 @@ fn ground_frame(c: &mut Criterion) {
         );
         group.bench_with_input(id, &seq, |b, seq| {
             let mut k = 0;
+            // As a streaming consumer: each frame's buffers are handed back for the next one.
+            let mut spare = None;
             b.iter(|| {
-                let frame = pool.install(|| seq.render_frame(k % WARM_FRAMES).expect("renders"));
+                let frame = pool.install(|| {
+                    seq.render_frame_reusing(k % WARM_FRAMES, spare.take())
+                        .expect("renders")
+                });
                 k += 1;
-                black_box(frame)
+                spare = Some(black_box(frame));
             });
         });
     }

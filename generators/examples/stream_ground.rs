@@ -47,6 +47,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             datasets::png_io::write_gray_png(std::path::Path::new(path), &frame.image)?;
         }
         n += 1;
+        // As a consumer done with a frame: its buffers go back to the stream for the next.
+        seq.recycle(frame);
     }
     let ms = start.elapsed().as_secs_f64() * 1e3 / n.max(1) as f64;
     let cpu = match (cpu_start, process_cpu_seconds()) {

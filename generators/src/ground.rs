@@ -933,17 +933,52 @@ impl Scene for GroundScene {
     ) -> PairTruth {
         ground_truth(cam, from, to)
     }
+
+    fn render_with_truth_reusing(
+        &self,
+        cam: &Intrinsics,
+        pose: &CameraPose,
+        next: Option<&CameraPose>,
+        _state: &BodyState,
+        samples: usize,
+        out: &mut ImageF32,
+        spare: Option<PairTruth>,
+    ) -> Option<PairTruth> {
+        self.render(cam, pose, samples, out);
+        next.map(|to| ground_truth_into(cam, pose, to, spare))
+    }
+
+    fn render_overwrites_every_pixel(&self) -> bool {
+        true
+    }
 }
 
 /// Dense flow and depth between two poses over the ground plane (see the module docs).
 #[must_use]
 pub fn ground_truth(cam: &Intrinsics, from: &CameraPose, to: &CameraPose) -> PairTruth {
+    ground_truth_into(cam, from, to, None)
+}
+
+/// [`ground_truth`] into the flow and depth buffers of `spare` (an earlier pair's truth, any
+/// size) when given: every vector and depth is written, so they need no zero-filling.
+#[must_use]
+pub fn ground_truth_into(
+    cam: &Intrinsics,
+    from: &CameraPose,
+    to: &CameraPose,
+    spare: Option<PairTruth>,
+) -> PairTruth {
     let (w, h) = (cam.width, cam.height);
     let geo = RayGeometry::new(cam, from);
     let to_camera = to.rotation.transpose();
     let offset = to_camera * (geo.position - to.position);
-    let mut flow = FlowField::new(w, h);
-    let mut depth = DepthMap::filled(w, h, f32::INFINITY);
+    let (mut flow, mut depth) = match spare {
+        Some(PairTruth { flow, depth, .. }) => (
+            flow.reuse(w, h),
+            depth.map_or_else(|| DepthMap::new(w, h), |d| d.reuse(w, h)),
+        ),
+        None => (FlowField::new(w, h), DepthMap::new(w, h)),
+    };
     let (x_max, y_max) = (w as f64 - 0.5, h as f64 - 0.5);
     let arch = pulp::Arch::new();
     {

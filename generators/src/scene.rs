@@ -52,6 +52,30 @@ pub trait Scene: Send + Sync {
         next.map(|to| self.pair_truth(cam, pose, to, state))
     }
 
+    /// [`Self::render_with_truth`], offered the buffers of an earlier frame's truth (`spare`,
+    /// any size) to fill instead of allocating new ones; the values are the same. The
+    /// default ignores `spare`.
+    #[allow(clippy::too_many_arguments)]
+    fn render_with_truth_reusing(
+        &self,
+        cam: &Intrinsics,
+        pose: &CameraPose,
+        next: Option<&CameraPose>,
+        state: &BodyState,
+        samples: usize,
+        out: &mut ImageF32,
+        spare: Option<PairTruth>,
+    ) -> Option<PairTruth> {
+        drop(spare);
+        self.render_with_truth(cam, pose, next, state, samples, out)
+    }
+
+    /// Whether [`Self::render`] writes every pixel of `out` whatever it held, so a stream may
+    /// hand it last frame's buffer without zeroing it. The default, `false`, gets a zeroed one.
+    fn render_overwrites_every_pixel(&self) -> bool {
+        false
+    }
+
     /// Adds the scene's own per-frame truth (obstacles, TTC at the principal point).
     /// `next` is the pose of the following frame when there is one.
     fn annotate(
@@ -75,6 +99,11 @@ pub struct SceneSequence {
     next_index: usize,
     /// The previous frame's output image, kept by the stream for frozen FPV frames.
     previous_image: Option<GrayImage>,
+    /// A frame handed back by [`Sequence::recycle`], whose buffers the next frame reuses.
+    spare_frame: Option<Frame>,
+    /// The intensity buffer of the last render, reused by the next (a lock, so that the
+    /// random-access [`SceneSequence::render_frame_reusing`] can take `&self`).
+    spare_intensity: std::sync::Mutex<Option<ImageF32>>,
 }
 
 impl SceneSequence {
@@ -95,6 +124,8 @@ impl SceneSequence {
             samples,
             next_index: 0,
             previous_image: None,
+            spare_frame: None,
+            spare_intensity: std::sync::Mutex::new(None),
         }
     }
 
@@ -162,9 +193,29 @@ impl SceneSequence {
         previous: Option<&GrayImage>,
         events: &mut Vec<String>,
     ) -> Result<GrayImage, DatasetError> {
+        self.degrade_into(k, intensity, previous, events, None)
+    }
+
+    /// [`Self::degrade`], converting into the buffer of `spare` (an earlier frame's image, any
+    /// size) when no degradation applies; the intensity buffer is then kept for the next render.
+    fn degrade_into(
+        &self,
+        k: usize,
+        intensity: ImageF32,
+        previous: Option<&GrayImage>,
+        events: &mut Vec<String>,
+        spare: Option<GrayImage>,
+    ) -> Result<GrayImage, DatasetError> {
         let degradations = &self.info.degradations;
         if degradations.is_empty() {
-            return Ok(to_gray_by_rows(&intensity));
+            let (width, height) = intensity.dimensions();
+            let gray = match spare {
+                Some(g) => g.reuse(width, height),
+                None => GrayImage::new(width, height),
+            };
+            let gray = to_gray_by_rows_into(&intensity, gray);
+            *self.lock_spare_intensity() = Some(intensity);
+            return Ok(gray);
         }
         let size = intensity.dimensions();
         let rendered_previous;
@@ -216,10 +267,45 @@ impl SceneSequence {
 
     /// Renders frame `k` with its truth (random access; the stream calls this in order).
     pub fn render_frame(&self, k: usize) -> Result<Frame, DatasetError> {
-        self.render_frame_after(k, None)
+        self.render_frame_after(k, None, None)
     }
 
-    fn render_frame_after(&self, k: usize, previous: Option<&GrayImage>) -> Result<Frame, DatasetError> {
+    /// [`Self::render_frame`], reusing the buffers of `spare` (a frame the caller has finished
+    /// with, of any size) where the scene overwrites them: the same frame, without allocating
+    /// and zero-filling its image and truth.
+    pub fn render_frame_reusing(&self, k: usize, spare: Option<Frame>) -> Result<Frame, DatasetError> {
+        self.render_frame_after(k, None, spare)
+    }
+
+    fn lock_spare_intensity(&self) -> std::sync::MutexGuard<'_, Option<ImageF32>> {
+        // The slot holds a plain buffer: a panic elsewhere cannot leave it inconsistent.
+        self.spare_intensity
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// A `width` x `height` buffer to render into: the last render's when there is one (zeroed
+    /// unless the scene overwrites every pixel), else a new zeroed one.
+    fn intensity_buffer(&self, width: usize, height: usize) -> ImageF32 {
+        let spare = self.lock_spare_intensity().take();
+        match spare {
+            Some(img) => {
+                let mut img = img.reuse(width, height);
+                if !self.scene.render_overwrites_every_pixel() {
+                    img.as_mut_slice().fill(0.0);
+                }
+                img
+            }
+            None => ImageF32::new(width, height),
+        }
+    }
+
+    fn render_frame_after(
+        &self,
+        k: usize,
+        previous: Option<&GrayImage>,
+        spare: Option<Frame>,
+    ) -> Result<Frame, DatasetError> {
         let cam = self.info.intrinsics;
         let (state, pose) = self.pose_of_frame(k);
         let mut events = Vec::new();
@@ -239,16 +325,21 @@ impl SceneSequence {
             )
         } else {
             // One render at the frame time: the scene may compute its truth in the same pass.
-            let mut intensity = ImageF32::new(cam.width, cam.height);
-            let pair = self.scene.render_with_truth(
+            let (spare_image, spare_pair) = spare.map_or((None, None), |f| (Some(f.image), f.pair));
+            let mut intensity = self.intensity_buffer(cam.width, cam.height);
+            let pair = self.scene.render_with_truth_reusing(
                 &cam,
                 &pose,
                 next.as_ref(),
                 &state,
                 self.samples,
                 &mut intensity,
+                spare_pair,
             );
-            (self.degrade(k, intensity, previous, &mut events)?, pair)
+            (
+                self.degrade_into(k, intensity, previous, &mut events, spare_image)?,
+                pair,
+            )
         };
         let mut truth = frame_truth(k, k as f64 / self.info.fps, &state, &self.mount, &cam);
         self.scene
@@ -269,7 +360,8 @@ impl Sequence for SceneSequence {
         }
         let k = self.next_index;
         self.next_index += 1;
-        let frame = self.render_frame_after(k, self.previous_image.as_ref());
+        let spare = self.spare_frame.take();
+        let frame = self.render_frame_after(k, self.previous_image.as_ref(), spare);
         // Only a degradation (a frozen frame) reads the previous image.
         if let Ok(f) = &frame
             && !self.info.degradations.is_empty()
@@ -278,26 +370,38 @@ impl Sequence for SceneSequence {
         }
         Some(frame)
     }
+
+    fn recycle(&mut self, frame: Frame) {
+        self.spare_frame = Some(frame);
+    }
 }
 
 /// [`ImageF32::to_gray`] converted in parallel over rows (the same rule, clamp then half up
 /// by truncation, so the same bytes for any thread count).
 #[must_use]
 pub fn to_gray_by_rows(image: &ImageF32) -> GrayImage {
+    let (width, height) = image.dimensions();
+    to_gray_by_rows_into(image, GrayImage::new(width, height))
+}
+
+/// [`to_gray_by_rows`] into the buffer of `out` (resized to the image; every pixel written).
+#[must_use]
+pub fn to_gray_by_rows_into(image: &ImageF32, out: GrayImage) -> GrayImage {
     use rayon::prelude::*;
     let (width, height) = image.dimensions();
     let row = width.max(1);
+    let mut out = out.reuse(width, height);
     // Row slices converted by a plain loop, which vectorises (a per-pixel parallel collect
     // did not, and cost a millisecond a 1280x720 frame).
-    let mut data = vec![0u8; width * height];
-    data.par_chunks_mut(row)
+    out.as_mut_slice()
+        .par_chunks_mut(row)
         .zip(image.as_slice().par_chunks(row))
         .for_each(|(out, pixels)| {
             for (o, &p) in out.iter_mut().zip(pixels) {
                 *o = gray_level(p);
             }
         });
-    GrayImage::from_vec(width, height, data).unwrap_or_else(|_| image.to_gray())
+    out
 }
 
 /// `(p.clamp(0.0, 255.0) + 0.5) as u8` (0 for a NaN) in float operations that vectorise
@@ -343,5 +447,50 @@ pub fn describe_scene(kind: datasets::SceneKind) -> &'static str {
         K::PolePainted => "the pole painted nearly uniform (low texture)",
         K::Trees => "Poisson-disc forest of trunks (density and radius distribution configurable)",
         K::Course => "the frontal-obstacle paper's straight course with 8 obstacles, seeded per run",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use datasets::SceneKind;
+
+    /// A stream handed back its frames gives the same frames, bit for bit, as rendering each
+    /// afresh: for a ground scene (whose buffers are refilled without zeroing) and a frontal
+    /// one (zeroed buffers), including the last frame (no pair truth to reuse or make).
+    #[test]
+    fn recycled_frames_equal_fresh_ones() {
+        for scene in [SceneKind::Forest, SceneKind::Wall] {
+            let scenario = Scenario {
+                width: 96,
+                height: 64,
+                frames: 4,
+                speed_mps: 40.0,
+                ..Scenario::for_scene(scene)
+            };
+            let fresh = build_sequence(&scenario).expect("valid scenario");
+            let mut stream = build_sequence(&scenario).expect("valid scenario");
+            let mut k = 0;
+            while let Some(frame) = stream.next_frame() {
+                let frame = frame.expect("renders");
+                let want = fresh.render_frame(k).expect("renders");
+                assert_eq!(frame.image, want.image, "{scene:?} frame {k}");
+                assert_eq!(frame.pair, want.pair, "{scene:?} frame {k}");
+                assert_eq!(frame.truth, want.truth, "{scene:?} frame {k}");
+                if k > 0 {
+                    // Not vacuous: the buffers handed back held a different frame.
+                    let before = fresh.render_frame(k - 1).expect("renders");
+                    assert_ne!(before.image, want.image, "{scene:?} frame {k} moved");
+                }
+                stream.recycle(frame);
+                k += 1;
+            }
+            assert_eq!(k, 4);
+            // Random access with a spare of another frame gives that frame too.
+            let spare = fresh.render_frame(3).expect("renders");
+            let again = fresh.render_frame_reusing(1, Some(spare)).expect("renders");
+            let want = fresh.render_frame(1).expect("renders");
+            assert_eq!((again.image, again.pair), (want.image, want.pair));
+        }
     }
 }
