@@ -23,12 +23,15 @@
 //!
 //! The fast path works a row at a time. The ray is linear in the pixel (d(x, y) = d(0, y) +
 //! x c0 / f), so the ground point of a ray, p + h (d_north, d_east) / d_down, is a ratio of
-//! linear forms along the row (the plane-induced homography): each sample's slopes need adds
-//! and one reciprocal, in `f32`, relative to a per-frame texel origin near the camera
+//! linear forms along the row (the plane-induced homography): the centre ray's slopes need
+//! adds and one reciprocal, in `f32`, relative to a per-frame texel origin near the camera
 //! (`TexelFrame`), which keeps the numbers small. A first, vectorisable pass computes every
-//! pixel's level; then, a chunk of pixels at a time (so the results are still in the L1 cache
-//! when read), a vectorised pass locates every sample (tile, texel index and bilinear weights;
-//! dispatched with [`pulp`] to the CPU's widest vectors) and a second pass does the lookups,
+//! pixel's centre slopes and level; then, a chunk of pixels at a time (so the results are
+//! still in the L1 cache when read), a vectorised pass locates every sample from its pixel's
+//! centre and the local Jacobian of the map with a second-order factor, no division per sample
+//! (`LocateChunk`: tile, texel index and bilinear weights, equal to the exact intersection to
+//! an `f32` rounding of the texel coordinates; dispatched with [`pulp`] to the CPU's widest
+//! vectors) and a second pass does the lookups,
 //! keeping the current tile at hand so a lookup costs one compare (with the default 4
 //! samples, the four lookups of a pixel run side by side, four pixels a step, while they
 //! share a tile).
@@ -398,9 +401,12 @@ struct RowScratch {
     coarse: TileSlot,
     /// Per sample, the located texels of a chunk of the row's pixels.
     texels: Vec<ChunkTexels>,
-    /// The pixel centres' slopes q_n and q_e.
+    /// The centre texels of a chunk ([`locate_chunk`]'s scratch).
+    centre_texels: Box<CentreTexels>,
+    /// The pixel centres' slopes q_n and q_e, and 1 / d_down of their rays.
     centre_n: Vec<f32>,
     centre_e: Vec<f32>,
+    centre_inv: Vec<f32>,
     level: Vec<u32>,
     frac: Vec<f32>,
     /// Whether every ray of the pixel points down.
@@ -496,6 +502,8 @@ struct CentreRow<'a> {
     top_level: u32,
     slopes_n: &'a mut [f32],
     slopes_e: &'a mut [f32],
+    /// 1 / d_down of each centre ray.
+    inv_down: &'a mut [f32],
     level: &'a mut [u32],
     frac: &'a mut [f32],
 }
@@ -512,7 +520,12 @@ impl pulp::WithSimd for CentreRow<'_> {
 #[inline(always)]
 fn centre_row(r: CentreRow<'_>) -> bool {
     let w = r.xs.len();
-    let (xs, qn, qe) = (r.xs, &mut r.slopes_n[..w], &mut r.slopes_e[..w]);
+    let (xs, qn, qe, id) = (
+        r.xs,
+        &mut r.slopes_n[..w],
+        &mut r.slopes_e[..w],
+        &mut r.inv_down[..w],
+    );
     let (lv, fr) = (&mut r.level[..w], &mut r.frac[..w]);
     let ([dx0, dy0, dz0], [sx, sy, sz]) = (r.ray, r.step);
     let [c0n, c0e, c0d, c1n, c1e, c1d] = r.axes;
@@ -525,6 +538,7 @@ fn centre_row(r: CentreRow<'_>) -> bool {
         let (n_, e_) = ((dx0 + xf * sx) * inv, (dy0 + xf * sy) * inv);
         qn[x] = n_;
         qe[x] = e_;
+        id[x] = inv;
         let (gxn, gxe) = (c0n - n_ * c0d, c0e - e_ * c0d);
         let (gyn, gye) = (c1n - n_ * c1d, c1e - e_ * c1d);
         let g2 = (gxn * gxn + gxe * gxe).max(gyn * gyn + gye * gye);
@@ -540,18 +554,32 @@ fn centre_row(r: CentreRow<'_>) -> bool {
 /// Pixels a row is processed in at a time (see [`GroundScene::render_row`]).
 const CHUNK: usize = 256;
 
-/// Locates every sample of a chunk of a row's pixels: sample s of the pixel at `xs[x]` has
-/// the ray `rays[s] + xs[x] * step` (`f32`); its slopes, texel coordinates in the pixel's
-/// level and their tile, texel and weights ([`locate`]) go to entry x of `texels[s]`.
-/// Dispatched with [`pulp`] so it is compiled, and vectorised, for the widest vectors the CPU
-/// has; the arithmetic is the same on every path.
+/// Locates every sample of a chunk of a row's pixels from the pixel's centre ray and the
+/// local Jacobian of the ray-ground map, with no division per sample: the slopes q =
+/// (d_north, d_east) / d_down of the ray through pixel offset o = (ox, oy) are exactly
+/// q_c + J o / (1 + e), with J_x = (s_h - q_c s_down) / d_down (s = c0 / f, the ray's change
+/// per pixel along x; J_y likewise with t = c1 / f) and e = (ox s_down + oy t_down) / d_down
+/// (q_c and 1 / d_down from [`CentreRow`]). 1 / (1 + e) is taken as 1 - e: |e| is below 2e-3
+/// even at 160x90 with 35 deg tilt, so the neglected e^2 |J o| is far below an `f32` rounding
+/// of the texel coordinates (e is 0 without tilt, where the ground point is affine in the
+/// pixel). [`GroundScene::render_reference`] intersects every sample ray exactly, and the
+/// tests hold the two together. Sample s's
+/// texel coordinates in the pixel's level, tile, texel and weights ([`locate`]) go to entry x
+/// of `texels[s]`. Dispatched with [`pulp`] so it is compiled, and vectorised, for the widest
+/// vectors the CPU has; the arithmetic is the same on every path.
 struct LocateChunk<'a> {
-    xs: &'a [f32],
+    slopes_n: &'a [f32],
+    slopes_e: &'a [f32],
+    inv_down: &'a [f32],
     level: &'a [u32],
-    rays: &'a [[f32; 3]],
-    step: [f32; 3],
+    /// The sub-pixel offsets (ox, oy) of the samples.
+    offsets: &'a [[f32; 2]],
+    /// c0 / f and c1 / f (north, east, down each).
+    step_x: [f32; 3],
+    step_y: [f32; 3],
     /// The frame's (a_north, a_east, scale) ([`TexelFrame`]).
     frame: [f32; 3],
+    centre: &'a mut CentreTexels,
     texels: &'a mut [ChunkTexels],
 }
 
@@ -564,20 +592,122 @@ impl pulp::WithSimd for LocateChunk<'_> {
     }
 }
 
+/// Per pixel of a chunk: texel coordinates of the centre in the pixel's level, and their
+/// derivatives per pixel offset along x and y (scratch of [`locate_chunk`]).
+#[derive(Clone)]
+struct CentreTexels {
+    u: [f32; CHUNK],
+    v: [f32; CHUNK],
+    du_x: [f32; CHUNK],
+    dv_x: [f32; CHUNK],
+    du_y: [f32; CHUNK],
+    dv_y: [f32; CHUNK],
+}
+
+impl Default for CentreTexels {
+    fn default() -> Self {
+        Self {
+            u: [0.0; CHUNK],
+            v: [0.0; CHUNK],
+            du_x: [0.0; CHUNK],
+            dv_x: [0.0; CHUNK],
+            du_y: [0.0; CHUNK],
+            dv_y: [0.0; CHUNK],
+        }
+    }
+}
+
+/// A pixel's centre in texel coordinates of its level and their derivatives per pixel offset
+/// (see [`LocateChunk`]).
+#[derive(Clone, Copy)]
+struct CentreTexel {
+    u: f32,
+    v: f32,
+    du_x: f32,
+    dv_x: f32,
+    du_y: f32,
+    dv_y: f32,
+}
+
+impl CentreTexel {
+    /// From the centre slopes (q_n, q_e), 1 / d_down and level, with the row's ray steps and
+    /// the frame's (a_north, a_east, scale).
+    #[inline(always)]
+    fn new(
+        q: [f32; 2],
+        inv_down: f32,
+        level: u32,
+        step_x: [f32; 3],
+        step_y: [f32; 3],
+        frame: [f32; 3],
+    ) -> Self {
+        let ([qn, qe], [sxn, sxe, sxd], [syn, sye, syd], [an, ae, scale]) = (q, step_x, step_y, frame);
+        let p = pow2_neg(level);
+        let j = (scale * p) * inv_down;
+        Self {
+            u: (an + scale * qn) * p,
+            v: (ae + scale * qe) * p,
+            du_x: (sxn - qn * sxd) * j,
+            dv_x: (sxe - qe * sxd) * j,
+            du_y: (syn - qn * syd) * j,
+            dv_y: (sye - qe * syd) * j,
+        }
+    }
+
+    /// The sample at pixel offset (ox, oy), `e_scale` = ox s_down + oy t_down.
+    #[inline(always)]
+    fn sample(&self, inv_down: f32, [ox, oy]: [f32; 2], e_scale: f32) -> Texel {
+        let r = 1.0 - e_scale * inv_down;
+        let u = self.u + (ox * self.du_x + oy * self.du_y) * r;
+        let v = self.v + (ox * self.dv_x + oy * self.dv_y) * r;
+        locate(u, v)
+    }
+}
+
 #[inline(always)]
+// One index into a dozen fixed-size arrays: zipping them all would not read better.
+#[allow(clippy::needless_range_loop)]
 fn locate_chunk(k: LocateChunk<'_>) {
-    let w = k.xs.len().min(CHUNK);
-    let (xs, lv) = (&k.xs[..w], &k.level[..w]);
-    let [sx, sy, sz] = k.step;
-    let [an, ae, scale] = k.frame;
-    for (t, &[dx0, dy0, dz0]) in k.texels.iter_mut().zip(k.rays) {
+    let w = k
+        .slopes_n
+        .len()
+        .min(k.slopes_e.len())
+        .min(k.inv_down.len())
+        .min(k.level.len())
+        .min(CHUNK);
+    let (qn, qe, id, lv) = (
+        &k.slopes_n[..w],
+        &k.slopes_e[..w],
+        &k.inv_down[..w],
+        &k.level[..w],
+    );
+    let (step_x, step_y, frame) = (k.step_x, k.step_y, k.frame);
+    // e = (ox s_down + oy t_down) / d_down: a constant of the sample over 1 / d_down.
+    let e_scale = |[ox, oy]: [f32; 2]| ox * step_x[2] + oy * step_y[2];
+    // Two passes: the centres, then sample by sample (all four samples of a pixel at once
+    // need more vector registers than there are, and ran 5% slower).
+    let centres = k.centre;
+    for x in 0..w {
+        let c = CentreTexel::new([qn[x], qe[x]], id[x], lv[x], step_x, step_y, frame);
+        centres.u[x] = c.u;
+        centres.v[x] = c.v;
+        centres.du_x[x] = c.du_x;
+        centres.dv_x[x] = c.dv_x;
+        centres.du_y[x] = c.du_y;
+        centres.dv_y[x] = c.dv_y;
+    }
+    for (t, &o) in k.texels.iter_mut().zip(k.offsets) {
+        let e = e_scale(o);
         for x in 0..w {
-            let xf = xs[x];
-            let inv = 1.0 / (dz0 + xf * sz);
-            let p = pow2_neg(lv[x]);
-            let u = (an + scale * ((dx0 + xf * sx) * inv)) * p;
-            let v = (ae + scale * ((dy0 + xf * sy) * inv)) * p;
-            let located = locate(u, v);
+            let c = CentreTexel {
+                u: centres.u[x],
+                v: centres.v[x],
+                du_x: centres.du_x[x],
+                dv_x: centres.dv_x[x],
+                du_y: centres.du_y[x],
+                dv_y: centres.dv_y[x],
+            };
+            let located = c.sample(id[x], o, e);
             t.code[x] = located.code;
             t.at[x] = located.at;
             t.wu[x] = located.wu;
@@ -707,8 +837,10 @@ impl GroundScene {
             fine,
             coarse,
             texels,
+            centre_texels,
             centre_n,
             centre_e,
+            centre_inv,
             level,
             frac,
             ground,
@@ -720,6 +852,7 @@ impl GroundScene {
         let xs = &xs[..w];
         centre_n.resize(w, 0.0);
         centre_e.resize(w, 0.0);
+        centre_inv.resize(w, 0.0);
         level.resize(w, 0);
         frac.resize(w, 0.0);
         ground.clear();
@@ -761,6 +894,7 @@ impl GroundScene {
             top_level,
             slopes_n: centre_n,
             slopes_e: centre_e,
+            inv_down: centre_inv,
             level,
             frac,
         });
@@ -770,21 +904,23 @@ impl GroundScene {
         let inv_n = 1.0 / n as f32;
         let plain = glint_row.is_none() && !sky && !blend;
         let (an, ae, scale) = (frame.a_north, frame.a_east, frame.scale);
-        let rays: Vec<[f32; 3]> = sample_rays
-            .iter()
-            .map(|d| [d.x as f32, d.y as f32, d.z as f32])
-            .collect();
+        let offsets_f32: Vec<[f32; 2]> = offsets.iter().map(|o| [o[0] as f32, o[1] as f32]).collect();
+        let step_y = geo.c1 / geo.f;
         texels.resize_with(n, ChunkTexels::default);
         // Chunks of the row, so the located samples of a chunk are still in the L1 cache
         // when the lookups read them.
         for start in (0..w).step_by(CHUNK) {
             let end = (start + CHUNK).min(w);
             self.arch.dispatch(LocateChunk {
-                xs: &xs[start..end],
+                slopes_n: &centre_n[start..end],
+                slopes_e: &centre_e[start..end],
+                inv_down: &centre_inv[start..end],
                 level: &level[start..end],
-                rays: &rays,
-                step: [sx, sy, sz],
+                offsets: &offsets_f32,
+                step_x: [sx, sy, sz],
+                step_y: [step_y.x as f32, step_y.y as f32, step_y.z as f32],
                 frame: [an, ae, scale],
+                centre: centre_texels,
                 texels,
             });
             let (lv, acc) = (&level[start..end], &mut row[start..end]);
@@ -1217,27 +1353,93 @@ pub fn build(scenario: &Scenario) -> Result<SceneSequence, GenError> {
 mod tests {
     use super::*;
 
+    /// Texel coordinates (level-L u, v) of a located sample, from its tile code, texel index
+    /// and weights.
+    fn texel_coords(t: &ChunkTexels, x: usize) -> (f64, f64) {
+        let (code, at) = (t.code[x] as usize, t.at[x] as usize);
+        let i = (code >> 16) * TILE + at / STRIDE;
+        let j = (code & 0xFFFF) * TILE + at % STRIDE;
+        (i as f64 + f64::from(t.wu[x]), j as f64 + f64::from(t.wv[x]))
+    }
+
+    /// A tilted camera's row at 320x180 and 100 m: the centre-ray inputs of [`LocateChunk`]
+    /// for pixels `x0..x0 + w` (slopes and 1 / d_down as [`CentreRow`] computes them), the
+    /// row's ray steps, and the exact f64 ray of pixel offset (x + ox, oy) for reference.
+    struct TiltedRow {
+        slopes_n: Vec<f32>,
+        slopes_e: Vec<f32>,
+        inv_down: Vec<f32>,
+        step_x: [f64; 3],
+        step_y: [f64; 3],
+        start: [f64; 3],
+    }
+
+    impl TiltedRow {
+        fn new(x0: usize, w: usize) -> Self {
+            let f = 277.1;
+            // Camera axes of a 30 deg tilt with some yaw and roll (orthonormal enough).
+            let c0 = [0.17, 0.98, 0.1];
+            let c1 = [-0.85, 0.2, 0.49];
+            let c2 = [0.49, -0.03, 0.87];
+            let (step_x, step_y) = (c0.map(|c| c / f), c1.map(|c| c / f));
+            let (cx, y_rel) = (160.0, 10.0 - 90.0);
+            let start: [f64; 3] = std::array::from_fn(|i| c2[i] + c0[i] * (-cx / f) + c1[i] * (y_rel / f));
+            let (mut slopes_n, mut slopes_e, mut inv_down) = (vec![], vec![], vec![]);
+            let (d0, s) = (start.map(|c| c as f32), step_x.map(|c| c as f32));
+            for x in x0..x0 + w {
+                let xf = x as f32;
+                let inv = 1.0 / (d0[2] + xf * s[2]);
+                slopes_n.push((d0[0] + xf * s[0]) * inv);
+                slopes_e.push((d0[1] + xf * s[1]) * inv);
+                inv_down.push(inv);
+            }
+            Self {
+                slopes_n,
+                slopes_e,
+                inv_down,
+                step_x,
+                step_y,
+                start,
+            }
+        }
+
+        /// Exact level-L texel coordinates of the ray through (x + ox, row + oy).
+        fn exact(&self, x: f64, o: [f64; 2], frame: [f64; 3], level: u32) -> (f64, f64) {
+            let d: [f64; 3] =
+                std::array::from_fn(|i| self.start[i] + (x + o[0]) * self.step_x[i] + o[1] * self.step_y[i]);
+            let p = 0.5f64.powi(level as i32);
+            (
+                (frame[0] + frame[2] * d[0] / d[2]) * p,
+                (frame[1] + frame[2] * d[1] / d[2]) * p,
+            )
+        }
+    }
+
     /// The dispatched locating kernel (AVX2 where the CPU has it) gives the same bits as the
-    /// plain function, over levels 0..4 and a partial chunk.
+    /// plain function, over levels 0..4 and a partial chunk; and its first-order sample
+    /// positions agree with exact per-sample ray intersections to a few f32 roundings of the
+    /// texel coordinates (a tilted row, where the second-order term is not zero).
     #[test]
-    fn dispatched_locate_equals_the_plain_kernel() {
-        let w = CHUNK - 37;
-        let xs: Vec<f32> = (0..w).map(|x| (x + 700) as f32).collect();
+    fn dispatched_locate_equals_the_plain_kernel_and_the_exact_rays() {
+        let (x0, w) = (3, CHUNK - 37);
+        let row = TiltedRow::new(x0, w);
         let level: Vec<u32> = (0..w).map(|x| (x % 5) as u32).collect();
-        let rays = [
-            [0.31, -0.22, 0.93],
-            [0.29, -0.2, 0.95],
-            [-0.4, 0.1, 0.88],
-            [0.0, 0.05, 1.0],
-        ];
+        let offsets = sample_offsets(4);
+        let offsets_f32: Vec<[f32; 2]> = offsets.iter().map(|o| [o[0] as f32, o[1] as f32]).collect();
+        let frame = [1234.567f32, 1876.25, 800.0];
         let run = |dispatched: bool| {
-            let mut texels = vec![ChunkTexels::default(); rays.len()];
+            let mut texels = vec![ChunkTexels::default(); offsets.len()];
+            let mut centre = Box::<CentreTexels>::default();
             let job = LocateChunk {
-                xs: &xs,
+                slopes_n: &row.slopes_n,
+                slopes_e: &row.slopes_e,
+                inv_down: &row.inv_down,
                 level: &level,
-                rays: &rays,
-                step: [1.3e-4, 8.9e-4, -2.1e-4],
-                frame: [51_234.567, 48_765.25, 800.0],
+                offsets: &offsets_f32,
+                step_x: row.step_x.map(|c| c as f32),
+                step_y: row.step_y.map(|c| c as f32),
+                frame,
+                centre: &mut centre,
                 texels: &mut texels,
             };
             if dispatched {
@@ -1257,6 +1459,19 @@ mod tests {
         // Not vacuous: the samples spread over texels and tiles.
         assert!(plain[0].at[..w].iter().any(|&a| a != plain[0].at[0]));
         assert!(plain[2].code[..w].iter().any(|&c| c != plain[2].code[0]));
+        let frame_f64 = frame.map(f64::from);
+        let mut worst = 0.0f64;
+        for (t, o) in plain.iter().zip(&offsets) {
+            for (x, &l) in level.iter().enumerate() {
+                let (u, v) = texel_coords(t, x);
+                let (eu, ev) = row.exact((x0 + x) as f64, *o, frame_f64, l);
+                worst = worst.max((u - eu).abs()).max((v - ev).abs());
+            }
+        }
+        // Level-0 coordinates near 3000 round to 2.4e-4 in f32 (the worst is 2.5e-4); without
+        // the 1 / (1 + e) factor the worst is 1.6e-3, with the centre alone 0.1 or more.
+        eprintln!("located samples vs exact rays: worst {worst:.2e} texels");
+        assert!(worst < 6e-4, "sample positions off by {worst} texels");
     }
 
     /// The dispatched truth row gives the same bits as the plain function, with pixels both
@@ -1304,6 +1519,7 @@ mod tests {
         let xs: Vec<f32> = (0..w).map(|x| x as f32).collect();
         let run = |dispatched: bool| {
             let (mut n, mut e, mut level, mut frac) = (vec![0.0; w], vec![0.0; w], vec![0; w], vec![0.0; w]);
+            let mut inv = vec![0.0; w];
             let job = CentreRow {
                 xs: &xs,
                 ray: [-0.9, 0.2, 0.35],
@@ -1313,6 +1529,7 @@ mod tests {
                 top_level: 3,
                 slopes_n: &mut n,
                 slopes_e: &mut e,
+                inv_down: &mut inv,
                 level: &mut level,
                 frac: &mut frac,
             };
@@ -1321,7 +1538,7 @@ mod tests {
             } else {
                 centre_row(job)
             };
-            (blend, n, e, level, frac)
+            (blend, n, e, level, frac, inv)
         };
         let (fast, plain) = (run(true), run(false));
         let bits = |a: &[f32]| a.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
@@ -1330,6 +1547,7 @@ mod tests {
         assert_eq!(bits(&fast.2), bits(&plain.2));
         assert_eq!(fast.3, plain.3);
         assert_eq!(bits(&fast.4), bits(&plain.4));
+        assert_eq!(bits(&fast.5), bits(&plain.5));
         assert!(plain.0, "some pixel blends");
         assert!(
             plain.3.iter().any(|&l| l != plain.3[0]),
@@ -1351,21 +1569,25 @@ mod tests {
             max_level: 2,
         };
         let w = CHUNK - 5;
-        let xs: Vec<f32> = (0..w).map(|x| x as f32).collect();
         let level: Vec<u32> = (0..w).map(|x| u32::from(x > 200)).collect();
-        let rays = [
-            [-0.08, -0.11, 1.0],
-            [-0.0795, -0.11, 1.0],
-            [-0.08, -0.1095, 1.0],
-            [-0.0795, -0.1095, 1.0],
-        ];
+        // Nadir rays -0.08 + 0.002 oy north, -0.11 + 9e-4 (x + ox) east.
+        let slopes_n = vec![-0.08f32; w];
+        let slopes_e: Vec<f32> = (0..w).map(|x| -0.11 + 9.0e-4 * x as f32).collect();
+        let offsets: Vec<[f32; 2]> = sample_offsets(4)
+            .iter()
+            .map(|o| [o[0] as f32, o[1] as f32])
+            .collect();
         let mut texels = vec![ChunkTexels::default(); 4];
         locate_chunk(LocateChunk {
-            xs: &xs,
+            slopes_n: &slopes_n,
+            slopes_e: &slopes_e,
+            inv_down: &vec![1.0; w],
             level: &level,
-            rays: &rays,
-            step: [0.0, 9.0e-4, 0.0],
+            offsets: &offsets,
+            step_x: [0.0, 9.0e-4, 0.0],
+            step_y: [0.002, 0.0, 0.0],
             frame: [frame.a_north, frame.a_east, frame.scale],
+            centre: &mut Box::default(),
             texels: &mut texels,
         });
         assert!(
