@@ -528,9 +528,10 @@ fn centre_row(r: CentreRow<'_>) -> bool {
     );
     let (lv, fr) = (&mut r.level[..w], &mut r.frac[..w]);
     let ([dx0, dy0, dz0], [sx, sy, sz]) = (r.ray, r.step);
-    let [c0n, c0e, c0d, c1n, c1e, c1d] = r.axes;
     let (k, top_level) = (r.ratio_scale, r.top_level);
-    let mut blend = 0u32;
+    // Slopes first, and whether any pixel might reach a texel: (k / d_down)^2 g2 is the
+    // squared ratio, so below 0.999 the ratio is surely below 1 (a few roundings apart).
+    let mut reaches_texel = 0u32;
     for x in 0..w {
         let xf = xs[x];
         let dz = dz0 + xf * sz;
@@ -539,16 +540,37 @@ fn centre_row(r: CentreRow<'_>) -> bool {
         qn[x] = n_;
         qe[x] = e_;
         id[x] = inv;
-        let (gxn, gxe) = (c0n - n_ * c0d, c0e - e_ * c0d);
-        let (gyn, gye) = (c1n - n_ * c1d, c1e - e_ * c1d);
-        let g2 = (gxn * gxn + gxe * gxe).max(gyn * gyn + gye * gye);
-        let (l, f) = lod_of_ratio(k * inv * g2.sqrt());
+        let s = k * inv;
+        // Negated so that a NaN (no ground) takes the per-pixel rule.
+        reaches_texel |= u32::from(!(s * s * footprint_g2(n_, e_, r.axes) < 0.999));
+    }
+    if reaches_texel == 0 {
+        // Every pixel is magnified (all of them at 1280x720 and 100 m): the per-pixel rule
+        // below gives level 0 and no blend (`lod_of_ratio` clamps ratios below 1), without
+        // its square root.
+        lv.fill(0);
+        fr.fill(0.0);
+        return false;
+    }
+    let mut blend = 0u32;
+    for x in 0..w {
+        let g2 = footprint_g2(qn[x], qe[x], r.axes);
+        let (l, f) = lod_of_ratio(k * id[x] * g2.sqrt());
         lv[x] = l.min(top_level);
         let f = if l > top_level { 1.0 } else { f };
         fr[x] = f;
         blend |= u32::from(f > MIN_BLEND);
     }
     blend != 0
+}
+
+/// The larger squared horizontal length of dP/dx and dP/dy over (h / (f d_down))^2 (see
+/// [`CentreRow`]) at slopes (q_n, q_e), camera axes `[c0n, c0e, c0d, c1n, c1e, c1d]`.
+#[inline(always)]
+fn footprint_g2(qn: f32, qe: f32, [c0n, c0e, c0d, c1n, c1e, c1d]: [f32; 6]) -> f32 {
+    let (gxn, gxe) = (c0n - qn * c0d, c0e - qe * c0d);
+    let (gyn, gye) = (c1n - qn * c1d, c1e - qe * c1d);
+    (gxn * gxn + gxe * gxe).max(gyn * gyn + gye * gye)
 }
 
 /// Pixels a row is processed in at a time (see [`GroundScene::render_row`]).
@@ -1553,6 +1575,63 @@ mod tests {
             plain.3.iter().any(|&l| l != plain.3[0]),
             "levels change along the row"
         );
+    }
+
+    /// The centre-row kernel, magnified rows' shortcut included, gives the bits of the
+    /// per-pixel rule (slopes, footprint, [`lod_of_ratio`], clamped below the top level):
+    /// on a row whose levels change and blend, and on a row magnified throughout.
+    #[test]
+    fn centre_row_follows_the_per_pixel_rule() {
+        let w = 517;
+        let xs: Vec<f32> = (0..w).map(|x| x as f32).collect();
+        let (ray, step, axes) = (
+            [-0.9f32, 0.2, 0.35],
+            [3.5e-3f32, 1.0e-4, 1.2e-3],
+            [0.94f32, 0.0, 0.34, 0.0, 1.0, 0.0],
+        );
+        let top_level = 3;
+        for ratio_scale in [0.72f32, 0.02] {
+            let (mut n, mut e, mut level, mut frac) = (vec![0.0; w], vec![0.0; w], vec![0; w], vec![0.0; w]);
+            let mut inv = vec![0.0; w];
+            let blend = centre_row(CentreRow {
+                xs: &xs,
+                ray,
+                step,
+                axes,
+                ratio_scale,
+                top_level,
+                slopes_n: &mut n,
+                slopes_e: &mut e,
+                inv_down: &mut inv,
+                level: &mut level,
+                frac: &mut frac,
+            });
+            let mut any_blend = false;
+            for x in 0..w {
+                let xf = x as f32;
+                let d = 1.0 / (ray[2] + xf * step[2]);
+                let (qn, qe) = ((ray[0] + xf * step[0]) * d, (ray[1] + xf * step[1]) * d);
+                let [c0n, c0e, c0d, c1n, c1e, c1d] = axes;
+                let gx = (c0n - qn * c0d) * (c0n - qn * c0d) + (c0e - qe * c0d) * (c0e - qe * c0d);
+                let gy = (c1n - qn * c1d) * (c1n - qn * c1d) + (c1e - qe * c1d) * (c1e - qe * c1d);
+                let (l, f) = lod_of_ratio(ratio_scale * d * gx.max(gy).sqrt());
+                let f = if l > top_level { 1.0 } else { f };
+                any_blend |= f > MIN_BLEND;
+                assert_eq!(
+                    (n[x].to_bits(), e[x].to_bits(), inv[x].to_bits()),
+                    (qn.to_bits(), qe.to_bits(), d.to_bits())
+                );
+                assert_eq!(
+                    (level[x], frac[x].to_bits()),
+                    (l.min(top_level), f.to_bits()),
+                    "pixel {x}"
+                );
+            }
+            assert_eq!(blend, any_blend);
+            // Not vacuous: the first row blends; the second is magnified throughout (so it
+            // takes the shortcut: every pixel's squared ratio is below 0.999).
+            assert_eq!(blend, ratio_scale > 0.5);
+        }
     }
 
     /// The dispatched 4-sample lookups give the same bits as the plain function, over a chunk
