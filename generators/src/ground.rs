@@ -1209,6 +1209,12 @@ impl pulp::WithSimd for TruthRow<'_> {
 
 #[inline(always)]
 fn truth_row(r: TruthRow<'_>) {
+    truth_row_with(r, true);
+}
+
+/// [`truth_row`], with the shortcut for rows on the ground throughout when `shortcut`.
+#[inline(always)]
+fn truth_row_with(r: TruthRow<'_>, shortcut: bool) {
     let w = r.u.len().min(r.v.len()).min(r.valid.len()).min(r.depth.len());
     let (ur, vr, okr, dr) = (&mut r.u[..w], &mut r.v[..w], &mut r.valid[..w], &mut r.depth[..w]);
     let ([m0x, m0y, m0z], [msx, msy, msz], [dz0, dzs]) = (r.m0, r.ms, r.dz);
@@ -1216,6 +1222,28 @@ fn truth_row(r: TruthRow<'_>) {
     let [x_max, y_max] = r.limits;
     let (yf, height) = (r.y, r.height);
     let height_f32 = height as f32;
+    // The ray's down component and the target camera's depth are affine in x, and so
+    // monotone as computed (rounding is monotone): positive at both ends, they are positive
+    // along the whole row (always, in a validated view), and the loop needs neither test.
+    let at_ends = |a: f64, b: f64| {
+        let last = (w.max(1) - 1) as i32 as f64;
+        (a > 0.0 && a + b * last > 0.0, a > 1e-12 && a + b * last > 1e-12)
+    };
+    if shortcut && height > 0.0 && at_ends(m0z, msz).0 && at_ends(dz0, dzs).1 {
+        for x in 0..w {
+            let xf = x as i32 as f64;
+            let dz = dz0 + dzs * xf;
+            let (mx, my, mz) = (m0x + msx * xf, m0y + msy * xf, m0z + msz * xf);
+            let inv = 1.0 / mz;
+            let (px, py) = (cx + fx * mx * inv, cy + fy * my * inv);
+            let inside = (px >= -0.5) & (py >= -0.5) & (px < x_max) & (py < y_max);
+            dr[x] = height_f32 / dz as f32;
+            ur[x] = if inside { (px - xf) as f32 } else { 0.0 };
+            vr[x] = if inside { (py - yf) as f32 } else { 0.0 };
+            okr[x] = inside;
+        }
+        return;
+    }
     // Branch-free (non-short-circuit `&`, selects) so the loop vectorises.
     for x in 0..w {
         let xf = x as i32 as f64;
@@ -1497,11 +1525,13 @@ mod tests {
     }
 
     /// The dispatched truth row gives the same bits as the plain function, with pixels both
-    /// inside and outside the target view.
+    /// inside and outside the target view; so does the general loop without the shortcut
+    /// for rows on the ground throughout.
     #[test]
     fn dispatched_truth_row_equals_the_plain_kernel() {
         let w = 301;
-        let run = |dispatched: bool| {
+        // Some(dispatched), or None for the plain general loop.
+        let run = |dispatched: Option<bool>| {
             let (mut u, mut v, mut valid, mut depth) =
                 (vec![0.0; w], vec![0.0; w], vec![false; w], vec![0.0; w]);
             let job = TruthRow {
@@ -1517,19 +1547,23 @@ mod tests {
                 valid: &mut valid,
                 depth: &mut depth,
             };
-            if dispatched {
-                pulp::Arch::new().dispatch(job);
-            } else {
-                truth_row(job);
+            match dispatched {
+                Some(true) => pulp::Arch::new().dispatch(job),
+                Some(false) => truth_row(job),
+                None => truth_row_with(job, false),
             }
             (u, v, valid, depth)
         };
-        let (fast, plain) = (run(true), run(false));
+        let (fast, plain) = (run(Some(true)), run(Some(false)));
+        // The row is on the ground throughout: the shortcut applies, and must not change a bit.
+        let general = run(None);
         let bits = |a: &[f32]| a.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        assert_eq!(bits(&fast.0), bits(&plain.0));
-        assert_eq!(bits(&fast.1), bits(&plain.1));
-        assert_eq!(fast.2, plain.2);
-        assert_eq!(bits(&fast.3), bits(&plain.3));
+        for other in [&plain, &general] {
+            assert_eq!(bits(&fast.0), bits(&other.0));
+            assert_eq!(bits(&fast.1), bits(&other.1));
+            assert_eq!(fast.2, other.2);
+            assert_eq!(bits(&fast.3), bits(&other.3));
+        }
         assert!(plain.2.iter().any(|&ok| ok) && plain.2.iter().any(|&ok| !ok));
     }
 
