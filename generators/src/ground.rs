@@ -61,7 +61,9 @@ use std::sync::Arc;
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
-use datasets::{DepthMap, FlowField, ImageF32, Intrinsics, PairTruth, Scenario, SceneKind, SequenceInfo};
+use datasets::{
+    DepthMap, FlowField, GrayImage, ImageF32, Intrinsics, PairTruth, Scenario, SceneKind, SequenceInfo,
+};
 
 use crate::error::GenError;
 use crate::noise::floor_i64;
@@ -70,7 +72,7 @@ use crate::raster::{
     BASE_TEXEL_M, GroundTexture, LEVELS, MipTextureCache, TILE, TILE_TEXELS, TileData, TileKey, TileMemo,
     lod_of_ratio, sample_offsets,
 };
-use crate::scene::{Scene, SceneSequence};
+use crate::scene::{Scene, SceneSequence, gray_row};
 use crate::texture::{City, Forest, Glints, Water};
 
 /// Least angle below the horizon of any image corner ray, degrees. At 5 deg and 100 m the
@@ -1056,6 +1058,48 @@ impl GroundScene {
     }
 }
 
+impl GroundScene {
+    /// [`Scene::render`] rounded to 8 bits as [`crate::scene::to_gray_by_rows`] rounds it, into
+    /// the buffer of `out` (resized): each row is rounded as soon as it is rendered, so the
+    /// float image is never stored (nor written to memory and read back).
+    fn render_gray(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: GrayImage) -> GrayImage {
+        let width = cam.width;
+        let mut out = out.reuse(width, cam.height);
+        let geo = RayGeometry::new(cam, pose);
+        if !(geo.height > 0.0) {
+            // As `render`: a camera on or under the ground sees no texture.
+            let level = {
+                let mut g = [0u8];
+                gray_row(&[128.0], &mut g);
+                g[0]
+            };
+            out.as_mut_slice().fill(level);
+            return out;
+        }
+        let offsets = sample_offsets(samples);
+        let frame = TexelFrame::new(&geo, cam);
+        let glint_sums = self
+            .glints
+            .as_ref()
+            .map(|g| self.glint_sums(g, cam, pose, samples));
+        out.as_mut_slice()
+            .par_chunks_mut(width.max(1))
+            .enumerate()
+            .for_each_init(
+                || (RowScratch::default(), Vec::new()),
+                |(scratch, row), (y, gray)| {
+                    row.resize(width, 0.0);
+                    let glint_row = glint_sums
+                        .as_ref()
+                        .and_then(|g| g.get(y * width..(y + 1) * width));
+                    self.render_row(&geo, &frame, &offsets, y, glint_row, scratch, row);
+                    gray_row(row, gray);
+                },
+            );
+        out
+    }
+}
+
 impl Scene for GroundScene {
     fn render(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: &mut ImageF32) {
         let geo = RayGeometry::new(cam, pose);
@@ -1108,6 +1152,22 @@ impl Scene for GroundScene {
 
     fn render_overwrites_every_pixel(&self) -> bool {
         true
+    }
+
+    fn render_gray_with_truth_reusing(
+        &self,
+        cam: &Intrinsics,
+        pose: &CameraPose,
+        next: Option<&CameraPose>,
+        _state: &BodyState,
+        samples: usize,
+        gray: &mut GrayImage,
+        _scratch: &mut ImageF32,
+        spare: Option<PairTruth>,
+    ) -> Option<PairTruth> {
+        let out = std::mem::replace(gray, GrayImage::new(0, 0));
+        *gray = self.render_gray(cam, pose, samples, out);
+        next.map(|to| ground_truth_into(cam, pose, to, spare))
     }
 }
 
@@ -1665,6 +1725,50 @@ mod tests {
             // Not vacuous: the first row blends; the second is magnified throughout (so it
             // takes the shortcut: every pixel's squared ratio is below 0.999).
             assert_eq!(blend, ratio_scale > 0.5);
+        }
+    }
+
+    /// Rendering straight to 8 bits, row by row, gives the bytes of the float render rounded
+    /// by [`crate::scene::to_gray_by_rows`], and the same truth; over a forest, a tilted city
+    /// and water with its glints, into buffers of another size.
+    #[test]
+    fn gray_rows_equal_the_rounded_float_render() {
+        for (kind, tilt_deg, (w, h)) in [
+            (SceneKind::Forest, 0.0, (320, 180)),
+            (SceneKind::City, 35.0, (200, 120)),
+            (SceneKind::Water, 10.0, (160, 90)),
+        ] {
+            let scenario = Scenario {
+                width: w,
+                height: h,
+                frames: 2,
+                tilt_deg,
+                ..Scenario::for_scene(kind)
+            };
+            let seq = build(&scenario).expect("valid scenario");
+            let cam = seq.sequence_info().intrinsics;
+            let ((state, pose), next) = (seq.pose_of_frame(0), seq.pose_of_frame(1).1);
+            let scene = seq.scene();
+            let mut float = ImageF32::new(w, h);
+            scene.render(&cam, &pose, 4, &mut float);
+            let want = crate::scene::to_gray_by_rows(&float);
+            let (mut gray, mut scratch) = (GrayImage::new(7, 3), ImageF32::new(0, 0));
+            let pair = scene.render_gray_with_truth_reusing(
+                &cam,
+                &pose,
+                Some(&next),
+                &state,
+                4,
+                &mut gray,
+                &mut scratch,
+                None,
+            );
+            assert_eq!(gray, want, "{kind:?}");
+            assert_eq!(pair, Some(ground_truth(&cam, &pose, &next)), "{kind:?}");
+            assert!(
+                gray.as_slice().iter().any(|&g| g != gray.as_slice()[0]),
+                "{kind:?} textured"
+            );
         }
     }
 

@@ -70,6 +70,29 @@ pub trait Scene: Send + Sync {
         self.render_with_truth(cam, pose, next, state, samples, out)
     }
 
+    /// [`Self::render_with_truth_reusing`] with the image rounded to 8 bits into `gray` (any
+    /// size, resized) as [`to_gray_by_rows`] rounds it: the same bytes. A scene may round each
+    /// row as it renders it and never store the float image; the default renders into
+    /// `scratch` (the camera's size, zeroed unless [`Self::render_overwrites_every_pixel`])
+    /// and converts it.
+    #[allow(clippy::too_many_arguments)]
+    fn render_gray_with_truth_reusing(
+        &self,
+        cam: &Intrinsics,
+        pose: &CameraPose,
+        next: Option<&CameraPose>,
+        state: &BodyState,
+        samples: usize,
+        gray: &mut GrayImage,
+        scratch: &mut ImageF32,
+        spare: Option<PairTruth>,
+    ) -> Option<PairTruth> {
+        let pair = self.render_with_truth_reusing(cam, pose, next, state, samples, scratch, spare);
+        let out = std::mem::replace(gray, GrayImage::new(0, 0));
+        *gray = to_gray_by_rows_into(scratch, out);
+        pair
+    }
+
     /// Whether [`Self::render`] writes every pixel of `out` whatever it held, so a stream may
     /// hand it last frame's buffer without zeroing it. The default, `false`, gets a zeroed one.
     fn render_overwrites_every_pixel(&self) -> bool {
@@ -323,6 +346,24 @@ impl SceneSequence {
                 image,
                 next.map(|to| self.scene.pair_truth(&cam, &pose, &to, &state)),
             )
+        } else if self.info.degradations.is_empty() {
+            // One render at the frame time, straight to 8 bits: the scene may compute its
+            // truth in the same pass and round its rows as it renders them.
+            let (spare_image, spare_pair) = spare.map_or((None, None), |f| (Some(f.image), f.pair));
+            let mut gray = spare_image.unwrap_or_else(|| GrayImage::new(0, 0));
+            let mut intensity = self.intensity_buffer(cam.width, cam.height);
+            let pair = self.scene.render_gray_with_truth_reusing(
+                &cam,
+                &pose,
+                next.as_ref(),
+                &state,
+                self.samples,
+                &mut gray,
+                &mut intensity,
+                spare_pair,
+            );
+            *self.lock_spare_intensity() = Some(intensity);
+            (gray, pair)
         } else {
             // One render at the frame time: the scene may compute its truth in the same pass.
             let (spare_image, spare_pair) = spare.map_or((None, None), |f| (Some(f.image), f.pair));
@@ -396,12 +437,17 @@ pub fn to_gray_by_rows_into(image: &ImageF32, out: GrayImage) -> GrayImage {
     out.as_mut_slice()
         .par_chunks_mut(row)
         .zip(image.as_slice().par_chunks(row))
-        .for_each(|(out, pixels)| {
-            for (o, &p) in out.iter_mut().zip(pixels) {
-                *o = gray_level(p);
-            }
-        });
+        .for_each(|(out, pixels)| gray_row(pixels, out));
     out
+}
+
+/// One row of [`to_gray_by_rows`]: `out[x]` is `pixels[x]` rounded to 8 bits (the shorter
+/// length of the two).
+#[inline]
+pub fn gray_row(pixels: &[f32], out: &mut [u8]) {
+    for (o, &p) in out.iter_mut().zip(pixels) {
+        *o = gray_level(p);
+    }
 }
 
 /// `(p.clamp(0.0, 255.0) + 0.5) as u8` (0 for a NaN) in float operations that vectorise
