@@ -743,8 +743,9 @@ fn locate_chunk(k: LocateChunk<'_>) {
 /// The lookups of a chunk of a row with the default 4 samples a pixel, summed per pixel as
 /// `((v0 + v1) + v2) + v3` times `scale` into `acc`. Runs of pixels whose four samples all lie in the
 /// slot's tile and level (nearly all of them) are interpolated with the tile, its code and
-/// level at hand; a pixel that leaves the tile goes through [`bilinear`], which refills the
-/// slot. Dispatched with [`pulp`] (the pairs of samples the compiler interpolates side by side
+/// level at hand; a pixel on a tile edge whose samples lie in the slot's tile and its spare
+/// reads each from whichever holds it; any other goes through [`bilinear`], which refills
+/// the slot. Dispatched with [`pulp`] (the pairs of samples the compiler interpolates side by side
 /// take fewer instructions in AVX encoding); the arithmetic is the same on every path.
 /// (Interpolating blocks of 8 pixels lane-wise in AVX2 took 40% fewer instructions but more
 /// time: the texel reads are scalar either way, and the vector version spends them on
@@ -818,7 +819,37 @@ fn lookup_quads(k: LookupQuads<'_>) {
             }
             ok
         };
-        if !in_slot && x < n {
+        if in_slot || x >= n {
+            continue;
+        }
+        // Pixels on a tile edge, whose samples lie in the slot's tile and its spare (both
+        // held after the first of them): each sample reads whichever holds it. Along a row
+        // that straddles a horizontal tile edge this is every pixel.
+        let paired_from = x;
+        {
+            let (code, level, tile): (u32, u32, &TileData) = (fine.code, fine.level, &fine.tile);
+            let (spare_level, spare_code, spare_tile) = (fine.spare.0, fine.spare.1, &*fine.spare.2);
+            // Per sample whether it is in the slot's tile, when all are in one of the two.
+            let split = |x: usize| {
+                let (in_level, in_spare_level) = (lv[x] == level, lv[x] == spare_level);
+                let c: [u32; 4] = std::array::from_fn(|s| quad[s].code[x]);
+                let in_slot: [bool; 4] = std::array::from_fn(|s| c[s] == code && in_level);
+                let held = (0..4).all(|s| in_slot[s] || (c[s] == spare_code && in_spare_level));
+                // All four in the slot's tile go back to the four-pixel loop above.
+                (held && !in_slot.iter().all(|&b| b)).then_some(in_slot)
+            };
+            while x < n
+                && let Some(in_slot) = split(x)
+            {
+                let v: [f32; 4] = std::array::from_fn(|s| {
+                    let t = if in_slot[s] { tile } else { spare_tile };
+                    quad_lerp(t, quad[s].at[x], quad[s].wu[x], quad[s].wv[x])
+                });
+                acc[x] = (((v[0] + v[1]) + v[2]) + v[3]) * k.scale;
+                x += 1;
+            }
+        }
+        if x == paired_from {
             let v: [f32; 4] = std::array::from_fn(|s| {
                 let t = Texel {
                     code: quad[s].code[x],
@@ -1776,11 +1807,19 @@ mod tests {
     /// whose samples cross tiles (so the slot is refilled along the way).
     #[test]
     fn dispatched_lookups_equal_the_plain_kernel() {
+        // The second frame puts every pixel's samples across a horizontal tile edge (north
+        // texel coordinates 4096.3 +- 0.4), so the lookups read two tiles per pixel.
+        for a_north in [4100.3, 4160.3] {
+            dispatched_lookups_equal_the_plain_kernel_at(a_north);
+        }
+    }
+
+    fn dispatched_lookups_equal_the_plain_kernel_at(a_north: f32) {
         let cache = MipTextureCache::new(Box::new(crate::texture::Forest::new(9)));
         let frame = TexelFrame {
             tile_north: -64,
             tile_east: -64,
-            a_north: 4100.3,
+            a_north,
             a_east: 4031.7,
             scale: 800.0,
             max_level: 2,
@@ -1811,6 +1850,12 @@ mod tests {
             texels[0].code[..w].iter().any(|&c| c != texels[0].code[0]),
             "crosses tiles"
         );
+        if a_north > 4150.0 {
+            assert!(
+                (0..w).all(|x| texels[0].code[x] != texels[2].code[x]),
+                "every pixel across a horizontal tile edge"
+            );
+        }
         let run = |dispatched: bool| {
             let (mut memo, mut slot) = (TileMemo::default(), TileSlot::default());
             let mut acc = vec![0.0f32; w];
@@ -1852,9 +1897,13 @@ mod tests {
             })
             .collect();
         assert_eq!(bits(&plain), bits(&reference));
+        // Forest albedo read (no empty tile's zeros): deep shade goes below 10 in places.
+        let (lo, hi) = plain
+            .iter()
+            .fold((f32::MAX, f32::MIN), |(l, h), &v| (l.min(v), h.max(v)));
         assert!(
-            plain.iter().all(|v| (10.0..250.0).contains(v)),
-            "forest albedo read"
+            lo > 1.0 && hi < 250.0 && hi - lo > 20.0,
+            "forest albedo read: {lo}..{hi}"
         );
     }
 }
