@@ -3,7 +3,10 @@
 //! A [`Scene`] knows its geometry and texture: it renders an anti-aliased image for a camera
 //! pose and computes dense truth between two poses from the geometry alone. A
 //! [`SceneSequence`] combines a scene with a [`Motion`], a [`CameraMount`] and a frame rate
-//! and yields [`Frame`]s one at a time, so a long flight never sits in memory.
+//! and yields [`Frame`]s one at a time, so a long flight never sits in memory. A consumer
+//! that hands each frame back ([`Sequence::recycle`]) gets the next one in the same buffers:
+//! scenes that overwrite every value refill them without zeroing, and an undegraded ground
+//! frame is rounded to 8 bits row by row as it renders ([`Scene::render_gray_with_truth_reusing`]).
 //!
 //! Degradations ([`crate::degrade`]) are applied here, for every scene: motion blur renders
 //! the frame at sub-frame times over an exposure centred on the frame time and averages them
