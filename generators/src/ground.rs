@@ -23,12 +23,15 @@
 //!
 //! The fast path works a row at a time. The ray is linear in the pixel (d(x, y) = d(0, y) +
 //! x c0 / f), so the ground point of a ray, p + h (d_north, d_east) / d_down, is a ratio of
-//! linear forms along the row (the plane-induced homography): each sample's slopes need adds
-//! and one reciprocal, in `f32`, relative to a per-frame texel origin near the camera
+//! linear forms along the row (the plane-induced homography): the centre ray's slopes need
+//! adds and one reciprocal, in `f32`, relative to a per-frame texel origin near the camera
 //! (`TexelFrame`), which keeps the numbers small. A first, vectorisable pass computes every
-//! pixel's level; then, a chunk of pixels at a time (so the results are still in the L1 cache
-//! when read), a vectorised pass locates every sample (tile, texel index and bilinear weights;
-//! dispatched with [`pulp`] to the CPU's widest vectors) and a second pass does the lookups,
+//! pixel's centre slopes and level; then, a chunk of pixels at a time (so the results are
+//! still in the L1 cache when read), a vectorised pass locates every sample from its pixel's
+//! centre and the local Jacobian of the map with a second-order factor, no division per sample
+//! (`LocateChunk`: tile, texel index and bilinear weights, equal to the exact intersection to
+//! an `f32` rounding of the texel coordinates; dispatched with [`pulp`] to the CPU's widest
+//! vectors) and a second pass does the lookups,
 //! keeping the current tile at hand so a lookup costs one compare (with the default 4
 //! samples, the four lookups of a pixel run side by side, four pixels a step, while they
 //! share a tile).
@@ -58,7 +61,9 @@ use std::sync::Arc;
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
-use datasets::{DepthMap, FlowField, ImageF32, Intrinsics, PairTruth, Scenario, SceneKind, SequenceInfo};
+use datasets::{
+    DepthMap, FlowField, GrayImage, ImageF32, Intrinsics, PairTruth, Scenario, SceneKind, SequenceInfo,
+};
 
 use crate::error::GenError;
 use crate::noise::floor_i64;
@@ -67,7 +72,7 @@ use crate::raster::{
     BASE_TEXEL_M, GroundTexture, LEVELS, MipTextureCache, TILE, TILE_TEXELS, TileData, TileKey, TileMemo,
     lod_of_ratio, sample_offsets,
 };
-use crate::scene::{Scene, SceneSequence};
+use crate::scene::{Scene, SceneSequence, gray_row};
 use crate::texture::{City, Forest, Glints, Water};
 
 /// Least angle below the horizon of any image corner ray, degrees. At 5 deg and 100 m the
@@ -398,9 +403,12 @@ struct RowScratch {
     coarse: TileSlot,
     /// Per sample, the located texels of a chunk of the row's pixels.
     texels: Vec<ChunkTexels>,
-    /// The pixel centres' slopes q_n and q_e.
+    /// The centre texels of a chunk ([`locate_chunk`]'s scratch).
+    centre_texels: Box<CentreTexels>,
+    /// The pixel centres' slopes q_n and q_e, and 1 / d_down of their rays.
     centre_n: Vec<f32>,
     centre_e: Vec<f32>,
+    centre_inv: Vec<f32>,
     level: Vec<u32>,
     frac: Vec<f32>,
     /// Whether every ray of the pixel points down.
@@ -496,6 +504,8 @@ struct CentreRow<'a> {
     top_level: u32,
     slopes_n: &'a mut [f32],
     slopes_e: &'a mut [f32],
+    /// 1 / d_down of each centre ray.
+    inv_down: &'a mut [f32],
     level: &'a mut [u32],
     frac: &'a mut [f32],
 }
@@ -512,12 +522,18 @@ impl pulp::WithSimd for CentreRow<'_> {
 #[inline(always)]
 fn centre_row(r: CentreRow<'_>) -> bool {
     let w = r.xs.len();
-    let (xs, qn, qe) = (r.xs, &mut r.slopes_n[..w], &mut r.slopes_e[..w]);
+    let (xs, qn, qe, id) = (
+        r.xs,
+        &mut r.slopes_n[..w],
+        &mut r.slopes_e[..w],
+        &mut r.inv_down[..w],
+    );
     let (lv, fr) = (&mut r.level[..w], &mut r.frac[..w]);
     let ([dx0, dy0, dz0], [sx, sy, sz]) = (r.ray, r.step);
-    let [c0n, c0e, c0d, c1n, c1e, c1d] = r.axes;
     let (k, top_level) = (r.ratio_scale, r.top_level);
-    let mut blend = 0u32;
+    // Slopes first, and whether any pixel might reach a texel: (k / d_down)^2 g2 is the
+    // squared ratio, so below 0.999 the ratio is surely below 1 (a few roundings apart).
+    let mut reaches_texel = 0u32;
     for x in 0..w {
         let xf = xs[x];
         let dz = dz0 + xf * sz;
@@ -525,10 +541,23 @@ fn centre_row(r: CentreRow<'_>) -> bool {
         let (n_, e_) = ((dx0 + xf * sx) * inv, (dy0 + xf * sy) * inv);
         qn[x] = n_;
         qe[x] = e_;
-        let (gxn, gxe) = (c0n - n_ * c0d, c0e - e_ * c0d);
-        let (gyn, gye) = (c1n - n_ * c1d, c1e - e_ * c1d);
-        let g2 = (gxn * gxn + gxe * gxe).max(gyn * gyn + gye * gye);
-        let (l, f) = lod_of_ratio(k * inv * g2.sqrt());
+        id[x] = inv;
+        let s = k * inv;
+        // Negated so that a NaN (no ground) takes the per-pixel rule.
+        reaches_texel |= u32::from(!(s * s * footprint_g2(n_, e_, r.axes) < 0.999));
+    }
+    if reaches_texel == 0 {
+        // Every pixel is magnified (all of them at 1280x720 and 100 m): the per-pixel rule
+        // below gives level 0 and no blend (`lod_of_ratio` clamps ratios below 1), without
+        // its square root.
+        lv.fill(0);
+        fr.fill(0.0);
+        return false;
+    }
+    let mut blend = 0u32;
+    for x in 0..w {
+        let g2 = footprint_g2(qn[x], qe[x], r.axes);
+        let (l, f) = lod_of_ratio(k * id[x] * g2.sqrt());
         lv[x] = l.min(top_level);
         let f = if l > top_level { 1.0 } else { f };
         fr[x] = f;
@@ -537,21 +566,44 @@ fn centre_row(r: CentreRow<'_>) -> bool {
     blend != 0
 }
 
+/// The larger squared horizontal length of dP/dx and dP/dy over (h / (f d_down))^2 (see
+/// [`CentreRow`]) at slopes (q_n, q_e), camera axes `[c0n, c0e, c0d, c1n, c1e, c1d]`.
+#[inline(always)]
+fn footprint_g2(qn: f32, qe: f32, [c0n, c0e, c0d, c1n, c1e, c1d]: [f32; 6]) -> f32 {
+    let (gxn, gxe) = (c0n - qn * c0d, c0e - qe * c0d);
+    let (gyn, gye) = (c1n - qn * c1d, c1e - qe * c1d);
+    (gxn * gxn + gxe * gxe).max(gyn * gyn + gye * gye)
+}
+
 /// Pixels a row is processed in at a time (see [`GroundScene::render_row`]).
 const CHUNK: usize = 256;
 
-/// Locates every sample of a chunk of a row's pixels: sample s of the pixel at `xs[x]` has
-/// the ray `rays[s] + xs[x] * step` (`f32`); its slopes, texel coordinates in the pixel's
-/// level and their tile, texel and weights ([`locate`]) go to entry x of `texels[s]`.
-/// Dispatched with [`pulp`] so it is compiled, and vectorised, for the widest vectors the CPU
-/// has; the arithmetic is the same on every path.
+/// Locates every sample of a chunk of a row's pixels from the pixel's centre ray and the
+/// local Jacobian of the ray-ground map, with no division per sample: the slopes q =
+/// (d_north, d_east) / d_down of the ray through pixel offset o = (ox, oy) are exactly
+/// q_c + J o / (1 + e), with J_x = (s_h - q_c s_down) / d_down (s = c0 / f, the ray's change
+/// per pixel along x; J_y likewise with t = c1 / f) and e = (ox s_down + oy t_down) / d_down
+/// (q_c and 1 / d_down from [`CentreRow`]). 1 / (1 + e) is taken as 1 - e: |e| is below 2e-3
+/// even at 160x90 with 35 deg tilt, so the neglected e^2 |J o| is far below an `f32` rounding
+/// of the texel coordinates (e is 0 without tilt, where the ground point is affine in the
+/// pixel). [`GroundScene::render_reference`] intersects every sample ray exactly, and the
+/// tests hold the two together. Sample s's
+/// texel coordinates in the pixel's level, tile, texel and weights ([`locate`]) go to entry x
+/// of `texels[s]`. Dispatched with [`pulp`] so it is compiled, and vectorised, for the widest
+/// vectors the CPU has; the arithmetic is the same on every path.
 struct LocateChunk<'a> {
-    xs: &'a [f32],
+    slopes_n: &'a [f32],
+    slopes_e: &'a [f32],
+    inv_down: &'a [f32],
     level: &'a [u32],
-    rays: &'a [[f32; 3]],
-    step: [f32; 3],
+    /// The sub-pixel offsets (ox, oy) of the samples.
+    offsets: &'a [[f32; 2]],
+    /// c0 / f and c1 / f (north, east, down each).
+    step_x: [f32; 3],
+    step_y: [f32; 3],
     /// The frame's (a_north, a_east, scale) ([`TexelFrame`]).
     frame: [f32; 3],
+    centre: &'a mut CentreTexels,
     texels: &'a mut [ChunkTexels],
 }
 
@@ -564,20 +616,122 @@ impl pulp::WithSimd for LocateChunk<'_> {
     }
 }
 
+/// Per pixel of a chunk: texel coordinates of the centre in the pixel's level, and their
+/// derivatives per pixel offset along x and y (scratch of [`locate_chunk`]).
+#[derive(Clone)]
+struct CentreTexels {
+    u: [f32; CHUNK],
+    v: [f32; CHUNK],
+    du_x: [f32; CHUNK],
+    dv_x: [f32; CHUNK],
+    du_y: [f32; CHUNK],
+    dv_y: [f32; CHUNK],
+}
+
+impl Default for CentreTexels {
+    fn default() -> Self {
+        Self {
+            u: [0.0; CHUNK],
+            v: [0.0; CHUNK],
+            du_x: [0.0; CHUNK],
+            dv_x: [0.0; CHUNK],
+            du_y: [0.0; CHUNK],
+            dv_y: [0.0; CHUNK],
+        }
+    }
+}
+
+/// A pixel's centre in texel coordinates of its level and their derivatives per pixel offset
+/// (see [`LocateChunk`]).
+#[derive(Clone, Copy)]
+struct CentreTexel {
+    u: f32,
+    v: f32,
+    du_x: f32,
+    dv_x: f32,
+    du_y: f32,
+    dv_y: f32,
+}
+
+impl CentreTexel {
+    /// From the centre slopes (q_n, q_e), 1 / d_down and level, with the row's ray steps and
+    /// the frame's (a_north, a_east, scale).
+    #[inline(always)]
+    fn new(
+        q: [f32; 2],
+        inv_down: f32,
+        level: u32,
+        step_x: [f32; 3],
+        step_y: [f32; 3],
+        frame: [f32; 3],
+    ) -> Self {
+        let ([qn, qe], [sxn, sxe, sxd], [syn, sye, syd], [an, ae, scale]) = (q, step_x, step_y, frame);
+        let p = pow2_neg(level);
+        let j = (scale * p) * inv_down;
+        Self {
+            u: (an + scale * qn) * p,
+            v: (ae + scale * qe) * p,
+            du_x: (sxn - qn * sxd) * j,
+            dv_x: (sxe - qe * sxd) * j,
+            du_y: (syn - qn * syd) * j,
+            dv_y: (sye - qe * syd) * j,
+        }
+    }
+
+    /// The sample at pixel offset (ox, oy), `e_scale` = ox s_down + oy t_down.
+    #[inline(always)]
+    fn sample(&self, inv_down: f32, [ox, oy]: [f32; 2], e_scale: f32) -> Texel {
+        let r = 1.0 - e_scale * inv_down;
+        let u = self.u + (ox * self.du_x + oy * self.du_y) * r;
+        let v = self.v + (ox * self.dv_x + oy * self.dv_y) * r;
+        locate(u, v)
+    }
+}
+
 #[inline(always)]
+// One index into a dozen fixed-size arrays: zipping them all would not read better.
+#[allow(clippy::needless_range_loop)]
 fn locate_chunk(k: LocateChunk<'_>) {
-    let w = k.xs.len().min(CHUNK);
-    let (xs, lv) = (&k.xs[..w], &k.level[..w]);
-    let [sx, sy, sz] = k.step;
-    let [an, ae, scale] = k.frame;
-    for (t, &[dx0, dy0, dz0]) in k.texels.iter_mut().zip(k.rays) {
+    let w = k
+        .slopes_n
+        .len()
+        .min(k.slopes_e.len())
+        .min(k.inv_down.len())
+        .min(k.level.len())
+        .min(CHUNK);
+    let (qn, qe, id, lv) = (
+        &k.slopes_n[..w],
+        &k.slopes_e[..w],
+        &k.inv_down[..w],
+        &k.level[..w],
+    );
+    let (step_x, step_y, frame) = (k.step_x, k.step_y, k.frame);
+    // e = (ox s_down + oy t_down) / d_down: a constant of the sample over 1 / d_down.
+    let e_scale = |[ox, oy]: [f32; 2]| ox * step_x[2] + oy * step_y[2];
+    // Two passes: the centres, then sample by sample (all four samples of a pixel at once
+    // need more vector registers than there are, and ran 5% slower).
+    let centres = k.centre;
+    for x in 0..w {
+        let c = CentreTexel::new([qn[x], qe[x]], id[x], lv[x], step_x, step_y, frame);
+        centres.u[x] = c.u;
+        centres.v[x] = c.v;
+        centres.du_x[x] = c.du_x;
+        centres.dv_x[x] = c.dv_x;
+        centres.du_y[x] = c.du_y;
+        centres.dv_y[x] = c.dv_y;
+    }
+    for (t, &o) in k.texels.iter_mut().zip(k.offsets) {
+        let e = e_scale(o);
         for x in 0..w {
-            let xf = xs[x];
-            let inv = 1.0 / (dz0 + xf * sz);
-            let p = pow2_neg(lv[x]);
-            let u = (an + scale * ((dx0 + xf * sx) * inv)) * p;
-            let v = (ae + scale * ((dy0 + xf * sy) * inv)) * p;
-            let located = locate(u, v);
+            let c = CentreTexel {
+                u: centres.u[x],
+                v: centres.v[x],
+                du_x: centres.du_x[x],
+                dv_x: centres.dv_x[x],
+                du_y: centres.du_y[x],
+                dv_y: centres.dv_y[x],
+            };
+            let located = c.sample(id[x], o, e);
             t.code[x] = located.code;
             t.at[x] = located.at;
             t.wu[x] = located.wu;
@@ -589,8 +743,9 @@ fn locate_chunk(k: LocateChunk<'_>) {
 /// The lookups of a chunk of a row with the default 4 samples a pixel, summed per pixel as
 /// `((v0 + v1) + v2) + v3` times `scale` into `acc`. Runs of pixels whose four samples all lie in the
 /// slot's tile and level (nearly all of them) are interpolated with the tile, its code and
-/// level at hand; a pixel that leaves the tile goes through [`bilinear`], which refills the
-/// slot. Dispatched with [`pulp`] (the pairs of samples the compiler interpolates side by side
+/// level at hand; a pixel on a tile edge whose samples lie in the slot's tile and its spare
+/// reads each from whichever holds it; any other goes through [`bilinear`], which refills
+/// the slot. Dispatched with [`pulp`] (the pairs of samples the compiler interpolates side by side
 /// take fewer instructions in AVX encoding); the arithmetic is the same on every path.
 /// (Interpolating blocks of 8 pixels lane-wise in AVX2 took 40% fewer instructions but more
 /// time: the texel reads are scalar either way, and the vector version spends them on
@@ -664,7 +819,37 @@ fn lookup_quads(k: LookupQuads<'_>) {
             }
             ok
         };
-        if !in_slot && x < n {
+        if in_slot || x >= n {
+            continue;
+        }
+        // Pixels on a tile edge, whose samples lie in the slot's tile and its spare (both
+        // held after the first of them): each sample reads whichever holds it. Along a row
+        // that straddles a horizontal tile edge this is every pixel.
+        let paired_from = x;
+        {
+            let (code, level, tile): (u32, u32, &TileData) = (fine.code, fine.level, &fine.tile);
+            let (spare_level, spare_code, spare_tile) = (fine.spare.0, fine.spare.1, &*fine.spare.2);
+            // Per sample whether it is in the slot's tile, when all are in one of the two.
+            let split = |x: usize| {
+                let (in_level, in_spare_level) = (lv[x] == level, lv[x] == spare_level);
+                let c: [u32; 4] = std::array::from_fn(|s| quad[s].code[x]);
+                let in_slot: [bool; 4] = std::array::from_fn(|s| c[s] == code && in_level);
+                let held = (0..4).all(|s| in_slot[s] || (c[s] == spare_code && in_spare_level));
+                // All four in the slot's tile go back to the four-pixel loop above.
+                (held && !in_slot.iter().all(|&b| b)).then_some(in_slot)
+            };
+            while x < n
+                && let Some(in_slot) = split(x)
+            {
+                let v: [f32; 4] = std::array::from_fn(|s| {
+                    let t = if in_slot[s] { tile } else { spare_tile };
+                    quad_lerp(t, quad[s].at[x], quad[s].wu[x], quad[s].wv[x])
+                });
+                acc[x] = (((v[0] + v[1]) + v[2]) + v[3]) * k.scale;
+                x += 1;
+            }
+        }
+        if x == paired_from {
             let v: [f32; 4] = std::array::from_fn(|s| {
                 let t = Texel {
                     code: quad[s].code[x],
@@ -707,8 +892,10 @@ impl GroundScene {
             fine,
             coarse,
             texels,
+            centre_texels,
             centre_n,
             centre_e,
+            centre_inv,
             level,
             frac,
             ground,
@@ -720,6 +907,7 @@ impl GroundScene {
         let xs = &xs[..w];
         centre_n.resize(w, 0.0);
         centre_e.resize(w, 0.0);
+        centre_inv.resize(w, 0.0);
         level.resize(w, 0);
         frac.resize(w, 0.0);
         ground.clear();
@@ -761,6 +949,7 @@ impl GroundScene {
             top_level,
             slopes_n: centre_n,
             slopes_e: centre_e,
+            inv_down: centre_inv,
             level,
             frac,
         });
@@ -770,21 +959,23 @@ impl GroundScene {
         let inv_n = 1.0 / n as f32;
         let plain = glint_row.is_none() && !sky && !blend;
         let (an, ae, scale) = (frame.a_north, frame.a_east, frame.scale);
-        let rays: Vec<[f32; 3]> = sample_rays
-            .iter()
-            .map(|d| [d.x as f32, d.y as f32, d.z as f32])
-            .collect();
+        let offsets_f32: Vec<[f32; 2]> = offsets.iter().map(|o| [o[0] as f32, o[1] as f32]).collect();
+        let step_y = geo.c1 / geo.f;
         texels.resize_with(n, ChunkTexels::default);
         // Chunks of the row, so the located samples of a chunk are still in the L1 cache
         // when the lookups read them.
         for start in (0..w).step_by(CHUNK) {
             let end = (start + CHUNK).min(w);
             self.arch.dispatch(LocateChunk {
-                xs: &xs[start..end],
+                slopes_n: &centre_n[start..end],
+                slopes_e: &centre_e[start..end],
+                inv_down: &centre_inv[start..end],
                 level: &level[start..end],
-                rays: &rays,
-                step: [sx, sy, sz],
+                offsets: &offsets_f32,
+                step_x: [sx, sy, sz],
+                step_y: [step_y.x as f32, step_y.y as f32, step_y.z as f32],
                 frame: [an, ae, scale],
+                centre: centre_texels,
                 texels,
             });
             let (lv, acc) = (&level[start..end], &mut row[start..end]);
@@ -898,6 +1089,48 @@ impl GroundScene {
     }
 }
 
+impl GroundScene {
+    /// [`Scene::render`] rounded to 8 bits as [`crate::scene::to_gray_by_rows`] rounds it, into
+    /// the buffer of `out` (resized): each row is rounded as soon as it is rendered, so the
+    /// float image is never stored (nor written to memory and read back).
+    fn render_gray(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: GrayImage) -> GrayImage {
+        let width = cam.width;
+        let mut out = out.reuse(width, cam.height);
+        let geo = RayGeometry::new(cam, pose);
+        if !(geo.height > 0.0) {
+            // As `render`: a camera on or under the ground sees no texture.
+            let level = {
+                let mut g = [0u8];
+                gray_row(&[128.0], &mut g);
+                g[0]
+            };
+            out.as_mut_slice().fill(level);
+            return out;
+        }
+        let offsets = sample_offsets(samples);
+        let frame = TexelFrame::new(&geo, cam);
+        let glint_sums = self
+            .glints
+            .as_ref()
+            .map(|g| self.glint_sums(g, cam, pose, samples));
+        out.as_mut_slice()
+            .par_chunks_mut(width.max(1))
+            .enumerate()
+            .for_each_init(
+                || (RowScratch::default(), Vec::new()),
+                |(scratch, row), (y, gray)| {
+                    row.resize(width, 0.0);
+                    let glint_row = glint_sums
+                        .as_ref()
+                        .and_then(|g| g.get(y * width..(y + 1) * width));
+                    self.render_row(&geo, &frame, &offsets, y, glint_row, scratch, row);
+                    gray_row(row, gray);
+                },
+            );
+        out
+    }
+}
+
 impl Scene for GroundScene {
     fn render(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: &mut ImageF32) {
         let geo = RayGeometry::new(cam, pose);
@@ -933,17 +1166,68 @@ impl Scene for GroundScene {
     ) -> PairTruth {
         ground_truth(cam, from, to)
     }
+
+    fn render_with_truth_reusing(
+        &self,
+        cam: &Intrinsics,
+        pose: &CameraPose,
+        next: Option<&CameraPose>,
+        _state: &BodyState,
+        samples: usize,
+        out: &mut ImageF32,
+        spare: Option<PairTruth>,
+    ) -> Option<PairTruth> {
+        self.render(cam, pose, samples, out);
+        next.map(|to| ground_truth_into(cam, pose, to, spare))
+    }
+
+    fn render_overwrites_every_pixel(&self) -> bool {
+        true
+    }
+
+    fn render_gray_with_truth_reusing(
+        &self,
+        cam: &Intrinsics,
+        pose: &CameraPose,
+        next: Option<&CameraPose>,
+        _state: &BodyState,
+        samples: usize,
+        gray: &mut GrayImage,
+        _scratch: &mut ImageF32,
+        spare: Option<PairTruth>,
+    ) -> Option<PairTruth> {
+        let out = std::mem::replace(gray, GrayImage::new(0, 0));
+        *gray = self.render_gray(cam, pose, samples, out);
+        next.map(|to| ground_truth_into(cam, pose, to, spare))
+    }
 }
 
 /// Dense flow and depth between two poses over the ground plane (see the module docs).
 #[must_use]
 pub fn ground_truth(cam: &Intrinsics, from: &CameraPose, to: &CameraPose) -> PairTruth {
+    ground_truth_into(cam, from, to, None)
+}
+
+/// [`ground_truth`] into the flow and depth buffers of `spare` (an earlier pair's truth, any
+/// size) when given: every vector and depth is written, so they need no zero-filling.
+#[must_use]
+pub fn ground_truth_into(
+    cam: &Intrinsics,
+    from: &CameraPose,
+    to: &CameraPose,
+    spare: Option<PairTruth>,
+) -> PairTruth {
     let (w, h) = (cam.width, cam.height);
     let geo = RayGeometry::new(cam, from);
     let to_camera = to.rotation.transpose();
     let offset = to_camera * (geo.position - to.position);
-    let mut flow = FlowField::new(w, h);
-    let mut depth = DepthMap::filled(w, h, f32::INFINITY);
+    let (mut flow, mut depth) = match spare {
+        Some(PairTruth { flow, depth, .. }) => (
+            flow.reuse(w, h),
+            depth.map_or_else(|| DepthMap::new(w, h), |d| d.reuse(w, h)),
+        ),
+        None => (FlowField::new(w, h), DepthMap::new(w, h)),
+    };
     let (x_max, y_max) = (w as f64 - 0.5, h as f64 - 0.5);
     let arch = pulp::Arch::new();
     {
@@ -1016,6 +1300,12 @@ impl pulp::WithSimd for TruthRow<'_> {
 
 #[inline(always)]
 fn truth_row(r: TruthRow<'_>) {
+    truth_row_with(r, true);
+}
+
+/// [`truth_row`], with the shortcut for rows on the ground throughout when `shortcut`.
+#[inline(always)]
+fn truth_row_with(r: TruthRow<'_>, shortcut: bool) {
     let w = r.u.len().min(r.v.len()).min(r.valid.len()).min(r.depth.len());
     let (ur, vr, okr, dr) = (&mut r.u[..w], &mut r.v[..w], &mut r.valid[..w], &mut r.depth[..w]);
     let ([m0x, m0y, m0z], [msx, msy, msz], [dz0, dzs]) = (r.m0, r.ms, r.dz);
@@ -1023,6 +1313,28 @@ fn truth_row(r: TruthRow<'_>) {
     let [x_max, y_max] = r.limits;
     let (yf, height) = (r.y, r.height);
     let height_f32 = height as f32;
+    // The ray's down component and the target camera's depth are affine in x, and so
+    // monotone as computed (rounding is monotone): positive at both ends, they are positive
+    // along the whole row (always, in a validated view), and the loop needs neither test.
+    let at_ends = |a: f64, b: f64| {
+        let last = (w.max(1) - 1) as i32 as f64;
+        (a > 0.0 && a + b * last > 0.0, a > 1e-12 && a + b * last > 1e-12)
+    };
+    if shortcut && height > 0.0 && at_ends(m0z, msz).0 && at_ends(dz0, dzs).1 {
+        for x in 0..w {
+            let xf = x as i32 as f64;
+            let dz = dz0 + dzs * xf;
+            let (mx, my, mz) = (m0x + msx * xf, m0y + msy * xf, m0z + msz * xf);
+            let inv = 1.0 / mz;
+            let (px, py) = (cx + fx * mx * inv, cy + fy * my * inv);
+            let inside = (px >= -0.5) & (py >= -0.5) & (px < x_max) & (py < y_max);
+            dr[x] = height_f32 / dz as f32;
+            ur[x] = if inside { (px - xf) as f32 } else { 0.0 };
+            vr[x] = if inside { (py - yf) as f32 } else { 0.0 };
+            okr[x] = inside;
+        }
+        return;
+    }
     // Branch-free (non-short-circuit `&`, selects) so the loop vectorises.
     for x in 0..w {
         let xf = x as i32 as f64;
@@ -1182,27 +1494,93 @@ pub fn build(scenario: &Scenario) -> Result<SceneSequence, GenError> {
 mod tests {
     use super::*;
 
+    /// Texel coordinates (level-L u, v) of a located sample, from its tile code, texel index
+    /// and weights.
+    fn texel_coords(t: &ChunkTexels, x: usize) -> (f64, f64) {
+        let (code, at) = (t.code[x] as usize, t.at[x] as usize);
+        let i = (code >> 16) * TILE + at / STRIDE;
+        let j = (code & 0xFFFF) * TILE + at % STRIDE;
+        (i as f64 + f64::from(t.wu[x]), j as f64 + f64::from(t.wv[x]))
+    }
+
+    /// A tilted camera's row at 320x180 and 100 m: the centre-ray inputs of [`LocateChunk`]
+    /// for pixels `x0..x0 + w` (slopes and 1 / d_down as [`CentreRow`] computes them), the
+    /// row's ray steps, and the exact f64 ray of pixel offset (x + ox, oy) for reference.
+    struct TiltedRow {
+        slopes_n: Vec<f32>,
+        slopes_e: Vec<f32>,
+        inv_down: Vec<f32>,
+        step_x: [f64; 3],
+        step_y: [f64; 3],
+        start: [f64; 3],
+    }
+
+    impl TiltedRow {
+        fn new(x0: usize, w: usize) -> Self {
+            let f = 277.1;
+            // Camera axes of a 30 deg tilt with some yaw and roll (orthonormal enough).
+            let c0 = [0.17, 0.98, 0.1];
+            let c1 = [-0.85, 0.2, 0.49];
+            let c2 = [0.49, -0.03, 0.87];
+            let (step_x, step_y) = (c0.map(|c| c / f), c1.map(|c| c / f));
+            let (cx, y_rel) = (160.0, 10.0 - 90.0);
+            let start: [f64; 3] = std::array::from_fn(|i| c2[i] + c0[i] * (-cx / f) + c1[i] * (y_rel / f));
+            let (mut slopes_n, mut slopes_e, mut inv_down) = (vec![], vec![], vec![]);
+            let (d0, s) = (start.map(|c| c as f32), step_x.map(|c| c as f32));
+            for x in x0..x0 + w {
+                let xf = x as f32;
+                let inv = 1.0 / (d0[2] + xf * s[2]);
+                slopes_n.push((d0[0] + xf * s[0]) * inv);
+                slopes_e.push((d0[1] + xf * s[1]) * inv);
+                inv_down.push(inv);
+            }
+            Self {
+                slopes_n,
+                slopes_e,
+                inv_down,
+                step_x,
+                step_y,
+                start,
+            }
+        }
+
+        /// Exact level-L texel coordinates of the ray through (x + ox, row + oy).
+        fn exact(&self, x: f64, o: [f64; 2], frame: [f64; 3], level: u32) -> (f64, f64) {
+            let d: [f64; 3] =
+                std::array::from_fn(|i| self.start[i] + (x + o[0]) * self.step_x[i] + o[1] * self.step_y[i]);
+            let p = 0.5f64.powi(level as i32);
+            (
+                (frame[0] + frame[2] * d[0] / d[2]) * p,
+                (frame[1] + frame[2] * d[1] / d[2]) * p,
+            )
+        }
+    }
+
     /// The dispatched locating kernel (AVX2 where the CPU has it) gives the same bits as the
-    /// plain function, over levels 0..4 and a partial chunk.
+    /// plain function, over levels 0..4 and a partial chunk; and its first-order sample
+    /// positions agree with exact per-sample ray intersections to a few f32 roundings of the
+    /// texel coordinates (a tilted row, where the second-order term is not zero).
     #[test]
-    fn dispatched_locate_equals_the_plain_kernel() {
-        let w = CHUNK - 37;
-        let xs: Vec<f32> = (0..w).map(|x| (x + 700) as f32).collect();
+    fn dispatched_locate_equals_the_plain_kernel_and_the_exact_rays() {
+        let (x0, w) = (3, CHUNK - 37);
+        let row = TiltedRow::new(x0, w);
         let level: Vec<u32> = (0..w).map(|x| (x % 5) as u32).collect();
-        let rays = [
-            [0.31, -0.22, 0.93],
-            [0.29, -0.2, 0.95],
-            [-0.4, 0.1, 0.88],
-            [0.0, 0.05, 1.0],
-        ];
+        let offsets = sample_offsets(4);
+        let offsets_f32: Vec<[f32; 2]> = offsets.iter().map(|o| [o[0] as f32, o[1] as f32]).collect();
+        let frame = [1234.567f32, 1876.25, 800.0];
         let run = |dispatched: bool| {
-            let mut texels = vec![ChunkTexels::default(); rays.len()];
+            let mut texels = vec![ChunkTexels::default(); offsets.len()];
+            let mut centre = Box::<CentreTexels>::default();
             let job = LocateChunk {
-                xs: &xs,
+                slopes_n: &row.slopes_n,
+                slopes_e: &row.slopes_e,
+                inv_down: &row.inv_down,
                 level: &level,
-                rays: &rays,
-                step: [1.3e-4, 8.9e-4, -2.1e-4],
-                frame: [51_234.567, 48_765.25, 800.0],
+                offsets: &offsets_f32,
+                step_x: row.step_x.map(|c| c as f32),
+                step_y: row.step_y.map(|c| c as f32),
+                frame,
+                centre: &mut centre,
                 texels: &mut texels,
             };
             if dispatched {
@@ -1222,14 +1600,29 @@ mod tests {
         // Not vacuous: the samples spread over texels and tiles.
         assert!(plain[0].at[..w].iter().any(|&a| a != plain[0].at[0]));
         assert!(plain[2].code[..w].iter().any(|&c| c != plain[2].code[0]));
+        let frame_f64 = frame.map(f64::from);
+        let mut worst = 0.0f64;
+        for (t, o) in plain.iter().zip(&offsets) {
+            for (x, &l) in level.iter().enumerate() {
+                let (u, v) = texel_coords(t, x);
+                let (eu, ev) = row.exact((x0 + x) as f64, *o, frame_f64, l);
+                worst = worst.max((u - eu).abs()).max((v - ev).abs());
+            }
+        }
+        // Level-0 coordinates near 3000 round to 2.4e-4 in f32 (the worst is 2.5e-4); without
+        // the 1 / (1 + e) factor the worst is 1.6e-3, with the centre alone 0.1 or more.
+        eprintln!("located samples vs exact rays: worst {worst:.2e} texels");
+        assert!(worst < 6e-4, "sample positions off by {worst} texels");
     }
 
     /// The dispatched truth row gives the same bits as the plain function, with pixels both
-    /// inside and outside the target view.
+    /// inside and outside the target view; so does the general loop without the shortcut
+    /// for rows on the ground throughout.
     #[test]
     fn dispatched_truth_row_equals_the_plain_kernel() {
         let w = 301;
-        let run = |dispatched: bool| {
+        // Some(dispatched), or None for the plain general loop.
+        let run = |dispatched: Option<bool>| {
             let (mut u, mut v, mut valid, mut depth) =
                 (vec![0.0; w], vec![0.0; w], vec![false; w], vec![0.0; w]);
             let job = TruthRow {
@@ -1245,19 +1638,23 @@ mod tests {
                 valid: &mut valid,
                 depth: &mut depth,
             };
-            if dispatched {
-                pulp::Arch::new().dispatch(job);
-            } else {
-                truth_row(job);
+            match dispatched {
+                Some(true) => pulp::Arch::new().dispatch(job),
+                Some(false) => truth_row(job),
+                None => truth_row_with(job, false),
             }
             (u, v, valid, depth)
         };
-        let (fast, plain) = (run(true), run(false));
+        let (fast, plain) = (run(Some(true)), run(Some(false)));
+        // The row is on the ground throughout: the shortcut applies, and must not change a bit.
+        let general = run(None);
         let bits = |a: &[f32]| a.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        assert_eq!(bits(&fast.0), bits(&plain.0));
-        assert_eq!(bits(&fast.1), bits(&plain.1));
-        assert_eq!(fast.2, plain.2);
-        assert_eq!(bits(&fast.3), bits(&plain.3));
+        for other in [&plain, &general] {
+            assert_eq!(bits(&fast.0), bits(&other.0));
+            assert_eq!(bits(&fast.1), bits(&other.1));
+            assert_eq!(fast.2, other.2);
+            assert_eq!(bits(&fast.3), bits(&other.3));
+        }
         assert!(plain.2.iter().any(|&ok| ok) && plain.2.iter().any(|&ok| !ok));
     }
 
@@ -1269,6 +1666,7 @@ mod tests {
         let xs: Vec<f32> = (0..w).map(|x| x as f32).collect();
         let run = |dispatched: bool| {
             let (mut n, mut e, mut level, mut frac) = (vec![0.0; w], vec![0.0; w], vec![0; w], vec![0.0; w]);
+            let mut inv = vec![0.0; w];
             let job = CentreRow {
                 xs: &xs,
                 ray: [-0.9, 0.2, 0.35],
@@ -1278,6 +1676,7 @@ mod tests {
                 top_level: 3,
                 slopes_n: &mut n,
                 slopes_e: &mut e,
+                inv_down: &mut inv,
                 level: &mut level,
                 frac: &mut frac,
             };
@@ -1286,7 +1685,7 @@ mod tests {
             } else {
                 centre_row(job)
             };
-            (blend, n, e, level, frac)
+            (blend, n, e, level, frac, inv)
         };
         let (fast, plain) = (run(true), run(false));
         let bits = |a: &[f32]| a.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
@@ -1295,6 +1694,7 @@ mod tests {
         assert_eq!(bits(&fast.2), bits(&plain.2));
         assert_eq!(fast.3, plain.3);
         assert_eq!(bits(&fast.4), bits(&plain.4));
+        assert_eq!(bits(&fast.5), bits(&plain.5));
         assert!(plain.0, "some pixel blends");
         assert!(
             plain.3.iter().any(|&l| l != plain.3[0]),
@@ -1302,41 +1702,160 @@ mod tests {
         );
     }
 
+    /// The centre-row kernel, magnified rows' shortcut included, gives the bits of the
+    /// per-pixel rule (slopes, footprint, [`lod_of_ratio`], clamped below the top level):
+    /// on a row whose levels change and blend, and on a row magnified throughout.
+    #[test]
+    fn centre_row_follows_the_per_pixel_rule() {
+        let w = 517;
+        let xs: Vec<f32> = (0..w).map(|x| x as f32).collect();
+        let (ray, step, axes) = (
+            [-0.9f32, 0.2, 0.35],
+            [3.5e-3f32, 1.0e-4, 1.2e-3],
+            [0.94f32, 0.0, 0.34, 0.0, 1.0, 0.0],
+        );
+        let top_level = 3;
+        for ratio_scale in [0.72f32, 0.02] {
+            let (mut n, mut e, mut level, mut frac) = (vec![0.0; w], vec![0.0; w], vec![0; w], vec![0.0; w]);
+            let mut inv = vec![0.0; w];
+            let blend = centre_row(CentreRow {
+                xs: &xs,
+                ray,
+                step,
+                axes,
+                ratio_scale,
+                top_level,
+                slopes_n: &mut n,
+                slopes_e: &mut e,
+                inv_down: &mut inv,
+                level: &mut level,
+                frac: &mut frac,
+            });
+            let mut any_blend = false;
+            for x in 0..w {
+                let xf = x as f32;
+                let d = 1.0 / (ray[2] + xf * step[2]);
+                let (qn, qe) = ((ray[0] + xf * step[0]) * d, (ray[1] + xf * step[1]) * d);
+                let [c0n, c0e, c0d, c1n, c1e, c1d] = axes;
+                let gx = (c0n - qn * c0d) * (c0n - qn * c0d) + (c0e - qe * c0d) * (c0e - qe * c0d);
+                let gy = (c1n - qn * c1d) * (c1n - qn * c1d) + (c1e - qe * c1d) * (c1e - qe * c1d);
+                let (l, f) = lod_of_ratio(ratio_scale * d * gx.max(gy).sqrt());
+                let f = if l > top_level { 1.0 } else { f };
+                any_blend |= f > MIN_BLEND;
+                assert_eq!(
+                    (n[x].to_bits(), e[x].to_bits(), inv[x].to_bits()),
+                    (qn.to_bits(), qe.to_bits(), d.to_bits())
+                );
+                assert_eq!(
+                    (level[x], frac[x].to_bits()),
+                    (l.min(top_level), f.to_bits()),
+                    "pixel {x}"
+                );
+            }
+            assert_eq!(blend, any_blend);
+            // Not vacuous: the first row blends; the second is magnified throughout (so it
+            // takes the shortcut: every pixel's squared ratio is below 0.999).
+            assert_eq!(blend, ratio_scale > 0.5);
+        }
+    }
+
+    /// Rendering straight to 8 bits, row by row, gives the bytes of the float render rounded
+    /// by [`crate::scene::to_gray_by_rows`], and the same truth; over a forest, a tilted city
+    /// and water with its glints, into buffers of another size.
+    #[test]
+    fn gray_rows_equal_the_rounded_float_render() {
+        for (kind, tilt_deg, (w, h)) in [
+            (SceneKind::Forest, 0.0, (320, 180)),
+            (SceneKind::City, 35.0, (200, 120)),
+            (SceneKind::Water, 10.0, (160, 90)),
+        ] {
+            let scenario = Scenario {
+                width: w,
+                height: h,
+                frames: 2,
+                tilt_deg,
+                ..Scenario::for_scene(kind)
+            };
+            let seq = build(&scenario).expect("valid scenario");
+            let cam = seq.sequence_info().intrinsics;
+            let ((state, pose), next) = (seq.pose_of_frame(0), seq.pose_of_frame(1).1);
+            let scene = seq.scene();
+            let mut float = ImageF32::new(w, h);
+            scene.render(&cam, &pose, 4, &mut float);
+            let want = crate::scene::to_gray_by_rows(&float);
+            let (mut gray, mut scratch) = (GrayImage::new(7, 3), ImageF32::new(0, 0));
+            let pair = scene.render_gray_with_truth_reusing(
+                &cam,
+                &pose,
+                Some(&next),
+                &state,
+                4,
+                &mut gray,
+                &mut scratch,
+                None,
+            );
+            assert_eq!(gray, want, "{kind:?}");
+            assert_eq!(pair, Some(ground_truth(&cam, &pose, &next)), "{kind:?}");
+            assert!(
+                gray.as_slice().iter().any(|&g| g != gray.as_slice()[0]),
+                "{kind:?} textured"
+            );
+        }
+    }
+
     /// The dispatched 4-sample lookups give the same bits as the plain function, over a chunk
     /// whose samples cross tiles (so the slot is refilled along the way).
     #[test]
     fn dispatched_lookups_equal_the_plain_kernel() {
+        // The second frame puts every pixel's samples across a horizontal tile edge (north
+        // texel coordinates 4096.3 +- 0.4), so the lookups read two tiles per pixel.
+        for a_north in [4100.3, 4160.3] {
+            dispatched_lookups_equal_the_plain_kernel_at(a_north);
+        }
+    }
+
+    fn dispatched_lookups_equal_the_plain_kernel_at(a_north: f32) {
         let cache = MipTextureCache::new(Box::new(crate::texture::Forest::new(9)));
         let frame = TexelFrame {
             tile_north: -64,
             tile_east: -64,
-            a_north: 4100.3,
+            a_north,
             a_east: 4031.7,
             scale: 800.0,
             max_level: 2,
         };
         let w = CHUNK - 5;
-        let xs: Vec<f32> = (0..w).map(|x| x as f32).collect();
         let level: Vec<u32> = (0..w).map(|x| u32::from(x > 200)).collect();
-        let rays = [
-            [-0.08, -0.11, 1.0],
-            [-0.0795, -0.11, 1.0],
-            [-0.08, -0.1095, 1.0],
-            [-0.0795, -0.1095, 1.0],
-        ];
+        // Nadir rays -0.08 + 0.002 oy north, -0.11 + 9e-4 (x + ox) east.
+        let slopes_n = vec![-0.08f32; w];
+        let slopes_e: Vec<f32> = (0..w).map(|x| -0.11 + 9.0e-4 * x as f32).collect();
+        let offsets: Vec<[f32; 2]> = sample_offsets(4)
+            .iter()
+            .map(|o| [o[0] as f32, o[1] as f32])
+            .collect();
         let mut texels = vec![ChunkTexels::default(); 4];
         locate_chunk(LocateChunk {
-            xs: &xs,
+            slopes_n: &slopes_n,
+            slopes_e: &slopes_e,
+            inv_down: &vec![1.0; w],
             level: &level,
-            rays: &rays,
-            step: [0.0, 9.0e-4, 0.0],
+            offsets: &offsets,
+            step_x: [0.0, 9.0e-4, 0.0],
+            step_y: [0.002, 0.0, 0.0],
             frame: [frame.a_north, frame.a_east, frame.scale],
+            centre: &mut Box::default(),
             texels: &mut texels,
         });
         assert!(
             texels[0].code[..w].iter().any(|&c| c != texels[0].code[0]),
             "crosses tiles"
         );
+        if a_north > 4150.0 {
+            assert!(
+                (0..w).all(|x| texels[0].code[x] != texels[2].code[x]),
+                "every pixel across a horizontal tile edge"
+            );
+        }
         let run = |dispatched: bool| {
             let (mut memo, mut slot) = (TileMemo::default(), TileSlot::default());
             let mut acc = vec![0.0f32; w];
@@ -1378,9 +1897,13 @@ mod tests {
             })
             .collect();
         assert_eq!(bits(&plain), bits(&reference));
+        // Forest albedo read (no empty tile's zeros): deep shade goes below 10 in places.
+        let (lo, hi) = plain
+            .iter()
+            .fold((f32::MAX, f32::MIN), |(l, h), &v| (l.min(v), h.max(v)));
         assert!(
-            plain.iter().all(|v| (10.0..250.0).contains(v)),
-            "forest albedo read"
+            lo > 1.0 && hi < 250.0 && hi - lo > 20.0,
+            "forest albedo read: {lo}..{hi}"
         );
     }
 }
