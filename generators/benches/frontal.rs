@@ -4,9 +4,14 @@
 //! texture tiles persist in the scene across frames, so `frame_with_truth` is the steady state of
 //! a sequence and `frame_with_truth_cold_textures` its first frame.
 
+/// The `uavflow` binary's allocator, so the figures are the command line's (with glibc's
+/// malloc every frame's buffers come back as fresh pages: see ARCHITECTURE.md, "Speed").
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use std::hint::black_box;
 
-use criterion::{BatchSize, BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use criterion::{BatchSize, BenchmarkId, Criterion, Throughput, criterion_group};
 use datasets::{Scenario, SceneKind};
 use generators::build_sequence;
 
@@ -68,4 +73,33 @@ fn bench_trees(c: &mut Criterion) {
 }
 
 criterion_group!(benches, bench_trees);
-criterion_main!(benches);
+
+/// `FRONTAL_PROFILE_FRAMES=n` renders n warm frames with truth (after one cold frame) on one
+/// thread and exits, for instruction counting: `valgrind --tool=callgrind
+/// --toggle-collect='*warm_frames*'` counts only the warm frames.
+fn main() {
+    if let Some(n) = std::env::var("FRONTAL_PROFILE_FRAMES")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+    {
+        let seq = build_sequence(&trees_scenario()).expect("the trees scenario builds");
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .expect("a one-thread pool");
+        pool.install(|| {
+            black_box(seq.render_frame(0).expect("renders"));
+            warm_frames(&seq, n);
+        });
+        return;
+    }
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+}
+
+#[inline(never)]
+fn warm_frames(seq: &generators::SceneSequence, n: usize) {
+    for _ in 0..n {
+        black_box(seq.render_frame(black_box(0)).expect("renders"));
+    }
+}

@@ -633,43 +633,77 @@ impl FrontalScene {
                     .map(|x| self.column_clear(cam, pose, &index_to, &bases[x * slots + centre_slot]))
                     .collect(),
             };
-            let mut pixels = vec![PixelTruth::default(); w * h];
             let centre_bases: Vec<Vector3<f64>> = (0..w).map(|x| bases[x * slots + centre_slot]).collect();
             let centre_soa = [0, 1, 2].map(|k| centre_bases.iter().map(|b| b[k]).collect::<Vec<f64>>());
             let arch = pulp::Arch::new();
-            out.as_mut_slice()
-                .par_chunks_mut(w)
-                .zip(pixels.par_chunks_mut(w))
-                .enumerate()
-                .for_each_init(
-                    || (RowScratch::new(w), vec![Hit::SKY; w], ProjectedRow::new(w)),
-                    |(scratch, hits, projected), (y, (row, truth_row))| {
-                        // The image row keeps its centre hits, then the truth's loops read them:
-                        // tight loops run faster than one holding everything (measured).
-                        self.render_level_row_n(&view, &level, y, row, scratch, Some(hits));
-                        let slope = down_per_v * ((y as f64 - cam.cy) / cam.fy);
-                        let yf = y as f64;
-                        for (t, hit) in projected.t.iter_mut().zip(hits.iter()) {
-                            *t = hit.t;
-                        }
-                        arch.dispatch(ProjectRow {
-                            cam,
-                            motion: &pair.motion,
-                            bases: &centre_soa,
-                            slope,
-                            y: yf,
-                            row: projected,
-                        });
-                        for (x, (px, hit)) in truth_row.iter_mut().zip(hits.iter()).enumerate() {
-                            let base = &centre_bases[x];
-                            let d = Vector3::new(base.x, base.y, base.z + slope);
-                            let flow =
-                                self.flow_if_visible(&pair.motion, &d, hit, &projected.get(x), pair.clear[x]);
-                            *px = self.pixel_truth_with_flow(&pair, hit, flow);
-                        }
-                    },
-                );
-            return Some(pair_truth_of(&pixels, w, h));
+            // The truth planes are written from the rows directly (invalid vectors stay as
+            // `FlowField::new` made them: zero and invalid).
+            let n = w * h;
+            let mut flow = FlowField::new(w, h);
+            let (mut depth, mut ttc, mut ids) = (vec![0.0f32; n], vec![0.0f32; n], vec![0u16; n]);
+            {
+                let (flow_u, flow_v, flow_valid) = flow.planes_mut();
+                let truth_rows = flow_u
+                    .par_chunks_mut(w)
+                    .zip(flow_v.par_chunks_mut(w))
+                    .zip(flow_valid.par_chunks_mut(w))
+                    .zip(depth.par_chunks_mut(w))
+                    .zip(ttc.par_chunks_mut(w))
+                    .zip(ids.par_chunks_mut(w));
+                out.as_mut_slice()
+                    .par_chunks_mut(w)
+                    .zip(truth_rows)
+                    .enumerate()
+                    .for_each_init(
+                        || (RowScratch::new(w), vec![Hit::SKY; w], ProjectedRow::new(w)),
+                        |(scratch, hits, projected), (y, (row, (((((fu, fv), valid), depth), ttc), ids)))| {
+                            // The image row keeps its centre hits, then the truth's loops read
+                            // them: tight loops run faster than one holding everything (measured).
+                            self.render_level_row_n(&view, &level, y, row, scratch, Some(hits));
+                            let slope = down_per_v * ((y as f64 - cam.cy) / cam.fy);
+                            for (t, hit) in projected.t.iter_mut().zip(hits.iter()) {
+                                *t = hit.t;
+                            }
+                            arch.dispatch(ProjectRow {
+                                cam,
+                                motion: &pair.motion,
+                                bases: &centre_soa,
+                                slope,
+                                y: y as f64,
+                                row: projected,
+                                depth_ttc: Some((pair.vz, depth, ttc)),
+                            });
+                            let flows = fu.iter_mut().zip(fv.iter_mut()).zip(valid.iter_mut());
+                            for (x, ((hit, id), ((u, v), valid))) in
+                                hits.iter().zip(ids.iter_mut()).zip(flows).enumerate()
+                            {
+                                let base = &centre_bases[x];
+                                let d = Vector3::new(base.x, base.y, base.z + slope);
+                                let flow = self.flow_if_visible(
+                                    &pair.motion,
+                                    &d,
+                                    hit,
+                                    &projected.get(x),
+                                    pair.clear[x],
+                                );
+                                // `FlowField::set`: a non-finite vector stays invalid.
+                                if let Some((fu, fv)) = flow
+                                    && fu.is_finite()
+                                    && fv.is_finite()
+                                {
+                                    (*u, *v, *valid) = (fu, fv, true);
+                                }
+                                *id = self.id_of(hit);
+                            }
+                        },
+                    );
+            }
+            return Some(PairTruth {
+                flow,
+                depth: DepthMap::from_vec(w, h, depth).ok(),
+                ttc: ImageF32::from_vec(w, h, ttc).ok(),
+                obstacle_ids: Some(ids),
+            });
         }
         out.as_mut_slice()
             .par_chunks_mut(w)
@@ -1036,6 +1070,9 @@ struct ProjectRow<'a> {
     slope: f64,
     y: f64,
     row: &'a mut ProjectedRow,
+    /// With the camera's velocity along its optical axis at t, the row's depth and TTC
+    /// (as [`FrontalScene::pixel_truth_with_flow`] computes them) are written too.
+    depth_ttc: Option<(f64, &'a mut [f32], &'a mut [f32])>,
 }
 
 impl pulp::WithSimd for ProjectRow<'_> {
@@ -1100,6 +1137,19 @@ fn project_row(k: ProjectRow<'_>) {
         fv[x] = (y1 - y) as f32;
         in_view[x] = q2 > 0.0 && x1 >= -0.5 && y1 >= -0.5 && x1 < x_end && y1 < y_end;
     }
+    if let Some((vz, depth, ttc)) = k.depth_ttc {
+        let (depth, ttc) = (&mut depth[..w], &mut ttc[..w]);
+        let closing = vz > 0.0;
+        for x in 0..w {
+            let tx = t[x];
+            depth[x] = tx as f32;
+            ttc[x] = if tx.is_finite() && closing {
+                (tx / vz) as f32
+            } else {
+                f32::INFINITY
+            };
+        }
+    }
 }
 
 /// The two camera poses of a truth pair, with what every pixel's flow needs of them.
@@ -1145,11 +1195,9 @@ struct ColumnClear {
     ground_r2: f64,
 }
 
-/// The truth planes of per-pixel truths (row-major, `w` by `h`), filled in one pass over them
-/// (the buffer is larger than the last-level cache). The per-pixel buffer is kept (rather than
-/// writing the planes from the rows): it is the frame's largest allocation, which keeps
-/// glibc's allocator from returning the planes' pages to the system between frames (otherwise
-/// over a thousand page faults a frame).
+/// The truth planes of per-pixel truths (row-major, `w` by `h`): the plain path's
+/// ([`FrontalScene::pair_truth_with`]); the level camera's one pass writes the planes from its
+/// rows directly.
 fn pair_truth_of(pixels: &[PixelTruth], w: usize, h: usize) -> PairTruth {
     let n = pixels.len();
     let mut flow = FlowField::new(w, h);
@@ -1333,6 +1381,7 @@ mod tests {
                 slope,
                 y: y as f64,
                 row,
+                depth_ttc: None,
             };
             pulp::Arch::new().dispatch(kernel(&mut dispatched));
             project_row(kernel(&mut plain));
