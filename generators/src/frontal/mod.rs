@@ -236,6 +236,11 @@ impl FrontalScene {
             slopes,
             centre_slope,
             open_ground,
+            uniform_shading: level.uniform_shading.then_some(UniformShading {
+                centre_xy: &level.centre_xy,
+                origin: *origin,
+                footprint_per_t: view.footprint_per_t,
+            }),
             classes,
         });
         for (x, px) in row.iter_mut().enumerate() {
@@ -247,6 +252,29 @@ impl FrontalScene {
             };
             // A pixel whose rays all miss the spans and fall on the same side of the horizon
             // is all ground or all sky: the trace's answer, without the trace.
+            if classes.uniform[x] && level.uniform_shading {
+                // The same values as the branch below, from the row's planes.
+                let hit = if classes.ground[x] {
+                    *px = self.textures.shade(
+                        GROUND_SURFACE,
+                        classes.north[x],
+                        classes.east[x],
+                        classes.footprint[x],
+                        cursor,
+                    );
+                    Hit {
+                        t: classes.ground_t[x],
+                        target: HitTarget::Ground,
+                    }
+                } else {
+                    *px = classes.sky[x];
+                    Hit::SKY
+                };
+                if let Some(hits) = &mut centre_hits {
+                    hits[x] = hit;
+                }
+                continue;
+            }
             if classes.uniform[x] {
                 let (centre_column, centre_d) = ray(centre_slot, centre_slope);
                 let hit = if classes.ground[x] {
@@ -360,6 +388,19 @@ impl FrontalScene {
     }
 }
 
+/// How [`FrontalScene::render_with`] traces: the fast path and its plain references.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum RenderPath {
+    /// Ray by ray through the azimuth index.
+    PerRay,
+    /// Through the level camera's column spans (when the camera is level), all-ground and
+    /// all-sky pixels shaded from row planes.
+    Columns,
+    /// [`RenderPath::Columns`] with every pixel shaded one by one.
+    #[cfg(test)]
+    ColumnsPixelShading,
+}
+
 /// What every pixel of one render shares.
 struct PixelView {
     origin: Vector3<f64>,
@@ -385,6 +426,11 @@ struct LevelRays<'a> {
     /// Per sub-column slot, over the image columns: the rays' down component at the principal
     /// row and the slope hull's ends ([`ColumnSpans::slope_hull`]), for [`classify_row`].
     by_slot: Vec<[Vec<f64>; 3]>,
+    /// The centre rays' north and east components, for [`classify_row`]'s shading planes.
+    centre_xy: [Vec<f64>; 2],
+    /// Whether all-ground and all-sky pixels are shaded from the row planes [`classify_row`]
+    /// computes (`false`: one by one, the plain reference).
+    uniform_shading: bool,
     arch: pulp::Arch,
 }
 
@@ -405,10 +451,19 @@ impl RowScratch {
     }
 }
 
-/// Per-row scratch of a level render: which pixels [`classify_row`] found all ground or all sky.
+/// Per-row scratch of a level render: which pixels [`classify_row`] found all ground or all
+/// sky, and with [`UniformShading`] what shading them takes, per pixel, from its centre ray
+/// (computed for every pixel; used where the pixel is uniform).
 struct RowClasses {
     uniform: Vec<bool>,
     ground: Vec<bool>,
+    /// The centre ray's ground hit: its ray parameter, north and east, texture footprint.
+    ground_t: Vec<f64>,
+    north: Vec<f64>,
+    east: Vec<f64>,
+    footprint: Vec<f64>,
+    /// The sky's intensity along the centre ray.
+    sky: Vec<f32>,
 }
 
 impl RowClasses {
@@ -416,8 +471,20 @@ impl RowClasses {
         Self {
             uniform: vec![false; w],
             ground: vec![false; w],
+            ground_t: vec![0.0; w],
+            north: vec![0.0; w],
+            east: vec![0.0; w],
+            footprint: vec![0.0; w],
+            sky: vec![0.0; w],
         }
     }
+}
+
+/// What [`classify_row`] needs to compute the shading planes of [`RowClasses`].
+struct UniformShading<'a> {
+    centre_xy: &'a [Vec<f64>; 2],
+    origin: Vector3<f64>,
+    footprint_per_t: f64,
 }
 
 /// Which pixels of a row have every sample ray and the centre ray outside their columns'
@@ -430,6 +497,7 @@ struct ClassifyRow<'a, const N: usize> {
     slopes: [f64; N],
     centre_slope: f64,
     open_ground: bool,
+    uniform_shading: Option<UniformShading<'a>>,
     classes: &'a mut RowClasses,
 }
 
@@ -460,6 +528,34 @@ fn classify_row<const N: usize>(k: ClassifyRow<'_, N>) {
         }
         uniform[x] = all;
         ground[x] = centre_ground;
+    }
+    let Some(shading) = k.uniform_shading else {
+        return;
+    };
+    // `FrontalScene::shade_level`'s ground and sky expressions (and nalgebra's norm: the
+    // squares summed in order), written per component so the row vectorises.
+    let classes = k.classes;
+    let (ground_t, north, east) = (
+        &mut classes.ground_t[..w],
+        &mut classes.north[..w],
+        &mut classes.east[..w],
+    );
+    let (footprint, sky) = (&mut classes.footprint[..w], &mut classes.sky[..w]);
+    let (bx, by) = (&shading.centre_xy[0][..w], &shading.centre_xy[1][..w]);
+    let [ox, oy, oz] = [shading.origin.x, shading.origin.y, shading.origin.z];
+    let footprint_per_t = shading.footprint_per_t;
+    let centre_slope = k.centre_slope;
+    for x in 0..w {
+        let (dx, dy, dz) = (bx[x], by[x], cz[x] + centre_slope);
+        let t = -oz / dz;
+        let norm = (dx * dx + dy * dy + dz * dz).sqrt();
+        let cos_incidence = dz / norm;
+        ground_t[x] = t;
+        footprint[x] = t * footprint_per_t / cos_incidence.max(MIN_FOOTPRINT_COS);
+        north[x] = ox + dx * t;
+        east[x] = oy + dy * t;
+        let elevation_sin = -dz / norm;
+        sky[x] = (205.0 + 40.0 * elevation_sin.clamp(-1.0, 1.0)) as f32;
     }
 }
 
@@ -529,7 +625,7 @@ impl FrontalScene {
     /// The image traced ray by ray through the azimuth index, without the level-camera column
     /// spans: the plain reference the fast path is tested against.
     pub fn render_per_ray(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: &mut ImageF32) {
-        self.render_with(cam, pose, samples, out, false, None);
+        self.render_with(cam, pose, samples, out, RenderPath::PerRay, None);
     }
 
     /// The image, and with `truth` (the pose at t+1 and the state at t) the pair truth: for a
@@ -541,7 +637,7 @@ impl FrontalScene {
         pose: &CameraPose,
         samples: usize,
         out: &mut ImageF32,
-        use_columns: bool,
+        path: RenderPath,
         truth: Option<(&CameraPose, &BodyState)>,
     ) -> Option<PairTruth> {
         let index = AzimuthIndex::new(&self.world, &pose.position);
@@ -561,7 +657,7 @@ impl FrontalScene {
         }
         let slots = sub_x.len();
         let w = cam.width;
-        let columns = if use_columns {
+        let columns = if path != RenderPath::PerRay {
             column_index(
                 &self.world,
                 &index,
@@ -612,6 +708,12 @@ impl FrontalScene {
                         ]
                     })
                     .collect(),
+                centre_xy: [0, 1].map(|k| {
+                    (0..w)
+                        .map(|x| bases[x * slots + slot_of[offsets.len()]][k])
+                        .collect()
+                }),
+                uniform_shading: path == RenderPath::Columns,
                 arch: pulp::Arch::new(),
             };
             let Some((to, state)) = truth else {
@@ -893,7 +995,7 @@ impl FrontalScene {
 
 impl Scene for FrontalScene {
     fn render(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: &mut ImageF32) {
-        self.render_with(cam, pose, samples, out, true, None);
+        self.render_with(cam, pose, samples, out, RenderPath::Columns, None);
     }
 
     fn render_with_truth(
@@ -905,7 +1007,14 @@ impl Scene for FrontalScene {
         samples: usize,
         out: &mut ImageF32,
     ) -> Option<PairTruth> {
-        self.render_with(cam, pose, samples, out, true, next.map(|to| (to, state)))
+        self.render_with(
+            cam,
+            pose,
+            samples,
+            out,
+            RenderPath::Columns,
+            next.map(|to| (to, state)),
+        )
     }
 
     fn pair_truth(
@@ -1337,6 +1446,39 @@ mod tests {
         assert_eq!(fused_runs, 5);
     }
 
+    /// Shading all-ground and all-sky pixels from the row planes gives the pixel-by-pixel
+    /// shading's image and truth, bit for bit, and such pixels are most of a trees frame.
+    #[test]
+    fn row_plane_shading_equals_pixel_shading() {
+        for (kind, samples) in [
+            (SceneKind::Trees, 4),
+            (SceneKind::Trees, 1),
+            (SceneKind::Course, 9),
+        ] {
+            let (scene, cam, [from, to], state) = pair_of(kind, samples, false);
+            let render = |path| {
+                let mut image = ImageF32::new(cam.width, cam.height);
+                let truth = scene.render_with(&cam, &from, samples, &mut image, path, Some((&to, &state)));
+                (
+                    image.as_slice().iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    truth,
+                )
+            };
+            let (fast, plain) = (
+                render(RenderPath::Columns),
+                render(RenderPath::ColumnsPixelShading),
+            );
+            assert_eq!(fast.0, plain.0, "{kind} {samples}");
+            assert_eq!(fast.1, plain.1, "{kind} {samples}");
+            // Sky and ground both present.
+            let truth = fast.1.unwrap();
+            let depth = truth.depth.unwrap();
+            let sky = depth.as_slice().iter().filter(|d| d.is_infinite()).count();
+            let n = cam.width * cam.height;
+            assert!(sky > n / 10 && sky < n * 9 / 10, "{kind}: {sky} sky pixels");
+        }
+    }
+
     /// The row projection kernel, dispatched to the CPU's vectors and called plainly, equals
     /// [`project_to_next`] pixel by pixel, bit for bit (sky, ground and trunk pixels, some
     /// leaving the view).
@@ -1429,6 +1571,7 @@ mod tests {
                     slopes: oys.map(|oy| slope(yf + oy)),
                     centre_slope: slope(yf),
                     open_ground: scene.world.ground && o.z < 0.0,
+                    uniform_shading: None,
                     classes,
                 };
                 if dispatch {
