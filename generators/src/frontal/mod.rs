@@ -517,14 +517,18 @@ fn classify_row<const N: usize>(k: ClassifyRow<'_, N>) {
     let [cz, clo, chi] = k.centre;
     let (cz, clo, chi) = (&cz[..w], &clo[..w], &chi[..w]);
     let open_ground = k.open_ground;
+    // Every plane sliced to the row up front and the tests combined without short-circuits,
+    // so the loop has no bounds checks or branches and vectorises.
+    let z: [&[f64]; N] = std::array::from_fn(|i| &k.planes[i][0][..w]);
+    let lo: [&[f64]; N] = std::array::from_fn(|i| &k.planes[i][1][..w]);
+    let hi: [&[f64]; N] = std::array::from_fn(|i| &k.planes[i][2][..w]);
     for x in 0..w {
         let sc = cz[x] + k.centre_slope;
-        let centre_ground = open_ground && sc > 0.0;
-        let mut all = !(sc > clo[x] && sc < chi[x]);
+        let centre_ground = open_ground & (sc > 0.0);
+        let mut all = !((sc > clo[x]) & (sc < chi[x]));
         for i in 0..N {
-            let [z, lo, hi] = k.planes[i];
-            let s = z[x] + k.slopes[i];
-            all &= !(s > lo[x] && s < hi[x]) & ((open_ground && s > 0.0) == centre_ground);
+            let s = z[i][x] + k.slopes[i];
+            all &= !((s > lo[i][x]) & (s < hi[i][x])) & ((open_ground & (s > 0.0)) == centre_ground);
         }
         uniform[x] = all;
         ground[x] = centre_ground;
