@@ -76,7 +76,8 @@ criterion_group!(benches, bench_trees);
 
 /// `FRONTAL_PROFILE_FRAMES=n` renders n warm frames with truth (after one cold frame) on one
 /// thread and exits, for instruction counting: `valgrind --tool=callgrind
-/// --toggle-collect='*warm_frames*'` counts only the warm frames.
+/// --toggle-collect='*warm_frames*'` counts only the warm frames. With `FRONTAL_PROFILE_IMAGE`
+/// set the warm frames are images only.
 fn main() {
     if let Some(n) = std::env::var("FRONTAL_PROFILE_FRAMES")
         .ok()
@@ -99,7 +100,12 @@ fn main() {
 
 #[inline(never)]
 fn warm_frames(seq: &generators::SceneSequence, n: usize) {
+    let image_only = std::env::var_os("FRONTAL_PROFILE_IMAGE").is_some();
     for _ in 0..n {
-        black_box(seq.render_frame(black_box(0)).expect("renders"));
+        if image_only {
+            black_box(seq.render_exposure(black_box(0)));
+        } else {
+            black_box(seq.render_frame(black_box(0)).expect("renders"));
+        }
     }
 }

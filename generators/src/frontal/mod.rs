@@ -742,6 +742,7 @@ impl FrontalScene {
             let centre_bases: Vec<Vector3<f64>> = (0..w).map(|x| bases[x * slots + centre_slot]).collect();
             let centre_soa = [0, 1, 2].map(|k| centre_bases.iter().map(|b| b[k]).collect::<Vec<f64>>());
             let arch = pulp::Arch::new();
+            let clear_planes = ClearPlanes::new(&pair.clear);
             // The truth planes are written from the rows directly (invalid vectors stay as
             // `FlowField::new` made them: zero and invalid).
             let n = w * h;
@@ -767,9 +768,17 @@ impl FrontalScene {
                             // them: tight loops run faster than one holding everything (measured).
                             self.render_level_row_n(&view, &level, y, row, scratch, Some(hits));
                             let slope = down_per_v * ((y as f64 - cam.cy) / cam.fy);
-                            for (t, hit) in projected.t.iter_mut().zip(hits.iter()) {
+                            for ((t, ground), hit) in projected
+                                .t
+                                .iter_mut()
+                                .zip(projected.ground.iter_mut())
+                                .zip(hits.iter())
+                            {
                                 *t = hit.t;
+                                *ground = matches!(hit.target, HitTarget::Ground);
                             }
+                            let ProjectedRow { query, ground, .. } = projected;
+                            let (mut query, ground) = (std::mem::take(query), std::mem::take(ground));
                             arch.dispatch(ProjectRow {
                                 cam,
                                 motion: &pair.motion,
@@ -777,30 +786,37 @@ impl FrontalScene {
                                 slope,
                                 y: y as f64,
                                 row: projected,
-                                depth_ttc: Some((pair.vz, depth, ttc)),
+                                truth: Some(RowTruth {
+                                    vz: pair.vz,
+                                    ground_below: self.world.ground && to.position.z < 0.0,
+                                    ground: &ground,
+                                    clear: &clear_planes,
+                                    depth,
+                                    ttc,
+                                    flow_u: fu,
+                                    flow_v: fv,
+                                    valid,
+                                    query: &mut query,
+                                }),
                             });
-                            let flows = fu.iter_mut().zip(fv.iter_mut()).zip(valid.iter_mut());
-                            for (x, ((hit, id), ((u, v), valid))) in
-                                hits.iter().zip(ids.iter_mut()).zip(flows).enumerate()
-                            {
+                            // The pixels the row kernel left to the occlusion query.
+                            for (x, (hit, id)) in hits.iter().zip(ids.iter_mut()).enumerate() {
+                                *id = self.id_of(hit);
+                                if !query[x] {
+                                    continue;
+                                }
                                 let base = &centre_bases[x];
                                 let d = Vector3::new(base.x, base.y, base.z + slope);
-                                let flow = self.flow_if_visible(
-                                    &pair.motion,
-                                    &d,
-                                    hit,
-                                    &projected.get(x),
-                                    pair.clear[x],
-                                );
+                                let (qu, qv) = (projected.flow[0][x], projected.flow[1][x]);
                                 // `FlowField::set`: a non-finite vector stays invalid.
-                                if let Some((fu, fv)) = flow
-                                    && fu.is_finite()
-                                    && fv.is_finite()
+                                if self.visible_by_query(&pair.motion, &d, hit, &projected.get(x))
+                                    && qu.is_finite()
+                                    && qv.is_finite()
                                 {
-                                    (*u, *v, *valid) = (fu, fv, true);
+                                    (fu[x], fv[x], valid[x]) = (qu, qv, true);
                                 }
-                                *id = self.id_of(hit);
                             }
+                            (projected.query, projected.ground) = (query, ground);
                         },
                     );
             }
@@ -1086,19 +1102,36 @@ impl FrontalScene {
         let visible = if sky {
             let ground = self.world.ground && d.z > 0.0 && o.z < 0.0;
             let clear = clear.sky.is_some_and(|(lo, hi)| d.z < lo || d.z > hi);
-            !ground && (clear || !motion.index_to.solid_before(&self.world, d, f64::INFINITY))
+            !ground && (clear || self.visible_by_query(motion, d, hit, projected))
         } else if matches!(hit.target, HitTarget::Ground)
             && relative.x * relative.x + relative.y * relative.y < clear.ground_r2
         {
             true
         } else {
+            self.visible_by_query(motion, d, hit, projected)
+        };
+        visible.then_some(projected.flow)
+    }
+
+    /// The occlusion query of [`Self::flow_if_visible`]: whether no solid lies between the t+1
+    /// camera and the pixel's point (for the sky, along its direction).
+    #[inline(always)]
+    fn visible_by_query(
+        &self,
+        motion: &PairMotion,
+        d: &Vector3<f64>,
+        hit: &Hit,
+        projected: &Projected,
+    ) -> bool {
+        if hit.t.is_finite() {
             let qz = projected.qz;
-            let towards = relative * (1.0 / qz);
+            let towards = projected.relative * (1.0 / qz);
             !motion
                 .index_to
                 .solid_before(&self.world, &towards, qz * (1.0 - OCCLUSION_REL_TOL))
-        };
-        visible.then_some(projected.flow)
+        } else {
+            !motion.index_to.solid_before(&self.world, d, f64::INFINITY)
+        }
     }
 }
 
@@ -1146,6 +1179,10 @@ fn project_to_next(
 struct ProjectedRow {
     /// Input: the ray parameter of each pixel's hit.
     t: Vec<f64>,
+    /// Input for [`RowTruth`]: whether the hit is the ground.
+    ground: Vec<bool>,
+    /// Output of [`RowTruth`]: the pixels left to the occlusion query.
+    query: Vec<bool>,
     relative: [Vec<f64>; 3],
     qz: Vec<f64>,
     flow: [Vec<f32>; 2],
@@ -1156,6 +1193,8 @@ impl ProjectedRow {
     fn new(w: usize) -> Self {
         Self {
             t: vec![0.0; w],
+            ground: vec![false; w],
+            query: vec![false; w],
             relative: std::array::from_fn(|_| vec![0.0; w]),
             qz: vec![0.0; w],
             flow: std::array::from_fn(|_| vec![0.0; w]),
@@ -1183,9 +1222,50 @@ struct ProjectRow<'a> {
     slope: f64,
     y: f64,
     row: &'a mut ProjectedRow,
-    /// With the camera's velocity along its optical axis at t, the row's depth and TTC
-    /// (as [`FrontalScene::pixel_truth_with_flow`] computes them) are written too.
-    depth_ttc: Option<(f64, &'a mut [f32], &'a mut [f32])>,
+    /// With it, the row's truth planes are written too (see [`RowTruth`]).
+    truth: Option<RowTruth<'a>>,
+}
+
+/// The truth a row of [`project_row`] writes: depth and TTC (as
+/// [`FrontalScene::pixel_truth_with_flow`] computes them), and the flow of the pixels that
+/// [`FrontalScene::flow_if_visible`] finds visible or hidden without an occlusion query (out of
+/// view; the sky behind the ground or in a column's unblocked slopes; ground points inside
+/// their column's clear radius). `query` marks the pixels left to the occlusion query, whose
+/// flow planes stay as given (zero and invalid).
+struct RowTruth<'a> {
+    /// The camera's velocity along its optical axis at t.
+    vz: f64,
+    /// Whether a descending ray from the t+1 camera meets the ground.
+    ground_below: bool,
+    /// Per pixel: whether its centre ray met the ground.
+    ground: &'a [bool],
+    clear: &'a ClearPlanes,
+    depth: &'a mut [f32],
+    ttc: &'a mut [f32],
+    flow_u: &'a mut [f32],
+    flow_v: &'a mut [f32],
+    valid: &'a mut [bool],
+    query: &'a mut [bool],
+}
+
+/// [`ColumnClear`] of each column as planes: the sky's unblocked slopes below `sky_lo` or
+/// above `sky_hi` (an empty condition, -inf and +inf, when not derived), the ground's clear
+/// squared radius.
+struct ClearPlanes {
+    sky_lo: Vec<f64>,
+    sky_hi: Vec<f64>,
+    ground_r2: Vec<f64>,
+}
+
+impl ClearPlanes {
+    fn new(clear: &[ColumnClear]) -> Self {
+        let sky = |c: &ColumnClear| c.sky.unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
+        Self {
+            sky_lo: clear.iter().map(|c| sky(c).0).collect(),
+            sky_hi: clear.iter().map(|c| sky(c).1).collect(),
+            ground_r2: clear.iter().map(|c| c.ground_r2).collect(),
+        }
+    }
 }
 
 impl pulp::WithSimd for ProjectRow<'_> {
@@ -1250,18 +1330,37 @@ fn project_row(k: ProjectRow<'_>) {
         fv[x] = (y1 - y) as f32;
         in_view[x] = q2 > 0.0 && x1 >= -0.5 && y1 >= -0.5 && x1 < x_end && y1 < y_end;
     }
-    if let Some((vz, depth, ttc)) = k.depth_ttc {
-        let (depth, ttc) = (&mut depth[..w], &mut ttc[..w]);
-        let closing = vz > 0.0;
-        for x in 0..w {
-            let tx = t[x];
-            depth[x] = tx as f32;
-            ttc[x] = if tx.is_finite() && closing {
-                (tx / vz) as f32
-            } else {
-                f32::INFINITY
-            };
-        }
+    let Some(truth) = k.truth else {
+        return;
+    };
+    let (depth, ttc) = (&mut truth.depth[..w], &mut truth.ttc[..w]);
+    let (flow_u, flow_v) = (&mut truth.flow_u[..w], &mut truth.flow_v[..w]);
+    let (valid, query, ground) = (&mut truth.valid[..w], &mut truth.query[..w], &truth.ground[..w]);
+    let c = truth.clear;
+    let (sky_lo, sky_hi, ground_r2) = (&c.sky_lo[..w], &c.sky_hi[..w], &c.ground_r2[..w]);
+    let (vz, ground_below) = (truth.vz, truth.ground_below);
+    let closing = vz > 0.0;
+    for x in 0..w {
+        let tx = t[x];
+        depth[x] = tx as f32;
+        ttc[x] = if tx.is_finite() & closing {
+            (tx / vz) as f32
+        } else {
+            f32::INFINITY
+        };
+        // `FrontalScene::flow_if_visible` without its occlusion query.
+        let sky = !tx.is_finite();
+        let dz = bz[x] + slope;
+        let sky_hidden = ground_below & (dz > 0.0);
+        let sky_clear = (dz < sky_lo[x]) | (dz > sky_hi[x]);
+        let ground_clear = ground[x] & (rx[x] * rx[x] + ry[x] * ry[x] < ground_r2[x]);
+        let shown = in_view[x] & ((sky & !sky_hidden & sky_clear) | (!sky & ground_clear));
+        query[x] = in_view[x] & !shown & !(sky & sky_hidden);
+        // `FlowField::set`: a non-finite vector is invalid.
+        let ok = shown & fu[x].is_finite() & fv[x].is_finite();
+        valid[x] = ok;
+        flow_u[x] = if ok { fu[x] } else { 0.0 };
+        flow_v[x] = if ok { fv[x] } else { 0.0 };
     }
 }
 
@@ -1527,7 +1626,7 @@ mod tests {
                 slope,
                 y: y as f64,
                 row,
-                depth_ttc: None,
+                truth: None,
             };
             pulp::Arch::new().dispatch(kernel(&mut dispatched));
             project_row(kernel(&mut plain));
@@ -1539,6 +1638,98 @@ mod tests {
             }
         }
         assert!(kinds.len() == 3 && outside > 0, "{kinds:?} {outside}");
+    }
+
+    /// The row kernel's truth stage, dispatched and plain, gives each pixel the depth, TTC and
+    /// flow of [`FrontalScene::pixel_truth`], leaving to the occlusion query exactly the pixels
+    /// whose flow the query decides; both outcomes occur.
+    #[test]
+    fn row_truth_equals_the_pixel_truth() {
+        let (scene, cam, [from, to], state) = pair_of(SceneKind::Trees, 1, false);
+        let index_from = AzimuthIndex::new(&scene.world, &from.position);
+        let index_to = AzimuthIndex::new(&scene.world, &to.position);
+        let w = cam.width;
+        let bases: Vec<Vector3<f64>> = (0..w).map(|x| from.ray_world(&cam, x as f64, cam.cy)).collect();
+        let soa = [0, 1, 2].map(|k| bases.iter().map(|b| b[k]).collect::<Vec<f64>>());
+        let pair = PairContext {
+            cam,
+            motion: PairMotion::new(&cam, &from, &to, &index_to),
+            vz: (from.rotation.transpose() * state.velocity_world()).z,
+            clear: bases
+                .iter()
+                .map(|b| scene.column_clear(&cam, &from, &index_to, b))
+                .collect(),
+        };
+        let clear_planes = ClearPlanes::new(&pair.clear);
+        let (mut shown, mut queried) = (0, 0);
+        for y in 0..cam.height {
+            let slope = from.rotation[(2, 1)] * ((y as f64 - cam.cy) / cam.fy);
+            let rays: Vec<Vector3<f64>> = bases
+                .iter()
+                .map(|b| Vector3::new(b.x, b.y, b.z + slope))
+                .collect();
+            let hits: Vec<Hit> = rays.iter().map(|d| index_from.trace(&scene.world, d)).collect();
+            let ground: Vec<bool> = hits.iter().map(|h| h.target == HitTarget::Ground).collect();
+            let run = |dispatch: bool| {
+                let mut row = ProjectedRow::new(w);
+                row.t = hits.iter().map(|h| h.t).collect();
+                let (mut depth, mut ttc, mut u, mut v) =
+                    (vec![0.0; w], vec![0.0; w], vec![0.0; w], vec![0.0; w]);
+                let (mut valid, mut query) = (vec![false; w], vec![false; w]);
+                let kernel = ProjectRow {
+                    cam: &cam,
+                    motion: &pair.motion,
+                    bases: &soa,
+                    slope,
+                    y: y as f64,
+                    row: &mut row,
+                    truth: Some(RowTruth {
+                        vz: pair.vz,
+                        ground_below: scene.world.ground && to.position.z < 0.0,
+                        ground: &ground,
+                        clear: &clear_planes,
+                        depth: &mut depth,
+                        ttc: &mut ttc,
+                        flow_u: &mut u,
+                        flow_v: &mut v,
+                        valid: &mut valid,
+                        query: &mut query,
+                    }),
+                };
+                if dispatch {
+                    pulp::Arch::new().dispatch(kernel);
+                } else {
+                    project_row(kernel);
+                }
+                let bits = |p: &[f32]| p.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                (row, [bits(&depth), bits(&ttc), bits(&u), bits(&v)], valid, query)
+            };
+            let (dispatched, plain) = (run(true), run(false));
+            assert_eq!(
+                (&dispatched.1, &dispatched.2, &dispatched.3),
+                (&plain.1, &plain.2, &plain.3)
+            );
+            let (row, [depth, ttc, u, v], valid, query) = plain;
+            for (x, (d, hit)) in rays.iter().zip(&hits).enumerate() {
+                let truth = scene.pixel_truth(&pair, d, hit, x as f64, y as f64, pair.clear[x]);
+                assert_eq!(
+                    (depth[x], ttc[x]),
+                    (truth.depth.to_bits(), truth.ttc.to_bits()),
+                    "({x}, {y})"
+                );
+                let flow = if query[x] {
+                    queried += 1;
+                    let visible = scene.visible_by_query(&pair.motion, d, hit, &row.get(x));
+                    visible.then_some(row.get(x).flow)
+                } else {
+                    shown += usize::from(valid[x]);
+                    valid[x].then(|| (f32::from_bits(u[x]), f32::from_bits(v[x])))
+                };
+                assert_eq!(flow, truth.flow, "({x}, {y})");
+                assert!(valid[x] || (u[x] == 0 && v[x] == 0), "({x}, {y})");
+            }
+        }
+        assert!(shown > 1000 && queried > 100, "{shown} shown, {queried} queried");
     }
 
     /// The row classification, dispatched and plain, marks a pixel all ground (or all sky)
