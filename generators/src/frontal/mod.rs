@@ -238,6 +238,7 @@ impl FrontalScene {
             open_ground,
             uniform_shading: level.uniform_shading.then_some(UniformShading {
                 centre_xy: &level.centre_xy,
+                uniform_down: level.uniform_down,
                 origin: *origin,
                 footprint_per_t: view.footprint_per_t,
             }),
@@ -428,6 +429,8 @@ struct LevelRays<'a> {
     by_slot: Vec<[Vec<f64>; 3]>,
     /// The centre rays' north and east components, for [`classify_row`]'s shading planes.
     centre_xy: [Vec<f64>; 2],
+    /// The centre rays' down component at the principal row when it is the same for all.
+    uniform_down: Option<f64>,
     /// Whether all-ground and all-sky pixels are shaded from the row planes [`classify_row`]
     /// computes (`false`: one by one, the plain reference).
     uniform_shading: bool,
@@ -483,6 +486,9 @@ impl RowClasses {
 /// What [`classify_row`] needs to compute the shading planes of [`RowClasses`].
 struct UniformShading<'a> {
     centre_xy: &'a [Vec<f64>; 2],
+    /// The down component every centre ray shares at the principal row, if they do (a level
+    /// camera's rays are horizontal there).
+    uniform_down: Option<f64>,
     origin: Vector3<f64>,
     footprint_per_t: f64,
 }
@@ -549,17 +555,43 @@ fn classify_row<const N: usize>(k: ClassifyRow<'_, N>) {
     let [ox, oy, oz] = [shading.origin.x, shading.origin.y, shading.origin.z];
     let footprint_per_t = shading.footprint_per_t;
     let centre_slope = k.centre_slope;
-    for x in 0..w {
-        let (dx, dy, dz) = (bx[x], by[x], cz[x] + centre_slope);
+    // (-dz) / norm is -(dz / norm) exactly (rounding is symmetric): one division for both.
+    let sky_of = |cos_incidence: f64| (205.0 + 40.0 * (-cos_incidence).clamp(-1.0, 1.0)) as f32;
+    let Some(bz) = shading.uniform_down else {
+        for x in 0..w {
+            let (dx, dy, dz) = (bx[x], by[x], cz[x] + centre_slope);
+            let t = -oz / dz;
+            let norm = (dx * dx + dy * dy + dz * dz).sqrt();
+            let cos_incidence = dz / norm;
+            ground_t[x] = t;
+            footprint[x] = t * footprint_per_t / cos_incidence.max(MIN_FOOTPRINT_COS);
+            north[x] = ox + dx * t;
+            east[x] = oy + dy * t;
+            sky[x] = sky_of(cos_incidence);
+        }
+        return;
+    };
+    // Every centre ray of the row has the down component dz: every pixel is ground (open
+    // ground, dz > 0) or none is, so only one of the planes is used, and the ground's ray
+    // parameter is the row's.
+    let dz = bz + centre_slope;
+    if k.open_ground && dz > 0.0 {
         let t = -oz / dz;
-        let norm = (dx * dx + dy * dy + dz * dz).sqrt();
-        let cos_incidence = dz / norm;
-        ground_t[x] = t;
-        footprint[x] = t * footprint_per_t / cos_incidence.max(MIN_FOOTPRINT_COS);
-        north[x] = ox + dx * t;
-        east[x] = oy + dy * t;
-        let elevation_sin = -dz / norm;
-        sky[x] = (205.0 + 40.0 * elevation_sin.clamp(-1.0, 1.0)) as f32;
+        for x in 0..w {
+            let (dx, dy) = (bx[x], by[x]);
+            let norm = (dx * dx + dy * dy + dz * dz).sqrt();
+            let cos_incidence = dz / norm;
+            ground_t[x] = t;
+            footprint[x] = t * footprint_per_t / cos_incidence.max(MIN_FOOTPRINT_COS);
+            north[x] = ox + dx * t;
+            east[x] = oy + dy * t;
+        }
+    } else {
+        for x in 0..w {
+            let (dx, dy) = (bx[x], by[x]);
+            let norm = (dx * dx + dy * dy + dz * dz).sqrt();
+            sky[x] = sky_of(dz / norm);
+        }
     }
 }
 
@@ -717,6 +749,12 @@ impl FrontalScene {
                         .map(|x| bases[x * slots + slot_of[offsets.len()]][k])
                         .collect()
                 }),
+                uniform_down: {
+                    let downs = || (0..w).map(|x| bases[x * slots + slot_of[offsets.len()]].z);
+                    downs()
+                        .next()
+                        .filter(|&z| downs().all(|d| d.to_bits() == z.to_bits()))
+                },
                 uniform_shading: path == RenderPath::Columns,
                 arch: pulp::Arch::new(),
             };
