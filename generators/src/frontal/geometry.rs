@@ -812,6 +812,15 @@ impl ColumnSpans {
         self.exact.trace(world, origin, column, d)
     }
 
+    /// The side entries of `column` as (solid index, ray parameter), nearest first (none for a
+    /// column that keeps the exact trace).
+    pub fn sides(&self, column: usize) -> impl Iterator<Item = (u32, f64)> + '_ {
+        let (start, end, _) = self.columns[column];
+        self.spans[start as usize..end as usize]
+            .iter()
+            .map(|span| (span.index, span.t))
+    }
+
     /// For a side hit of solid `index` in `column`: the first surface coordinate and the
     /// numerator of |cos incidence| (divide by |d|), both the same along the column.
     #[must_use]
@@ -882,6 +891,13 @@ impl AzimuthIndex {
     /// solid before the point: [`Self::solid_before`] stops at its first candidate.
     #[must_use]
     pub fn clear_radius(&self, a: (f64, f64), b: (f64, f64)) -> f64 {
+        self.clear_radius_except(a, b, None)
+    }
+
+    /// [`Self::clear_radius`] over the solids other than `except`: per bin, its nearest
+    /// candidate that is not `except`.
+    #[must_use]
+    pub fn clear_radius_except(&self, a: (f64, f64), b: (f64, f64), except: Option<u32>) -> f64 {
         const PAD: usize = 2;
         let nonzero = |(x, y): (f64, f64)| (x * x + y * y).sqrt() > 0.0;
         if !(nonzero(a) && nonzero(b)) {
@@ -900,9 +916,52 @@ impl AzimuthIndex {
         };
         (0..count.min(AZIMUTH_BINS))
             .map(|k| (start + k) % AZIMUTH_BINS)
-            .filter(|&bin| self.offsets[bin] < self.offsets[bin + 1])
-            .map(|bin| self.near_m[self.items[self.offsets[bin] as usize] as usize])
+            .filter_map(|bin| {
+                self.items[self.offsets[bin] as usize..self.offsets[bin + 1] as usize]
+                    .iter()
+                    .find(|&&i| Some(i) != except)
+            })
+            .map(|&i| self.near_m[i as usize])
             .fold(f64::INFINITY, f64::min)
+    }
+
+    /// Whether every point of cylinder `index`'s side at horizontal position `point`
+    /// (north, east; on the circle up to rounding) and within its height is visible from the
+    /// origin: [`Self::solid_before`] toward it, with a limit short of it by a relative 1e-6
+    /// (the flow truth's occlusion query), is false. Decided only with margins that rounding
+    /// cannot cross; `false` means "not shown", not "hidden".
+    ///
+    /// # Algorithm
+    /// The origin is strictly inside the cylinder's height and outside its circle, and the
+    /// point faces it (the outward normal and the direction to the origin make an angle with
+    /// cosine above 1e-3): the segment to the point stays inside the height slab and, the disc
+    /// being convex, meets the side first at the point itself, which the query's limit
+    /// excludes. Every other solid's footprint in the point's azimuth bins is farther than the
+    /// point by a relative 1e-9 ([`Self::clear_radius_except`]), so the query stops before it.
+    #[must_use]
+    pub fn side_point_clear(&self, world: &World, index: u32, point: (f64, f64)) -> bool {
+        const FACING_COS: f64 = 1e-3;
+        let Some(Shape::Cylinder(c)) = world.solids.get(index as usize) else {
+            return false;
+        };
+        let o = &self.origin;
+        let margin = 1e-9 * c.height_m.max(1.0);
+        if !(o.z > -c.height_m + margin && o.z < -margin) {
+            return false;
+        }
+        let (cn, ce) = (o.x - c.north_m, o.y - c.east_m);
+        if !(cn * cn + ce * ce > c.radius_m * c.radius_m * (1.0 + 1e-6)) {
+            return false;
+        }
+        // Outward normal at the point and the direction from the point to the origin.
+        let (nx, ny) = (point.0 - c.north_m, point.1 - c.east_m);
+        let (vx, vy) = (o.x - point.0, o.y - point.1);
+        let (n_len, v_len) = ((nx * nx + ny * ny).sqrt(), (vx * vx + vy * vy).sqrt());
+        if !(nx * vx + ny * vy > FACING_COS * n_len * v_len && v_len > 0.0) {
+            return false;
+        }
+        let towards = (-vx, -vy);
+        v_len < self.clear_radius_except(towards, towards, Some(index)) * (1.0 - 1e-9)
     }
 
     /// Slopes that no solid blocks, for the rays `origin + t (dx, dy, s)` (the index's origin)
@@ -1009,6 +1068,60 @@ mod tests {
             .intersect(&Vector3::new(5.0, 0.0, -12.0), &Vector3::new(0.0, 0.0, 1.0))
             .unwrap();
         assert!((cap.t - 2.0).abs() < 1e-12 && matches!(cap.surface, Surface::Face { .. }));
+    }
+
+    /// A trunk point is cleared only when the occlusion query toward it, at every height,
+    /// finds nothing before it: the side facing the camera is cleared, its back and a point
+    /// behind another trunk are not.
+    #[test]
+    fn side_points_are_cleared_only_when_the_query_passes() {
+        let trunk = |north_m: f64, east_m: f64| {
+            Shape::Cylinder(Cylinder {
+                north_m,
+                east_m,
+                radius_m: 0.3,
+                height_m: 8.0,
+            })
+        };
+        // Trunk 1 stands between the camera and the west half of trunk 0 (seen along +north).
+        let world = World {
+            solids: vec![trunk(10.0, 0.0), trunk(5.0, -0.2)],
+            ground: true,
+        };
+        let origin = Vector3::new(0.0, 0.0, -1.5);
+        let index = AzimuthIndex::new(&world, &origin);
+        let on_circle = |i: usize, angle: f64| {
+            let [n, e] = world.solids[i].centre();
+            (n + 0.3 * angle.cos(), e + 0.3 * angle.sin())
+        };
+        let query_passes = |point: (f64, f64)| {
+            [-0.1, -2.0, -5.0, -7.9].iter().all(|&z| {
+                let rel = Vector3::new(point.0 - origin.x, point.1 - origin.y, z - origin.z);
+                let towards = rel / rel.x;
+                !index.solid_before(&world, &towards, rel.x * (1.0 - 1e-6))
+            })
+        };
+        let (mut cleared, mut kept) = (0, 0);
+        for k in 0..72 {
+            let angle = f64::from(k) * std::f64::consts::PI / 36.0;
+            for i in 0..2 {
+                let point = on_circle(i, angle);
+                if index.side_point_clear(&world, i as u32, point) {
+                    assert!(query_passes(point), "trunk {i} at {k} x 5 degrees");
+                    cleared += 1;
+                } else {
+                    kept += 1;
+                }
+            }
+        }
+        // The front of trunk 0 straight ahead is behind trunk 1; its east front is clear.
+        let pi = std::f64::consts::PI;
+        assert!(!index.side_point_clear(&world, 0, on_circle(0, pi)));
+        assert!(!query_passes(on_circle(0, pi)));
+        assert!(index.side_point_clear(&world, 0, on_circle(0, 0.6 * pi)));
+        // Backs are never cleared.
+        assert!(!index.side_point_clear(&world, 1, on_circle(1, 0.0)));
+        assert!(cleared > 10 && kept > 36, "{cleared} cleared, {kept} kept");
     }
 
     /// 40 trunks and two boxes scattered ahead, for comparing fast tracing paths with brute force.

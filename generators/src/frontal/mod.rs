@@ -774,7 +774,10 @@ impl FrontalScene {
                 vz: (pose.rotation.transpose() * state.velocity_world()).z,
                 // The centre rays' columns are the truth's (see `Scene::pair_truth`).
                 clear: (0..w)
-                    .map(|x| self.column_clear(cam, pose, &index_to, &bases[x * slots + centre_slot]))
+                    .map(|x| {
+                        let column = x * slots + centre_slot;
+                        self.column_clear(cam, pose, &index_to, &bases[column], spans.sides(column))
+                    })
                     .collect(),
             };
             let centre_bases: Vec<Vector3<f64>> = (0..w).map(|x| bases[x * slots + centre_slot]).collect();
@@ -843,9 +846,16 @@ impl FrontalScene {
                                 if !query[x] {
                                     continue;
                                 }
+                                let (qu, qv) = (projected.flow[0][x], projected.flow[1][x]);
+                                if pair.clear[x].clears_side(hit) {
+                                    // `FlowField::set`: a non-finite vector stays invalid.
+                                    if qu.is_finite() && qv.is_finite() {
+                                        (fu[x], fv[x], valid[x]) = (qu, qv, true);
+                                    }
+                                    continue;
+                                }
                                 let base = &centre_bases[x];
                                 let d = Vector3::new(base.x, base.y, base.z + slope);
-                                let (qu, qv) = (projected.flow[0][x], projected.flow[1][x]);
                                 // `FlowField::set`: a non-finite vector stays invalid.
                                 if self.visible_by_query(&pair.motion, &d, hit, &projected.get(x))
                                     && qu.is_finite()
@@ -933,16 +943,14 @@ impl FrontalScene {
             cam: *cam,
             motion: PairMotion::new(cam, from, to, &index_to),
             vz: (from.rotation.transpose() * state.velocity_world()).z,
-            clear: bases
-                .iter()
-                .map(|b| {
-                    if skip_clear {
-                        self.column_clear(cam, from, &index_to, b)
-                    } else {
-                        ColumnClear::default()
-                    }
-                })
-                .collect(),
+            clear: match &columns {
+                Some(spans) if skip_clear => bases
+                    .iter()
+                    .enumerate()
+                    .map(|(x, b)| self.column_clear(cam, from, &index_to, b, spans.sides(x)))
+                    .collect(),
+                _ => vec![ColumnClear::default(); bases.len()],
+            },
         };
         let mut pixels = vec![PixelTruth::default(); w * h];
         pixels.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
@@ -994,6 +1002,7 @@ impl FrontalScene {
         from: &CameraPose,
         index_to: &AzimuthIndex,
         base: &Vector3<f64>,
+        sides: impl Iterator<Item = (u32, f64)>,
     ) -> ColumnClear {
         let sky = index_to.unblocked_slopes(&self.world, base.x, base.y);
         let o = &from.position;
@@ -1014,7 +1023,21 @@ impl FrontalScene {
         } else {
             0.0
         };
-        ColumnClear { sky, ground_r2 }
+        // The column's side hits of solid i are at the fixed ray parameter t: one horizontal
+        // position for all of them (`project_row`'s arithmetic).
+        let mut clear_sides = [NO_SOLID; CLEAR_SIDES];
+        let shown = sides.filter(|&(index, t)| {
+            let point = (o.x + base.x * t, o.y + base.y * t);
+            index_to.side_point_clear(&self.world, index, point)
+        });
+        for (slot, (index, _)) in clear_sides.iter_mut().zip(shown) {
+            *slot = index;
+        }
+        ColumnClear {
+            sky,
+            ground_r2,
+            sides: clear_sides,
+        }
     }
 
     /// The truth of one pixel centre from its ray `d` and hit at t ([`Scene::pair_truth`]).
@@ -1141,12 +1164,10 @@ impl FrontalScene {
             let ground = self.world.ground && d.z > 0.0 && o.z < 0.0;
             let clear = clear.sky.is_some_and(|(lo, hi)| d.z < lo || d.z > hi);
             !ground && (clear || self.visible_by_query(motion, d, hit, projected))
-        } else if matches!(hit.target, HitTarget::Ground)
-            && relative.x * relative.x + relative.y * relative.y < clear.ground_r2
-        {
-            true
         } else {
-            self.visible_by_query(motion, d, hit, projected)
+            let ground_clear = matches!(hit.target, HitTarget::Ground)
+                && relative.x * relative.x + relative.y * relative.y < clear.ground_r2;
+            ground_clear || clear.clears_side(hit) || self.visible_by_query(motion, d, hit, projected)
         };
         visible.then_some(projected.flow)
     }
@@ -1438,11 +1459,39 @@ struct PairContext<'a> {
 /// (which would pass) is skipped: sky rays with slopes outside `sky`
 /// ([`AzimuthIndex::unblocked_slopes`]), and ground points at a squared horizontal distance
 /// from the t+1 camera below `ground_r2` ([`AzimuthIndex::clear_radius`] over the directions of
-/// the column's ground points, shrunk by a relative 1e-9 against rounding).
-#[derive(Clone, Copy, Debug, Default)]
+/// the column's ground points, shrunk by a relative 1e-9 against rounding), and side hits of
+/// the solids in `sides` ([`AzimuthIndex::side_point_clear`]; up to [`CLEAR_SIDES`] of the
+/// column's nearest, [`NO_SOLID`] filling the rest).
+#[derive(Clone, Copy, Debug)]
 struct ColumnClear {
     sky: Option<(f64, f64)>,
     ground_r2: f64,
+    sides: [u32; CLEAR_SIDES],
+}
+
+/// How many solids' side hits a [`ColumnClear`] can clear.
+const CLEAR_SIDES: usize = 4;
+/// An unused entry of [`ColumnClear::sides`].
+const NO_SOLID: u32 = u32::MAX;
+
+impl Default for ColumnClear {
+    /// No shortcut: every pixel runs the occlusion query.
+    fn default() -> Self {
+        Self {
+            sky: None,
+            ground_r2: 0.0,
+            sides: [NO_SOLID; CLEAR_SIDES],
+        }
+    }
+}
+
+impl ColumnClear {
+    /// Whether the side hit `hit` is one the column clears.
+    #[inline(always)]
+    fn clears_side(&self, hit: &Hit) -> bool {
+        matches!(hit.target, HitTarget::Solid { index, entry: geometry::Entry::CylinderSide }
+            if self.sides.contains(&index))
+    }
 }
 
 /// The truth planes of per-pixel truths (row-major, `w` by `h`): the plain path's
@@ -1689,13 +1738,15 @@ mod tests {
         let w = cam.width;
         let bases: Vec<Vector3<f64>> = (0..w).map(|x| from.ray_world(&cam, x as f64, cam.cy)).collect();
         let soa = [0, 1, 2].map(|k| bases.iter().map(|b| b[k]).collect::<Vec<f64>>());
+        let spans = column_index(&scene.world, &index_from, &cam, &from, (0..w).map(|x| x as f64)).unwrap();
         let pair = PairContext {
             cam,
             motion: PairMotion::new(&cam, &from, &to, &index_to),
             vz: (from.rotation.transpose() * state.velocity_world()).z,
             clear: bases
                 .iter()
-                .map(|b| scene.column_clear(&cam, &from, &index_to, b))
+                .enumerate()
+                .map(|(x, b)| scene.column_clear(&cam, &from, &index_to, b, spans.sides(x)))
                 .collect(),
         };
         let clear_planes = ClearPlanes::new(&pair.clear);
@@ -1845,11 +1896,11 @@ mod tests {
         assert!(marked * 2 > w * cam.height, "{marked} pixels marked");
     }
 
-    /// The occlusion shortcuts (sky slopes and ground radii no solid blocks) give the truth of
-    /// the full query at every pixel, and most columns have them.
+    /// The occlusion shortcuts (sky slopes, ground radii and trunk sides no solid blocks) give
+    /// the truth of the full query at every pixel, and most columns have them.
     #[test]
     fn occlusion_shortcuts_equal_the_full_query() {
-        let mut with_shortcuts = 0;
+        let (mut with_shortcuts, mut trunk_shortcuts) = (0, 0);
         for (kind, rates) in [
             (SceneKind::Trees, false),
             (SceneKind::Course, false),
@@ -1860,18 +1911,27 @@ mod tests {
             let full = scene.pair_truth_with(&cam, &from, &to, &state, false);
             assert_eq!(scene.pair_truth(&cam, &from, &to, &state), full, "{kind}");
             if !rates {
+                let index_from = AzimuthIndex::new(&scene.world, &from.position);
                 let index_to = AzimuthIndex::new(&scene.world, &to.position);
-                with_shortcuts += (0..cam.width)
-                    .map(|x| {
-                        scene.column_clear(&cam, &from, &index_to, &from.ray_world(&cam, x as f64, cam.cy))
+                let xs = || (0..cam.width).map(|x| x as f64);
+                let spans = column_index(&scene.world, &index_from, &cam, &from, xs()).unwrap();
+                let clear: Vec<ColumnClear> = xs()
+                    .enumerate()
+                    .map(|(x, xf)| {
+                        let base = from.ray_world(&cam, xf, cam.cy);
+                        scene.column_clear(&cam, &from, &index_to, &base, spans.sides(x))
                     })
+                    .collect();
+                with_shortcuts += clear
+                    .iter()
                     .filter(|c| c.ground_r2 > 0.0 && c.sky.is_some())
                     .count();
+                trunk_shortcuts += clear.iter().filter(|c| c.sides[0] != NO_SOLID).count();
             }
         }
         assert!(
-            with_shortcuts > 3 * 96 / 2,
-            "{with_shortcuts} columns with both shortcuts"
+            with_shortcuts > 3 * 96 / 2 && trunk_shortcuts > 20,
+            "{with_shortcuts} columns with both shortcuts, {trunk_shortcuts} with a trunk's"
         );
     }
 }

@@ -380,7 +380,7 @@ pub struct TileCursor {
     last: usize,
 }
 
-const CURSOR_SLOTS: usize = 64;
+const CURSOR_SLOTS: usize = 256;
 
 impl Default for TileCursor {
     fn default() -> Self {
