@@ -812,6 +812,27 @@ impl ColumnSpans {
         self.exact.trace(world, origin, column, d)
     }
 
+    /// The nearest side entry of `column` (none for a column that keeps the exact trace):
+    /// (s_lo, s_hi, the hit). A ray of the column whose slope is strictly inside (s_lo, s_hi)
+    /// has that hit in [`Self::trace`].
+    #[must_use]
+    pub fn first_side(&self, column: usize) -> Option<(f64, f64, Hit)> {
+        let (start, end, _) = self.columns[column];
+        self.spans[start as usize..end as usize].first().map(|span| {
+            (
+                span.s_lo,
+                span.s_hi,
+                Hit {
+                    t: span.t,
+                    target: HitTarget::Solid {
+                        index: span.index,
+                        entry: span.entry,
+                    },
+                },
+            )
+        })
+    }
+
     /// The side entries of `column` as (solid index, ray parameter), nearest first (none for a
     /// column that keeps the exact trace).
     pub fn sides(&self, column: usize) -> impl Iterator<Item = (u32, f64)> + '_ {

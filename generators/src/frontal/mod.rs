@@ -241,6 +241,8 @@ impl FrontalScene {
                 uniform_down: level.uniform_down,
                 origin: *origin,
                 footprint_per_t: view.footprint_per_t,
+                first_sides: std::array::from_fn(|i| &level.first_sides[slots[i]]),
+                centre_first_side: &level.first_sides[centre_slot],
             }),
             classes,
         });
@@ -253,6 +255,17 @@ impl FrontalScene {
             };
             // A pixel whose rays all miss the spans and fall on the same side of the horizon
             // is all ground or all sky: the trace's answer, without the trace.
+            if level.uniform_shading && classes.solid[x] {
+                // Every ray of the pixel is inside its column's nearest side span, of one solid:
+                // the branch below would trace them all to it and shade the centre's hit.
+                let (centre_column, centre_d) = ray(centre_slot, centre_slope);
+                let hit = level.centre_first_hits[x];
+                *px = self.shade_level(view, level.spans, centre_column, &centre_d, &hit, cursor);
+                if let Some(hits) = &mut centre_hits {
+                    hits[x] = hit;
+                }
+                continue;
+            }
             if classes.uniform[x] && level.uniform_shading {
                 // The same values as the branch below, from the row's planes.
                 let hit = if classes.ground[x] {
@@ -431,6 +444,11 @@ struct LevelRays<'a> {
     centre_xy: [Vec<f64>; 2],
     /// The centre rays' down component at the principal row when it is the same for all.
     uniform_down: Option<f64>,
+    /// Per sub-column slot, each column's nearest side span ([`ColumnSpans::first_side`]).
+    first_sides: Vec<FirstSides>,
+    /// Per image column, the hit of the centre column's nearest side span (any value where
+    /// there is none: it is read only for pixels inside the span).
+    centre_first_hits: Vec<Hit>,
     /// Whether all-ground and all-sky pixels are shaded from the row planes [`classify_row`]
     /// computes (`false`: one by one, the plain reference).
     uniform_shading: bool,
@@ -460,6 +478,9 @@ impl RowScratch {
 struct RowClasses {
     uniform: Vec<bool>,
     ground: Vec<bool>,
+    /// With [`UniformShading`]: every ray of the pixel is strictly inside its column's nearest
+    /// side span, all of the same solid (so each trace returns that span).
+    solid: Vec<bool>,
     /// The centre ray's ground hit: its ray parameter, north and east, texture footprint.
     ground_t: Vec<f64>,
     north: Vec<f64>,
@@ -474,6 +495,7 @@ impl RowClasses {
         Self {
             uniform: vec![false; w],
             ground: vec![false; w],
+            solid: vec![false; w],
             ground_t: vec![0.0; w],
             north: vec![0.0; w],
             east: vec![0.0; w],
@@ -483,8 +505,47 @@ impl RowClasses {
     }
 }
 
+/// The nearest side span of each column of one sub-column slot, as planes: slopes strictly
+/// between `lo` and `hi` meet solid `index` ([`NO_SOLID`], with an empty interval, where the
+/// column has no span).
+struct FirstSides {
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    index: Vec<u32>,
+}
+
+impl FirstSides {
+    fn new(spans: &ColumnSpans, columns: impl Iterator<Item = usize>) -> Self {
+        let mut planes = Self {
+            lo: Vec::new(),
+            hi: Vec::new(),
+            index: Vec::new(),
+        };
+        for column in columns {
+            let (lo, hi, index) = match spans.first_side(column) {
+                Some((
+                    lo,
+                    hi,
+                    Hit {
+                        target: HitTarget::Solid { index, .. },
+                        ..
+                    },
+                )) => (lo, hi, index),
+                _ => (f64::INFINITY, f64::NEG_INFINITY, NO_SOLID),
+            };
+            planes.lo.push(lo);
+            planes.hi.push(hi);
+            planes.index.push(index);
+        }
+        planes
+    }
+}
+
 /// What [`classify_row`] needs to compute the shading planes of [`RowClasses`].
-struct UniformShading<'a> {
+struct UniformShading<'a, const N: usize> {
+    /// The nearest side spans of each sample's slot, then the centre's.
+    first_sides: [&'a FirstSides; N],
+    centre_first_side: &'a FirstSides,
     centre_xy: &'a [Vec<f64>; 2],
     /// The down component every centre ray shares at the principal row, if they do (a level
     /// camera's rays are horizontal there).
@@ -503,7 +564,7 @@ struct ClassifyRow<'a, const N: usize> {
     slopes: [f64; N],
     centre_slope: f64,
     open_ground: bool,
-    uniform_shading: Option<UniformShading<'a>>,
+    uniform_shading: Option<UniformShading<'a, N>>,
     classes: &'a mut RowClasses,
 }
 
@@ -542,6 +603,23 @@ fn classify_row<const N: usize>(k: ClassifyRow<'_, N>) {
     let Some(shading) = k.uniform_shading else {
         return;
     };
+    {
+        let solid = &mut k.classes.solid[..w];
+        let c = shading.centre_first_side;
+        let (c_lo, c_hi, c_index) = (&c.lo[..w], &c.hi[..w], &c.index[..w]);
+        let lo: [&[f64]; N] = std::array::from_fn(|i| &shading.first_sides[i].lo[..w]);
+        let hi: [&[f64]; N] = std::array::from_fn(|i| &shading.first_sides[i].hi[..w]);
+        let index: [&[u32]; N] = std::array::from_fn(|i| &shading.first_sides[i].index[..w]);
+        for x in 0..w {
+            let sc = cz[x] + k.centre_slope;
+            let mut on = (sc > c_lo[x]) & (sc < c_hi[x]) & (c_index[x] != NO_SOLID);
+            for i in 0..N {
+                let s = z[i][x] + k.slopes[i];
+                on &= (s > lo[i][x]) & (s < hi[i][x]) & (index[i][x] == c_index[x]);
+            }
+            solid[x] = on;
+        }
+    }
     // `FrontalScene::shade_level`'s ground and sky expressions (and nalgebra's norm: the
     // squares summed in order), written per component so the row vectorises.
     let classes = k.classes;
@@ -755,6 +833,16 @@ impl FrontalScene {
                         .next()
                         .filter(|&z| downs().all(|d| d.to_bits() == z.to_bits()))
                 },
+                first_sides: (0..slots)
+                    .map(|slot| FirstSides::new(spans, (0..w).map(|x| x * slots + slot)))
+                    .collect(),
+                centre_first_hits: (0..w)
+                    .map(|x| {
+                        spans
+                            .first_side(x * slots + slot_of[offsets.len()])
+                            .map_or(Hit::SKY, |(_, _, hit)| hit)
+                    })
+                    .collect(),
                 uniform_shading: path == RenderPath::Columns,
                 arch: pulp::Arch::new(),
             };
@@ -1845,7 +1933,11 @@ mod tests {
             .collect();
         let (slots, oys) = ([0, 1, 0, 1], [-0.25, -0.25, 0.25, 0.25]);
         let slope = |y: f64| from.rotation[(2, 1)] * ((y - cam.cy) / cam.fy);
-        let mut marked = 0;
+        let first_sides: Vec<FirstSides> = (0..3)
+            .map(|slot| FirstSides::new(&spans, (0..w).map(|x| x * 3 + slot)))
+            .collect();
+        let centre_xy = [0, 1].map(|k| (0..w).map(|x| bases[x * 3 + 2][k]).collect::<Vec<f64>>());
+        let (mut marked, mut solid_marked) = (0, 0);
         for y in 0..cam.height {
             let yf = y as f64;
             let run = |classes: &mut RowClasses, dispatch: bool| {
@@ -1855,7 +1947,14 @@ mod tests {
                     slopes: oys.map(|oy| slope(yf + oy)),
                     centre_slope: slope(yf),
                     open_ground: scene.world.ground && o.z < 0.0,
-                    uniform_shading: None,
+                    uniform_shading: Some(UniformShading {
+                        first_sides: slots.map(|slot| &first_sides[slot]),
+                        centre_first_side: &first_sides[2],
+                        centre_xy: &centre_xy,
+                        uniform_down: None,
+                        origin: o,
+                        footprint_per_t: 1.0 / cam.fx,
+                    }),
                     classes,
                 };
                 if dispatch {
@@ -1868,10 +1967,29 @@ mod tests {
             run(&mut dispatched, true);
             run(&mut plain, false);
             assert_eq!(
-                (&dispatched.uniform, &dispatched.ground),
-                (&plain.uniform, &plain.ground)
+                (&dispatched.uniform, &dispatched.ground, &dispatched.solid),
+                (&plain.uniform, &plain.ground, &plain.solid)
             );
             for x in 0..w {
+                let rays = slots.iter().zip(oys).map(|(&slot, oy)| (slot, slope(yf + oy)));
+                if plain.solid[x] {
+                    // Every ray meets the centre column's nearest span's solid.
+                    solid_marked += 1;
+                    let expected = spans.first_side(x * 3 + 2).unwrap().2.target;
+                    for (slot, s) in rays.chain(std::iter::once((2, slope(yf)))) {
+                        let c = x * 3 + slot;
+                        let d = Vector3::new(bases[c].x, bases[c].y, bases[c].z + s);
+                        let key = |t: HitTarget| match t {
+                            HitTarget::Solid { index, .. } => Some(index),
+                            _ => None,
+                        };
+                        let hit = spans.trace(&scene.world, &o, c, &d);
+                        assert_eq!(key(hit.target), key(expected), "({x}, {y})");
+                        if slot == 2 {
+                            assert_eq!(hit, spans.first_side(c).unwrap().2, "({x}, {y})");
+                        }
+                    }
+                }
                 if !plain.uniform[x] {
                     continue;
                 }
@@ -1894,6 +2012,7 @@ mod tests {
             }
         }
         assert!(marked * 2 > w * cam.height, "{marked} pixels marked");
+        assert!(solid_marked > 100, "{solid_marked} pixels marked solid");
     }
 
     /// The occlusion shortcuts (sky slopes, ground radii and trunk sides no solid blocks) give
