@@ -963,12 +963,10 @@ impl FrontalScene {
                 obstacle_ids: Some(ids),
             });
         }
-        out.as_mut_slice()
-            .par_chunks_mut(w)
-            .enumerate()
-            .for_each(|(y, row)| {
+        out.as_mut_slice().par_chunks_mut(w).enumerate().for_each_init(
+            TileCursor::default,
+            |cursor, (y, row)| {
                 let mut groups: Vec<(u32, u32, usize)> = Vec::with_capacity(offsets.len());
-                let mut cursor = TileCursor::default();
                 // Vertical slopes of the samples' rows and of the centre row.
                 let slopes: Vec<f64> = offsets
                     .iter()
@@ -994,9 +992,10 @@ impl FrontalScene {
                             }
                         }
                     }
-                    *px = self.shade_pixel(&view, &rays, &mut groups, &mut cursor);
+                    *px = self.shade_pixel(&view, &rays, &mut groups, cursor);
                 }
-            });
+            },
+        );
         truth.map(|(to, state)| self.pair_truth(cam, pose, to, state))
     }
 
