@@ -269,13 +269,9 @@ impl FrontalScene {
             if classes.uniform[x] && level.uniform_shading {
                 // The same values as the branch below, from the row's planes.
                 let hit = if classes.ground[x] {
-                    *px = self.textures.shade(
-                        GROUND_SURFACE,
-                        classes.north[x],
-                        classes.east[x],
-                        classes.footprint[x],
-                        cursor,
-                    );
+                    *px = self
+                        .textures
+                        .shade_at(GROUND_SURFACE, &classes.texel_coords(x), cursor);
                     Hit {
                         t: classes.ground_t[x],
                         target: HitTarget::Ground,
@@ -488,6 +484,25 @@ struct RowClasses {
     footprint: Vec<f64>,
     /// The sky's intensity along the centre ray.
     sky: Vec<f32>,
+    /// The ground texture lookup's [`texture::TexelCoords`] (u, v, u_floor, v_floor in
+    /// `tex_uv`), as planes.
+    tex_level: Vec<u32>,
+    tex_frac: Vec<f32>,
+    tex_uv: [Vec<f64>; 4],
+}
+
+impl RowClasses {
+    #[inline(always)]
+    fn texel_coords(&self, x: usize) -> texture::TexelCoords {
+        texture::TexelCoords {
+            level: self.tex_level[x],
+            frac: self.tex_frac[x],
+            u: self.tex_uv[0][x],
+            v: self.tex_uv[1][x],
+            u_floor: self.tex_uv[2][x],
+            v_floor: self.tex_uv[3][x],
+        }
+    }
 }
 
 impl RowClasses {
@@ -496,6 +511,9 @@ impl RowClasses {
             uniform: vec![false; w],
             ground: vec![false; w],
             solid: vec![false; w],
+            tex_level: vec![0; w],
+            tex_frac: vec![0.0; w],
+            tex_uv: std::array::from_fn(|_| vec![0.0; w]),
             ground_t: vec![0.0; w],
             north: vec![0.0; w],
             east: vec![0.0; w],
@@ -647,6 +665,7 @@ fn classify_row<const N: usize>(k: ClassifyRow<'_, N>) {
             east[x] = oy + dy * t;
             sky[x] = sky_of(cos_incidence);
         }
+        ground_texel_coords(classes, w);
         return;
     };
     // Every centre ray of the row has the down component dz: every pixel is ground (open
@@ -664,12 +683,27 @@ fn classify_row<const N: usize>(k: ClassifyRow<'_, N>) {
             north[x] = ox + dx * t;
             east[x] = oy + dy * t;
         }
+        ground_texel_coords(classes, w);
     } else {
         for x in 0..w {
             let (dx, dy) = (bx[x], by[x]);
             let norm = (dx * dx + dy * dy + dz * dz).sqrt();
             sky[x] = sky_of(dz / norm);
         }
+    }
+}
+
+/// The ground lookups' [`texture::TexelCoords`] planes of a row from its north, east and
+/// footprint planes (a loop of its own, so it vectorises).
+#[inline(always)]
+fn ground_texel_coords(classes: &mut RowClasses, w: usize) {
+    let (north, east, footprint) = (&classes.north[..w], &classes.east[..w], &classes.footprint[..w]);
+    let (level, frac) = (&mut classes.tex_level[..w], &mut classes.tex_frac[..w]);
+    let [u, v, uf, vf] = &mut classes.tex_uv;
+    let (u, v, uf, vf) = (&mut u[..w], &mut v[..w], &mut uf[..w], &mut vf[..w]);
+    for x in 0..w {
+        let c = texture::texel_coords(north[x], east[x], footprint[x]);
+        (level[x], frac[x], u[x], v[x], uf[x], vf[x]) = (c.level, c.frac, c.u, c.v, c.u_floor, c.v_floor);
     }
 }
 

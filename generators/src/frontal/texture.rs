@@ -328,6 +328,41 @@ fn approx_log2(x: f64) -> f64 {
     exponent as f64 + mantissa
 }
 
+/// The arithmetic half of a lookup ([`CachedTextures::shade`]) at surface coordinates (a, b)
+/// with a footprint: the mip level and blend, the texel-grid coordinates and their floors.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TexelCoords {
+    pub level: u32,
+    pub frac: f32,
+    pub u: f64,
+    pub v: f64,
+    pub u_floor: f64,
+    pub v_floor: f64,
+}
+
+/// [`TexelCoords`] of a lookup: `CachedTextures::shade`'s expressions, branch-free, with the
+/// level's texel spacing as the power of two it is and `f64::floor` (equal to the integer floor
+/// on the texel grid's range), so a loop of it vectorises.
+#[must_use]
+#[inline(always)]
+pub fn texel_coords(a: f64, b: f64, footprint: f64) -> TexelCoords {
+    let log2 = approx_log2(footprint / FINEST_TEXEL_M).min((MIP_LEVELS - 1) as f64);
+    let lf = if footprint > FINEST_TEXEL_M { log2 } else { 0.0 };
+    let level = lf as i32;
+    let frac = (lf - f64::from(level)) as f32;
+    // INV_TEXEL_SPACING[level] = 2^(9 - level) exactly (FINEST_TEXEL_M = 2^-9).
+    let inv_spacing = f64::from_bits(((1023 + 9 - level) as u64) << 52);
+    let (u, v) = (a * inv_spacing, b * inv_spacing);
+    TexelCoords {
+        level: level as u32,
+        frac,
+        u,
+        v,
+        u_floor: u.floor(),
+        v_floor: v.floor(),
+    }
+}
+
 /// The textures of one scene's surfaces, prefiltered into mip-mapped tiles built on demand.
 ///
 /// # Algorithm
@@ -451,6 +486,46 @@ impl CachedTextures {
         let (u, v) = (a * inv_spacing, b * inv_spacing);
         let (iu, iv) = (crate::noise::floor_i64(u), crate::noise::floor_i64(v));
         let (fu, fv) = ((u - iu as f64) as f32, (v - iv as f64) as f32);
+        self.bilinear_cell(surface, level, iu, iv, fu, fv, frac, cursor)
+    }
+
+    /// [`Self::shade`] from its arithmetic half done beforehand ([`texel_coords`], which
+    /// vectorises): the same value.
+    #[must_use]
+    #[inline(always)]
+    pub fn shade_at(&self, surface: u32, coords: &TexelCoords, cursor: &mut TileCursor) -> f32 {
+        let (iu, iv) = (coords.u_floor as i64, coords.v_floor as i64);
+        let (fu, fv) = (
+            (coords.u - coords.u_floor) as f32,
+            (coords.v - coords.v_floor) as f32,
+        );
+        self.bilinear_cell(
+            surface,
+            coords.level as usize,
+            iu,
+            iv,
+            fu,
+            fv,
+            coords.frac,
+            cursor,
+        )
+    }
+
+    /// The bilinear blend of texel cell (iu, iv) of `level` at fractions (fu, fv), each texel
+    /// blended `frac` of the way to its next-level value.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn bilinear_cell(
+        &self,
+        surface: u32,
+        level: usize,
+        iu: i64,
+        iv: i64,
+        fu: f32,
+        fv: f32,
+        frac: f32,
+        cursor: &mut TileCursor,
+    ) -> f32 {
         let key = TileKey {
             surface,
             level: level as u32,
@@ -662,6 +737,59 @@ mod tests {
                 "surface {surface}: error {error} vs variation {variation}"
             );
             assert!(variation > 4000.0, "surface {surface} is textured: {variation}");
+        }
+    }
+
+    /// A lookup from [`texel_coords`] (plain and in a dispatched loop) is the lookup, bit for
+    /// bit, at footprints below the finest texel, across the levels and beyond the coarsest,
+    /// at negative coordinates and on texel and tile edges.
+    #[test]
+    fn prepared_lookups_equal_the_lookups() {
+        struct Coords<'a>(&'a [(f64, f64, f64)], &'a mut Vec<TexelCoords>);
+        impl pulp::WithSimd for Coords<'_> {
+            type Output = ();
+            #[inline(always)]
+            fn with_simd<S: pulp::Simd>(self, _simd: S) {
+                for (c, &(a, b, f)) in self.1.iter_mut().zip(self.0) {
+                    *c = texel_coords(a, b, f);
+                }
+            }
+        }
+        let tex = textures();
+        let mut cursor = TileCursor::default();
+        let mut points = Vec::new();
+        for k in 0..6000 {
+            let kf = f64::from(k);
+            let footprint = 1e-4 * 2f64.powf((kf * 0.302_775).fract() * 20.0);
+            let (a, b) = (
+                (kf * 0.618_034).fract() * 40.0 - 20.0,
+                (kf * 0.414_214).fract() * 30.0 - 9.0,
+            );
+            points.push((a, b, footprint));
+        }
+        // Exactly on texel and tile edges of level 0 and 3, and at the level bounds.
+        for (i, f) in [FINEST_TEXEL_M, FINEST_TEXEL_M * 8.0, 0.5 * FINEST_TEXEL_M, 100.0]
+            .into_iter()
+            .enumerate()
+        {
+            for j in -40..40 {
+                let edge = f64::from(j) * f.max(FINEST_TEXEL_M) * if i == 1 { 32.0 } else { 1.0 };
+                points.push((edge, -edge, f));
+            }
+        }
+        let mut dispatched = vec![TexelCoords::default(); points.len()];
+        pulp::Arch::new().dispatch(Coords(&points, &mut dispatched));
+        for (surface, (&(a, b, f), coords)) in [0, 1, GROUND_SURFACE]
+            .iter()
+            .cycle()
+            .zip(points.iter().zip(&dispatched))
+        {
+            assert_eq!(*coords, texel_coords(a, b, f), "({a}, {b}, {f})");
+            assert_eq!(
+                tex.shade_at(*surface, coords, &mut cursor).to_bits(),
+                tex.shade(*surface, a, b, f, &mut cursor).to_bits(),
+                "surface {surface} at ({a}, {b}) footprint {f}"
+            );
         }
     }
 
