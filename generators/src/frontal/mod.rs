@@ -17,9 +17,15 @@
 //! coordinate and incidence come from the interval too. They give the hits of the per-ray
 //! azimuth index ([`FrontalScene::render_per_ray`] is that plain path) up to rounding. A pixel
 //! whose rays all lie outside their columns' slope hulls ([`geometry::ColumnSpans::slope_hull`])
-//! on one side of the horizon is ground or sky with no trace at all (the same hits); a row's
-//! such pixels are found by one pass over contiguous per-slot planes (`classify_row`,
-//! dispatched with `pulp` to the CPU's widest vectors) before the row's loop.
+//! on one side of the horizon is ground or sky with no trace at all (the same hits), and one
+//! whose rays all lie strictly inside their columns' nearest side span of one solid takes that
+//! span's hit ([`geometry::ColumnSpans::first_side`]); a row's such pixels are found by one
+//! pass over contiguous per-slot planes (`classify_row`, dispatched with `pulp` to the CPU's
+//! widest vectors) before the row's loop. The same pass computes, per pixel, the centre ray's
+//! ground hit, footprint and texture coordinates up to the texel fetch
+//! ([`texture::texel_coords`]) and the sky's intensity, the expressions of the per-pixel
+//! shading written per component (a row whose centre rays share their down component is all
+//! ground or has none, and computes only what it uses), so the row's loop fetches texels.
 //! Rows are rendered in parallel and every pixel depends on its own rays only, so the bytes
 //! are the same for any thread count.
 //!
@@ -27,7 +33,9 @@
 //! For a level camera the truth is computed in the image's pass ([`Scene::render_with_truth`]):
 //! each image row keeps its centre rays' hits, then the row's points are carried to the t+1
 //! camera by a vectorised kernel (`project_row`, the same arithmetic as the per-pixel
-//! `project_to_next`) and the visibility tests run per pixel.
+//! `project_to_next`), which also writes the row's depth and TTC and the flow of every pixel
+//! that needs no occlusion query (out of view, or one of the shortcuts below); the remaining
+//! pixels run the query one by one. The rows write the truth planes directly.
 //! - depth: the ray parameter of the nearest hit, the depth along the optical axis (the ray
 //!   direction is scaled to camera-z 1); infinite for the sky.
 //! - flow: the hit point P projected into the camera at t+1, minus the pixel; the sky (points
@@ -40,7 +48,9 @@
 //!   slopes ([`geometry::AzimuthIndex::unblocked_slopes`], bounds with a wide rounding margin)
 //!   skips the query, which it would pass; so does a ground point horizontally nearer to the
 //!   t+1 camera than every footprint in the azimuths of its column's ground points
-//!   ([`geometry::AzimuthIndex::clear_radius`]).
+//!   ([`geometry::AzimuthIndex::clear_radius`]), and a trunk side point (one horizontal
+//!   position per column and trunk) that faces the t+1 camera with no other footprint nearer
+//!   in its azimuth ([`geometry::AzimuthIndex::side_point_clear`]).
 //! - per-pixel TTC: Z / V_z with Z the depth and V_z the camera's velocity along its optical
 //!   axis at t (DESIGN.md section 3); infinite when V_z <= 0 or for the sky.
 //! - obstacle ids (u16, 0 = ground, sky and background clutter).

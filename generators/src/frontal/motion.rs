@@ -11,7 +11,7 @@
 //! - [`VibratingMotion`]: flapping vibration on top of any motion: pitch
 //!   theta(t) = A sin(2 pi f t) about body y and heave h(t) = H sin(2 pi f t) along world down
 //!   (the TTC paper's FWMAV flaps at 19 Hz). With R = R_base R_y(theta) the body rates are
-//!   R_y(theta)^T w_base + theta' e_y (from R' = R [w]x), the velocity is the base velocity
+//!   R_y(theta)^T w_base + theta' e_y (from R' = R \[w\]x), the velocity is the base velocity
 //!   plus h' along down.
 
 use nalgebra::{Matrix3, Rotation3, Vector3};

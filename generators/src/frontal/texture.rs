@@ -103,7 +103,7 @@ impl Textures {
 
     /// [`Self::shade_solid`] (or, for `material` `None`, [`Self::shade_ground`]) at every
     /// `(xs[i], b)`, bit for bit, with `footprint` into `out` and with twice that footprint into
-    /// `coarse`, for increasing `xs` (see [`fbm_row`]).
+    /// `coarse`, for increasing `xs` (see `fbm_row`).
     #[allow(clippy::too_many_arguments)]
     pub fn shade_row(
         &self,
