@@ -17,9 +17,15 @@
 //! coordinate and incidence come from the interval too. They give the hits of the per-ray
 //! azimuth index ([`FrontalScene::render_per_ray`] is that plain path) up to rounding. A pixel
 //! whose rays all lie outside their columns' slope hulls ([`geometry::ColumnSpans::slope_hull`])
-//! on one side of the horizon is ground or sky with no trace at all (the same hits); a row's
-//! such pixels are found by one pass over contiguous per-slot planes (`classify_row`,
-//! dispatched with `pulp` to the CPU's widest vectors) before the row's loop.
+//! on one side of the horizon is ground or sky with no trace at all (the same hits), and one
+//! whose rays all lie strictly inside their columns' nearest side span of one solid takes that
+//! span's hit ([`geometry::ColumnSpans::first_side`]); a row's such pixels are found by one
+//! pass over contiguous per-slot planes (`classify_row`, dispatched with `pulp` to the CPU's
+//! widest vectors) before the row's loop. The same pass computes, per pixel, the centre ray's
+//! ground hit, footprint and texture coordinates up to the texel fetch
+//! ([`texture::texel_coords`]) and the sky's intensity, the expressions of the per-pixel
+//! shading written per component (a row whose centre rays share their down component is all
+//! ground or has none, and computes only what it uses), so the row's loop fetches texels.
 //! Rows are rendered in parallel and every pixel depends on its own rays only, so the bytes
 //! are the same for any thread count.
 //!
@@ -27,7 +33,9 @@
 //! For a level camera the truth is computed in the image's pass ([`Scene::render_with_truth`]):
 //! each image row keeps its centre rays' hits, then the row's points are carried to the t+1
 //! camera by a vectorised kernel (`project_row`, the same arithmetic as the per-pixel
-//! `project_to_next`) and the visibility tests run per pixel.
+//! `project_to_next`), which also writes the row's depth and TTC and the flow of every pixel
+//! that needs no occlusion query (out of view, or one of the shortcuts below); the remaining
+//! pixels run the query one by one. The rows write the truth planes directly.
 //! - depth: the ray parameter of the nearest hit, the depth along the optical axis (the ray
 //!   direction is scaled to camera-z 1); infinite for the sky.
 //! - flow: the hit point P projected into the camera at t+1, minus the pixel; the sky (points
@@ -40,7 +48,9 @@
 //!   slopes ([`geometry::AzimuthIndex::unblocked_slopes`], bounds with a wide rounding margin)
 //!   skips the query, which it would pass; so does a ground point horizontally nearer to the
 //!   t+1 camera than every footprint in the azimuths of its column's ground points
-//!   ([`geometry::AzimuthIndex::clear_radius`]).
+//!   ([`geometry::AzimuthIndex::clear_radius`]), and a trunk side point (one horizontal
+//!   position per column and trunk) that faces the t+1 camera with no other footprint nearer
+//!   in its azimuth ([`geometry::AzimuthIndex::side_point_clear`]).
 //! - per-pixel TTC: Z / V_z with Z the depth and V_z the camera's velocity along its optical
 //!   axis at t (DESIGN.md section 3); infinite when V_z <= 0 or for the sky.
 //! - obstacle ids (u16, 0 = ground, sky and background clutter).
@@ -236,6 +246,14 @@ impl FrontalScene {
             slopes,
             centre_slope,
             open_ground,
+            uniform_shading: level.uniform_shading.then_some(UniformShading {
+                centre_xy: &level.centre_xy,
+                uniform_down: level.uniform_down,
+                origin: *origin,
+                footprint_per_t: view.footprint_per_t,
+                first_sides: std::array::from_fn(|i| &level.first_sides[slots[i]]),
+                centre_first_side: &level.first_sides[centre_slot],
+            }),
             classes,
         });
         for (x, px) in row.iter_mut().enumerate() {
@@ -247,6 +265,36 @@ impl FrontalScene {
             };
             // A pixel whose rays all miss the spans and fall on the same side of the horizon
             // is all ground or all sky: the trace's answer, without the trace.
+            if level.uniform_shading && classes.solid[x] {
+                // Every ray of the pixel is inside its column's nearest side span, of one solid:
+                // the branch below would trace them all to it and shade the centre's hit.
+                let (centre_column, centre_d) = ray(centre_slot, centre_slope);
+                let hit = level.centre_first_hits[x];
+                *px = self.shade_level(view, level.spans, centre_column, &centre_d, &hit, cursor);
+                if let Some(hits) = &mut centre_hits {
+                    hits[x] = hit;
+                }
+                continue;
+            }
+            if classes.uniform[x] && level.uniform_shading {
+                // The same values as the branch below, from the row's planes.
+                let hit = if classes.ground[x] {
+                    *px = self
+                        .textures
+                        .shade_at(GROUND_SURFACE, &classes.texel_coords(x), cursor);
+                    Hit {
+                        t: classes.ground_t[x],
+                        target: HitTarget::Ground,
+                    }
+                } else {
+                    *px = classes.sky[x];
+                    Hit::SKY
+                };
+                if let Some(hits) = &mut centre_hits {
+                    hits[x] = hit;
+                }
+                continue;
+            }
             if classes.uniform[x] {
                 let (centre_column, centre_d) = ray(centre_slot, centre_slope);
                 let hit = if classes.ground[x] {
@@ -360,6 +408,19 @@ impl FrontalScene {
     }
 }
 
+/// How [`FrontalScene::render_with`] traces: the fast path and its plain references.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum RenderPath {
+    /// Ray by ray through the azimuth index.
+    PerRay,
+    /// Through the level camera's column spans (when the camera is level), all-ground and
+    /// all-sky pixels shaded from row planes.
+    Columns,
+    /// [`RenderPath::Columns`] with every pixel shaded one by one.
+    #[cfg(test)]
+    ColumnsPixelShading,
+}
+
 /// What every pixel of one render shares.
 struct PixelView {
     origin: Vector3<f64>,
@@ -385,6 +446,18 @@ struct LevelRays<'a> {
     /// Per sub-column slot, over the image columns: the rays' down component at the principal
     /// row and the slope hull's ends ([`ColumnSpans::slope_hull`]), for [`classify_row`].
     by_slot: Vec<[Vec<f64>; 3]>,
+    /// The centre rays' north and east components, for [`classify_row`]'s shading planes.
+    centre_xy: [Vec<f64>; 2],
+    /// The centre rays' down component at the principal row when it is the same for all.
+    uniform_down: Option<f64>,
+    /// Per sub-column slot, each column's nearest side span ([`ColumnSpans::first_side`]).
+    first_sides: Vec<FirstSides>,
+    /// Per image column, the hit of the centre column's nearest side span (any value where
+    /// there is none: it is read only for pixels inside the span).
+    centre_first_hits: Vec<Hit>,
+    /// Whether all-ground and all-sky pixels are shaded from the row planes [`classify_row`]
+    /// computes (`false`: one by one, the plain reference).
+    uniform_shading: bool,
     arch: pulp::Arch,
 }
 
@@ -405,10 +478,41 @@ impl RowScratch {
     }
 }
 
-/// Per-row scratch of a level render: which pixels [`classify_row`] found all ground or all sky.
+/// Per-row scratch of a level render: which pixels [`classify_row`] found all ground or all
+/// sky, and with [`UniformShading`] what shading them takes, per pixel, from its centre ray
+/// (computed for every pixel; used where the pixel is uniform).
 struct RowClasses {
     uniform: Vec<bool>,
     ground: Vec<bool>,
+    /// With [`UniformShading`]: every ray of the pixel is strictly inside its column's nearest
+    /// side span, all of the same solid (so each trace returns that span).
+    solid: Vec<bool>,
+    /// The centre ray's ground hit: its ray parameter, north and east, texture footprint.
+    ground_t: Vec<f64>,
+    north: Vec<f64>,
+    east: Vec<f64>,
+    footprint: Vec<f64>,
+    /// The sky's intensity along the centre ray.
+    sky: Vec<f32>,
+    /// The ground texture lookup's [`texture::TexelCoords`] (u, v, u_floor, v_floor in
+    /// `tex_uv`), as planes.
+    tex_level: Vec<u32>,
+    tex_frac: Vec<f32>,
+    tex_uv: [Vec<f64>; 4],
+}
+
+impl RowClasses {
+    #[inline(always)]
+    fn texel_coords(&self, x: usize) -> texture::TexelCoords {
+        texture::TexelCoords {
+            level: self.tex_level[x],
+            frac: self.tex_frac[x],
+            u: self.tex_uv[0][x],
+            v: self.tex_uv[1][x],
+            u_floor: self.tex_uv[2][x],
+            v_floor: self.tex_uv[3][x],
+        }
+    }
 }
 
 impl RowClasses {
@@ -416,8 +520,66 @@ impl RowClasses {
         Self {
             uniform: vec![false; w],
             ground: vec![false; w],
+            solid: vec![false; w],
+            tex_level: vec![0; w],
+            tex_frac: vec![0.0; w],
+            tex_uv: std::array::from_fn(|_| vec![0.0; w]),
+            ground_t: vec![0.0; w],
+            north: vec![0.0; w],
+            east: vec![0.0; w],
+            footprint: vec![0.0; w],
+            sky: vec![0.0; w],
         }
     }
+}
+
+/// The nearest side span of each column of one sub-column slot, as planes: slopes strictly
+/// between `lo` and `hi` meet solid `index` ([`NO_SOLID`], with an empty interval, where the
+/// column has no span).
+struct FirstSides {
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    index: Vec<u32>,
+}
+
+impl FirstSides {
+    fn new(spans: &ColumnSpans, columns: impl Iterator<Item = usize>) -> Self {
+        let mut planes = Self {
+            lo: Vec::new(),
+            hi: Vec::new(),
+            index: Vec::new(),
+        };
+        for column in columns {
+            let (lo, hi, index) = match spans.first_side(column) {
+                Some((
+                    lo,
+                    hi,
+                    Hit {
+                        target: HitTarget::Solid { index, .. },
+                        ..
+                    },
+                )) => (lo, hi, index),
+                _ => (f64::INFINITY, f64::NEG_INFINITY, NO_SOLID),
+            };
+            planes.lo.push(lo);
+            planes.hi.push(hi);
+            planes.index.push(index);
+        }
+        planes
+    }
+}
+
+/// What [`classify_row`] needs to compute the shading planes of [`RowClasses`].
+struct UniformShading<'a, const N: usize> {
+    /// The nearest side spans of each sample's slot, then the centre's.
+    first_sides: [&'a FirstSides; N],
+    centre_first_side: &'a FirstSides,
+    centre_xy: &'a [Vec<f64>; 2],
+    /// The down component every centre ray shares at the principal row, if they do (a level
+    /// camera's rays are horizontal there).
+    uniform_down: Option<f64>,
+    origin: Vector3<f64>,
+    footprint_per_t: f64,
 }
 
 /// Which pixels of a row have every sample ray and the centre ray outside their columns'
@@ -430,6 +592,7 @@ struct ClassifyRow<'a, const N: usize> {
     slopes: [f64; N],
     centre_slope: f64,
     open_ground: bool,
+    uniform_shading: Option<UniformShading<'a, N>>,
     classes: &'a mut RowClasses,
 }
 
@@ -449,17 +612,108 @@ fn classify_row<const N: usize>(k: ClassifyRow<'_, N>) {
     let [cz, clo, chi] = k.centre;
     let (cz, clo, chi) = (&cz[..w], &clo[..w], &chi[..w]);
     let open_ground = k.open_ground;
+    // Every plane sliced to the row up front and the tests combined without short-circuits,
+    // so the loop has no bounds checks or branches and vectorises.
+    let z: [&[f64]; N] = std::array::from_fn(|i| &k.planes[i][0][..w]);
+    let lo: [&[f64]; N] = std::array::from_fn(|i| &k.planes[i][1][..w]);
+    let hi: [&[f64]; N] = std::array::from_fn(|i| &k.planes[i][2][..w]);
     for x in 0..w {
         let sc = cz[x] + k.centre_slope;
-        let centre_ground = open_ground && sc > 0.0;
-        let mut all = !(sc > clo[x] && sc < chi[x]);
+        let centre_ground = open_ground & (sc > 0.0);
+        let mut all = !((sc > clo[x]) & (sc < chi[x]));
         for i in 0..N {
-            let [z, lo, hi] = k.planes[i];
-            let s = z[x] + k.slopes[i];
-            all &= !(s > lo[x] && s < hi[x]) & ((open_ground && s > 0.0) == centre_ground);
+            let s = z[i][x] + k.slopes[i];
+            all &= !((s > lo[i][x]) & (s < hi[i][x])) & ((open_ground & (s > 0.0)) == centre_ground);
         }
         uniform[x] = all;
         ground[x] = centre_ground;
+    }
+    let Some(shading) = k.uniform_shading else {
+        return;
+    };
+    {
+        let solid = &mut k.classes.solid[..w];
+        let c = shading.centre_first_side;
+        let (c_lo, c_hi, c_index) = (&c.lo[..w], &c.hi[..w], &c.index[..w]);
+        let lo: [&[f64]; N] = std::array::from_fn(|i| &shading.first_sides[i].lo[..w]);
+        let hi: [&[f64]; N] = std::array::from_fn(|i| &shading.first_sides[i].hi[..w]);
+        let index: [&[u32]; N] = std::array::from_fn(|i| &shading.first_sides[i].index[..w]);
+        for x in 0..w {
+            let sc = cz[x] + k.centre_slope;
+            let mut on = (sc > c_lo[x]) & (sc < c_hi[x]) & (c_index[x] != NO_SOLID);
+            for i in 0..N {
+                let s = z[i][x] + k.slopes[i];
+                on &= (s > lo[i][x]) & (s < hi[i][x]) & (index[i][x] == c_index[x]);
+            }
+            solid[x] = on;
+        }
+    }
+    // `FrontalScene::shade_level`'s ground and sky expressions (and nalgebra's norm: the
+    // squares summed in order), written per component so the row vectorises.
+    let classes = k.classes;
+    let (ground_t, north, east) = (
+        &mut classes.ground_t[..w],
+        &mut classes.north[..w],
+        &mut classes.east[..w],
+    );
+    let (footprint, sky) = (&mut classes.footprint[..w], &mut classes.sky[..w]);
+    let (bx, by) = (&shading.centre_xy[0][..w], &shading.centre_xy[1][..w]);
+    let [ox, oy, oz] = [shading.origin.x, shading.origin.y, shading.origin.z];
+    let footprint_per_t = shading.footprint_per_t;
+    let centre_slope = k.centre_slope;
+    // (-dz) / norm is -(dz / norm) exactly (rounding is symmetric): one division for both.
+    let sky_of = |cos_incidence: f64| (205.0 + 40.0 * (-cos_incidence).clamp(-1.0, 1.0)) as f32;
+    let Some(bz) = shading.uniform_down else {
+        for x in 0..w {
+            let (dx, dy, dz) = (bx[x], by[x], cz[x] + centre_slope);
+            let t = -oz / dz;
+            let norm = (dx * dx + dy * dy + dz * dz).sqrt();
+            let cos_incidence = dz / norm;
+            ground_t[x] = t;
+            footprint[x] = t * footprint_per_t / cos_incidence.max(MIN_FOOTPRINT_COS);
+            north[x] = ox + dx * t;
+            east[x] = oy + dy * t;
+            sky[x] = sky_of(cos_incidence);
+        }
+        ground_texel_coords(classes, w);
+        return;
+    };
+    // Every centre ray of the row has the down component dz: every pixel is ground (open
+    // ground, dz > 0) or none is, so only one of the planes is used, and the ground's ray
+    // parameter is the row's.
+    let dz = bz + centre_slope;
+    if k.open_ground && dz > 0.0 {
+        let t = -oz / dz;
+        for x in 0..w {
+            let (dx, dy) = (bx[x], by[x]);
+            let norm = (dx * dx + dy * dy + dz * dz).sqrt();
+            let cos_incidence = dz / norm;
+            ground_t[x] = t;
+            footprint[x] = t * footprint_per_t / cos_incidence.max(MIN_FOOTPRINT_COS);
+            north[x] = ox + dx * t;
+            east[x] = oy + dy * t;
+        }
+        ground_texel_coords(classes, w);
+    } else {
+        for x in 0..w {
+            let (dx, dy) = (bx[x], by[x]);
+            let norm = (dx * dx + dy * dy + dz * dz).sqrt();
+            sky[x] = sky_of(dz / norm);
+        }
+    }
+}
+
+/// The ground lookups' [`texture::TexelCoords`] planes of a row from its north, east and
+/// footprint planes (a loop of its own, so it vectorises).
+#[inline(always)]
+fn ground_texel_coords(classes: &mut RowClasses, w: usize) {
+    let (north, east, footprint) = (&classes.north[..w], &classes.east[..w], &classes.footprint[..w]);
+    let (level, frac) = (&mut classes.tex_level[..w], &mut classes.tex_frac[..w]);
+    let [u, v, uf, vf] = &mut classes.tex_uv;
+    let (u, v, uf, vf) = (&mut u[..w], &mut v[..w], &mut uf[..w], &mut vf[..w]);
+    for x in 0..w {
+        let c = texture::texel_coords(north[x], east[x], footprint[x]);
+        (level[x], frac[x], u[x], v[x], uf[x], vf[x]) = (c.level, c.frac, c.u, c.v, c.u_floor, c.v_floor);
     }
 }
 
@@ -529,7 +783,7 @@ impl FrontalScene {
     /// The image traced ray by ray through the azimuth index, without the level-camera column
     /// spans: the plain reference the fast path is tested against.
     pub fn render_per_ray(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: &mut ImageF32) {
-        self.render_with(cam, pose, samples, out, false, None);
+        self.render_with(cam, pose, samples, out, RenderPath::PerRay, None);
     }
 
     /// The image, and with `truth` (the pose at t+1 and the state at t) the pair truth: for a
@@ -541,7 +795,7 @@ impl FrontalScene {
         pose: &CameraPose,
         samples: usize,
         out: &mut ImageF32,
-        use_columns: bool,
+        path: RenderPath,
         truth: Option<(&CameraPose, &BodyState)>,
     ) -> Option<PairTruth> {
         let index = AzimuthIndex::new(&self.world, &pose.position);
@@ -561,7 +815,7 @@ impl FrontalScene {
         }
         let slots = sub_x.len();
         let w = cam.width;
-        let columns = if use_columns {
+        let columns = if path != RenderPath::PerRay {
             column_index(
                 &self.world,
                 &index,
@@ -612,6 +866,28 @@ impl FrontalScene {
                         ]
                     })
                     .collect(),
+                centre_xy: [0, 1].map(|k| {
+                    (0..w)
+                        .map(|x| bases[x * slots + slot_of[offsets.len()]][k])
+                        .collect()
+                }),
+                uniform_down: {
+                    let downs = || (0..w).map(|x| bases[x * slots + slot_of[offsets.len()]].z);
+                    downs()
+                        .next()
+                        .filter(|&z| downs().all(|d| d.to_bits() == z.to_bits()))
+                },
+                first_sides: (0..slots)
+                    .map(|slot| FirstSides::new(spans, (0..w).map(|x| x * slots + slot)))
+                    .collect(),
+                centre_first_hits: (0..w)
+                    .map(|x| {
+                        spans
+                            .first_side(x * slots + slot_of[offsets.len()])
+                            .map_or(Hit::SKY, |(_, _, hit)| hit)
+                    })
+                    .collect(),
+                uniform_shading: path == RenderPath::Columns,
                 arch: pulp::Arch::new(),
             };
             let Some((to, state)) = truth else {
@@ -630,53 +906,111 @@ impl FrontalScene {
                 vz: (pose.rotation.transpose() * state.velocity_world()).z,
                 // The centre rays' columns are the truth's (see `Scene::pair_truth`).
                 clear: (0..w)
-                    .map(|x| self.column_clear(cam, pose, &index_to, &bases[x * slots + centre_slot]))
+                    .map(|x| {
+                        let column = x * slots + centre_slot;
+                        self.column_clear(cam, pose, &index_to, &bases[column], spans.sides(column))
+                    })
                     .collect(),
             };
-            let mut pixels = vec![PixelTruth::default(); w * h];
             let centre_bases: Vec<Vector3<f64>> = (0..w).map(|x| bases[x * slots + centre_slot]).collect();
             let centre_soa = [0, 1, 2].map(|k| centre_bases.iter().map(|b| b[k]).collect::<Vec<f64>>());
             let arch = pulp::Arch::new();
-            out.as_mut_slice()
-                .par_chunks_mut(w)
-                .zip(pixels.par_chunks_mut(w))
-                .enumerate()
-                .for_each_init(
-                    || (RowScratch::new(w), vec![Hit::SKY; w], ProjectedRow::new(w)),
-                    |(scratch, hits, projected), (y, (row, truth_row))| {
-                        // The image row keeps its centre hits, then the truth's loops read them:
-                        // tight loops run faster than one holding everything (measured).
-                        self.render_level_row_n(&view, &level, y, row, scratch, Some(hits));
-                        let slope = down_per_v * ((y as f64 - cam.cy) / cam.fy);
-                        let yf = y as f64;
-                        for (t, hit) in projected.t.iter_mut().zip(hits.iter()) {
-                            *t = hit.t;
-                        }
-                        arch.dispatch(ProjectRow {
-                            cam,
-                            motion: &pair.motion,
-                            bases: &centre_soa,
-                            slope,
-                            y: yf,
-                            row: projected,
-                        });
-                        for (x, (px, hit)) in truth_row.iter_mut().zip(hits.iter()).enumerate() {
-                            let base = &centre_bases[x];
-                            let d = Vector3::new(base.x, base.y, base.z + slope);
-                            let flow =
-                                self.flow_if_visible(&pair.motion, &d, hit, &projected.get(x), pair.clear[x]);
-                            *px = self.pixel_truth_with_flow(&pair, hit, flow);
-                        }
-                    },
-                );
-            return Some(pair_truth_of(&pixels, w, h));
+            let clear_planes = ClearPlanes::new(&pair.clear);
+            // The truth planes are written from the rows directly (invalid vectors stay as
+            // `FlowField::new` made them: zero and invalid).
+            let n = w * h;
+            let mut flow = FlowField::new(w, h);
+            let (mut depth, mut ttc, mut ids) = (vec![0.0f32; n], vec![0.0f32; n], vec![0u16; n]);
+            {
+                let (flow_u, flow_v, flow_valid) = flow.planes_mut();
+                let truth_rows = flow_u
+                    .par_chunks_mut(w)
+                    .zip(flow_v.par_chunks_mut(w))
+                    .zip(flow_valid.par_chunks_mut(w))
+                    .zip(depth.par_chunks_mut(w))
+                    .zip(ttc.par_chunks_mut(w))
+                    .zip(ids.par_chunks_mut(w));
+                out.as_mut_slice()
+                    .par_chunks_mut(w)
+                    .zip(truth_rows)
+                    .enumerate()
+                    .for_each_init(
+                        || (RowScratch::new(w), vec![Hit::SKY; w], ProjectedRow::new(w)),
+                        |(scratch, hits, projected), (y, (row, (((((fu, fv), valid), depth), ttc), ids)))| {
+                            // The image row keeps its centre hits, then the truth's loops read
+                            // them: tight loops run faster than one holding everything (measured).
+                            self.render_level_row_n(&view, &level, y, row, scratch, Some(hits));
+                            let slope = down_per_v * ((y as f64 - cam.cy) / cam.fy);
+                            for ((t, ground), hit) in projected
+                                .t
+                                .iter_mut()
+                                .zip(projected.ground.iter_mut())
+                                .zip(hits.iter())
+                            {
+                                *t = hit.t;
+                                *ground = matches!(hit.target, HitTarget::Ground);
+                            }
+                            let ProjectedRow { query, ground, .. } = projected;
+                            let (mut query, ground) = (std::mem::take(query), std::mem::take(ground));
+                            arch.dispatch(ProjectRow {
+                                cam,
+                                motion: &pair.motion,
+                                bases: &centre_soa,
+                                slope,
+                                y: y as f64,
+                                row: projected,
+                                truth: Some(RowTruth {
+                                    vz: pair.vz,
+                                    ground_below: self.world.ground && to.position.z < 0.0,
+                                    ground: &ground,
+                                    clear: &clear_planes,
+                                    depth,
+                                    ttc,
+                                    flow_u: fu,
+                                    flow_v: fv,
+                                    valid,
+                                    query: &mut query,
+                                }),
+                            });
+                            // The pixels the row kernel left to the occlusion query.
+                            for (x, (hit, id)) in hits.iter().zip(ids.iter_mut()).enumerate() {
+                                *id = self.id_of(hit);
+                                if !query[x] {
+                                    continue;
+                                }
+                                let (qu, qv) = (projected.flow[0][x], projected.flow[1][x]);
+                                if pair.clear[x].clears_side(hit) {
+                                    // `FlowField::set`: a non-finite vector stays invalid.
+                                    if qu.is_finite() && qv.is_finite() {
+                                        (fu[x], fv[x], valid[x]) = (qu, qv, true);
+                                    }
+                                    continue;
+                                }
+                                let base = &centre_bases[x];
+                                let d = Vector3::new(base.x, base.y, base.z + slope);
+                                // `FlowField::set`: a non-finite vector stays invalid.
+                                if self.visible_by_query(&pair.motion, &d, hit, &projected.get(x))
+                                    && qu.is_finite()
+                                    && qv.is_finite()
+                                {
+                                    (fu[x], fv[x], valid[x]) = (qu, qv, true);
+                                }
+                            }
+                            (projected.query, projected.ground) = (query, ground);
+                        },
+                    );
+            }
+            return Some(PairTruth {
+                flow,
+                depth: DepthMap::from_vec(w, h, depth).ok(),
+                ttc: ImageF32::from_vec(w, h, ttc).ok(),
+                obstacle_ids: Some(ids),
+            });
         }
-        out.as_mut_slice()
-            .par_chunks_mut(w)
-            .enumerate()
-            .for_each(|(y, row)| {
+        out.as_mut_slice().par_chunks_mut(w).enumerate().for_each_init(
+            TileCursor::default,
+            |cursor, (y, row)| {
                 let mut groups: Vec<(u32, u32, usize)> = Vec::with_capacity(offsets.len());
-                let mut cursor = TileCursor::default();
                 // Vertical slopes of the samples' rows and of the centre row.
                 let slopes: Vec<f64> = offsets
                     .iter()
@@ -702,9 +1036,10 @@ impl FrontalScene {
                             }
                         }
                     }
-                    *px = self.shade_pixel(&view, &rays, &mut groups, &mut cursor);
+                    *px = self.shade_pixel(&view, &rays, &mut groups, cursor);
                 }
-            });
+            },
+        );
         truth.map(|(to, state)| self.pair_truth(cam, pose, to, state))
     }
 
@@ -739,16 +1074,14 @@ impl FrontalScene {
             cam: *cam,
             motion: PairMotion::new(cam, from, to, &index_to),
             vz: (from.rotation.transpose() * state.velocity_world()).z,
-            clear: bases
-                .iter()
-                .map(|b| {
-                    if skip_clear {
-                        self.column_clear(cam, from, &index_to, b)
-                    } else {
-                        ColumnClear::default()
-                    }
-                })
-                .collect(),
+            clear: match &columns {
+                Some(spans) if skip_clear => bases
+                    .iter()
+                    .enumerate()
+                    .map(|(x, b)| self.column_clear(cam, from, &index_to, b, spans.sides(x)))
+                    .collect(),
+                _ => vec![ColumnClear::default(); bases.len()],
+            },
         };
         let mut pixels = vec![PixelTruth::default(); w * h];
         pixels.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
@@ -800,6 +1133,7 @@ impl FrontalScene {
         from: &CameraPose,
         index_to: &AzimuthIndex,
         base: &Vector3<f64>,
+        sides: impl Iterator<Item = (u32, f64)>,
     ) -> ColumnClear {
         let sky = index_to.unblocked_slopes(&self.world, base.x, base.y);
         let o = &from.position;
@@ -820,7 +1154,21 @@ impl FrontalScene {
         } else {
             0.0
         };
-        ColumnClear { sky, ground_r2 }
+        // The column's side hits of solid i are at the fixed ray parameter t: one horizontal
+        // position for all of them (`project_row`'s arithmetic).
+        let mut clear_sides = [NO_SOLID; CLEAR_SIDES];
+        let shown = sides.filter(|&(index, t)| {
+            let point = (o.x + base.x * t, o.y + base.y * t);
+            index_to.side_point_clear(&self.world, index, point)
+        });
+        for (slot, (index, _)) in clear_sides.iter_mut().zip(shown) {
+            *slot = index;
+        }
+        ColumnClear {
+            sky,
+            ground_r2,
+            sides: clear_sides,
+        }
     }
 
     /// The truth of one pixel centre from its ray `d` and hit at t ([`Scene::pair_truth`]).
@@ -859,7 +1207,7 @@ impl FrontalScene {
 
 impl Scene for FrontalScene {
     fn render(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: &mut ImageF32) {
-        self.render_with(cam, pose, samples, out, true, None);
+        self.render_with(cam, pose, samples, out, RenderPath::Columns, None);
     }
 
     fn render_with_truth(
@@ -871,7 +1219,14 @@ impl Scene for FrontalScene {
         samples: usize,
         out: &mut ImageF32,
     ) -> Option<PairTruth> {
-        self.render_with(cam, pose, samples, out, true, next.map(|to| (to, state)))
+        self.render_with(
+            cam,
+            pose,
+            samples,
+            out,
+            RenderPath::Columns,
+            next.map(|to| (to, state)),
+        )
     }
 
     fn pair_truth(
@@ -939,19 +1294,34 @@ impl FrontalScene {
         let visible = if sky {
             let ground = self.world.ground && d.z > 0.0 && o.z < 0.0;
             let clear = clear.sky.is_some_and(|(lo, hi)| d.z < lo || d.z > hi);
-            !ground && (clear || !motion.index_to.solid_before(&self.world, d, f64::INFINITY))
-        } else if matches!(hit.target, HitTarget::Ground)
-            && relative.x * relative.x + relative.y * relative.y < clear.ground_r2
-        {
-            true
+            !ground && (clear || self.visible_by_query(motion, d, hit, projected))
         } else {
+            let ground_clear = matches!(hit.target, HitTarget::Ground)
+                && relative.x * relative.x + relative.y * relative.y < clear.ground_r2;
+            ground_clear || clear.clears_side(hit) || self.visible_by_query(motion, d, hit, projected)
+        };
+        visible.then_some(projected.flow)
+    }
+
+    /// The occlusion query of [`Self::flow_if_visible`]: whether no solid lies between the t+1
+    /// camera and the pixel's point (for the sky, along its direction).
+    #[inline(always)]
+    fn visible_by_query(
+        &self,
+        motion: &PairMotion,
+        d: &Vector3<f64>,
+        hit: &Hit,
+        projected: &Projected,
+    ) -> bool {
+        if hit.t.is_finite() {
             let qz = projected.qz;
-            let towards = relative * (1.0 / qz);
+            let towards = projected.relative * (1.0 / qz);
             !motion
                 .index_to
                 .solid_before(&self.world, &towards, qz * (1.0 - OCCLUSION_REL_TOL))
-        };
-        visible.then_some(projected.flow)
+        } else {
+            !motion.index_to.solid_before(&self.world, d, f64::INFINITY)
+        }
     }
 }
 
@@ -999,6 +1369,10 @@ fn project_to_next(
 struct ProjectedRow {
     /// Input: the ray parameter of each pixel's hit.
     t: Vec<f64>,
+    /// Input for [`RowTruth`]: whether the hit is the ground.
+    ground: Vec<bool>,
+    /// Output of [`RowTruth`]: the pixels left to the occlusion query.
+    query: Vec<bool>,
     relative: [Vec<f64>; 3],
     qz: Vec<f64>,
     flow: [Vec<f32>; 2],
@@ -1009,6 +1383,8 @@ impl ProjectedRow {
     fn new(w: usize) -> Self {
         Self {
             t: vec![0.0; w],
+            ground: vec![false; w],
+            query: vec![false; w],
             relative: std::array::from_fn(|_| vec![0.0; w]),
             qz: vec![0.0; w],
             flow: std::array::from_fn(|_| vec![0.0; w]),
@@ -1036,6 +1412,50 @@ struct ProjectRow<'a> {
     slope: f64,
     y: f64,
     row: &'a mut ProjectedRow,
+    /// With it, the row's truth planes are written too (see [`RowTruth`]).
+    truth: Option<RowTruth<'a>>,
+}
+
+/// The truth a row of [`project_row`] writes: depth and TTC (as
+/// [`FrontalScene::pixel_truth_with_flow`] computes them), and the flow of the pixels that
+/// [`FrontalScene::flow_if_visible`] finds visible or hidden without an occlusion query (out of
+/// view; the sky behind the ground or in a column's unblocked slopes; ground points inside
+/// their column's clear radius). `query` marks the pixels left to the occlusion query, whose
+/// flow planes stay as given (zero and invalid).
+struct RowTruth<'a> {
+    /// The camera's velocity along its optical axis at t.
+    vz: f64,
+    /// Whether a descending ray from the t+1 camera meets the ground.
+    ground_below: bool,
+    /// Per pixel: whether its centre ray met the ground.
+    ground: &'a [bool],
+    clear: &'a ClearPlanes,
+    depth: &'a mut [f32],
+    ttc: &'a mut [f32],
+    flow_u: &'a mut [f32],
+    flow_v: &'a mut [f32],
+    valid: &'a mut [bool],
+    query: &'a mut [bool],
+}
+
+/// [`ColumnClear`] of each column as planes: the sky's unblocked slopes below `sky_lo` or
+/// above `sky_hi` (an empty condition, -inf and +inf, when not derived), the ground's clear
+/// squared radius.
+struct ClearPlanes {
+    sky_lo: Vec<f64>,
+    sky_hi: Vec<f64>,
+    ground_r2: Vec<f64>,
+}
+
+impl ClearPlanes {
+    fn new(clear: &[ColumnClear]) -> Self {
+        let sky = |c: &ColumnClear| c.sky.unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
+        Self {
+            sky_lo: clear.iter().map(|c| sky(c).0).collect(),
+            sky_hi: clear.iter().map(|c| sky(c).1).collect(),
+            ground_r2: clear.iter().map(|c| c.ground_r2).collect(),
+        }
+    }
 }
 
 impl pulp::WithSimd for ProjectRow<'_> {
@@ -1100,6 +1520,38 @@ fn project_row(k: ProjectRow<'_>) {
         fv[x] = (y1 - y) as f32;
         in_view[x] = q2 > 0.0 && x1 >= -0.5 && y1 >= -0.5 && x1 < x_end && y1 < y_end;
     }
+    let Some(truth) = k.truth else {
+        return;
+    };
+    let (depth, ttc) = (&mut truth.depth[..w], &mut truth.ttc[..w]);
+    let (flow_u, flow_v) = (&mut truth.flow_u[..w], &mut truth.flow_v[..w]);
+    let (valid, query, ground) = (&mut truth.valid[..w], &mut truth.query[..w], &truth.ground[..w]);
+    let c = truth.clear;
+    let (sky_lo, sky_hi, ground_r2) = (&c.sky_lo[..w], &c.sky_hi[..w], &c.ground_r2[..w]);
+    let (vz, ground_below) = (truth.vz, truth.ground_below);
+    let closing = vz > 0.0;
+    for x in 0..w {
+        let tx = t[x];
+        depth[x] = tx as f32;
+        ttc[x] = if tx.is_finite() & closing {
+            (tx / vz) as f32
+        } else {
+            f32::INFINITY
+        };
+        // `FrontalScene::flow_if_visible` without its occlusion query.
+        let sky = !tx.is_finite();
+        let dz = bz[x] + slope;
+        let sky_hidden = ground_below & (dz > 0.0);
+        let sky_clear = (dz < sky_lo[x]) | (dz > sky_hi[x]);
+        let ground_clear = ground[x] & (rx[x] * rx[x] + ry[x] * ry[x] < ground_r2[x]);
+        let shown = in_view[x] & ((sky & !sky_hidden & sky_clear) | (!sky & ground_clear));
+        query[x] = in_view[x] & !shown & !(sky & sky_hidden);
+        // `FlowField::set`: a non-finite vector is invalid.
+        let ok = shown & fu[x].is_finite() & fv[x].is_finite();
+        valid[x] = ok;
+        flow_u[x] = if ok { fu[x] } else { 0.0 };
+        flow_v[x] = if ok { fv[x] } else { 0.0 };
+    }
 }
 
 /// The two camera poses of a truth pair, with what every pixel's flow needs of them.
@@ -1138,18 +1590,44 @@ struct PairContext<'a> {
 /// (which would pass) is skipped: sky rays with slopes outside `sky`
 /// ([`AzimuthIndex::unblocked_slopes`]), and ground points at a squared horizontal distance
 /// from the t+1 camera below `ground_r2` ([`AzimuthIndex::clear_radius`] over the directions of
-/// the column's ground points, shrunk by a relative 1e-9 against rounding).
-#[derive(Clone, Copy, Debug, Default)]
+/// the column's ground points, shrunk by a relative 1e-9 against rounding), and side hits of
+/// the solids in `sides` ([`AzimuthIndex::side_point_clear`]; up to [`CLEAR_SIDES`] of the
+/// column's nearest, [`NO_SOLID`] filling the rest).
+#[derive(Clone, Copy, Debug)]
 struct ColumnClear {
     sky: Option<(f64, f64)>,
     ground_r2: f64,
+    sides: [u32; CLEAR_SIDES],
 }
 
-/// The truth planes of per-pixel truths (row-major, `w` by `h`), filled in one pass over them
-/// (the buffer is larger than the last-level cache). The per-pixel buffer is kept (rather than
-/// writing the planes from the rows): it is the frame's largest allocation, which keeps
-/// glibc's allocator from returning the planes' pages to the system between frames (otherwise
-/// over a thousand page faults a frame).
+/// How many solids' side hits a [`ColumnClear`] can clear.
+const CLEAR_SIDES: usize = 4;
+/// An unused entry of [`ColumnClear::sides`].
+const NO_SOLID: u32 = u32::MAX;
+
+impl Default for ColumnClear {
+    /// No shortcut: every pixel runs the occlusion query.
+    fn default() -> Self {
+        Self {
+            sky: None,
+            ground_r2: 0.0,
+            sides: [NO_SOLID; CLEAR_SIDES],
+        }
+    }
+}
+
+impl ColumnClear {
+    /// Whether the side hit `hit` is one the column clears.
+    #[inline(always)]
+    fn clears_side(&self, hit: &Hit) -> bool {
+        matches!(hit.target, HitTarget::Solid { index, entry: geometry::Entry::CylinderSide }
+            if self.sides.contains(&index))
+    }
+}
+
+/// The truth planes of per-pixel truths (row-major, `w` by `h`): the plain path's
+/// ([`FrontalScene::pair_truth_with`]); the level camera's one pass writes the planes from its
+/// rows directly.
 fn pair_truth_of(pixels: &[PixelTruth], w: usize, h: usize) -> PairTruth {
     let n = pixels.len();
     let mut flow = FlowField::new(w, h);
@@ -1289,6 +1767,39 @@ mod tests {
         assert_eq!(fused_runs, 5);
     }
 
+    /// Shading all-ground and all-sky pixels from the row planes gives the pixel-by-pixel
+    /// shading's image and truth, bit for bit, and such pixels are most of a trees frame.
+    #[test]
+    fn row_plane_shading_equals_pixel_shading() {
+        for (kind, samples) in [
+            (SceneKind::Trees, 4),
+            (SceneKind::Trees, 1),
+            (SceneKind::Course, 9),
+        ] {
+            let (scene, cam, [from, to], state) = pair_of(kind, samples, false);
+            let render = |path| {
+                let mut image = ImageF32::new(cam.width, cam.height);
+                let truth = scene.render_with(&cam, &from, samples, &mut image, path, Some((&to, &state)));
+                (
+                    image.as_slice().iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    truth,
+                )
+            };
+            let (fast, plain) = (
+                render(RenderPath::Columns),
+                render(RenderPath::ColumnsPixelShading),
+            );
+            assert_eq!(fast.0, plain.0, "{kind} {samples}");
+            assert_eq!(fast.1, plain.1, "{kind} {samples}");
+            // Sky and ground both present.
+            let truth = fast.1.unwrap();
+            let depth = truth.depth.unwrap();
+            let sky = depth.as_slice().iter().filter(|d| d.is_infinite()).count();
+            let n = cam.width * cam.height;
+            assert!(sky > n / 10 && sky < n * 9 / 10, "{kind}: {sky} sky pixels");
+        }
+    }
+
     /// The row projection kernel, dispatched to the CPU's vectors and called plainly, equals
     /// [`project_to_next`] pixel by pixel, bit for bit (sky, ground and trunk pixels, some
     /// leaving the view).
@@ -1333,6 +1844,7 @@ mod tests {
                 slope,
                 y: y as f64,
                 row,
+                truth: None,
             };
             pulp::Arch::new().dispatch(kernel(&mut dispatched));
             project_row(kernel(&mut plain));
@@ -1344,6 +1856,100 @@ mod tests {
             }
         }
         assert!(kinds.len() == 3 && outside > 0, "{kinds:?} {outside}");
+    }
+
+    /// The row kernel's truth stage, dispatched and plain, gives each pixel the depth, TTC and
+    /// flow of [`FrontalScene::pixel_truth`], leaving to the occlusion query exactly the pixels
+    /// whose flow the query decides; both outcomes occur.
+    #[test]
+    fn row_truth_equals_the_pixel_truth() {
+        let (scene, cam, [from, to], state) = pair_of(SceneKind::Trees, 1, false);
+        let index_from = AzimuthIndex::new(&scene.world, &from.position);
+        let index_to = AzimuthIndex::new(&scene.world, &to.position);
+        let w = cam.width;
+        let bases: Vec<Vector3<f64>> = (0..w).map(|x| from.ray_world(&cam, x as f64, cam.cy)).collect();
+        let soa = [0, 1, 2].map(|k| bases.iter().map(|b| b[k]).collect::<Vec<f64>>());
+        let spans = column_index(&scene.world, &index_from, &cam, &from, (0..w).map(|x| x as f64)).unwrap();
+        let pair = PairContext {
+            cam,
+            motion: PairMotion::new(&cam, &from, &to, &index_to),
+            vz: (from.rotation.transpose() * state.velocity_world()).z,
+            clear: bases
+                .iter()
+                .enumerate()
+                .map(|(x, b)| scene.column_clear(&cam, &from, &index_to, b, spans.sides(x)))
+                .collect(),
+        };
+        let clear_planes = ClearPlanes::new(&pair.clear);
+        let (mut shown, mut queried) = (0, 0);
+        for y in 0..cam.height {
+            let slope = from.rotation[(2, 1)] * ((y as f64 - cam.cy) / cam.fy);
+            let rays: Vec<Vector3<f64>> = bases
+                .iter()
+                .map(|b| Vector3::new(b.x, b.y, b.z + slope))
+                .collect();
+            let hits: Vec<Hit> = rays.iter().map(|d| index_from.trace(&scene.world, d)).collect();
+            let ground: Vec<bool> = hits.iter().map(|h| h.target == HitTarget::Ground).collect();
+            let run = |dispatch: bool| {
+                let mut row = ProjectedRow::new(w);
+                row.t = hits.iter().map(|h| h.t).collect();
+                let (mut depth, mut ttc, mut u, mut v) =
+                    (vec![0.0; w], vec![0.0; w], vec![0.0; w], vec![0.0; w]);
+                let (mut valid, mut query) = (vec![false; w], vec![false; w]);
+                let kernel = ProjectRow {
+                    cam: &cam,
+                    motion: &pair.motion,
+                    bases: &soa,
+                    slope,
+                    y: y as f64,
+                    row: &mut row,
+                    truth: Some(RowTruth {
+                        vz: pair.vz,
+                        ground_below: scene.world.ground && to.position.z < 0.0,
+                        ground: &ground,
+                        clear: &clear_planes,
+                        depth: &mut depth,
+                        ttc: &mut ttc,
+                        flow_u: &mut u,
+                        flow_v: &mut v,
+                        valid: &mut valid,
+                        query: &mut query,
+                    }),
+                };
+                if dispatch {
+                    pulp::Arch::new().dispatch(kernel);
+                } else {
+                    project_row(kernel);
+                }
+                let bits = |p: &[f32]| p.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                (row, [bits(&depth), bits(&ttc), bits(&u), bits(&v)], valid, query)
+            };
+            let (dispatched, plain) = (run(true), run(false));
+            assert_eq!(
+                (&dispatched.1, &dispatched.2, &dispatched.3),
+                (&plain.1, &plain.2, &plain.3)
+            );
+            let (row, [depth, ttc, u, v], valid, query) = plain;
+            for (x, (d, hit)) in rays.iter().zip(&hits).enumerate() {
+                let truth = scene.pixel_truth(&pair, d, hit, x as f64, y as f64, pair.clear[x]);
+                assert_eq!(
+                    (depth[x], ttc[x]),
+                    (truth.depth.to_bits(), truth.ttc.to_bits()),
+                    "({x}, {y})"
+                );
+                let flow = if query[x] {
+                    queried += 1;
+                    let visible = scene.visible_by_query(&pair.motion, d, hit, &row.get(x));
+                    visible.then_some(row.get(x).flow)
+                } else {
+                    shown += usize::from(valid[x]);
+                    valid[x].then(|| (f32::from_bits(u[x]), f32::from_bits(v[x])))
+                };
+                assert_eq!(flow, truth.flow, "({x}, {y})");
+                assert!(valid[x] || (u[x] == 0 && v[x] == 0), "({x}, {y})");
+            }
+        }
+        assert!(shown > 1000 && queried > 100, "{shown} shown, {queried} queried");
     }
 
     /// The row classification, dispatched and plain, marks a pixel all ground (or all sky)
@@ -1370,7 +1976,11 @@ mod tests {
             .collect();
         let (slots, oys) = ([0, 1, 0, 1], [-0.25, -0.25, 0.25, 0.25]);
         let slope = |y: f64| from.rotation[(2, 1)] * ((y - cam.cy) / cam.fy);
-        let mut marked = 0;
+        let first_sides: Vec<FirstSides> = (0..3)
+            .map(|slot| FirstSides::new(&spans, (0..w).map(|x| x * 3 + slot)))
+            .collect();
+        let centre_xy = [0, 1].map(|k| (0..w).map(|x| bases[x * 3 + 2][k]).collect::<Vec<f64>>());
+        let (mut marked, mut solid_marked) = (0, 0);
         for y in 0..cam.height {
             let yf = y as f64;
             let run = |classes: &mut RowClasses, dispatch: bool| {
@@ -1380,6 +1990,14 @@ mod tests {
                     slopes: oys.map(|oy| slope(yf + oy)),
                     centre_slope: slope(yf),
                     open_ground: scene.world.ground && o.z < 0.0,
+                    uniform_shading: Some(UniformShading {
+                        first_sides: slots.map(|slot| &first_sides[slot]),
+                        centre_first_side: &first_sides[2],
+                        centre_xy: &centre_xy,
+                        uniform_down: None,
+                        origin: o,
+                        footprint_per_t: 1.0 / cam.fx,
+                    }),
                     classes,
                 };
                 if dispatch {
@@ -1392,10 +2010,29 @@ mod tests {
             run(&mut dispatched, true);
             run(&mut plain, false);
             assert_eq!(
-                (&dispatched.uniform, &dispatched.ground),
-                (&plain.uniform, &plain.ground)
+                (&dispatched.uniform, &dispatched.ground, &dispatched.solid),
+                (&plain.uniform, &plain.ground, &plain.solid)
             );
             for x in 0..w {
+                let rays = slots.iter().zip(oys).map(|(&slot, oy)| (slot, slope(yf + oy)));
+                if plain.solid[x] {
+                    // Every ray meets the centre column's nearest span's solid.
+                    solid_marked += 1;
+                    let expected = spans.first_side(x * 3 + 2).unwrap().2.target;
+                    for (slot, s) in rays.chain(std::iter::once((2, slope(yf)))) {
+                        let c = x * 3 + slot;
+                        let d = Vector3::new(bases[c].x, bases[c].y, bases[c].z + s);
+                        let key = |t: HitTarget| match t {
+                            HitTarget::Solid { index, .. } => Some(index),
+                            _ => None,
+                        };
+                        let hit = spans.trace(&scene.world, &o, c, &d);
+                        assert_eq!(key(hit.target), key(expected), "({x}, {y})");
+                        if slot == 2 {
+                            assert_eq!(hit, spans.first_side(c).unwrap().2, "({x}, {y})");
+                        }
+                    }
+                }
                 if !plain.uniform[x] {
                     continue;
                 }
@@ -1418,13 +2055,14 @@ mod tests {
             }
         }
         assert!(marked * 2 > w * cam.height, "{marked} pixels marked");
+        assert!(solid_marked > 100, "{solid_marked} pixels marked solid");
     }
 
-    /// The occlusion shortcuts (sky slopes and ground radii no solid blocks) give the truth of
-    /// the full query at every pixel, and most columns have them.
+    /// The occlusion shortcuts (sky slopes, ground radii and trunk sides no solid blocks) give
+    /// the truth of the full query at every pixel, and most columns have them.
     #[test]
     fn occlusion_shortcuts_equal_the_full_query() {
-        let mut with_shortcuts = 0;
+        let (mut with_shortcuts, mut trunk_shortcuts) = (0, 0);
         for (kind, rates) in [
             (SceneKind::Trees, false),
             (SceneKind::Course, false),
@@ -1435,18 +2073,27 @@ mod tests {
             let full = scene.pair_truth_with(&cam, &from, &to, &state, false);
             assert_eq!(scene.pair_truth(&cam, &from, &to, &state), full, "{kind}");
             if !rates {
+                let index_from = AzimuthIndex::new(&scene.world, &from.position);
                 let index_to = AzimuthIndex::new(&scene.world, &to.position);
-                with_shortcuts += (0..cam.width)
-                    .map(|x| {
-                        scene.column_clear(&cam, &from, &index_to, &from.ray_world(&cam, x as f64, cam.cy))
+                let xs = || (0..cam.width).map(|x| x as f64);
+                let spans = column_index(&scene.world, &index_from, &cam, &from, xs()).unwrap();
+                let clear: Vec<ColumnClear> = xs()
+                    .enumerate()
+                    .map(|(x, xf)| {
+                        let base = from.ray_world(&cam, xf, cam.cy);
+                        scene.column_clear(&cam, &from, &index_to, &base, spans.sides(x))
                     })
+                    .collect();
+                with_shortcuts += clear
+                    .iter()
                     .filter(|c| c.ground_r2 > 0.0 && c.sky.is_some())
                     .count();
+                trunk_shortcuts += clear.iter().filter(|c| c.sides[0] != NO_SOLID).count();
             }
         }
         assert!(
-            with_shortcuts > 3 * 96 / 2,
-            "{with_shortcuts} columns with both shortcuts"
+            with_shortcuts > 3 * 96 / 2 && trunk_shortcuts > 20,
+            "{with_shortcuts} columns with both shortcuts, {trunk_shortcuts} with a trunk's"
         );
     }
 }
