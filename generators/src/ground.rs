@@ -954,8 +954,8 @@ impl GroundScene {
             frac,
         });
         // Most rows (all of them at 1280x720 and 100 m, where every pixel reads level 0
-        // magnified) have no sky, no blend and no glints: then the lookups scale their sums
-        // by 1 / n themselves and no pass over the row remains.
+        // magnified) have no sky, no blend and no glints: then, the lookups scaling their sums
+        // by 1 / n themselves, no pass over the row remains.
         let inv_n = 1.0 / n as f32;
         let plain = glint_row.is_none() && !sky && !blend;
         let (an, ae, scale) = (frame.a_north, frame.a_east, frame.scale);
@@ -988,8 +988,7 @@ impl GroundScene {
                     frame,
                     texels,
                     level: lv,
-                    // Scaling by 1 is exact: the later pass scales non-plain rows.
-                    scale: if plain { inv_n } else { 1.0 },
+                    scale: inv_n,
                     acc,
                 });
             } else {
@@ -1009,33 +1008,41 @@ impl GroundScene {
                 }
             }
         }
-        if plain {
-            if n != 4 {
-                for v in row.iter_mut() {
-                    *v *= inv_n;
-                }
+        if n != 4 {
+            for v in row.iter_mut() {
+                *v *= inv_n;
             }
+        }
+        if plain {
             return;
         }
-        for x in 0..w {
-            if !ground[x] {
-                // Sky cannot be in view of a validated scene; keep a neutral value.
-                row[x] = 128.0;
-                continue;
+        // The rest in passes over the row, in the order of the per-pixel rule (the mean of the
+        // samples, the blend with the next level, the glints, sky last since it overrides
+        // all): the glint pass, which every water row has, then vectorises.
+        if blend {
+            for x in 0..w {
+                let f = frac[x];
+                if ground[x] && f > MIN_BLEND {
+                    let l = level[x];
+                    let p = pow2_neg(l + 1);
+                    let t = locate((an + scale * centre_n[x]) * p, (ae + scale * centre_e[x]) * p);
+                    let c = bilinear(&self.cache, memo, coarse, frame, l + 1, t);
+                    row[x] += (c - row[x]) * f;
+                }
             }
-            let mut value = row[x] * inv_n;
-            let f = frac[x];
-            if f > MIN_BLEND {
-                let l = level[x];
-                let p = pow2_neg(l + 1);
-                let t = locate((an + scale * centre_n[x]) * p, (ae + scale * centre_e[x]) * p);
-                let c = bilinear(&self.cache, memo, coarse, frame, l + 1, t);
-                value += (c - value) * f;
+        }
+        if let Some(g) = glint_row {
+            for (v, &g) in row.iter_mut().zip(g) {
+                *v += g * inv_n;
             }
-            if let Some(g) = glint_row {
-                value += g[x] * inv_n;
+        }
+        if sky {
+            // Sky cannot be in view of a validated scene; keep a neutral value.
+            for (v, &on_ground) in row.iter_mut().zip(ground.iter()) {
+                if !on_ground {
+                    *v = 128.0;
+                }
             }
-            row[x] = value;
         }
     }
 
