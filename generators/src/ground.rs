@@ -227,13 +227,7 @@ impl GroundScene {
             .enumerate()
             .for_each(|(y, row)| {
                 let (start, step) = geo.row(y as f64);
-                for (x, px) in row.iter_mut().enumerate() {
-                    let centre = start + step * x as f64;
-                    *px = rays
-                        .iter()
-                        .map(|r| glints.brightness(&(centre + r), slope_fp))
-                        .sum();
-                }
+                glints.row_sums(&start, &step, &rays, slope_fp, row);
             });
         let sums: std::sync::Arc<[f32]> = sums.into();
         *self

@@ -23,7 +23,8 @@
 //! [`Fbm::sample_grid`] evaluates an fBm over a regular grid (a texture tile) with the same
 //! values as [`Fbm::sample`] at each point, bit for bit: each octave's lattice gradients are
 //! hashed once per lattice point and the per-axis cell, offset and fade once per row or
-//! column, instead of four hashes per point.
+//! column, instead of four hashes per point. [`GradientCell`] does the same for a run of
+//! scattered but nearby points (the sun glints' rays): it keeps the last cell's corners.
 //!
 //! # Conventions
 //! Coordinates are in world metres (or any unit, as long as wavelengths and footprints use the
@@ -105,6 +106,34 @@ pub fn gradient(seed: u64, x: f64, y: f64) -> f32 {
         lattice_gradient(seed, ix + 1, iy + 1),
     ];
     perlin_blend(corners, dx, dy, fade(dx), fade(dy))
+}
+
+/// [`gradient`] for runs of nearby points: the corner gradients of the last lattice cell are
+/// kept, so points that share a cell hash its corners once. The same values, bit for bit.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct GradientCell {
+    /// (seed, ix, iy) of the cell whose corners are held.
+    key: Option<(u64, i64, i64)>,
+    corners: [(f64, f64); 4],
+}
+
+impl GradientCell {
+    /// [`gradient`]`(seed, x, y)`, reusing the held corners when (x, y) lies in their cell.
+    #[inline]
+    pub fn gradient(&mut self, seed: u64, x: f64, y: f64) -> f32 {
+        let (ix, iy) = (floor_i64(x), floor_i64(y));
+        if self.key != Some((seed, ix, iy)) {
+            self.corners = [
+                lattice_gradient(seed, ix, iy),
+                lattice_gradient(seed, ix + 1, iy),
+                lattice_gradient(seed, ix, iy + 1),
+                lattice_gradient(seed, ix + 1, iy + 1),
+            ];
+            self.key = Some((seed, ix, iy));
+        }
+        let (dx, dy) = (x - ix as f64, y - iy as f64);
+        perlin_blend(self.corners, dx, dy, fade(dx), fade(dy))
+    }
 }
 
 /// Gradient noise inside one lattice cell from its corner gradients [(0, 0), (1, 0), (0, 1),
@@ -434,6 +463,27 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn gradient_cell_equals_gradient_bit_for_bit() {
+        let mut cell = GradientCell::default();
+        let mut changes = 0;
+        let mut last = None;
+        // A walk that stays in cells for a while, crosses them both ways, and changes seed.
+        for i in 0..2000 {
+            let (x, y) = (f64::from(i) * 0.013 - 7.0, (f64::from(i) * 0.0071).sin() * 3.0);
+            let seed = if i < 1500 { 4 } else { 5 };
+            let key = (seed, floor_i64(x), floor_i64(y));
+            changes += usize::from(last != Some(key));
+            last = Some(key);
+            assert_eq!(
+                cell.gradient(seed, x, y).to_bits(),
+                gradient(seed, x, y).to_bits(),
+                "{x} {y}"
+            );
+        }
+        assert!(changes > 20 && changes < 1000, "{changes} cell changes");
     }
 
     #[test]

@@ -28,7 +28,7 @@
 use nalgebra::Vector3;
 
 use crate::noise::{
-    Fbm, Grid, band_weight, edge_coverage, floor_i64, gradient, hash2, sub_seed, unit_from_hash, value,
+    Fbm, GradientCell, Grid, band_weight, edge_coverage, floor_i64, hash2, sub_seed, unit_from_hash, value,
 };
 use crate::raster::GroundTexture;
 
@@ -727,6 +727,9 @@ pub struct Glints {
     sparkles_per_slope: f64,
     /// Brightness added at the lobe's centre by a full sparkle.
     peak: f32,
+    /// The cosine of 3.1 lobe widths: farther from the mirror direction the lobe is below
+    /// exp(-9.5), under the 1e-4 cut of [`Glints::brightness`] with room for acos's rounding.
+    cull_cos: f64,
 }
 
 impl Glints {
@@ -740,6 +743,7 @@ impl Glints {
             lobe_rad: 10f64.to_radians(),
             sparkles_per_slope: 120.0,
             peak: 190.0,
+            cull_cos: (3.1 * 10f64.to_radians()).cos(),
         }
     }
 
@@ -747,23 +751,43 @@ impl Glints {
     /// through an angular footprint of `slope_footprint` (in units of ray slope).
     #[must_use]
     pub fn brightness(&self, dir: &Vector3<f64>, slope_footprint: f64) -> f32 {
+        self.brightness_with(
+            dir,
+            self.sparkle_weight(slope_footprint),
+            &mut GradientCell::default(),
+        )
+    }
+
+    /// The weight of the sparkles at an angular footprint (see [`band_weight`]).
+    fn sparkle_weight(&self, slope_footprint: f64) -> f32 {
+        band_weight(1.0 / self.sparkles_per_slope, slope_footprint)
+    }
+
+    /// [`Glints::brightness`] with the sparkle weight given and the sparkle noise through
+    /// `cell` (the same values, for runs of nearby rays).
+    #[inline]
+    fn brightness_with(&self, dir: &Vector3<f64>, w: f32, cell: &mut GradientCell) -> f32 {
         if dir.z <= 0.0 {
             return 0.0;
         }
         let d = dir.normalize();
         let mirrored = Vector3::new(d.x, d.y, -d.z);
-        let angle = mirrored.dot(&self.sun).clamp(-1.0, 1.0).acos();
+        let cos_angle = mirrored.dot(&self.sun).clamp(-1.0, 1.0);
+        // Far outside the lobe (see `cull_cos`): no acos or exp needed.
+        if cos_angle < self.cull_cos {
+            return 0.0;
+        }
+        let angle = cos_angle.acos();
         let lobe = (-(angle / self.lobe_rad).powi(2)).exp() as f32;
         if lobe < 1e-4 {
             return 0.0;
         }
         let (sx, sy) = (dir.x / dir.z, dir.y / dir.z);
         let k = self.sparkles_per_slope;
-        let w = band_weight(1.0 / k, slope_footprint);
         // Thresholded noise gives sparse, sharp sparkles; its mean (about 0.02) replaces it
         // when the footprint is too coarse to resolve them.
         let sparkle = if w > 0.0 {
-            let g = gradient(self.seed, sx * k, sy * k);
+            let g = cell.gradient(self.seed, sx * k, sy * k);
             let s = ((g - 0.45) / 0.55).max(0.0);
             s * s
         } else {
@@ -771,6 +795,30 @@ impl Glints {
         };
         let s = lerp(0.02, sparkle, w);
         self.peak * lobe * (0.08 + s)
+    }
+
+    /// The glints of one image row summed over each pixel's rays: pixel x's centre ray is
+    /// `start + x step` and its rays that plus each of `rays`, summed in that order, seen
+    /// through `slope_footprint`. The same values as summing [`Glints::brightness`], with the
+    /// sparkle lattice cell of each ray kept from pixel to pixel (about nine pixels share one).
+    pub fn row_sums(
+        &self,
+        start: &Vector3<f64>,
+        step: &Vector3<f64>,
+        rays: &[Vector3<f64>],
+        slope_footprint: f64,
+        out: &mut [f32],
+    ) {
+        let w = self.sparkle_weight(slope_footprint);
+        let mut cells = vec![GradientCell::default(); rays.len()];
+        for (x, px) in out.iter_mut().enumerate() {
+            let centre = start + step * x as f64;
+            *px = rays
+                .iter()
+                .zip(cells.iter_mut())
+                .map(|(r, cell)| self.brightness_with(&(centre + r), w, cell))
+                .sum();
+        }
     }
 }
 
@@ -836,6 +884,40 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The row sums against per-ray [`Glints::brightness`], bit for bit, over rows that
+    /// cross the lobe's edge (the cull) and at a footprint that fades the sparkles.
+    #[test]
+    fn glint_row_sums_equal_per_ray_brightness() {
+        let g = Glints::new(4);
+        let rays = [
+            Vector3::new(0.0003, -0.0002, 0.0),
+            Vector3::new(-0.0002, 0.0004, 0.0),
+            Vector3::new(0.0001, 0.0001, 0.0001),
+        ];
+        let mut culled = 0;
+        for (start, fp) in [
+            (Vector3::new(-0.25, -0.7, 1.0), 1e-3),
+            (Vector3::new(-0.45, -0.7, 1.0), 1e-3),
+            (Vector3::new(-0.2, -0.7, 1.0), 0.006),
+        ] {
+            let step = Vector3::new(0.0, 0.0009, 0.0);
+            let mut sums = vec![0.0f32; 1500];
+            g.row_sums(&start, &step, &rays, fp, &mut sums);
+            for (x, &got) in sums.iter().enumerate() {
+                let centre = start + step * x as f64;
+                let want: f32 = rays.iter().map(|r| g.brightness(&(centre + r), fp)).sum();
+                assert_eq!(
+                    got.to_bits(),
+                    want.to_bits(),
+                    "x {x} of {start:?}: {got} vs {want}"
+                );
+                culled += usize::from(got == 0.0);
+            }
+            assert!(sums.iter().any(|&v| v > 1.0), "no lobe along {start:?}");
+        }
+        assert!(culled > 100, "the rows must leave the lobe: {culled}");
     }
 
     #[test]
