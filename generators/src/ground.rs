@@ -47,7 +47,8 @@
 //! Scaled by d_down / h, the t+1 camera point of P is linear in x along a row, so the flow is a
 //! ratio of linear forms (a plane-induced homography) evaluated per pixel from the row's start
 //! and step, branch-free so it vectorises (flow in `f64`, depth in `f32`; dispatched with
-//! [`pulp`]);
+//! [`pulp`]; on a level row of a camera that does not turn between the frames, as in the
+//! paper's flight, the denominators are constant and the divisions are taken once a row);
 //! [`ground_truth_reference`] is the plain per-pixel intersection and projection.
 //! The ground has no obstacles and no per-pixel TTC (`ttc`, `obstacle_ids` are `None`).
 //!
@@ -1322,6 +1323,24 @@ fn truth_row_with(r: TruthRow<'_>, shortcut: bool) {
         (a > 0.0 && a + b * last > 0.0, a > 1e-12 && a + b * last > 1e-12)
     };
     if shortcut && height > 0.0 && at_ends(m0z, msz).0 && at_ends(dz0, dzs).1 {
+        if msz == 0.0 && dzs == 0.0 {
+            // A level row of a camera that does not turn between the two frames (the paper's
+            // flight: the slopes are exactly 0). Then m0z + msz x = m0z and dz0 + dzs x = dz0
+            // exactly (both positive here), so the two divisions are the same for every pixel
+            // and are taken once.
+            let inv = 1.0 / m0z;
+            dr.fill(height_f32 / dz0 as f32);
+            for x in 0..w {
+                let xf = x as i32 as f64;
+                let (mx, my) = (m0x + msx * xf, m0y + msy * xf);
+                let (px, py) = (cx + fx * mx * inv, cy + fy * my * inv);
+                let inside = (px >= -0.5) & (py >= -0.5) & (px < x_max) & (py < y_max);
+                ur[x] = if inside { (px - xf) as f32 } else { 0.0 };
+                vr[x] = if inside { (py - yf) as f32 } else { 0.0 };
+                okr[x] = inside;
+            }
+            return;
+        }
         for x in 0..w {
             let xf = x as i32 as f64;
             let dz = dz0 + dzs * xf;
@@ -1621,6 +1640,17 @@ mod tests {
     /// for rows on the ground throughout.
     #[test]
     fn dispatched_truth_row_equals_the_plain_kernel() {
+        // A sloped row, and a level one with exactly zero slopes in depth (the paper's flight,
+        // whose divisions are hoisted; its row leaves the image at the right).
+        for (ms, dz) in [
+            ([5.0e-3, 1.0e-5, 2.0e-5], [0.97, 1.1e-4]),
+            ([4.0e-3, 0.0, 0.0], [1.0, 0.0]),
+        ] {
+            dispatched_truth_row_equals_the_plain_kernel_for(ms, dz);
+        }
+    }
+
+    fn dispatched_truth_row_equals_the_plain_kernel_for(ms: [f64; 3], dz: [f64; 2]) {
         let w = 301;
         // Some(dispatched), or None for the plain general loop.
         let run = |dispatched: Option<bool>| {
@@ -1628,8 +1658,8 @@ mod tests {
                 (vec![0.0; w], vec![0.0; w], vec![false; w], vec![0.0; w]);
             let job = TruthRow {
                 m0: [-0.52, -0.31, 1.02],
-                ms: [5.0e-3, 1.0e-5, 2.0e-5],
-                dz: [0.97, 1.1e-4],
+                ms,
+                dz,
                 y: 17.0,
                 camera: [277.0, 277.0, 160.0, 90.0],
                 limits: [319.5, 179.5],
