@@ -528,19 +528,37 @@ fn centre_row(r: CentreRow<'_>) -> bool {
     let (k, top_level) = (r.ratio_scale, r.top_level);
     // Slopes first, and whether any pixel might reach a texel: (k / d_down)^2 g2 is the
     // squared ratio, so below 0.999 the ratio is surely below 1 (a few roundings apart).
-    let mut reaches_texel = 0u32;
-    for x in 0..w {
-        let xf = xs[x];
-        let dz = dz0 + xf * sz;
-        let inv = 1.0 / dz;
-        let (n_, e_) = ((dx0 + xf * sx) * inv, (dy0 + xf * sy) * inv);
-        qn[x] = n_;
-        qe[x] = e_;
-        id[x] = inv;
-        let s = k * inv;
-        // Negated so that a NaN (no ground) takes the per-pixel rule.
-        reaches_texel |= u32::from(!(s * s * footprint_g2(n_, e_, r.axes) < 0.999));
+    #[inline(always)]
+    fn slopes(
+        (xs, qn, qe, id): (&[f32], &mut [f32], &mut [f32], &mut [f32]),
+        [dx0, dy0, sx, sy, k]: [f32; 5],
+        axes: [f32; 6],
+        inv_down: impl Fn(f32) -> f32,
+    ) -> u32 {
+        let mut reaches_texel = 0u32;
+        for x in 0..xs.len().min(qn.len()).min(qe.len()).min(id.len()) {
+            let xf = xs[x];
+            let inv = inv_down(xf);
+            let (n_, e_) = ((dx0 + xf * sx) * inv, (dy0 + xf * sy) * inv);
+            qn[x] = n_;
+            qe[x] = e_;
+            id[x] = inv;
+            let s = k * inv;
+            // Negated so that a NaN (no ground) takes the per-pixel rule.
+            reaches_texel |= u32::from(!(s * s * footprint_g2(n_, e_, axes) < 0.999));
+        }
+        reaches_texel
     }
+    let planes = (xs, &mut *qn, &mut *qe, &mut *id);
+    let row = [dx0, dy0, sx, sy, k];
+    // A level row (sz exactly 0, as in the paper's flight): dz0 + x sz is dz0 for every
+    // pixel, so its reciprocal is taken once (dz0 != 0: a -0.0 would become +0.0).
+    let reaches_texel = if sz == 0.0 && dz0 != 0.0 {
+        let inv = 1.0 / dz0;
+        slopes(planes, row, r.axes, |_| inv)
+    } else {
+        slopes(planes, row, r.axes, |xf| 1.0 / (dz0 + xf * sz))
+    };
     if reaches_texel == 0 {
         // Every pixel is magnified (all of them at 1280x720 and 100 m): the per-pixel rule
         // below gives level 0 and no blend (`lod_of_ratio` clamps ratios below 1), without
@@ -1746,7 +1764,9 @@ mod tests {
             [0.94f32, 0.0, 0.34, 0.0, 1.0, 0.0],
         );
         let top_level = 3;
-        for ratio_scale in [0.72f32, 0.02] {
+        // A sloped row whose levels change and blend, the same magnified throughout, and a
+        // level row (its reciprocal taken once) that blends.
+        for (ratio_scale, step) in [(0.72f32, step), (0.02, step), (0.72, [3.5e-3, 1.0e-4, 0.0])] {
             let (mut n, mut e, mut level, mut frac) = (vec![0.0; w], vec![0.0; w], vec![0; w], vec![0.0; w]);
             let mut inv = vec![0.0; w];
             let blend = centre_row(CentreRow {
