@@ -3,7 +3,8 @@
 //! frame (image and truth), the process CPU time per frame (on a shared machine the wall time
 //! includes waiting for a core; run with `RAYON_NUM_THREADS=1` for the single-thread figure) and,
 //! when FIRST_PNG is given, writes frame 0 there. Then it times a warm frame: the image alone
-//! and the truth alone (wall and CPU, mean of 10 after one untimed call). With `WARM_ONLY=1` in
+//! and the truth alone, into the buffers of the one before as in the stream (wall and CPU, mean
+//! of 10 after one untimed call). With `WARM_ONLY=1` in
 //! the environment it skips the flight and times only the warm frame (for profiling the
 //! renderer under callgrind).
 
@@ -59,7 +60,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // The split of a warm frame: image alone, then truth alone (frame 1 again, cache warm).
     let seq = generators::build_sequence(&scenario)?;
     let cam = seq.sequence_info().intrinsics;
-    let (state, pose) = seq.pose_of_frame(1);
+    let pose = seq.pose_of_frame(1).1;
     let next = seq.pose_of_frame(2).1;
     let mut img = datasets::ImageF32::new(width, height);
     seq.scene().render(&cam, &pose, scenario.samples, &mut img);
@@ -74,21 +75,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         (Some(a), Some(b)) => format!(" ({:.1} ms CPU)", (b - a) * 1e3 / f64::from(repeats)),
         _ => String::new(),
     };
-    // Each truth is dropped before the next is made, so the peak memory stays the flight's.
-    let mut valid = seq
-        .scene()
-        .pair_truth(&cam, &pose, &next, &state)
-        .flow
-        .valid_count();
+    // Each truth is written into the buffers of the one before, as the stream does (a fresh
+    // allocation each time would add zeroing and page faults the flight does not have).
+    let mut truth = generators::ground::ground_truth(&cam, &pose, &next);
     let cpu_truth = process_cpu_seconds();
     let t = Instant::now();
     for _ in 0..repeats {
-        valid = seq
-            .scene()
-            .pair_truth(&cam, &pose, &next, &state)
-            .flow
-            .valid_count();
+        truth = generators::ground::ground_truth_into(&cam, &pose, &next, Some(truth));
     }
+    let valid = truth.flow.valid_count();
     let truth_ms = t.elapsed().as_secs_f64() * 1e3 / f64::from(repeats);
     let truth_cpu = match (cpu_truth, process_cpu_seconds()) {
         (Some(a), Some(b)) => format!(" ({:.1} ms CPU)", (b - a) * 1e3 / f64::from(repeats)),
