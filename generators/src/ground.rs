@@ -47,7 +47,8 @@
 //! Scaled by d_down / h, the t+1 camera point of P is linear in x along a row, so the flow is a
 //! ratio of linear forms (a plane-induced homography) evaluated per pixel from the row's start
 //! and step, branch-free so it vectorises (flow in `f64`, depth in `f32`; dispatched with
-//! [`pulp`]);
+//! [`pulp`]; on a level row of a camera that does not turn between the frames, as in the
+//! paper's flight, the denominators are constant and the divisions are taken once a row);
 //! [`ground_truth_reference`] is the plain per-pixel intersection and projection.
 //! The ground has no obstacles and no per-pixel TTC (`ttc`, `obstacle_ids` are `None`).
 //!
@@ -227,13 +228,7 @@ impl GroundScene {
             .enumerate()
             .for_each(|(y, row)| {
                 let (start, step) = geo.row(y as f64);
-                for (x, px) in row.iter_mut().enumerate() {
-                    let centre = start + step * x as f64;
-                    *px = rays
-                        .iter()
-                        .map(|r| glints.brightness(&(centre + r), slope_fp))
-                        .sum();
-                }
+                glints.row_sums(&start, &step, &rays, slope_fp, row);
             });
         let sums: std::sync::Arc<[f32]> = sums.into();
         *self
@@ -533,19 +528,37 @@ fn centre_row(r: CentreRow<'_>) -> bool {
     let (k, top_level) = (r.ratio_scale, r.top_level);
     // Slopes first, and whether any pixel might reach a texel: (k / d_down)^2 g2 is the
     // squared ratio, so below 0.999 the ratio is surely below 1 (a few roundings apart).
-    let mut reaches_texel = 0u32;
-    for x in 0..w {
-        let xf = xs[x];
-        let dz = dz0 + xf * sz;
-        let inv = 1.0 / dz;
-        let (n_, e_) = ((dx0 + xf * sx) * inv, (dy0 + xf * sy) * inv);
-        qn[x] = n_;
-        qe[x] = e_;
-        id[x] = inv;
-        let s = k * inv;
-        // Negated so that a NaN (no ground) takes the per-pixel rule.
-        reaches_texel |= u32::from(!(s * s * footprint_g2(n_, e_, r.axes) < 0.999));
+    #[inline(always)]
+    fn slopes(
+        (xs, qn, qe, id): (&[f32], &mut [f32], &mut [f32], &mut [f32]),
+        [dx0, dy0, sx, sy, k]: [f32; 5],
+        axes: [f32; 6],
+        inv_down: impl Fn(f32) -> f32,
+    ) -> u32 {
+        let mut reaches_texel = 0u32;
+        for x in 0..xs.len().min(qn.len()).min(qe.len()).min(id.len()) {
+            let xf = xs[x];
+            let inv = inv_down(xf);
+            let (n_, e_) = ((dx0 + xf * sx) * inv, (dy0 + xf * sy) * inv);
+            qn[x] = n_;
+            qe[x] = e_;
+            id[x] = inv;
+            let s = k * inv;
+            // Negated so that a NaN (no ground) takes the per-pixel rule.
+            reaches_texel |= u32::from(!(s * s * footprint_g2(n_, e_, axes) < 0.999));
+        }
+        reaches_texel
     }
+    let planes = (xs, &mut *qn, &mut *qe, &mut *id);
+    let row = [dx0, dy0, sx, sy, k];
+    // A level row (sz exactly 0, as in the paper's flight): dz0 + x sz is dz0 for every
+    // pixel, so its reciprocal is taken once (dz0 != 0: a -0.0 would become +0.0).
+    let reaches_texel = if sz == 0.0 && dz0 != 0.0 {
+        let inv = 1.0 / dz0;
+        slopes(planes, row, r.axes, |_| inv)
+    } else {
+        slopes(planes, row, r.axes, |xf| 1.0 / (dz0 + xf * sz))
+    };
     if reaches_texel == 0 {
         // Every pixel is magnified (all of them at 1280x720 and 100 m): the per-pixel rule
         // below gives level 0 and no blend (`lod_of_ratio` clamps ratios below 1), without
@@ -954,8 +967,8 @@ impl GroundScene {
             frac,
         });
         // Most rows (all of them at 1280x720 and 100 m, where every pixel reads level 0
-        // magnified) have no sky, no blend and no glints: then the lookups scale their sums
-        // by 1 / n themselves and no pass over the row remains.
+        // magnified) have no sky, no blend and no glints: then, the lookups scaling their sums
+        // by 1 / n themselves, no pass over the row remains.
         let inv_n = 1.0 / n as f32;
         let plain = glint_row.is_none() && !sky && !blend;
         let (an, ae, scale) = (frame.a_north, frame.a_east, frame.scale);
@@ -988,8 +1001,7 @@ impl GroundScene {
                     frame,
                     texels,
                     level: lv,
-                    // Scaling by 1 is exact: the later pass scales non-plain rows.
-                    scale: if plain { inv_n } else { 1.0 },
+                    scale: inv_n,
                     acc,
                 });
             } else {
@@ -1009,33 +1021,41 @@ impl GroundScene {
                 }
             }
         }
-        if plain {
-            if n != 4 {
-                for v in row.iter_mut() {
-                    *v *= inv_n;
-                }
+        if n != 4 {
+            for v in row.iter_mut() {
+                *v *= inv_n;
             }
+        }
+        if plain {
             return;
         }
-        for x in 0..w {
-            if !ground[x] {
-                // Sky cannot be in view of a validated scene; keep a neutral value.
-                row[x] = 128.0;
-                continue;
+        // The rest in passes over the row, in the order of the per-pixel rule (the mean of the
+        // samples, the blend with the next level, the glints, sky last since it overrides
+        // all): the glint pass, which every water row has, then vectorises.
+        if blend {
+            for x in 0..w {
+                let f = frac[x];
+                if ground[x] && f > MIN_BLEND {
+                    let l = level[x];
+                    let p = pow2_neg(l + 1);
+                    let t = locate((an + scale * centre_n[x]) * p, (ae + scale * centre_e[x]) * p);
+                    let c = bilinear(&self.cache, memo, coarse, frame, l + 1, t);
+                    row[x] += (c - row[x]) * f;
+                }
             }
-            let mut value = row[x] * inv_n;
-            let f = frac[x];
-            if f > MIN_BLEND {
-                let l = level[x];
-                let p = pow2_neg(l + 1);
-                let t = locate((an + scale * centre_n[x]) * p, (ae + scale * centre_e[x]) * p);
-                let c = bilinear(&self.cache, memo, coarse, frame, l + 1, t);
-                value += (c - value) * f;
+        }
+        if let Some(g) = glint_row {
+            for (v, &g) in row.iter_mut().zip(g) {
+                *v += g * inv_n;
             }
-            if let Some(g) = glint_row {
-                value += g[x] * inv_n;
+        }
+        if sky {
+            // Sky cannot be in view of a validated scene; keep a neutral value.
+            for (v, &on_ground) in row.iter_mut().zip(ground.iter()) {
+                if !on_ground {
+                    *v = 128.0;
+                }
             }
-            row[x] = value;
         }
     }
 
@@ -1321,6 +1341,24 @@ fn truth_row_with(r: TruthRow<'_>, shortcut: bool) {
         (a > 0.0 && a + b * last > 0.0, a > 1e-12 && a + b * last > 1e-12)
     };
     if shortcut && height > 0.0 && at_ends(m0z, msz).0 && at_ends(dz0, dzs).1 {
+        if msz == 0.0 && dzs == 0.0 {
+            // A level row of a camera that does not turn between the two frames (the paper's
+            // flight: the slopes are exactly 0). Then m0z + msz x = m0z and dz0 + dzs x = dz0
+            // exactly (both positive here), so the two divisions are the same for every pixel
+            // and are taken once.
+            let inv = 1.0 / m0z;
+            dr.fill(height_f32 / dz0 as f32);
+            for x in 0..w {
+                let xf = x as i32 as f64;
+                let (mx, my) = (m0x + msx * xf, m0y + msy * xf);
+                let (px, py) = (cx + fx * mx * inv, cy + fy * my * inv);
+                let inside = (px >= -0.5) & (py >= -0.5) & (px < x_max) & (py < y_max);
+                ur[x] = if inside { (px - xf) as f32 } else { 0.0 };
+                vr[x] = if inside { (py - yf) as f32 } else { 0.0 };
+                okr[x] = inside;
+            }
+            return;
+        }
         for x in 0..w {
             let xf = x as i32 as f64;
             let dz = dz0 + dzs * xf;
@@ -1620,6 +1658,17 @@ mod tests {
     /// for rows on the ground throughout.
     #[test]
     fn dispatched_truth_row_equals_the_plain_kernel() {
+        // A sloped row, and a level one with exactly zero slopes in depth (the paper's flight,
+        // whose divisions are hoisted; its row leaves the image at the right).
+        for (ms, dz) in [
+            ([5.0e-3, 1.0e-5, 2.0e-5], [0.97, 1.1e-4]),
+            ([4.0e-3, 0.0, 0.0], [1.0, 0.0]),
+        ] {
+            dispatched_truth_row_equals_the_plain_kernel_for(ms, dz);
+        }
+    }
+
+    fn dispatched_truth_row_equals_the_plain_kernel_for(ms: [f64; 3], dz: [f64; 2]) {
         let w = 301;
         // Some(dispatched), or None for the plain general loop.
         let run = |dispatched: Option<bool>| {
@@ -1627,8 +1676,8 @@ mod tests {
                 (vec![0.0; w], vec![0.0; w], vec![false; w], vec![0.0; w]);
             let job = TruthRow {
                 m0: [-0.52, -0.31, 1.02],
-                ms: [5.0e-3, 1.0e-5, 2.0e-5],
-                dz: [0.97, 1.1e-4],
+                ms,
+                dz,
                 y: 17.0,
                 camera: [277.0, 277.0, 160.0, 90.0],
                 limits: [319.5, 179.5],
@@ -1715,7 +1764,9 @@ mod tests {
             [0.94f32, 0.0, 0.34, 0.0, 1.0, 0.0],
         );
         let top_level = 3;
-        for ratio_scale in [0.72f32, 0.02] {
+        // A sloped row whose levels change and blend, the same magnified throughout, and a
+        // level row (its reciprocal taken once) that blends.
+        for (ratio_scale, step) in [(0.72f32, step), (0.02, step), (0.72, [3.5e-3, 1.0e-4, 0.0])] {
             let (mut n, mut e, mut level, mut frac) = (vec![0.0; w], vec![0.0; w], vec![0; w], vec![0.0; w]);
             let mut inv = vec![0.0; w];
             let blend = centre_row(CentreRow {
