@@ -44,8 +44,10 @@
 //! less than 1e-4 px on average.
 //!
 //! Speed: the inverse search reads f32 copies of the frames and Sobel planes (exact
-//! conversions, no per-pixel casts in the hot loop); the refinement splits its derivatives and
-//! base flow once per scale into OpenCV's red-black layout and runs its weights, linear system
+//! conversions, no per-pixel casts in the hot loop); the refinement computes its derivatives
+//! in one row-local pass straight into OpenCV's red-black layout (all thirteen derivative and
+//! product planes of a colour interleaved by row, one memory stream instead of thirteen), with
+//! the base flow, and runs its weights, linear system
 //! and SOR sweeps there on contiguous rows (row kernels dispatched through `pulp`, the sweep in
 //! explicit SIMD vectors, no fused multiply-adds, so every path gives the same bits), one rayon
 //! task and one dispatch per block of rows; the increment-independent gradient-constancy
@@ -244,6 +246,7 @@ mod scratch {
 use scratch::Scratch;
 
 /// `f(a, b)` element by element into a scratch plane, rows in parallel.
+#[cfg(test)]
 fn zip_map(a: &[f32], b: &[f32], w: usize, f: impl Fn(f32, f32) -> f32 + Sync) -> Scratch {
     let mut out = Scratch::overwritten(a.len());
     out.par_chunks_mut(w.max(1))
@@ -1191,6 +1194,7 @@ fn densify_pixels<const N: usize>(
 /// `Sobel(ksize = 1)`, kernel `[-1, 0, 1]` without the 1/2 of a central difference. The
 /// refinement's linearisation `Iz + Ix du` therefore sees twice the true gradient and takes
 /// half a Gauss-Newton step per fixed-point iteration, as OpenCV does.
+#[cfg(test)]
 fn central_diff(f: &[f32], w: usize, h: usize, along_x: bool) -> Scratch {
     let mut out = Scratch::overwritten(w * h);
     out.par_chunks_mut(w)
@@ -1328,43 +1332,18 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
     // but not on the `zeta^2` regulariser of the diagonal.
     let (alpha2, delta2, gamma2) = (p.alpha / 2.0, p.delta / 2.0, p.gamma / 2.0);
     let (w, h) = (l0.w, l0.h);
-    let i0 = &l0.image_f;
     let i1w = warped_by_flow(l1, u, v);
-    let (i0x, i0y) = (central_diff(i0, w, h, true), central_diff(i0, w, h, false));
-    let (i1x, i1y) = (central_diff(&i1w, w, h, true), central_diff(&i1w, w, h, false));
-    let ix = zip_map(&i0x, &i1x, w, |a, b| 0.5 * (a + b));
-    let iy = zip_map(&i0y, &i1y, w, |a, b| 0.5 * (a + b));
-    let iz = zip_map(&i1w, i0, w, |a, b| a - b);
-    let ixx = central_diff(&ix, w, h, true);
-    let ixy = central_diff(&ix, w, h, false);
-    let iyy = central_diff(&iy, w, h, false);
-    let ixz = zip_map(&i1x, &i0x, w, |a, b| a - b);
-    let iyz = zip_map(&i1y, &i0y, w, |a, b| a - b);
-
     let rb = RedBlack::new(w, h);
     let arch = pulp::Arch::new();
-    // Per colour: the derivatives [Ix, Iy, Iz, Ixx, Ixy, Iyy, Ixz, Iyz] and the base flow, all
-    // zero in the padding (every weight that reads the padding is zero too).
-    let derivs: Vec<[Scratch; 2]> = [&ix, &iy, &iz, &ixx, &ixy, &iyy, &ixz, &iyz]
-        .par_iter()
-        .map(|f| rb.split_plain(f))
-        .collect();
-    let (base_u, base_v) = rayon::join(|| rb.split_plain(u), || rb.split_plain(v));
+    // Per colour, zero in the padding (every weight that reads the padding is zero too): the
+    // derivatives [Ix, Iy, Iz, Ixx, Ixy, Iyy, Ixz, Iyz] and their gradient-constancy products
+    // in rows of planes, and the base flow.
+    let RefinementInputs {
+        derivs,
+        base_u,
+        base_v,
+    } = refinement_inputs(&arch, &rb, &l0.image_f, &i1w, u, v);
     let len = rb.len();
-    // Per colour, the gradient-constancy products (zero in the padding).
-    let products: Vec<[Scratch; 5]> = (0..2)
-        .into_par_iter()
-        .map(|c| {
-            let mut out = [(); 5].map(|()| Scratch::overwritten(len));
-            let [o0, o1, o2, o3, o4] = &mut out;
-            let h = [3, 4, 5, 6, 7].map(|k| &derivs[k][c][..]);
-            arch.dispatch(ProductsOf {
-                h,
-                out: [o0, o1, o2, o3, o4],
-            });
-            out
-        })
-        .collect();
     let zeros = || [Scratch::zeros(len), Scratch::zeros(len)];
     let (mut du, mut dv) = (zeros(), zeros());
     let (mut wr, mut wd) = (zeros(), zeros());
@@ -1404,8 +1383,7 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
                 .for_each(|(t, blocks)| {
                     arch.dispatch(SystemTask {
                         rb: &rb,
-                        derivs: &derivs,
-                        products: &products[c],
+                        derivs: &derivs[c],
                         inc: [&du, &dv],
                         edges: [&wr, &wd],
                         base: [&base_u, &base_v],
@@ -1429,16 +1407,223 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
             OMEGA,
         );
     }
-    let (mut pu, mut pv) = (Scratch::overwritten(w * h), Scratch::overwritten(w * h));
-    rayon::join(|| rb.merge_plain(&du, &mut pu), || rb.merge_plain(&dv, &mut pv));
-    u.par_iter_mut()
-        .zip(v.par_iter_mut())
-        .zip(pu.par_iter().zip(&pv[..]))
-        .with_min_len(1 << 14)
-        .for_each(|((a, b), (c, d))| {
-            *a += c;
-            *b += d;
+    rayon::join(|| rb.add_merged(&du, u), || rb.add_merged(&dv, v));
+}
+
+/// The refinement's per-scale inputs on the red-black split (see [`refinement_inputs`]).
+struct RefinementInputs {
+    /// Per colour, rows of [`DERIV_PLANES`] planes (plane `k` of padded row `r` at
+    /// `(DERIV_PLANES r + k) * stride`): the derivatives `[Ix, Iy, Iz, Ixx, Ixy, Iyy, Ixz, Iyz]`
+    /// and the five [`gradient_constancy_products`]. One stream per colour instead of thirteen:
+    /// the system's row kernel reads some thirty rows at once, more than the hardware
+    /// prefetchers follow.
+    derivs: [Scratch; 2],
+    /// The base flow, per colour.
+    base_u: [Scratch; 2],
+    base_v: [Scratch; 2],
+}
+
+/// The derivatives of the first frame `i0` and the warped second frame `i1w`, their
+/// gradient-constancy products and the base flow (u, v), split into colours, in one row-local
+/// pass: each row's derivatives are computed from the (at most five) image rows around it into
+/// row buffers and written straight into the split planes, instead of a dozen full-plane
+/// passes and their split passes. The operations are those of [`central_diff`], the
+/// element-wise means and differences, [`products_of`] and [`RedBlack::split_from`], so the
+/// values are the same bits (a test checks that).
+#[inline(never)] // a phase of its own in profiles
+fn refinement_inputs(
+    arch: &pulp::Arch,
+    rb: &RedBlack,
+    i0: &[f32],
+    i1w: &[f32],
+    u: &[f32],
+    v: &[f32],
+) -> RefinementInputs {
+    let (h, l, len) = (rb.h, rb.stride, rb.len());
+    let task = rows_per_task(rb.w);
+    // The two colours' derivative rows, then the base u and v per colour.
+    let mut planes: Vec<Scratch> = [DERIV_PLANES, DERIV_PLANES, 1, 1, 1, 1]
+        .map(|k| Scratch::overwritten(k * len))
+        .into();
+    let mut per_task: Vec<Vec<&mut [f32]>> = (0..h.div_ceil(task))
+        .map(|_| Vec::with_capacity(planes.len()))
+        .collect();
+    for plane in &mut planes {
+        // Padded rows of `k` planes.
+        let row = l * (plane.len() / len);
+        let (top, rest) = plane.split_at_mut(row);
+        let (rows, bottom) = rest.split_at_mut(row * h);
+        top.fill(0.0);
+        bottom.fill(0.0);
+        for (outs, chunk) in per_task.iter_mut().zip(rows.chunks_mut(row * task)) {
+            outs.push(chunk);
+        }
+    }
+    per_task.into_par_iter().enumerate().for_each(|(t, mut outs)| {
+        arch.dispatch(InputsTask {
+            rb,
+            images: [i0, i1w],
+            flow: [u, v],
+            first_row: t * task,
+            outs: &mut outs,
         });
+    });
+    let mut planes = planes.into_iter();
+    let mut next = || planes.next().unwrap_or_default();
+    let derivs = [next(), next()];
+    let (base_u, base_v) = ([next(), next()], [next(), next()]);
+    RefinementInputs {
+        derivs,
+        base_u,
+        base_v,
+    }
+}
+
+/// The planes of a row of [`RefinementInputs::derivs`]: 8 derivatives and 5 products.
+const DERIV_PLANES: usize = 13;
+
+/// Image rows `first_row..` of [`refinement_inputs`]; `outs` holds the padded rows
+/// `first_row + 1..` of this task: per colour its derivative rows, then the base u and v per
+/// colour.
+struct InputsTask<'a, 'b> {
+    rb: &'a RedBlack,
+    images: [&'a [f32]; 2],
+    flow: [&'a [f32]; 2],
+    first_row: usize,
+    outs: &'a mut [&'b mut [f32]],
+}
+
+impl pulp::WithSimd for InputsTask<'_, '_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        let Self {
+            rb,
+            images: [i0, i1w],
+            flow: [u, v],
+            first_row,
+            outs,
+        } = self;
+        let (w, h, l) = (rb.w, rb.h, rb.stride);
+        let rows = outs.get(2).map_or(0, |o| o.len() / l);
+        // Row buffers: the gradients of the row and of its two neighbours, the temporaries of
+        // the neighbours' gradients, then the eight derivatives and the five products.
+        let mut buf = Scratch::overwritten(27 * w);
+        let mut bufs = buf.chunks_exact_mut(w.max(1));
+        let mut next = || bufs.next().unwrap_or_default();
+        let (i0x, i1x, i0y, i1y) = (next(), next(), next(), next());
+        let (t0x, t1x, t0y, t1y) = (next(), next(), next(), next());
+        let (ix_up, iy_up, ix_down, iy_down) = (next(), next(), next(), next());
+        let derivs: [&mut [f32]; 8] = [(); 8].map(|()| next());
+        let [ix, iy, iz, ixx, ixy, iyy, ixz, iyz] = derivs;
+        let [p0, p1, p2, p3, p4]: [&mut [f32]; 5] = [(); 5].map(|()| next());
+        fn row_of(plane: &[f32], w: usize, y: usize) -> &[f32] {
+            &plane[y * w..(y + 1) * w]
+        }
+        for r in 0..rows {
+            let y = first_row + r;
+            let (down, up) = ((y + 1).min(h - 1), y.saturating_sub(1));
+            let gradients = |y: usize, gx0: &mut [f32], gx1: &mut [f32], gy0: &mut [f32], gy1: &mut [f32]| {
+                let (down, up) = ((y + 1).min(h - 1), y.saturating_sub(1));
+                diff_x_row(row_of(i0, w, y), gx0);
+                diff_x_row(row_of(i1w, w, y), gx1);
+                diff_rows(row_of(i0, w, down), row_of(i0, w, up), gy0);
+                diff_rows(row_of(i1w, w, down), row_of(i1w, w, up), gy1);
+            };
+            gradients(y, i0x, i1x, i0y, i1y);
+            mean_rows(i0x, i1x, ix);
+            mean_rows(i0y, i1y, iy);
+            gradients(up, t0x, t1x, t0y, t1y);
+            mean_rows(t0x, t1x, ix_up);
+            mean_rows(t0y, t1y, iy_up);
+            gradients(down, t0x, t1x, t0y, t1y);
+            mean_rows(t0x, t1x, ix_down);
+            mean_rows(t0y, t1y, iy_down);
+            diff_rows(row_of(i1w, w, y), row_of(i0, w, y), iz);
+            diff_x_row(ix, ixx);
+            diff_rows(ix_down, ix_up, ixy);
+            diff_rows(iy_down, iy_up, iyy);
+            diff_rows(i1x, i0x, ixz);
+            diff_rows(i1y, i0y, iyz);
+            products_of([&*ixx, &*ixy, &*iyy, &*ixz, &*iyz], p0, p1, p2, p3, p4);
+            let full: [&[f32]; 15] = [
+                &*ix,
+                &*iy,
+                &*iz,
+                &*ixx,
+                &*ixy,
+                &*iyy,
+                &*ixz,
+                &*iyz,
+                &*p0,
+                &*p1,
+                &*p2,
+                &*p3,
+                &*p4,
+                row_of(u, w, y),
+                row_of(v, w, y),
+            ];
+            for c in 0..2 {
+                let (p, n) = rb.row_span(y, c);
+                let block = &mut outs[c][DERIV_PLANES * l * r..DERIV_PLANES * l * (r + 1)];
+                for (src, dst) in full.iter().zip(block.chunks_exact_mut(l)) {
+                    split_row(src, p, n, dst);
+                }
+                for (k, src) in full[DERIV_PLANES..].iter().enumerate() {
+                    split_row(src, p, n, &mut outs[2 + 2 * k + c][r * l..(r + 1) * l]);
+                }
+            }
+        }
+    }
+}
+
+/// One row of [`central_diff`] along x (`out` as long as `src`).
+#[inline(always)]
+fn diff_x_row(src: &[f32], out: &mut [f32]) {
+    let w = src.len();
+    let out = &mut out[..w];
+    // Interior by slices (vectorises), then the two replicated edges.
+    if w > 2 {
+        for ((o, a), b) in out[1..w - 1].iter_mut().zip(&src[2..]).zip(&src[..w - 2]) {
+            *o = a - b;
+        }
+    }
+    out[0] = src[1.min(w - 1)] - src[0];
+    out[w - 1] = src[w - 1] - src[(w - 1).saturating_sub(1)];
+}
+
+/// `a - b` element by element.
+#[inline(always)]
+fn diff_rows(a: &[f32], b: &[f32], out: &mut [f32]) {
+    for ((o, a), b) in out.iter_mut().zip(a).zip(b) {
+        *o = a - b;
+    }
+}
+
+/// `0.5 * (a + b)` element by element.
+#[inline(always)]
+fn mean_rows(a: &[f32], b: &[f32], out: &mut [f32]) {
+    for ((o, a), b) in out.iter_mut().zip(a).zip(b) {
+        *o = 0.5 * (a + b);
+    }
+}
+
+/// Colour cells `1..=n` of a padded split row `dst` from an image row whose colour starts at
+/// column `p`, zeros in the row's padding ([`RedBlack::split_from`]'s row).
+#[inline(always)]
+fn split_row(src: &[f32], p: usize, n: usize, dst: &mut [f32]) {
+    dst[0] = 0.0;
+    if n > 0 {
+        let src = &src[p..][..2 * n - 1];
+        // Every other value: pairs (the first of each) and the last one alone, so the loop is
+        // a vectorisable de-interleave.
+        for (o, pair) in dst[1..n].iter_mut().zip(src.chunks_exact(2)) {
+            *o = pair[0];
+        }
+        dst[n] = src[2 * n - 2];
+    }
+    dst[n + 1..].fill(0.0);
 }
 
 // The refinement's row kernels as [`pulp::WithSimd`] operations. Structs with
@@ -1500,10 +1685,8 @@ impl pulp::WithSimd for SmoothnessTask<'_> {
 /// rows `first_row..`, into `blocks` (rows of five planes).
 struct SystemTask<'a> {
     rb: &'a RedBlack,
-    /// Per derivative `[Ix, Iy, Iz, Ixx, Ixy, Iyy, Ixz, Iyz]`, per colour.
-    derivs: &'a [[Scratch; 2]],
-    /// Colour `c`'s gradient-constancy products.
-    products: &'a [Scratch; 5],
+    /// Colour `c`'s derivatives and products ([`RefinementInputs::derivs`]).
+    derivs: &'a [f32],
     /// `[du, dv]`, `[wr, wd]` and `[u, v]` (the base flow), each per colour.
     inc: [&'a [Scratch; 2]; 2],
     edges: [&'a [Scratch; 2]; 2],
@@ -1522,7 +1705,6 @@ impl pulp::WithSimd for SystemTask<'_> {
         let Self {
             rb,
             derivs,
-            products,
             inc: [du, dv],
             edges: [wr, wd],
             base: [base_u, base_v],
@@ -1536,11 +1718,11 @@ impl pulp::WithSimd for SystemTask<'_> {
             let py = first_row + r;
             let (pp, n) = rb.row_span(py - 1, c);
             let cells = Cells { stride: l, n };
-            let d = |k: usize| cells.of(&derivs[k][c], py, 1);
+            let d = |k: usize| &derivs[(DERIV_PLANES * py + k) * l + 1..][..n];
             let row = SystemRow {
                 g: [d(0), d(1), d(2)],
                 hh: [d(3), d(4), d(5), d(6), d(7)],
-                products: [0, 1, 2, 3, 4].map(|k| cells.of(&products[k], py, 1)),
+                products: [8, 9, 10, 11, 12].map(d),
                 du: cells.of(&du[c], py, 1),
                 dv: cells.of(&dv[c], py, 1),
                 edges: [
@@ -1556,22 +1738,6 @@ impl pulp::WithSimd for SystemTask<'_> {
             let [b1, b2, a12, i11, i22] = five_planes(block, l, n);
             row.constants(b1, b2, a12, i11, i22);
         }
-    }
-}
-
-/// [`products_of`] of the second derivatives `h` into `out`.
-struct ProductsOf<'a> {
-    h: [&'a [f32]; 5],
-    out: [&'a mut Scratch; 5],
-}
-
-impl pulp::WithSimd for ProductsOf<'_> {
-    type Output = ();
-
-    #[inline(always)]
-    fn with_simd<S: pulp::Simd>(self, _simd: S) {
-        let [o0, o1, o2, o3, o4] = self.out;
-        products_of(self.h, o0, o1, o2, o3, o4);
     }
 }
 
@@ -1786,6 +1952,7 @@ impl RedBlack {
     }
 
     /// Colour `c` of a plane whose pixel (x, y) is at `offset + y * row + x`, zero-padded.
+    #[cfg(test)]
     fn split_from(&self, c: usize, src: &[f32], row: usize, offset: usize) -> Scratch {
         // Every cell is written (the padding as zeros), so a reused buffer needs no clearing.
         let mut out = Scratch::overwritten(self.len());
@@ -1799,27 +1966,35 @@ impl RedBlack {
             .with_min_len(rows_per_task(self.w))
             .for_each(|(y, dst)| {
                 let (p, n) = self.row_span(y, c);
-                dst[0] = 0.0;
-                if n > 0 {
-                    let src = &src[offset + y * row + p..][..2 * n - 1];
-                    // Every other value: pairs (the first of each) and the last one alone,
-                    // so the loop is a vectorisable de-interleave.
-                    for (o, pair) in dst[1..n].iter_mut().zip(src.chunks_exact(2)) {
-                        *o = pair[0];
-                    }
-                    dst[n] = src[2 * n - 2];
-                }
-                dst[n + 1..].fill(0.0);
+                split_row(&src[offset + y * row..], p, n, dst);
             });
         out
     }
 
     /// Both colours of an unpadded plane (`y * w + x`).
+    #[cfg(test)]
     fn split_plain(&self, plane: &[f32]) -> [Scratch; 2] {
         [0, 1].map(|c| self.split_from(c, plane, self.w, 0))
     }
 
+    /// Both colours, added to an unpadded plane (`out += merged`).
+    fn add_merged(&self, split: &[Scratch; 2], out: &mut [f32]) {
+        out.par_chunks_mut(self.w)
+            .enumerate()
+            .with_min_len(rows_per_task(self.w))
+            .for_each(|(y, row)| {
+                for (c, plane) in split.iter().enumerate() {
+                    let (p, n) = self.row_span(y, c);
+                    let cells = &plane[(y + 1) * self.stride + 1..][..n];
+                    for (o, v) in row[p..].iter_mut().step_by(2).zip(cells) {
+                        *o += *v;
+                    }
+                }
+            });
+    }
+
     /// Both colours back into an unpadded plane.
+    #[cfg(test)]
     fn merge_plain(&self, split: &[Scratch; 2], out: &mut [f32]) {
         out.par_chunks_mut(self.w)
             .enumerate()
@@ -2767,6 +2942,73 @@ mod tests {
                 |f: &FlowField| -> Vec<u32> { f.u().iter().chain(f.v()).map(|x| x.to_bits()).collect() };
             assert_eq!(bits(&field), bits(&want), "{w}x{h}");
             assert_eq!(field.valid(), want.valid(), "{w}x{h}");
+        }
+    }
+
+    #[test]
+    fn fused_refinement_inputs_equal_the_plane_by_plane_pipeline() {
+        for (w, h) in [(1usize, 1usize), (2, 3), (3, 2), (17, 9), (40, 30)] {
+            let val = |k: usize, s: usize| ((k * (31 + s) + 7 * s) % 23) as f32 * 0.37 - 4.0;
+            let i0: Vec<f32> = (0..w * h).map(|k| val(k, 0)).collect();
+            let i1w: Vec<f32> = (0..w * h).map(|k| val(k, 1) * 1.3).collect();
+            let u: Vec<f32> = (0..w * h).map(|k| val(k, 2) * 0.1).collect();
+            let v: Vec<f32> = (0..w * h).map(|k| val(k, 3) * -0.2).collect();
+            let rb = RedBlack::new(w, h);
+            // Dirty buffers in this thread's pool: the fused pass must write every cell.
+            for k in [1, DERIV_PLANES] {
+                for _ in 0..6 {
+                    drop(Scratch::from_vec(vec![f32::NAN; k * rb.len()]));
+                }
+            }
+            let got = refinement_inputs(&pulp::Arch::new(), &rb, &i0, &i1w, &u, &v);
+            // The same steps plane by plane: differences, means, split, products.
+            let (i0x, i0y) = (central_diff(&i0, w, h, true), central_diff(&i0, w, h, false));
+            let (i1x, i1y) = (central_diff(&i1w, w, h, true), central_diff(&i1w, w, h, false));
+            let ix = zip_map(&i0x, &i1x, w, |a, b| 0.5 * (a + b));
+            let iy = zip_map(&i0y, &i1y, w, |a, b| 0.5 * (a + b));
+            let iz = zip_map(&i1w, &i0, w, |a, b| a - b);
+            let ixx = central_diff(&ix, w, h, true);
+            let ixy = central_diff(&ix, w, h, false);
+            let iyy = central_diff(&iy, w, h, false);
+            let ixz = zip_map(&i1x, &i0x, w, |a, b| a - b);
+            let iyz = zip_map(&i1y, &i0y, w, |a, b| a - b);
+            let derivs: Vec<[Scratch; 2]> = [&ix, &iy, &iz, &ixx, &ixy, &iyy, &ixz, &iyz]
+                .iter()
+                .map(|f| rb.split_plain(f))
+                .collect();
+            let bits = |f: &[f32]| -> Vec<u32> { f.iter().map(|x| x.to_bits()).collect() };
+            for c in 0..2 {
+                let len = rb.len();
+                let mut products = [(); 5].map(|()| vec![0f32; len]);
+                let [o0, o1, o2, o3, o4] = &mut products;
+                products_of([3, 4, 5, 6, 7].map(|k| &derivs[k][c][..]), o0, o1, o2, o3, o4);
+                let want: Vec<&[f32]> = derivs
+                    .iter()
+                    .map(|d| &d[c][..])
+                    .chain(products.iter().map(|p| &p[..]))
+                    .collect();
+                let l = rb.stride;
+                for (k, plane) in want.iter().enumerate() {
+                    let fused: Vec<f32> = (0..h + 2)
+                        .flat_map(|r| got.derivs[c][(DERIV_PLANES * r + k) * l..][..l].to_vec())
+                        .collect();
+                    assert_eq!(bits(&fused), bits(plane), "{w}x{h} colour {c} plane {k}");
+                }
+                assert_eq!(
+                    bits(&got.base_u[c]),
+                    bits(&rb.split_plain(&u)[c]),
+                    "{w}x{h} u {c}"
+                );
+                assert_eq!(
+                    bits(&got.base_v[c]),
+                    bits(&rb.split_plain(&v)[c]),
+                    "{w}x{h} v {c}"
+                );
+            }
+            assert!(
+                ixy.iter().chain(&iyz[..]).any(|&x| x != 0.0) || h < 2,
+                "{w}x{h}: non-trivial"
+            );
         }
     }
 
