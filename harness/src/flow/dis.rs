@@ -1298,18 +1298,21 @@ fn warped_by_flow(l1: &DisLevel, u: &[f32], v: &[f32]) -> Scratch {
         .enumerate()
         .with_min_len(rows_per_task(w))
         .for_each(|(y, row)| {
-            for (x, o) in row.iter_mut().enumerate() {
-                let k = y * w + x;
-                let sx = (x as f32 + u[k]).clamp(0.0, (w - 1) as f32);
-                let sy = (y as f32 + v[k]).clamp(0.0, (h - 1) as f32);
+            let img = &l1.image_f[..w * h];
+            let (ur, vr) = (&u[y * w..][..w], &v[y * w..][..w]);
+            for (x, ((o, &du), &dv)) in row.iter_mut().zip(ur).zip(vr).enumerate() {
+                let sx = (x as f32 + du).clamp(0.0, (w - 1) as f32);
+                let sy = (y as f32 + dv).clamp(0.0, (h - 1) as f32);
                 // Through i32: one instruction each way (usize conversions need range fix-ups).
                 let (x0, y0) = (sx as i32, sy as i32);
                 let (fx, fy) = (sx - x0 as f32, sy - y0 as f32);
-                let (x0, y0) = (x0 as usize, y0 as usize);
+                // The clamps above keep x0 < w and y0 < h; the `min`s say so to the compiler,
+                // which then drops the bounds checks of the four reads.
+                let (x0, y0) = ((x0 as usize).min(w - 1), (y0 as usize).min(h - 1));
                 let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
-                let px = |yy: usize, xx: usize| l1.image_f[yy * w + xx];
-                *o = (1.0 - fy) * ((1.0 - fx) * px(y0, x0) + fx * px(y0, x1))
-                    + fy * ((1.0 - fx) * px(y1, x0) + fx * px(y1, x1));
+                let (r0, r1) = (&img[y0 * w..][..w], &img[y1 * w..][..w]);
+                *o = (1.0 - fy) * ((1.0 - fx) * r0[x0] + fx * r0[x1])
+                    + fy * ((1.0 - fx) * r1[x0] + fx * r1[x1]);
             }
         });
     warped
@@ -2942,6 +2945,31 @@ mod tests {
                 |f: &FlowField| -> Vec<u32> { f.u().iter().chain(f.v()).map(|x| x.to_bits()).collect() };
             assert_eq!(bits(&field), bits(&want), "{w}x{h}");
             assert_eq!(field.valid(), want.valid(), "{w}x{h}");
+        }
+    }
+
+    #[test]
+    fn warp_by_flow_matches_a_plain_clamped_bilinear_read() {
+        let (w, h) = (23usize, 17usize);
+        let img = GrayImage::from_fn(w, h, |x, y| ((x * 37 + y * 91 + x * y * 7) % 256) as u8);
+        let l1 = DisLevel::new(&img, 8, 4);
+        // Flows inside, across and far beyond every border.
+        let u: Vec<f32> = (0..w * h).map(|k| ((k * 13) % 29) as f32 * 1.7 - 24.0).collect();
+        let v: Vec<f32> = (0..w * h).map(|k| ((k * 7) % 31) as f32 * -1.1 + 16.0).collect();
+        let got = warped_by_flow(&l1, &u, &v);
+        let px = |x: usize, y: usize| f32::from(img.get(x, y));
+        for y in 0..h {
+            for x in 0..w {
+                let k = y * w + x;
+                let sx = (x as f32 + u[k]).clamp(0.0, (w - 1) as f32);
+                let sy = (y as f32 + v[k]).clamp(0.0, (h - 1) as f32);
+                let (x0, y0) = (sx.floor() as usize, sy.floor() as usize);
+                let (fx, fy) = (sx - x0 as f32, sy - y0 as f32);
+                let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+                let want = (1.0 - fy) * ((1.0 - fx) * px(x0, y0) + fx * px(x1, y0))
+                    + fy * ((1.0 - fx) * px(x0, y1) + fx * px(x1, y1));
+                assert_eq!(got[k].to_bits(), want.to_bits(), "({x}, {y})");
+            }
         }
     }
 
