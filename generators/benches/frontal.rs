@@ -2,7 +2,10 @@
 //! at 4 samples a pixel, with its truth (depth, flow with occlusion re-tracing, TTC, id mask,
 //! per-obstacle truth), on a one-thread rayon pool. Goal (issue 3): at most 15 ms. The
 //! texture tiles persist in the scene across frames, so `frame_with_truth` is the steady state of
-//! a sequence and `frame_with_truth_cold_textures` its first frame.
+//! a sequence and `frame_with_truth_cold_textures` its first frame. `frame_with_truth` is a
+//! streamed consumer's frame: each frame is handed back and the next fills its image and truth
+//! buffers (`SceneSequence::render_frame_reusing`, as `Sequence::recycle` does) with every value
+//! computed and written; `frame_with_truth_new_buffers` allocates (zeroed) buffers every frame.
 
 /// The `uavflow` binary's allocator, so the figures are the command line's (with glibc's
 /// malloc every frame's buffers come back as fresh pages: see ARCHITECTURE.md, "Speed").
@@ -51,8 +54,23 @@ fn bench_trees(c: &mut Criterion) {
     group.throughput(Throughput::Elements((s.width * s.height) as u64));
     let size = format!("{}x{}x{}spp", s.width, s.height, s.samples);
     group.bench_with_input(BenchmarkId::new("frame_with_truth", &size), &seq, |b, seq| {
-        b.iter(|| pool.install(|| black_box(seq.render_frame(black_box(0)).expect("renders"))));
+        // As a streaming consumer: each frame's buffers are handed back for the next one.
+        let mut spare = None;
+        b.iter(|| {
+            let frame = pool.install(|| {
+                seq.render_frame_reusing(black_box(0), spare.take())
+                    .expect("renders")
+            });
+            spare = Some(black_box(frame));
+        });
     });
+    group.bench_with_input(
+        BenchmarkId::new("frame_with_truth_new_buffers", &size),
+        &seq,
+        |b, seq| {
+            b.iter(|| pool.install(|| black_box(seq.render_frame(black_box(0)).expect("renders"))));
+        },
+    );
     group.bench_with_input(BenchmarkId::new("image_only", &size), &seq, |b, seq| {
         b.iter(|| pool.install(|| black_box(seq.render_exposure(black_box(0)))));
     });
@@ -77,7 +95,8 @@ criterion_group!(benches, bench_trees);
 /// `FRONTAL_PROFILE_FRAMES=n` renders n warm frames with truth (after one cold frame) on one
 /// thread and exits, for instruction counting: `valgrind --tool=callgrind
 /// --toggle-collect='*warm_frames*'` counts only the warm frames. With `FRONTAL_PROFILE_IMAGE`
-/// set the warm frames are images only.
+/// set the warm frames are images only; otherwise each is rendered into the last one's buffers
+/// (`frame_with_truth`).
 fn main() {
     if let Some(n) = std::env::var("FRONTAL_PROFILE_FRAMES")
         .ok()
@@ -101,11 +120,15 @@ fn main() {
 #[inline(never)]
 fn warm_frames(seq: &generators::SceneSequence, n: usize) {
     let image_only = std::env::var_os("FRONTAL_PROFILE_IMAGE").is_some();
+    let mut spare = None;
     for _ in 0..n {
         if image_only {
             black_box(seq.render_exposure(black_box(0)));
         } else {
-            black_box(seq.render_frame(black_box(0)).expect("renders"));
+            let frame = seq
+                .render_frame_reusing(black_box(0), spare.take())
+                .expect("renders");
+            spare = Some(black_box(frame));
         }
     }
 }

@@ -35,7 +35,9 @@
 //! camera by a vectorised kernel (`project_row`, the same arithmetic as the per-pixel
 //! `project_to_next`), which also writes the row's depth and TTC and the flow of every pixel
 //! that needs no occlusion query (out of view, or one of the shortcuts below); the remaining
-//! pixels run the query one by one. The rows write the truth planes directly.
+//! pixels run the query one by one. The rows write the truth planes directly, every value of
+//! them (as every pixel of the image), so a stream's recycled buffers are refilled without
+//! zeroing ([`Scene::render_with_truth_reusing`]).
 //! - depth: the ray parameter of the nearest hit, the depth along the optical axis (the ray
 //!   direction is scaled to camera-z 1); infinite for the sky.
 //! - flow: the hit point P projected into the camera at t+1, minus the pixel; the sky (points
@@ -783,12 +785,15 @@ impl FrontalScene {
     /// The image traced ray by ray through the azimuth index, without the level-camera column
     /// spans: the plain reference the fast path is tested against.
     pub fn render_per_ray(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: &mut ImageF32) {
-        self.render_with(cam, pose, samples, out, RenderPath::PerRay, None);
+        self.render_with(cam, pose, samples, out, RenderPath::PerRay, None, None);
     }
 
     /// The image, and with `truth` (the pose at t+1 and the state at t) the pair truth: for a
     /// level camera computed in the same pass from the image's centre rays (the truth's rays are
-    /// those rays), otherwise by [`Scene::pair_truth`] afterwards.
+    /// those rays), otherwise by [`Scene::pair_truth`] afterwards. The one pass writes every
+    /// truth value, so it fills the buffers of `spare` (an earlier pair's truth, any size)
+    /// when given, without zeroing them.
+    #[allow(clippy::too_many_arguments)]
     fn render_with(
         &self,
         cam: &Intrinsics,
@@ -797,6 +802,7 @@ impl FrontalScene {
         out: &mut ImageF32,
         path: RenderPath,
         truth: Option<(&CameraPose, &BodyState)>,
+        spare: Option<PairTruth>,
     ) -> Option<PairTruth> {
         let index = AzimuthIndex::new(&self.world, &pose.position);
         let offsets = sample_offsets(samples);
@@ -916,19 +922,18 @@ impl FrontalScene {
             let centre_soa = [0, 1, 2].map(|k| centre_bases.iter().map(|b| b[k]).collect::<Vec<f64>>());
             let arch = pulp::Arch::new();
             let clear_planes = ClearPlanes::new(&pair.clear);
-            // The truth planes are written from the rows directly (invalid vectors stay as
-            // `FlowField::new` made them: zero and invalid).
-            let n = w * h;
-            let mut flow = FlowField::new(w, h);
-            let (mut depth, mut ttc, mut ids) = (vec![0.0f32; n], vec![0.0f32; n], vec![0u16; n]);
+            // The truth planes are written from the rows directly, every value of them (the
+            // row kernel writes each pixel's flow, zero and invalid where the occlusion query
+            // decides, and the query overwrites it), so recycled buffers need no zeroing.
+            let (mut flow, mut depth, mut ttc, mut ids) = recycled_truth(spare, w, h);
             {
                 let (flow_u, flow_v, flow_valid) = flow.planes_mut();
                 let truth_rows = flow_u
                     .par_chunks_mut(w)
                     .zip(flow_v.par_chunks_mut(w))
                     .zip(flow_valid.par_chunks_mut(w))
-                    .zip(depth.par_chunks_mut(w))
-                    .zip(ttc.par_chunks_mut(w))
+                    .zip(depth.as_mut_slice().par_chunks_mut(w))
+                    .zip(ttc.as_mut_slice().par_chunks_mut(w))
                     .zip(ids.par_chunks_mut(w));
                 out.as_mut_slice()
                     .par_chunks_mut(w)
@@ -1002,11 +1007,13 @@ impl FrontalScene {
             }
             return Some(PairTruth {
                 flow,
-                depth: DepthMap::from_vec(w, h, depth).ok(),
-                ttc: ImageF32::from_vec(w, h, ttc).ok(),
+                depth: Some(depth),
+                ttc: Some(ttc),
                 obstacle_ids: Some(ids),
             });
         }
+        // The per-pixel truth below builds its own planes.
+        drop(spare);
         out.as_mut_slice().par_chunks_mut(w).enumerate().for_each_init(
             TileCursor::default,
             |cursor, (y, row)| {
@@ -1207,7 +1214,7 @@ impl FrontalScene {
 
 impl Scene for FrontalScene {
     fn render(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: &mut ImageF32) {
-        self.render_with(cam, pose, samples, out, RenderPath::Columns, None);
+        self.render_with(cam, pose, samples, out, RenderPath::Columns, None, None);
     }
 
     fn render_with_truth(
@@ -1219,6 +1226,19 @@ impl Scene for FrontalScene {
         samples: usize,
         out: &mut ImageF32,
     ) -> Option<PairTruth> {
+        self.render_with_truth_reusing(cam, pose, next, state, samples, out, None)
+    }
+
+    fn render_with_truth_reusing(
+        &self,
+        cam: &Intrinsics,
+        pose: &CameraPose,
+        next: Option<&CameraPose>,
+        state: &BodyState,
+        samples: usize,
+        out: &mut ImageF32,
+        spare: Option<PairTruth>,
+    ) -> Option<PairTruth> {
         self.render_with(
             cam,
             pose,
@@ -1226,7 +1246,13 @@ impl Scene for FrontalScene {
             out,
             RenderPath::Columns,
             next.map(|to| (to, state)),
+            spare,
         )
+    }
+
+    /// Every path writes each pixel of the image (the level rows and the per-ray loop alike).
+    fn render_overwrites_every_pixel(&self) -> bool {
+        true
     }
 
     fn pair_truth(
@@ -1421,7 +1447,7 @@ struct ProjectRow<'a> {
 /// [`FrontalScene::flow_if_visible`] finds visible or hidden without an occlusion query (out of
 /// view; the sky behind the ground or in a column's unblocked slopes; ground points inside
 /// their column's clear radius). `query` marks the pixels left to the occlusion query, whose
-/// flow planes stay as given (zero and invalid).
+/// flow it writes zero and invalid (the query overwrites the visible ones).
 struct RowTruth<'a> {
     /// The camera's velocity along its optical axis at t.
     vz: f64,
@@ -1625,6 +1651,31 @@ impl ColumnClear {
     }
 }
 
+/// The truth planes of a `w` by `h` pair in the buffers of `spare` (an earlier pair's truth,
+/// any size) where it has them, else new: flow, depth, TTC and obstacle ids, holding whatever
+/// they held (the caller writes every value).
+fn recycled_truth(spare: Option<PairTruth>, w: usize, h: usize) -> (FlowField, DepthMap, ImageF32, Vec<u16>) {
+    let PairTruth {
+        flow,
+        depth,
+        ttc,
+        obstacle_ids,
+    } = spare.unwrap_or_else(|| PairTruth {
+        flow: FlowField::new(0, 0),
+        depth: None,
+        ttc: None,
+        obstacle_ids: None,
+    });
+    let mut ids = obstacle_ids.unwrap_or_default();
+    ids.resize(w * h, 0);
+    (
+        flow.reuse(w, h),
+        depth.map_or_else(|| DepthMap::new(w, h), |d| d.reuse(w, h)),
+        ttc.map_or_else(|| ImageF32::new(w, h), |t| t.reuse(w, h)),
+        ids,
+    )
+}
+
 /// The truth planes of per-pixel truths (row-major, `w` by `h`): the plain path's
 /// ([`FrontalScene::pair_truth_with`]); the level camera's one pass writes the planes from its
 /// rows directly.
@@ -1767,6 +1818,57 @@ mod tests {
         assert_eq!(fused_runs, 5);
     }
 
+    /// Rendering into dirty recycled buffers (another frame's values, then garbage; larger and
+    /// smaller than the camera) gives the fresh render's image and truth, bit for bit: every
+    /// pixel of the image and every truth value is written, on the fused and fallback paths.
+    #[test]
+    fn recycled_buffers_give_the_fresh_render() {
+        for (kind, samples, rates) in [
+            (SceneKind::Trees, 4, false),
+            (SceneKind::Course, 9, false),
+            (SceneKind::Pole, 3, false),
+            (SceneKind::Trees, 4, true),
+        ] {
+            let (scene, cam, [from, to], state) = pair_of(kind, samples, rates);
+            assert!(scene.render_overwrites_every_pixel());
+            let (w, h) = (cam.width, cam.height);
+            let mut want_image = ImageF32::new(w, h);
+            let want = scene.render_with_truth(&cam, &from, Some(&to), &state, samples, &mut want_image);
+            let bits = |im: &ImageF32| im.as_slice().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            for (dw, dh) in [(w + 7, h + 3), (w / 2, h - 5)] {
+                // Garbage no render produces: a value left unwritten shows.
+                let dirty = |v: f32| ImageF32::from_vec(dw, dh, vec![v; dw * dh]).unwrap();
+                let spare = PairTruth {
+                    flow: FlowField::uniform(dw, dh, 123.0, -45.0),
+                    depth: Some(DepthMap::from_vec(dw, dh, vec![-7.0; dw * dh]).unwrap()),
+                    ttc: Some(dirty(-9.0)),
+                    obstacle_ids: Some(vec![999; dw * dh]),
+                };
+                let mut image = dirty(-1.0).reuse(w, h);
+                let got = scene.render_with_truth_reusing(
+                    &cam,
+                    &from,
+                    Some(&to),
+                    &state,
+                    samples,
+                    &mut image,
+                    Some(spare),
+                );
+                assert_eq!(bits(&image), bits(&want_image), "{kind} {samples} {dw}x{dh}");
+                assert_eq!(got, want, "{kind} {samples} {dw}x{dh}");
+            }
+            // Recycling a real frame's truth: the later pair rendered into the earlier's buffers.
+            let mut image = want_image.clone();
+            let again =
+                scene.render_with_truth_reusing(&cam, &to, Some(&from), &state, samples, &mut image, want);
+            let mut fresh_image = ImageF32::new(w, h);
+            let fresh = scene.render_with_truth(&cam, &to, Some(&from), &state, samples, &mut fresh_image);
+            assert_ne!(bits(&fresh_image), bits(&want_image), "{kind}: the frames differ");
+            assert_eq!(bits(&image), bits(&fresh_image), "{kind} {samples}");
+            assert_eq!(again, fresh, "{kind} {samples}");
+        }
+    }
+
     /// Shading all-ground and all-sky pixels from the row planes gives the pixel-by-pixel
     /// shading's image and truth, bit for bit, and such pixels are most of a trees frame.
     #[test]
@@ -1779,7 +1881,8 @@ mod tests {
             let (scene, cam, [from, to], state) = pair_of(kind, samples, false);
             let render = |path| {
                 let mut image = ImageF32::new(cam.width, cam.height);
-                let truth = scene.render_with(&cam, &from, samples, &mut image, path, Some((&to, &state)));
+                let truth =
+                    scene.render_with(&cam, &from, samples, &mut image, path, Some((&to, &state)), None);
                 (
                     image.as_slice().iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
                     truth,
