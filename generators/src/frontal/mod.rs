@@ -74,7 +74,9 @@ pub mod texture;
 use nalgebra::Vector3;
 use rayon::prelude::*;
 
-use datasets::{DepthMap, FlowField, FrameTruth, ImageF32, Intrinsics, PairTruth, Scenario, SequenceInfo};
+use datasets::{
+    DepthMap, FlowField, FrameTruth, GrayImage, ImageF32, Intrinsics, PairTruth, Scenario, SequenceInfo,
+};
 
 use crate::error::GenError;
 use crate::pose::{BodyState, CameraMount, CameraPose};
@@ -785,14 +787,16 @@ impl FrontalScene {
     /// The image traced ray by ray through the azimuth index, without the level-camera column
     /// spans: the plain reference the fast path is tested against.
     pub fn render_per_ray(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: &mut ImageF32) {
-        self.render_with(cam, pose, samples, out, RenderPath::PerRay, None, None);
+        self.render_with(cam, pose, samples, out, None, RenderPath::PerRay, None, None);
     }
 
     /// The image, and with `truth` (the pose at t+1 and the state at t) the pair truth: for a
     /// level camera computed in the same pass from the image's centre rays (the truth's rays are
     /// those rays), otherwise by [`Scene::pair_truth`] afterwards. The one pass writes every
     /// truth value, so it fills the buffers of `spare` (an earlier pair's truth, any size)
-    /// when given, without zeroing them.
+    /// when given, without zeroing them. With `gray` the image is rounded to 8 bits into it
+    /// (resized) as [`crate::scene::to_gray_by_rows`] rounds it; the one pass then rounds each
+    /// row as it renders it and leaves `out` unused, the others render into `out` and convert.
     #[allow(clippy::too_many_arguments)]
     fn render_with(
         &self,
@@ -800,6 +804,7 @@ impl FrontalScene {
         pose: &CameraPose,
         samples: usize,
         out: &mut ImageF32,
+        gray: Option<&mut GrayImage>,
         path: RenderPath,
         truth: Option<(&CameraPose, &BodyState)>,
         spare: Option<PairTruth>,
@@ -901,6 +906,7 @@ impl FrontalScene {
                     || RowScratch::new(w),
                     |scratch, (y, row)| self.render_level_row_n(&view, &level, y, row, scratch, None),
                 );
+                round_into(out, gray);
                 return None;
             };
             let h = cam.height;
@@ -935,75 +941,102 @@ impl FrontalScene {
                     .zip(depth.as_mut_slice().par_chunks_mut(w))
                     .zip(ttc.as_mut_slice().par_chunks_mut(w))
                     .zip(ids.par_chunks_mut(w));
-                out.as_mut_slice()
-                    .par_chunks_mut(w)
-                    .zip(truth_rows)
-                    .enumerate()
-                    .for_each_init(
-                        || (RowScratch::new(w), vec![Hit::SKY; w], ProjectedRow::new(w)),
-                        |(scratch, hits, projected), (y, (row, (((((fu, fv), valid), depth), ttc), ids)))| {
-                            // The image row keeps its centre hits, then the truth's loops read
-                            // them: tight loops run faster than one holding everything (measured).
-                            self.render_level_row_n(&view, &level, y, row, scratch, Some(hits));
-                            let slope = down_per_v * ((y as f64 - cam.cy) / cam.fy);
-                            for ((t, ground), hit) in projected
-                                .t
-                                .iter_mut()
-                                .zip(projected.ground.iter_mut())
-                                .zip(hits.iter())
-                            {
-                                *t = hit.t;
-                                *ground = matches!(hit.target, HitTarget::Ground);
+                // One row of the image with its truth: the image row keeps its centre hits, then
+                // the truth's loops read them (tight loops run faster than one holding
+                // everything: measured).
+                let row_with_truth =
+                    |(scratch, hits, projected): &mut RowBuffers,
+                     y: usize,
+                     row: &mut [f32],
+                     (((((fu, fv), valid), depth), ttc), ids): TruthRow<'_>| {
+                        self.render_level_row_n(&view, &level, y, row, scratch, Some(hits));
+                        let slope = down_per_v * ((y as f64 - cam.cy) / cam.fy);
+                        for ((t, ground), hit) in projected
+                            .t
+                            .iter_mut()
+                            .zip(projected.ground.iter_mut())
+                            .zip(hits.iter())
+                        {
+                            *t = hit.t;
+                            *ground = matches!(hit.target, HitTarget::Ground);
+                        }
+                        let ProjectedRow { query, ground, .. } = projected;
+                        let (mut query, ground) = (std::mem::take(query), std::mem::take(ground));
+                        arch.dispatch(ProjectRow {
+                            cam,
+                            motion: &pair.motion,
+                            bases: &centre_soa,
+                            slope,
+                            y: y as f64,
+                            row: projected,
+                            truth: Some(RowTruth {
+                                vz: pair.vz,
+                                ground_below: self.world.ground && to.position.z < 0.0,
+                                ground: &ground,
+                                clear: &clear_planes,
+                                depth,
+                                ttc,
+                                flow_u: fu,
+                                flow_v: fv,
+                                valid,
+                                query: &mut query,
+                            }),
+                        });
+                        // The pixels the row kernel left to the occlusion query.
+                        for (x, (hit, id)) in hits.iter().zip(ids.iter_mut()).enumerate() {
+                            *id = self.id_of(hit);
+                            if !query[x] {
+                                continue;
                             }
-                            let ProjectedRow { query, ground, .. } = projected;
-                            let (mut query, ground) = (std::mem::take(query), std::mem::take(ground));
-                            arch.dispatch(ProjectRow {
-                                cam,
-                                motion: &pair.motion,
-                                bases: &centre_soa,
-                                slope,
-                                y: y as f64,
-                                row: projected,
-                                truth: Some(RowTruth {
-                                    vz: pair.vz,
-                                    ground_below: self.world.ground && to.position.z < 0.0,
-                                    ground: &ground,
-                                    clear: &clear_planes,
-                                    depth,
-                                    ttc,
-                                    flow_u: fu,
-                                    flow_v: fv,
-                                    valid,
-                                    query: &mut query,
-                                }),
-                            });
-                            // The pixels the row kernel left to the occlusion query.
-                            for (x, (hit, id)) in hits.iter().zip(ids.iter_mut()).enumerate() {
-                                *id = self.id_of(hit);
-                                if !query[x] {
-                                    continue;
-                                }
-                                let (qu, qv) = (projected.flow[0][x], projected.flow[1][x]);
-                                if pair.clear[x].clears_side(hit) {
-                                    // `FlowField::set`: a non-finite vector stays invalid.
-                                    if qu.is_finite() && qv.is_finite() {
-                                        (fu[x], fv[x], valid[x]) = (qu, qv, true);
-                                    }
-                                    continue;
-                                }
-                                let base = &centre_bases[x];
-                                let d = Vector3::new(base.x, base.y, base.z + slope);
+                            let (qu, qv) = (projected.flow[0][x], projected.flow[1][x]);
+                            if pair.clear[x].clears_side(hit) {
                                 // `FlowField::set`: a non-finite vector stays invalid.
-                                if self.visible_by_query(&pair.motion, &d, hit, &projected.get(x))
-                                    && qu.is_finite()
-                                    && qv.is_finite()
-                                {
+                                if qu.is_finite() && qv.is_finite() {
                                     (fu[x], fv[x], valid[x]) = (qu, qv, true);
                                 }
+                                continue;
                             }
-                            (projected.query, projected.ground) = (query, ground);
-                        },
-                    );
+                            let base = &centre_bases[x];
+                            let d = Vector3::new(base.x, base.y, base.z + slope);
+                            // `FlowField::set`: a non-finite vector stays invalid.
+                            if self.visible_by_query(&pair.motion, &d, hit, &projected.get(x))
+                                && qu.is_finite()
+                                && qv.is_finite()
+                            {
+                                (fu[x], fv[x], valid[x]) = (qu, qv, true);
+                            }
+                        }
+                        (projected.query, projected.ground) = (query, ground);
+                    };
+                let buffers = || (RowScratch::new(w), vec![Hit::SKY; w], ProjectedRow::new(w));
+                match gray {
+                    Some(gray) => {
+                        // Each row rounded as it is rendered: the float image is never stored.
+                        let mut rounded = std::mem::replace(gray, GrayImage::new(0, 0)).reuse(w, h);
+                        rounded
+                            .as_mut_slice()
+                            .par_chunks_mut(w)
+                            .zip(truth_rows)
+                            .enumerate()
+                            .for_each_init(
+                                || (buffers(), vec![0.0f32; w]),
+                                |(buffers, row), (y, (gray_out, truth_row))| {
+                                    row_with_truth(buffers, y, row, truth_row);
+                                    crate::scene::gray_row(row, gray_out);
+                                },
+                            );
+                        *gray = rounded;
+                    }
+                    None => {
+                        out.as_mut_slice()
+                            .par_chunks_mut(w)
+                            .zip(truth_rows)
+                            .enumerate()
+                            .for_each_init(buffers, |buffers, (y, (row, truth_row))| {
+                                row_with_truth(buffers, y, row, truth_row);
+                            });
+                    }
+                }
             }
             return Some(PairTruth {
                 flow,
@@ -1047,6 +1080,7 @@ impl FrontalScene {
                 }
             },
         );
+        round_into(out, gray);
         truth.map(|(to, state)| self.pair_truth(cam, pose, to, state))
     }
 
@@ -1214,7 +1248,7 @@ impl FrontalScene {
 
 impl Scene for FrontalScene {
     fn render(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: &mut ImageF32) {
-        self.render_with(cam, pose, samples, out, RenderPath::Columns, None, None);
+        self.render_with(cam, pose, samples, out, None, RenderPath::Columns, None, None);
     }
 
     fn render_with_truth(
@@ -1244,6 +1278,33 @@ impl Scene for FrontalScene {
             pose,
             samples,
             out,
+            None,
+            RenderPath::Columns,
+            next.map(|to| (to, state)),
+            spare,
+        )
+    }
+
+    /// The level camera's one pass rounds each row to 8 bits as it renders it (the image is
+    /// never stored as floats; `scratch` is left unused); the other paths render into
+    /// `scratch` and convert it.
+    fn render_gray_with_truth_reusing(
+        &self,
+        cam: &Intrinsics,
+        pose: &CameraPose,
+        next: Option<&CameraPose>,
+        state: &BodyState,
+        samples: usize,
+        gray: &mut GrayImage,
+        scratch: &mut ImageF32,
+        spare: Option<PairTruth>,
+    ) -> Option<PairTruth> {
+        self.render_with(
+            cam,
+            pose,
+            samples,
+            scratch,
+            Some(gray),
             RenderPath::Columns,
             next.map(|to| (to, state)),
             spare,
@@ -1651,6 +1712,27 @@ impl ColumnClear {
     }
 }
 
+/// The per-job row buffers of the level camera's one pass: the row's scratch, its centre hits
+/// and their projection to t+1.
+type RowBuffers = (RowScratch, Vec<Hit>, ProjectedRow);
+
+/// One row of the truth planes: flow u, v and validity, depth, TTC, obstacle ids.
+type TruthRow<'a> = (
+    (
+        (((&'a mut [f32], &'a mut [f32]), &'a mut [bool]), &'a mut [f32]),
+        &'a mut [f32],
+    ),
+    &'a mut [u16],
+);
+
+/// With `gray`, `image` rounded to 8 bits into it (resized) as the stream rounds it.
+fn round_into(image: &ImageF32, gray: Option<&mut GrayImage>) {
+    if let Some(gray) = gray {
+        let buffer = std::mem::replace(gray, GrayImage::new(0, 0));
+        *gray = crate::scene::to_gray_by_rows_into(image, buffer);
+    }
+}
+
 /// The truth planes of a `w` by `h` pair in the buffers of `spare` (an earlier pair's truth,
 /// any size) where it has them, else new: flow, depth, TTC and obstacle ids, holding whatever
 /// they held (the caller writes every value).
@@ -1869,6 +1951,46 @@ mod tests {
         }
     }
 
+    /// The 8-bit render (rows rounded as they are rendered on the one pass) equals the float
+    /// render rounded by the stream's conversion, with its truth, into dirty buffers of another
+    /// size, on the fused and fallback paths.
+    #[test]
+    fn gray_render_equals_the_rounded_float_render() {
+        for (kind, samples, rates) in [
+            (SceneKind::Trees, 4, false),
+            (SceneKind::Course, 1, false),
+            (SceneKind::Pole, 3, false),
+            (SceneKind::Trees, 4, true),
+        ] {
+            let (scene, cam, [from, to], state) = pair_of(kind, samples, rates);
+            let (w, h) = (cam.width, cam.height);
+            let mut image = ImageF32::new(w, h);
+            let want = scene.render_with_truth(&cam, &from, Some(&to), &state, samples, &mut image);
+            let want_gray = crate::scene::to_gray_by_rows(&image);
+            // Not flat: many grey levels.
+            let mut levels = want_gray.as_slice().to_vec();
+            levels.sort_unstable();
+            levels.dedup();
+            assert!(levels.len() > 20, "{kind}: {} levels", levels.len());
+            for next in [Some(&to), None] {
+                let mut gray = GrayImage::from_vec(w + 3, h, vec![77; (w + 3) * h]).unwrap();
+                let mut scratch = ImageF32::from_vec(w, h, vec![-3.0; w * h]).unwrap();
+                let got = scene.render_gray_with_truth_reusing(
+                    &cam,
+                    &from,
+                    next,
+                    &state,
+                    samples,
+                    &mut gray,
+                    &mut scratch,
+                    None,
+                );
+                assert_eq!(gray, want_gray, "{kind} {samples}");
+                assert_eq!(got, next.and(want.clone()), "{kind} {samples}");
+            }
+        }
+    }
+
     /// Shading all-ground and all-sky pixels from the row planes gives the pixel-by-pixel
     /// shading's image and truth, bit for bit, and such pixels are most of a trees frame.
     #[test]
@@ -1881,8 +2003,16 @@ mod tests {
             let (scene, cam, [from, to], state) = pair_of(kind, samples, false);
             let render = |path| {
                 let mut image = ImageF32::new(cam.width, cam.height);
-                let truth =
-                    scene.render_with(&cam, &from, samples, &mut image, path, Some((&to, &state)), None);
+                let truth = scene.render_with(
+                    &cam,
+                    &from,
+                    samples,
+                    &mut image,
+                    None,
+                    path,
+                    Some((&to, &state)),
+                    None,
+                );
                 (
                     image.as_slice().iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
                     truth,
