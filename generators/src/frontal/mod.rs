@@ -249,6 +249,12 @@ impl FrontalScene {
             centre: &level.by_slot[centre_slot],
             slopes,
             centre_slope,
+            uniform_z: level.uniform_z_by_slot[centre_slot].and_then(|zc| {
+                let zs: [Option<f64>; N] = std::array::from_fn(|i| level.uniform_z_by_slot[slots[i]]);
+                zs.iter()
+                    .all(Option::is_some)
+                    .then(|| (zs.map(|z| z.unwrap_or_default()), zc))
+            }),
             open_ground,
             uniform_shading: level.uniform_shading.then_some(UniformShading {
                 centre_xy: &level.centre_xy,
@@ -450,6 +456,8 @@ struct LevelRays<'a> {
     /// Per sub-column slot, over the image columns: the rays' down component at the principal
     /// row and the slope hull's ends ([`ColumnSpans::slope_hull`]), for [`classify_row`].
     by_slot: Vec<[Vec<f64>; 3]>,
+    /// Per slot, the down component of `by_slot` when every column has the same (bit for bit).
+    uniform_z_by_slot: Vec<Option<f64>>,
     /// The centre rays' north and east components, for [`classify_row`]'s shading planes.
     centre_xy: [Vec<f64>; 2],
     /// The centre rays' down component at the principal row when it is the same for all.
@@ -595,6 +603,10 @@ struct ClassifyRow<'a, const N: usize> {
     centre: &'a [Vec<f64>; 3],
     slopes: [f64; N],
     centre_slope: f64,
+    /// The down components of each sample's slot, then the centre's, when every column of the
+    /// slot shares it (the `planes`' first entries, a level camera's horizontal rays): the
+    /// row's rays then have one down component per sample, and the per-column loads go.
+    uniform_z: Option<([f64; N], f64)>,
     open_ground: bool,
     uniform_shading: Option<UniformShading<'a, N>>,
     classes: &'a mut RowClasses,
@@ -621,16 +633,43 @@ fn classify_row<const N: usize>(k: ClassifyRow<'_, N>) {
     let z: [&[f64]; N] = std::array::from_fn(|i| &k.planes[i][0][..w]);
     let lo: [&[f64]; N] = std::array::from_fn(|i| &k.planes[i][1][..w]);
     let hi: [&[f64]; N] = std::array::from_fn(|i| &k.planes[i][2][..w]);
-    for x in 0..w {
-        let sc = cz[x] + k.centre_slope;
+    // With shared down components, the rays' down components of the row (the same sums as
+    // below) and the horizon test, which is then the row's.
+    let row_rays = k.uniform_z.map(|(zs, zc)| {
+        let s: [f64; N] = std::array::from_fn(|i| zs[i] + k.slopes[i]);
+        let sc = zc + k.centre_slope;
         let centre_ground = open_ground & (sc > 0.0);
-        let mut all = !((sc > clo[x]) & (sc < chi[x]));
-        for i in 0..N {
-            let s = z[i][x] + k.slopes[i];
-            all &= !((s > lo[i][x]) & (s < hi[i][x])) & ((open_ground & (s > 0.0)) == centre_ground);
+        let one_side = s.iter().all(|&s| (open_ground & (s > 0.0)) == centre_ground);
+        (s, sc, centre_ground, one_side)
+    });
+    match row_rays {
+        Some((s, sc, centre_ground, one_side)) => {
+            if one_side {
+                for x in 0..w {
+                    let mut all = !((sc > clo[x]) & (sc < chi[x]));
+                    for i in 0..N {
+                        all &= !((s[i] > lo[i][x]) & (s[i] < hi[i][x]));
+                    }
+                    uniform[x] = all;
+                }
+            } else {
+                uniform.fill(false);
+            }
+            ground.fill(centre_ground);
         }
-        uniform[x] = all;
-        ground[x] = centre_ground;
+        None => {
+            for x in 0..w {
+                let sc = cz[x] + k.centre_slope;
+                let centre_ground = open_ground & (sc > 0.0);
+                let mut all = !((sc > clo[x]) & (sc < chi[x]));
+                for i in 0..N {
+                    let s = z[i][x] + k.slopes[i];
+                    all &= !((s > lo[i][x]) & (s < hi[i][x])) & ((open_ground & (s > 0.0)) == centre_ground);
+                }
+                uniform[x] = all;
+                ground[x] = centre_ground;
+            }
+        }
     }
     let Some(shading) = k.uniform_shading else {
         return;
@@ -642,14 +681,27 @@ fn classify_row<const N: usize>(k: ClassifyRow<'_, N>) {
         let lo: [&[f64]; N] = std::array::from_fn(|i| &shading.first_sides[i].lo[..w]);
         let hi: [&[f64]; N] = std::array::from_fn(|i| &shading.first_sides[i].hi[..w]);
         let index: [&[u32]; N] = std::array::from_fn(|i| &shading.first_sides[i].index[..w]);
-        for x in 0..w {
-            let sc = cz[x] + k.centre_slope;
-            let mut on = (sc > c_lo[x]) & (sc < c_hi[x]) & (c_index[x] != NO_SOLID);
-            for i in 0..N {
-                let s = z[i][x] + k.slopes[i];
-                on &= (s > lo[i][x]) & (s < hi[i][x]) & (index[i][x] == c_index[x]);
+        match row_rays {
+            Some((s, sc, ..)) => {
+                for x in 0..w {
+                    let mut on = (sc > c_lo[x]) & (sc < c_hi[x]) & (c_index[x] != NO_SOLID);
+                    for i in 0..N {
+                        on &= (s[i] > lo[i][x]) & (s[i] < hi[i][x]) & (index[i][x] == c_index[x]);
+                    }
+                    solid[x] = on;
+                }
             }
-            solid[x] = on;
+            None => {
+                for x in 0..w {
+                    let sc = cz[x] + k.centre_slope;
+                    let mut on = (sc > c_lo[x]) & (sc < c_hi[x]) & (c_index[x] != NO_SOLID);
+                    for i in 0..N {
+                        let s = z[i][x] + k.slopes[i];
+                        on &= (s > lo[i][x]) & (s < hi[i][x]) & (index[i][x] == c_index[x]);
+                    }
+                    solid[x] = on;
+                }
+            }
         }
     }
     // `FrontalScene::shade_level`'s ground and sky expressions (and nalgebra's norm: the
@@ -875,6 +927,14 @@ impl FrontalScene {
                             columns().map(|c| spans.slope_hull(c).0).collect(),
                             columns().map(|c| spans.slope_hull(c).1).collect(),
                         ]
+                    })
+                    .collect(),
+                uniform_z_by_slot: (0..slots)
+                    .map(|slot| {
+                        let downs = || (0..w).map(|x| bases[x * slots + slot].z);
+                        downs()
+                            .next()
+                            .filter(|&z| downs().all(|d| d.to_bits() == z.to_bits()))
                     })
                     .collect(),
                 centre_xy: [0, 1].map(|k| {
@@ -2213,15 +2273,28 @@ mod tests {
             .map(|slot| FirstSides::new(&spans, (0..w).map(|x| x * 3 + slot)))
             .collect();
         let centre_xy = [0, 1].map(|k| (0..w).map(|x| bases[x * 3 + 2][k]).collect::<Vec<f64>>());
+        // A level camera's sub-columns each share one down component (the shortcut is tested).
+        let shared = |slot: usize| {
+            let z = by_slot[slot][0][0];
+            by_slot[slot][0]
+                .iter()
+                .all(|d| d.to_bits() == z.to_bits())
+                .then_some(z)
+        };
+        let uniform_z = (shared(0).zip(shared(1)), shared(2));
+        let Some(((z0, z1), zc)) = uniform_z.0.zip(uniform_z.1) else {
+            panic!("the level camera's sub-columns share their down components")
+        };
         let (mut marked, mut solid_marked) = (0, 0);
         for y in 0..cam.height {
             let yf = y as f64;
-            let run = |classes: &mut RowClasses, dispatch: bool| {
+            let run_with = |classes: &mut RowClasses, dispatch: bool, shared_z: bool| {
                 let k = ClassifyRow::<4> {
                     planes: slots.map(|slot| &by_slot[slot]),
                     centre: &by_slot[2],
                     slopes: oys.map(|oy| slope(yf + oy)),
                     centre_slope: slope(yf),
+                    uniform_z: shared_z.then_some(([z0, z1, z0, z1], zc)),
                     open_ground: scene.world.ground && o.z < 0.0,
                     uniform_shading: Some(UniformShading {
                         first_sides: slots.map(|slot| &first_sides[slot]),
@@ -2240,12 +2313,16 @@ mod tests {
                 }
             };
             let (mut dispatched, mut plain) = (RowClasses::new(w), RowClasses::new(w));
-            run(&mut dispatched, true);
-            run(&mut plain, false);
-            assert_eq!(
-                (&dispatched.uniform, &dispatched.ground, &dispatched.solid),
-                (&plain.uniform, &plain.ground, &plain.solid)
-            );
+            run_with(&mut dispatched, true, true);
+            run_with(&mut plain, false, false);
+            let mut per_column = RowClasses::new(w);
+            run_with(&mut per_column, true, false);
+            for classes in [&dispatched, &per_column] {
+                assert_eq!(
+                    (&classes.uniform, &classes.ground, &classes.solid),
+                    (&plain.uniform, &plain.ground, &plain.solid)
+                );
+            }
             for x in 0..w {
                 let rays = slots.iter().zip(oys).map(|(&slot, oy)| (slot, slope(yf + oy)));
                 if plain.solid[x] {
