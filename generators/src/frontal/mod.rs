@@ -263,6 +263,7 @@ impl FrontalScene {
                 footprint_per_t: view.footprint_per_t,
                 first_sides: std::array::from_fn(|i| &level.first_sides[slots[i]]),
                 centre_first_side: &level.first_sides[centre_slot],
+                one_first_solid: &level.one_first_solid,
             }),
             classes,
         });
@@ -464,6 +465,8 @@ struct LevelRays<'a> {
     uniform_down: Option<f64>,
     /// Per sub-column slot, each column's nearest side span ([`ColumnSpans::first_side`]).
     first_sides: Vec<FirstSides>,
+    /// Per image column, [`one_first_solid`] of the samples' slots and the centre's.
+    one_first_solid: Vec<bool>,
     /// Per image column, the hit of the centre column's nearest side span (any value where
     /// there is none: it is read only for pixels inside the span).
     centre_first_hits: Vec<Hit>,
@@ -581,11 +584,27 @@ impl FirstSides {
     }
 }
 
+/// Per column: whether the centre slot's nearest side span is a solid's and every sample slot's
+/// (`sample_slots`) is of that solid ([`NO_SOLID`] never matches).
+fn one_first_solid(first_sides: &[FirstSides], sample_slots: &[usize], centre_slot: usize) -> Vec<bool> {
+    let centre = &first_sides[centre_slot].index;
+    (0..centre.len())
+        .map(|x| {
+            centre[x] != NO_SOLID
+                && sample_slots
+                    .iter()
+                    .all(|&slot| first_sides[slot].index[x] == centre[x])
+        })
+        .collect()
+}
+
 /// What [`classify_row`] needs to compute the shading planes of [`RowClasses`].
 struct UniformShading<'a, const N: usize> {
     /// The nearest side spans of each sample's slot, then the centre's.
     first_sides: [&'a FirstSides; N],
     centre_first_side: &'a FirstSides,
+    /// Per column, [`one_first_solid`] of the sample slots and the centre's.
+    one_first_solid: &'a [bool],
     centre_xy: &'a [Vec<f64>; 2],
     /// The down component every centre ray shares at the principal row, if they do (a level
     /// camera's rays are horizontal there).
@@ -677,16 +696,17 @@ fn classify_row<const N: usize>(k: ClassifyRow<'_, N>) {
     {
         let solid = &mut k.classes.solid[..w];
         let c = shading.centre_first_side;
-        let (c_lo, c_hi, c_index) = (&c.lo[..w], &c.hi[..w], &c.index[..w]);
+        let (c_lo, c_hi) = (&c.lo[..w], &c.hi[..w]);
+        // Whether the spans are of one solid does not depend on the row.
+        let one_solid = &shading.one_first_solid[..w];
         let lo: [&[f64]; N] = std::array::from_fn(|i| &shading.first_sides[i].lo[..w]);
         let hi: [&[f64]; N] = std::array::from_fn(|i| &shading.first_sides[i].hi[..w]);
-        let index: [&[u32]; N] = std::array::from_fn(|i| &shading.first_sides[i].index[..w]);
         match row_rays {
             Some((s, sc, ..)) => {
                 for x in 0..w {
-                    let mut on = (sc > c_lo[x]) & (sc < c_hi[x]) & (c_index[x] != NO_SOLID);
+                    let mut on = one_solid[x] & (sc > c_lo[x]) & (sc < c_hi[x]);
                     for i in 0..N {
-                        on &= (s[i] > lo[i][x]) & (s[i] < hi[i][x]) & (index[i][x] == c_index[x]);
+                        on &= (s[i] > lo[i][x]) & (s[i] < hi[i][x]);
                     }
                     solid[x] = on;
                 }
@@ -694,10 +714,10 @@ fn classify_row<const N: usize>(k: ClassifyRow<'_, N>) {
             None => {
                 for x in 0..w {
                     let sc = cz[x] + k.centre_slope;
-                    let mut on = (sc > c_lo[x]) & (sc < c_hi[x]) & (c_index[x] != NO_SOLID);
+                    let mut on = one_solid[x] & (sc > c_lo[x]) & (sc < c_hi[x]);
                     for i in 0..N {
                         let s = z[i][x] + k.slopes[i];
-                        on &= (s > lo[i][x]) & (s < hi[i][x]) & (index[i][x] == c_index[x]);
+                        on &= (s > lo[i][x]) & (s < hi[i][x]);
                     }
                     solid[x] = on;
                 }
@@ -910,7 +930,12 @@ impl FrontalScene {
         if let Some(spans) = &columns
             && matches!(offsets.len(), 1 | 4 | 9 | 16)
         {
+            let first_sides: Vec<FirstSides> = (0..slots)
+                .map(|slot| FirstSides::new(spans, (0..w).map(|x| x * slots + slot)))
+                .collect();
+            let centre_slot = slot_of[offsets.len()];
             let level = LevelRays {
+                one_first_solid: one_first_solid(&first_sides, &slot_of[..offsets.len()], centre_slot),
                 spans,
                 bases: &bases,
                 slots,
@@ -948,9 +973,7 @@ impl FrontalScene {
                         .next()
                         .filter(|&z| downs().all(|d| d.to_bits() == z.to_bits()))
                 },
-                first_sides: (0..slots)
-                    .map(|slot| FirstSides::new(spans, (0..w).map(|x| x * slots + slot)))
-                    .collect(),
+                first_sides,
                 centre_first_hits: (0..w)
                     .map(|x| {
                         spans
@@ -971,7 +994,6 @@ impl FrontalScene {
             };
             let h = cam.height;
             let index_to = AzimuthIndex::new(&self.world, &to.position);
-            let centre_slot = slot_of[offsets.len()];
             let pair = PairContext {
                 cam: *cam,
                 motion: PairMotion::new(cam, pose, to, &index_to),
@@ -2273,6 +2295,11 @@ mod tests {
             .map(|slot| FirstSides::new(&spans, (0..w).map(|x| x * 3 + slot)))
             .collect();
         let centre_xy = [0, 1].map(|k| (0..w).map(|x| bases[x * 3 + 2][k]).collect::<Vec<f64>>());
+        let one_solid = one_first_solid(&first_sides, &slots, 2);
+        assert!(
+            one_solid.iter().filter(|&&b| b).count() > w / 10,
+            "trunks in view"
+        );
         // A level camera's sub-columns each share one down component (the shortcut is tested).
         let shared = |slot: usize| {
             let z = by_slot[slot][0][0];
@@ -2299,6 +2326,7 @@ mod tests {
                     uniform_shading: Some(UniformShading {
                         first_sides: slots.map(|slot| &first_sides[slot]),
                         centre_first_side: &first_sides[2],
+                        one_first_solid: &one_solid,
                         centre_xy: &centre_xy,
                         uniform_down: None,
                         origin: o,
