@@ -267,6 +267,13 @@ impl FrontalScene {
             }),
             classes,
         });
+        // The planes sliced to the row's length, so indexing them by x needs no bounds checks.
+        let w = row.len();
+        let (solid, uniform, ground) = (&classes.solid[..w], &classes.uniform[..w], &classes.ground[..w]);
+        let (ground_t, sky_shade) = (&classes.ground_t[..w], &classes.sky[..w]);
+        let (tex_level, tex_frac) = (&classes.tex_level[..w], &classes.tex_frac[..w]);
+        let tex_uv: [&[f64]; 4] = std::array::from_fn(|k| &classes.tex_uv[k][..w]);
+        let centre_first_hits = &level.centre_first_hits[..w];
         for (x, px) in row.iter_mut().enumerate() {
             let first_column = x * level.slots;
             let ray = |slot: usize, slope: f64| {
@@ -276,29 +283,38 @@ impl FrontalScene {
             };
             // A pixel whose rays all miss the spans and fall on the same side of the horizon
             // is all ground or all sky: the trace's answer, without the trace.
-            if level.uniform_shading && classes.solid[x] {
+            if level.uniform_shading && solid[x] {
                 // Every ray of the pixel is inside its column's nearest side span, of one solid:
                 // the branch below would trace them all to it and shade the centre's hit.
                 let (centre_column, centre_d) = ray(centre_slot, centre_slope);
-                let hit = level.centre_first_hits[x];
+                let hit = centre_first_hits[x];
                 *px = self.shade_level(view, level.spans, centre_column, &centre_d, &hit, cursor);
                 if let Some(hits) = &mut centre_hits {
                     hits[x] = hit;
                 }
                 continue;
             }
-            if classes.uniform[x] && level.uniform_shading {
+            if uniform[x] && level.uniform_shading {
                 // The same values as the branch below, from the row's planes.
-                let hit = if classes.ground[x] {
-                    *px = self
-                        .textures
-                        .shade_at(GROUND_SURFACE, &classes.texel_coords(x), cursor);
+                let hit = if ground[x] {
+                    *px = self.textures.shade_at(
+                        GROUND_SURFACE,
+                        &texture::TexelCoords {
+                            level: tex_level[x],
+                            frac: tex_frac[x],
+                            u: tex_uv[0][x],
+                            v: tex_uv[1][x],
+                            u_floor: tex_uv[2][x],
+                            v_floor: tex_uv[3][x],
+                        },
+                        cursor,
+                    );
                     Hit {
-                        t: classes.ground_t[x],
+                        t: ground_t[x],
                         target: HitTarget::Ground,
                     }
                 } else {
-                    *px = classes.sky[x];
+                    *px = sky_shade[x];
                     Hit::SKY
                 };
                 if let Some(hits) = &mut centre_hits {
@@ -306,9 +322,9 @@ impl FrontalScene {
                 }
                 continue;
             }
-            if classes.uniform[x] {
+            if uniform[x] {
                 let (centre_column, centre_d) = ray(centre_slot, centre_slope);
-                let hit = if classes.ground[x] {
+                let hit = if ground[x] {
                     Hit {
                         t: -origin.z / centre_d.z,
                         target: HitTarget::Ground,
@@ -514,20 +530,6 @@ struct RowClasses {
     tex_level: Vec<u32>,
     tex_frac: Vec<f32>,
     tex_uv: [Vec<f64>; 4],
-}
-
-impl RowClasses {
-    #[inline(always)]
-    fn texel_coords(&self, x: usize) -> texture::TexelCoords {
-        texture::TexelCoords {
-            level: self.tex_level[x],
-            frac: self.tex_frac[x],
-            u: self.tex_uv[0][x],
-            v: self.tex_uv[1][x],
-            u_floor: self.tex_uv[2][x],
-            v_floor: self.tex_uv[3][x],
-        }
-    }
 }
 
 impl RowClasses {
