@@ -229,7 +229,7 @@ impl FrontalScene {
         y: usize,
         row: &mut [f32],
         scratch: &mut RowScratch,
-        mut centre_hits: Option<&mut [Hit]>,
+        centre_hits: Option<&mut [Hit]>,
     ) {
         let (cursor, classes) = (&mut scratch.cursor, &mut scratch.classes);
         let origin = &view.origin;
@@ -274,6 +274,7 @@ impl FrontalScene {
         let (tex_level, tex_frac) = (&classes.tex_level[..w], &classes.tex_frac[..w]);
         let tex_uv: [&[f64]; 4] = std::array::from_fn(|k| &classes.tex_uv[k][..w]);
         let centre_first_hits = &level.centre_first_hits[..w];
+        let mut centre_hits = centre_hits.map(|hits| &mut hits[..w]);
         for (x, px) in row.iter_mut().enumerate() {
             let first_column = x * level.slots;
             let ray = |slot: usize, slope: f64| {
@@ -1067,9 +1068,11 @@ impl FrontalScene {
                             }),
                         });
                         // The pixels the row kernel left to the occlusion query.
-                        for (x, (hit, id)) in hits.iter().zip(ids.iter_mut()).enumerate() {
+                        for (x, ((hit, id), &queried)) in
+                            hits.iter().zip(ids.iter_mut()).zip(query.iter()).enumerate()
+                        {
                             *id = self.id_of(hit);
-                            if !query[x] {
+                            if !queried {
                                 continue;
                             }
                             let (qu, qv) = (projected.flow[0][x], projected.flow[1][x]);
