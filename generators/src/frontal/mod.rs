@@ -35,7 +35,9 @@
 //! camera by a vectorised kernel (`project_row`, the same arithmetic as the per-pixel
 //! `project_to_next`), which also writes the row's depth and TTC and the flow of every pixel
 //! that needs no occlusion query (out of view, or one of the shortcuts below); the remaining
-//! pixels run the query one by one. The rows write the truth planes directly.
+//! pixels run the query one by one. The rows write the truth planes directly, every value of
+//! them (as every pixel of the image), so a stream's recycled buffers are refilled without
+//! zeroing ([`Scene::render_with_truth_reusing`]).
 //! - depth: the ray parameter of the nearest hit, the depth along the optical axis (the ray
 //!   direction is scaled to camera-z 1); infinite for the sky.
 //! - flow: the hit point P projected into the camera at t+1, minus the pixel; the sky (points
@@ -72,7 +74,9 @@ pub mod texture;
 use nalgebra::Vector3;
 use rayon::prelude::*;
 
-use datasets::{DepthMap, FlowField, FrameTruth, ImageF32, Intrinsics, PairTruth, Scenario, SequenceInfo};
+use datasets::{
+    DepthMap, FlowField, FrameTruth, GrayImage, ImageF32, Intrinsics, PairTruth, Scenario, SequenceInfo,
+};
 
 use crate::error::GenError;
 use crate::pose::{BodyState, CameraMount, CameraPose};
@@ -225,7 +229,7 @@ impl FrontalScene {
         y: usize,
         row: &mut [f32],
         scratch: &mut RowScratch,
-        mut centre_hits: Option<&mut [Hit]>,
+        centre_hits: Option<&mut [Hit]>,
     ) {
         let (cursor, classes) = (&mut scratch.cursor, &mut scratch.classes);
         let origin = &view.origin;
@@ -245,6 +249,12 @@ impl FrontalScene {
             centre: &level.by_slot[centre_slot],
             slopes,
             centre_slope,
+            uniform_z: level.uniform_z_by_slot[centre_slot].and_then(|zc| {
+                let zs: [Option<f64>; N] = std::array::from_fn(|i| level.uniform_z_by_slot[slots[i]]);
+                zs.iter()
+                    .all(Option::is_some)
+                    .then(|| (zs.map(|z| z.unwrap_or_default()), zc))
+            }),
             open_ground,
             uniform_shading: level.uniform_shading.then_some(UniformShading {
                 centre_xy: &level.centre_xy,
@@ -253,9 +263,18 @@ impl FrontalScene {
                 footprint_per_t: view.footprint_per_t,
                 first_sides: std::array::from_fn(|i| &level.first_sides[slots[i]]),
                 centre_first_side: &level.first_sides[centre_slot],
+                one_first_solid: &level.one_first_solid,
             }),
             classes,
         });
+        // The planes sliced to the row's length, so indexing them by x needs no bounds checks.
+        let w = row.len();
+        let (solid, uniform, ground) = (&classes.solid[..w], &classes.uniform[..w], &classes.ground[..w]);
+        let (ground_t, sky_shade) = (&classes.ground_t[..w], &classes.sky[..w]);
+        let (tex_level, tex_frac) = (&classes.tex_level[..w], &classes.tex_frac[..w]);
+        let tex_uv: [&[f64]; 4] = std::array::from_fn(|k| &classes.tex_uv[k][..w]);
+        let centre_first_hits = &level.centre_first_hits[..w];
+        let mut centre_hits = centre_hits.map(|hits| &mut hits[..w]);
         for (x, px) in row.iter_mut().enumerate() {
             let first_column = x * level.slots;
             let ray = |slot: usize, slope: f64| {
@@ -265,29 +284,38 @@ impl FrontalScene {
             };
             // A pixel whose rays all miss the spans and fall on the same side of the horizon
             // is all ground or all sky: the trace's answer, without the trace.
-            if level.uniform_shading && classes.solid[x] {
+            if level.uniform_shading && solid[x] {
                 // Every ray of the pixel is inside its column's nearest side span, of one solid:
                 // the branch below would trace them all to it and shade the centre's hit.
                 let (centre_column, centre_d) = ray(centre_slot, centre_slope);
-                let hit = level.centre_first_hits[x];
+                let hit = centre_first_hits[x];
                 *px = self.shade_level(view, level.spans, centre_column, &centre_d, &hit, cursor);
                 if let Some(hits) = &mut centre_hits {
                     hits[x] = hit;
                 }
                 continue;
             }
-            if classes.uniform[x] && level.uniform_shading {
+            if uniform[x] && level.uniform_shading {
                 // The same values as the branch below, from the row's planes.
-                let hit = if classes.ground[x] {
-                    *px = self
-                        .textures
-                        .shade_at(GROUND_SURFACE, &classes.texel_coords(x), cursor);
+                let hit = if ground[x] {
+                    *px = self.textures.shade_at(
+                        GROUND_SURFACE,
+                        &texture::TexelCoords {
+                            level: tex_level[x],
+                            frac: tex_frac[x],
+                            u: tex_uv[0][x],
+                            v: tex_uv[1][x],
+                            u_floor: tex_uv[2][x],
+                            v_floor: tex_uv[3][x],
+                        },
+                        cursor,
+                    );
                     Hit {
-                        t: classes.ground_t[x],
+                        t: ground_t[x],
                         target: HitTarget::Ground,
                     }
                 } else {
-                    *px = classes.sky[x];
+                    *px = sky_shade[x];
                     Hit::SKY
                 };
                 if let Some(hits) = &mut centre_hits {
@@ -295,9 +323,9 @@ impl FrontalScene {
                 }
                 continue;
             }
-            if classes.uniform[x] {
+            if uniform[x] {
                 let (centre_column, centre_d) = ray(centre_slot, centre_slope);
-                let hit = if classes.ground[x] {
+                let hit = if ground[x] {
                     Hit {
                         t: -origin.z / centre_d.z,
                         target: HitTarget::Ground,
@@ -446,12 +474,16 @@ struct LevelRays<'a> {
     /// Per sub-column slot, over the image columns: the rays' down component at the principal
     /// row and the slope hull's ends ([`ColumnSpans::slope_hull`]), for [`classify_row`].
     by_slot: Vec<[Vec<f64>; 3]>,
+    /// Per slot, the down component of `by_slot` when every column has the same (bit for bit).
+    uniform_z_by_slot: Vec<Option<f64>>,
     /// The centre rays' north and east components, for [`classify_row`]'s shading planes.
     centre_xy: [Vec<f64>; 2],
     /// The centre rays' down component at the principal row when it is the same for all.
     uniform_down: Option<f64>,
     /// Per sub-column slot, each column's nearest side span ([`ColumnSpans::first_side`]).
     first_sides: Vec<FirstSides>,
+    /// Per image column, [`one_first_solid`] of the samples' slots and the centre's.
+    one_first_solid: Vec<bool>,
     /// Per image column, the hit of the centre column's nearest side span (any value where
     /// there is none: it is read only for pixels inside the span).
     centre_first_hits: Vec<Hit>,
@@ -499,20 +531,6 @@ struct RowClasses {
     tex_level: Vec<u32>,
     tex_frac: Vec<f32>,
     tex_uv: [Vec<f64>; 4],
-}
-
-impl RowClasses {
-    #[inline(always)]
-    fn texel_coords(&self, x: usize) -> texture::TexelCoords {
-        texture::TexelCoords {
-            level: self.tex_level[x],
-            frac: self.tex_frac[x],
-            u: self.tex_uv[0][x],
-            v: self.tex_uv[1][x],
-            u_floor: self.tex_uv[2][x],
-            v_floor: self.tex_uv[3][x],
-        }
-    }
 }
 
 impl RowClasses {
@@ -569,11 +587,27 @@ impl FirstSides {
     }
 }
 
+/// Per column: whether the centre slot's nearest side span is a solid's and every sample slot's
+/// (`sample_slots`) is of that solid ([`NO_SOLID`] never matches).
+fn one_first_solid(first_sides: &[FirstSides], sample_slots: &[usize], centre_slot: usize) -> Vec<bool> {
+    let centre = &first_sides[centre_slot].index;
+    (0..centre.len())
+        .map(|x| {
+            centre[x] != NO_SOLID
+                && sample_slots
+                    .iter()
+                    .all(|&slot| first_sides[slot].index[x] == centre[x])
+        })
+        .collect()
+}
+
 /// What [`classify_row`] needs to compute the shading planes of [`RowClasses`].
 struct UniformShading<'a, const N: usize> {
     /// The nearest side spans of each sample's slot, then the centre's.
     first_sides: [&'a FirstSides; N],
     centre_first_side: &'a FirstSides,
+    /// Per column, [`one_first_solid`] of the sample slots and the centre's.
+    one_first_solid: &'a [bool],
     centre_xy: &'a [Vec<f64>; 2],
     /// The down component every centre ray shares at the principal row, if they do (a level
     /// camera's rays are horizontal there).
@@ -591,6 +625,10 @@ struct ClassifyRow<'a, const N: usize> {
     centre: &'a [Vec<f64>; 3],
     slopes: [f64; N],
     centre_slope: f64,
+    /// The down components of each sample's slot, then the centre's, when every column of the
+    /// slot shares it (the `planes`' first entries, a level camera's horizontal rays): the
+    /// row's rays then have one down component per sample, and the per-column loads go.
+    uniform_z: Option<([f64; N], f64)>,
     open_ground: bool,
     uniform_shading: Option<UniformShading<'a, N>>,
     classes: &'a mut RowClasses,
@@ -617,16 +655,43 @@ fn classify_row<const N: usize>(k: ClassifyRow<'_, N>) {
     let z: [&[f64]; N] = std::array::from_fn(|i| &k.planes[i][0][..w]);
     let lo: [&[f64]; N] = std::array::from_fn(|i| &k.planes[i][1][..w]);
     let hi: [&[f64]; N] = std::array::from_fn(|i| &k.planes[i][2][..w]);
-    for x in 0..w {
-        let sc = cz[x] + k.centre_slope;
+    // With shared down components, the rays' down components of the row (the same sums as
+    // below) and the horizon test, which is then the row's.
+    let row_rays = k.uniform_z.map(|(zs, zc)| {
+        let s: [f64; N] = std::array::from_fn(|i| zs[i] + k.slopes[i]);
+        let sc = zc + k.centre_slope;
         let centre_ground = open_ground & (sc > 0.0);
-        let mut all = !((sc > clo[x]) & (sc < chi[x]));
-        for i in 0..N {
-            let s = z[i][x] + k.slopes[i];
-            all &= !((s > lo[i][x]) & (s < hi[i][x])) & ((open_ground & (s > 0.0)) == centre_ground);
+        let one_side = s.iter().all(|&s| (open_ground & (s > 0.0)) == centre_ground);
+        (s, sc, centre_ground, one_side)
+    });
+    match row_rays {
+        Some((s, sc, centre_ground, one_side)) => {
+            if one_side {
+                for x in 0..w {
+                    let mut all = !((sc > clo[x]) & (sc < chi[x]));
+                    for i in 0..N {
+                        all &= !((s[i] > lo[i][x]) & (s[i] < hi[i][x]));
+                    }
+                    uniform[x] = all;
+                }
+            } else {
+                uniform.fill(false);
+            }
+            ground.fill(centre_ground);
         }
-        uniform[x] = all;
-        ground[x] = centre_ground;
+        None => {
+            for x in 0..w {
+                let sc = cz[x] + k.centre_slope;
+                let centre_ground = open_ground & (sc > 0.0);
+                let mut all = !((sc > clo[x]) & (sc < chi[x]));
+                for i in 0..N {
+                    let s = z[i][x] + k.slopes[i];
+                    all &= !((s > lo[i][x]) & (s < hi[i][x])) & ((open_ground & (s > 0.0)) == centre_ground);
+                }
+                uniform[x] = all;
+                ground[x] = centre_ground;
+            }
+        }
     }
     let Some(shading) = k.uniform_shading else {
         return;
@@ -634,18 +699,32 @@ fn classify_row<const N: usize>(k: ClassifyRow<'_, N>) {
     {
         let solid = &mut k.classes.solid[..w];
         let c = shading.centre_first_side;
-        let (c_lo, c_hi, c_index) = (&c.lo[..w], &c.hi[..w], &c.index[..w]);
+        let (c_lo, c_hi) = (&c.lo[..w], &c.hi[..w]);
+        // Whether the spans are of one solid does not depend on the row.
+        let one_solid = &shading.one_first_solid[..w];
         let lo: [&[f64]; N] = std::array::from_fn(|i| &shading.first_sides[i].lo[..w]);
         let hi: [&[f64]; N] = std::array::from_fn(|i| &shading.first_sides[i].hi[..w]);
-        let index: [&[u32]; N] = std::array::from_fn(|i| &shading.first_sides[i].index[..w]);
-        for x in 0..w {
-            let sc = cz[x] + k.centre_slope;
-            let mut on = (sc > c_lo[x]) & (sc < c_hi[x]) & (c_index[x] != NO_SOLID);
-            for i in 0..N {
-                let s = z[i][x] + k.slopes[i];
-                on &= (s > lo[i][x]) & (s < hi[i][x]) & (index[i][x] == c_index[x]);
+        match row_rays {
+            Some((s, sc, ..)) => {
+                for x in 0..w {
+                    let mut on = one_solid[x] & (sc > c_lo[x]) & (sc < c_hi[x]);
+                    for i in 0..N {
+                        on &= (s[i] > lo[i][x]) & (s[i] < hi[i][x]);
+                    }
+                    solid[x] = on;
+                }
             }
-            solid[x] = on;
+            None => {
+                for x in 0..w {
+                    let sc = cz[x] + k.centre_slope;
+                    let mut on = one_solid[x] & (sc > c_lo[x]) & (sc < c_hi[x]);
+                    for i in 0..N {
+                        let s = z[i][x] + k.slopes[i];
+                        on &= (s > lo[i][x]) & (s < hi[i][x]);
+                    }
+                    solid[x] = on;
+                }
+            }
         }
     }
     // `FrontalScene::shade_level`'s ground and sky expressions (and nalgebra's norm: the
@@ -783,20 +862,27 @@ impl FrontalScene {
     /// The image traced ray by ray through the azimuth index, without the level-camera column
     /// spans: the plain reference the fast path is tested against.
     pub fn render_per_ray(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: &mut ImageF32) {
-        self.render_with(cam, pose, samples, out, RenderPath::PerRay, None);
+        self.render_with(cam, pose, samples, out, None, RenderPath::PerRay, None, None);
     }
 
     /// The image, and with `truth` (the pose at t+1 and the state at t) the pair truth: for a
     /// level camera computed in the same pass from the image's centre rays (the truth's rays are
-    /// those rays), otherwise by [`Scene::pair_truth`] afterwards.
+    /// those rays), otherwise by [`Scene::pair_truth`] afterwards. The one pass writes every
+    /// truth value, so it fills the buffers of `spare` (an earlier pair's truth, any size)
+    /// when given, without zeroing them. With `gray` the image is rounded to 8 bits into it
+    /// (resized) as [`crate::scene::to_gray_by_rows`] rounds it; the one pass then rounds each
+    /// row as it renders it and leaves `out` unused, the others render into `out` and convert.
+    #[allow(clippy::too_many_arguments)]
     fn render_with(
         &self,
         cam: &Intrinsics,
         pose: &CameraPose,
         samples: usize,
         out: &mut ImageF32,
+        gray: Option<&mut GrayImage>,
         path: RenderPath,
         truth: Option<(&CameraPose, &BodyState)>,
+        spare: Option<PairTruth>,
     ) -> Option<PairTruth> {
         let index = AzimuthIndex::new(&self.world, &pose.position);
         let offsets = sample_offsets(samples);
@@ -847,7 +933,12 @@ impl FrontalScene {
         if let Some(spans) = &columns
             && matches!(offsets.len(), 1 | 4 | 9 | 16)
         {
+            let first_sides: Vec<FirstSides> = (0..slots)
+                .map(|slot| FirstSides::new(spans, (0..w).map(|x| x * slots + slot)))
+                .collect();
+            let centre_slot = slot_of[offsets.len()];
             let level = LevelRays {
+                one_first_solid: one_first_solid(&first_sides, &slot_of[..offsets.len()], centre_slot),
                 spans,
                 bases: &bases,
                 slots,
@@ -866,6 +957,14 @@ impl FrontalScene {
                         ]
                     })
                     .collect(),
+                uniform_z_by_slot: (0..slots)
+                    .map(|slot| {
+                        let downs = || (0..w).map(|x| bases[x * slots + slot].z);
+                        downs()
+                            .next()
+                            .filter(|&z| downs().all(|d| d.to_bits() == z.to_bits()))
+                    })
+                    .collect(),
                 centre_xy: [0, 1].map(|k| {
                     (0..w)
                         .map(|x| bases[x * slots + slot_of[offsets.len()]][k])
@@ -877,9 +976,7 @@ impl FrontalScene {
                         .next()
                         .filter(|&z| downs().all(|d| d.to_bits() == z.to_bits()))
                 },
-                first_sides: (0..slots)
-                    .map(|slot| FirstSides::new(spans, (0..w).map(|x| x * slots + slot)))
-                    .collect(),
+                first_sides,
                 centre_first_hits: (0..w)
                     .map(|x| {
                         spans
@@ -895,11 +992,11 @@ impl FrontalScene {
                     || RowScratch::new(w),
                     |scratch, (y, row)| self.render_level_row_n(&view, &level, y, row, scratch, None),
                 );
+                round_into(out, gray);
                 return None;
             };
             let h = cam.height;
             let index_to = AzimuthIndex::new(&self.world, &to.position);
-            let centre_slot = slot_of[offsets.len()];
             let pair = PairContext {
                 cam: *cam,
                 motion: PairMotion::new(cam, pose, to, &index_to),
@@ -916,97 +1013,127 @@ impl FrontalScene {
             let centre_soa = [0, 1, 2].map(|k| centre_bases.iter().map(|b| b[k]).collect::<Vec<f64>>());
             let arch = pulp::Arch::new();
             let clear_planes = ClearPlanes::new(&pair.clear);
-            // The truth planes are written from the rows directly (invalid vectors stay as
-            // `FlowField::new` made them: zero and invalid).
-            let n = w * h;
-            let mut flow = FlowField::new(w, h);
-            let (mut depth, mut ttc, mut ids) = (vec![0.0f32; n], vec![0.0f32; n], vec![0u16; n]);
+            // The truth planes are written from the rows directly, every value of them (the
+            // row kernel writes each pixel's flow, zero and invalid where the occlusion query
+            // decides, and the query overwrites it), so recycled buffers need no zeroing.
+            let (mut flow, mut depth, mut ttc, mut ids) = recycled_truth(spare, w, h);
             {
                 let (flow_u, flow_v, flow_valid) = flow.planes_mut();
                 let truth_rows = flow_u
                     .par_chunks_mut(w)
                     .zip(flow_v.par_chunks_mut(w))
                     .zip(flow_valid.par_chunks_mut(w))
-                    .zip(depth.par_chunks_mut(w))
-                    .zip(ttc.par_chunks_mut(w))
+                    .zip(depth.as_mut_slice().par_chunks_mut(w))
+                    .zip(ttc.as_mut_slice().par_chunks_mut(w))
                     .zip(ids.par_chunks_mut(w));
-                out.as_mut_slice()
-                    .par_chunks_mut(w)
-                    .zip(truth_rows)
-                    .enumerate()
-                    .for_each_init(
-                        || (RowScratch::new(w), vec![Hit::SKY; w], ProjectedRow::new(w)),
-                        |(scratch, hits, projected), (y, (row, (((((fu, fv), valid), depth), ttc), ids)))| {
-                            // The image row keeps its centre hits, then the truth's loops read
-                            // them: tight loops run faster than one holding everything (measured).
-                            self.render_level_row_n(&view, &level, y, row, scratch, Some(hits));
-                            let slope = down_per_v * ((y as f64 - cam.cy) / cam.fy);
-                            for ((t, ground), hit) in projected
-                                .t
-                                .iter_mut()
-                                .zip(projected.ground.iter_mut())
-                                .zip(hits.iter())
-                            {
-                                *t = hit.t;
-                                *ground = matches!(hit.target, HitTarget::Ground);
+                // One row of the image with its truth: the image row keeps its centre hits, then
+                // the truth's loops read them (tight loops run faster than one holding
+                // everything: measured).
+                let row_with_truth =
+                    |(scratch, hits, projected): &mut RowBuffers,
+                     y: usize,
+                     row: &mut [f32],
+                     (((((fu, fv), valid), depth), ttc), ids): TruthRow<'_>| {
+                        self.render_level_row_n(&view, &level, y, row, scratch, Some(hits));
+                        let slope = down_per_v * ((y as f64 - cam.cy) / cam.fy);
+                        for ((t, ground), hit) in projected
+                            .t
+                            .iter_mut()
+                            .zip(projected.ground.iter_mut())
+                            .zip(hits.iter())
+                        {
+                            *t = hit.t;
+                            *ground = matches!(hit.target, HitTarget::Ground);
+                        }
+                        let ProjectedRow { query, ground, .. } = projected;
+                        let (mut query, ground) = (std::mem::take(query), std::mem::take(ground));
+                        arch.dispatch(ProjectRow {
+                            cam,
+                            motion: &pair.motion,
+                            bases: &centre_soa,
+                            slope,
+                            y: y as f64,
+                            row: projected,
+                            truth: Some(RowTruth {
+                                vz: pair.vz,
+                                ground_below: self.world.ground && to.position.z < 0.0,
+                                ground: &ground,
+                                clear: &clear_planes,
+                                depth,
+                                ttc,
+                                flow_u: fu,
+                                flow_v: fv,
+                                valid,
+                                query: &mut query,
+                            }),
+                        });
+                        // The pixels the row kernel left to the occlusion query.
+                        for (x, ((hit, id), &queried)) in
+                            hits.iter().zip(ids.iter_mut()).zip(query.iter()).enumerate()
+                        {
+                            *id = self.id_of(hit);
+                            if !queried {
+                                continue;
                             }
-                            let ProjectedRow { query, ground, .. } = projected;
-                            let (mut query, ground) = (std::mem::take(query), std::mem::take(ground));
-                            arch.dispatch(ProjectRow {
-                                cam,
-                                motion: &pair.motion,
-                                bases: &centre_soa,
-                                slope,
-                                y: y as f64,
-                                row: projected,
-                                truth: Some(RowTruth {
-                                    vz: pair.vz,
-                                    ground_below: self.world.ground && to.position.z < 0.0,
-                                    ground: &ground,
-                                    clear: &clear_planes,
-                                    depth,
-                                    ttc,
-                                    flow_u: fu,
-                                    flow_v: fv,
-                                    valid,
-                                    query: &mut query,
-                                }),
-                            });
-                            // The pixels the row kernel left to the occlusion query.
-                            for (x, (hit, id)) in hits.iter().zip(ids.iter_mut()).enumerate() {
-                                *id = self.id_of(hit);
-                                if !query[x] {
-                                    continue;
-                                }
-                                let (qu, qv) = (projected.flow[0][x], projected.flow[1][x]);
-                                if pair.clear[x].clears_side(hit) {
-                                    // `FlowField::set`: a non-finite vector stays invalid.
-                                    if qu.is_finite() && qv.is_finite() {
-                                        (fu[x], fv[x], valid[x]) = (qu, qv, true);
-                                    }
-                                    continue;
-                                }
-                                let base = &centre_bases[x];
-                                let d = Vector3::new(base.x, base.y, base.z + slope);
+                            let (qu, qv) = (projected.flow[0][x], projected.flow[1][x]);
+                            if pair.clear[x].clears_side(hit) {
                                 // `FlowField::set`: a non-finite vector stays invalid.
-                                if self.visible_by_query(&pair.motion, &d, hit, &projected.get(x))
-                                    && qu.is_finite()
-                                    && qv.is_finite()
-                                {
+                                if qu.is_finite() && qv.is_finite() {
                                     (fu[x], fv[x], valid[x]) = (qu, qv, true);
                                 }
+                                continue;
                             }
-                            (projected.query, projected.ground) = (query, ground);
-                        },
-                    );
+                            let base = &centre_bases[x];
+                            let d = Vector3::new(base.x, base.y, base.z + slope);
+                            // `FlowField::set`: a non-finite vector stays invalid.
+                            if self.visible_by_query(&pair.motion, &d, hit, &projected.get(x))
+                                && qu.is_finite()
+                                && qv.is_finite()
+                            {
+                                (fu[x], fv[x], valid[x]) = (qu, qv, true);
+                            }
+                        }
+                        (projected.query, projected.ground) = (query, ground);
+                    };
+                let buffers = || (RowScratch::new(w), vec![Hit::SKY; w], ProjectedRow::new(w));
+                match gray {
+                    Some(gray) => {
+                        // Each row rounded as it is rendered: the float image is never stored.
+                        let mut rounded = std::mem::replace(gray, GrayImage::new(0, 0)).reuse(w, h);
+                        rounded
+                            .as_mut_slice()
+                            .par_chunks_mut(w)
+                            .zip(truth_rows)
+                            .enumerate()
+                            .for_each_init(
+                                || (buffers(), vec![0.0f32; w]),
+                                |(buffers, row), (y, (gray_out, truth_row))| {
+                                    row_with_truth(buffers, y, row, truth_row);
+                                    crate::scene::gray_row(row, gray_out);
+                                },
+                            );
+                        *gray = rounded;
+                    }
+                    None => {
+                        out.as_mut_slice()
+                            .par_chunks_mut(w)
+                            .zip(truth_rows)
+                            .enumerate()
+                            .for_each_init(buffers, |buffers, (y, (row, truth_row))| {
+                                row_with_truth(buffers, y, row, truth_row);
+                            });
+                    }
+                }
             }
             return Some(PairTruth {
                 flow,
-                depth: DepthMap::from_vec(w, h, depth).ok(),
-                ttc: ImageF32::from_vec(w, h, ttc).ok(),
+                depth: Some(depth),
+                ttc: Some(ttc),
                 obstacle_ids: Some(ids),
             });
         }
+        // The per-pixel truth below builds its own planes.
+        drop(spare);
         out.as_mut_slice().par_chunks_mut(w).enumerate().for_each_init(
             TileCursor::default,
             |cursor, (y, row)| {
@@ -1040,6 +1167,7 @@ impl FrontalScene {
                 }
             },
         );
+        round_into(out, gray);
         truth.map(|(to, state)| self.pair_truth(cam, pose, to, state))
     }
 
@@ -1207,7 +1335,7 @@ impl FrontalScene {
 
 impl Scene for FrontalScene {
     fn render(&self, cam: &Intrinsics, pose: &CameraPose, samples: usize, out: &mut ImageF32) {
-        self.render_with(cam, pose, samples, out, RenderPath::Columns, None);
+        self.render_with(cam, pose, samples, out, None, RenderPath::Columns, None, None);
     }
 
     fn render_with_truth(
@@ -1219,14 +1347,60 @@ impl Scene for FrontalScene {
         samples: usize,
         out: &mut ImageF32,
     ) -> Option<PairTruth> {
+        self.render_with_truth_reusing(cam, pose, next, state, samples, out, None)
+    }
+
+    fn render_with_truth_reusing(
+        &self,
+        cam: &Intrinsics,
+        pose: &CameraPose,
+        next: Option<&CameraPose>,
+        state: &BodyState,
+        samples: usize,
+        out: &mut ImageF32,
+        spare: Option<PairTruth>,
+    ) -> Option<PairTruth> {
         self.render_with(
             cam,
             pose,
             samples,
             out,
+            None,
             RenderPath::Columns,
             next.map(|to| (to, state)),
+            spare,
         )
+    }
+
+    /// The level camera's one pass rounds each row to 8 bits as it renders it (the image is
+    /// never stored as floats; `scratch` is left unused); the other paths render into
+    /// `scratch` and convert it.
+    fn render_gray_with_truth_reusing(
+        &self,
+        cam: &Intrinsics,
+        pose: &CameraPose,
+        next: Option<&CameraPose>,
+        state: &BodyState,
+        samples: usize,
+        gray: &mut GrayImage,
+        scratch: &mut ImageF32,
+        spare: Option<PairTruth>,
+    ) -> Option<PairTruth> {
+        self.render_with(
+            cam,
+            pose,
+            samples,
+            scratch,
+            Some(gray),
+            RenderPath::Columns,
+            next.map(|to| (to, state)),
+            spare,
+        )
+    }
+
+    /// Every path writes each pixel of the image (the level rows and the per-ray loop alike).
+    fn render_overwrites_every_pixel(&self) -> bool {
+        true
     }
 
     fn pair_truth(
@@ -1421,7 +1595,7 @@ struct ProjectRow<'a> {
 /// [`FrontalScene::flow_if_visible`] finds visible or hidden without an occlusion query (out of
 /// view; the sky behind the ground or in a column's unblocked slopes; ground points inside
 /// their column's clear radius). `query` marks the pixels left to the occlusion query, whose
-/// flow planes stay as given (zero and invalid).
+/// flow it writes zero and invalid (the query overwrites the visible ones).
 struct RowTruth<'a> {
     /// The camera's velocity along its optical axis at t.
     vz: f64,
@@ -1625,6 +1799,52 @@ impl ColumnClear {
     }
 }
 
+/// The per-job row buffers of the level camera's one pass: the row's scratch, its centre hits
+/// and their projection to t+1.
+type RowBuffers = (RowScratch, Vec<Hit>, ProjectedRow);
+
+/// One row of the truth planes: flow u, v and validity, depth, TTC, obstacle ids.
+type TruthRow<'a> = (
+    (
+        (((&'a mut [f32], &'a mut [f32]), &'a mut [bool]), &'a mut [f32]),
+        &'a mut [f32],
+    ),
+    &'a mut [u16],
+);
+
+/// With `gray`, `image` rounded to 8 bits into it (resized) as the stream rounds it.
+fn round_into(image: &ImageF32, gray: Option<&mut GrayImage>) {
+    if let Some(gray) = gray {
+        let buffer = std::mem::replace(gray, GrayImage::new(0, 0));
+        *gray = crate::scene::to_gray_by_rows_into(image, buffer);
+    }
+}
+
+/// The truth planes of a `w` by `h` pair in the buffers of `spare` (an earlier pair's truth,
+/// any size) where it has them, else new: flow, depth, TTC and obstacle ids, holding whatever
+/// they held (the caller writes every value).
+fn recycled_truth(spare: Option<PairTruth>, w: usize, h: usize) -> (FlowField, DepthMap, ImageF32, Vec<u16>) {
+    let PairTruth {
+        flow,
+        depth,
+        ttc,
+        obstacle_ids,
+    } = spare.unwrap_or_else(|| PairTruth {
+        flow: FlowField::new(0, 0),
+        depth: None,
+        ttc: None,
+        obstacle_ids: None,
+    });
+    let mut ids = obstacle_ids.unwrap_or_default();
+    ids.resize(w * h, 0);
+    (
+        flow.reuse(w, h),
+        depth.map_or_else(|| DepthMap::new(w, h), |d| d.reuse(w, h)),
+        ttc.map_or_else(|| ImageF32::new(w, h), |t| t.reuse(w, h)),
+        ids,
+    )
+}
+
 /// The truth planes of per-pixel truths (row-major, `w` by `h`): the plain path's
 /// ([`FrontalScene::pair_truth_with`]); the level camera's one pass writes the planes from its
 /// rows directly.
@@ -1767,6 +1987,97 @@ mod tests {
         assert_eq!(fused_runs, 5);
     }
 
+    /// Rendering into dirty recycled buffers (another frame's values, then garbage; larger and
+    /// smaller than the camera) gives the fresh render's image and truth, bit for bit: every
+    /// pixel of the image and every truth value is written, on the fused and fallback paths.
+    #[test]
+    fn recycled_buffers_give_the_fresh_render() {
+        for (kind, samples, rates) in [
+            (SceneKind::Trees, 4, false),
+            (SceneKind::Course, 9, false),
+            (SceneKind::Pole, 3, false),
+            (SceneKind::Trees, 4, true),
+        ] {
+            let (scene, cam, [from, to], state) = pair_of(kind, samples, rates);
+            assert!(scene.render_overwrites_every_pixel());
+            let (w, h) = (cam.width, cam.height);
+            let mut want_image = ImageF32::new(w, h);
+            let want = scene.render_with_truth(&cam, &from, Some(&to), &state, samples, &mut want_image);
+            let bits = |im: &ImageF32| im.as_slice().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            for (dw, dh) in [(w + 7, h + 3), (w / 2, h - 5)] {
+                // Garbage no render produces: a value left unwritten shows.
+                let dirty = |v: f32| ImageF32::from_vec(dw, dh, vec![v; dw * dh]).unwrap();
+                let spare = PairTruth {
+                    flow: FlowField::uniform(dw, dh, 123.0, -45.0),
+                    depth: Some(DepthMap::from_vec(dw, dh, vec![-7.0; dw * dh]).unwrap()),
+                    ttc: Some(dirty(-9.0)),
+                    obstacle_ids: Some(vec![999; dw * dh]),
+                };
+                let mut image = dirty(-1.0).reuse(w, h);
+                let got = scene.render_with_truth_reusing(
+                    &cam,
+                    &from,
+                    Some(&to),
+                    &state,
+                    samples,
+                    &mut image,
+                    Some(spare),
+                );
+                assert_eq!(bits(&image), bits(&want_image), "{kind} {samples} {dw}x{dh}");
+                assert_eq!(got, want, "{kind} {samples} {dw}x{dh}");
+            }
+            // Recycling a real frame's truth: the later pair rendered into the earlier's buffers.
+            let mut image = want_image.clone();
+            let again =
+                scene.render_with_truth_reusing(&cam, &to, Some(&from), &state, samples, &mut image, want);
+            let mut fresh_image = ImageF32::new(w, h);
+            let fresh = scene.render_with_truth(&cam, &to, Some(&from), &state, samples, &mut fresh_image);
+            assert_ne!(bits(&fresh_image), bits(&want_image), "{kind}: the frames differ");
+            assert_eq!(bits(&image), bits(&fresh_image), "{kind} {samples}");
+            assert_eq!(again, fresh, "{kind} {samples}");
+        }
+    }
+
+    /// The 8-bit render (rows rounded as they are rendered on the one pass) equals the float
+    /// render rounded by the stream's conversion, with its truth, into dirty buffers of another
+    /// size, on the fused and fallback paths.
+    #[test]
+    fn gray_render_equals_the_rounded_float_render() {
+        for (kind, samples, rates) in [
+            (SceneKind::Trees, 4, false),
+            (SceneKind::Course, 1, false),
+            (SceneKind::Pole, 3, false),
+            (SceneKind::Trees, 4, true),
+        ] {
+            let (scene, cam, [from, to], state) = pair_of(kind, samples, rates);
+            let (w, h) = (cam.width, cam.height);
+            let mut image = ImageF32::new(w, h);
+            let want = scene.render_with_truth(&cam, &from, Some(&to), &state, samples, &mut image);
+            let want_gray = crate::scene::to_gray_by_rows(&image);
+            // Not flat: many grey levels.
+            let mut levels = want_gray.as_slice().to_vec();
+            levels.sort_unstable();
+            levels.dedup();
+            assert!(levels.len() > 20, "{kind}: {} levels", levels.len());
+            for next in [Some(&to), None] {
+                let mut gray = GrayImage::from_vec(w + 3, h, vec![77; (w + 3) * h]).unwrap();
+                let mut scratch = ImageF32::from_vec(w, h, vec![-3.0; w * h]).unwrap();
+                let got = scene.render_gray_with_truth_reusing(
+                    &cam,
+                    &from,
+                    next,
+                    &state,
+                    samples,
+                    &mut gray,
+                    &mut scratch,
+                    None,
+                );
+                assert_eq!(gray, want_gray, "{kind} {samples}");
+                assert_eq!(got, next.and(want.clone()), "{kind} {samples}");
+            }
+        }
+    }
+
     /// Shading all-ground and all-sky pixels from the row planes gives the pixel-by-pixel
     /// shading's image and truth, bit for bit, and such pixels are most of a trees frame.
     #[test]
@@ -1779,7 +2090,16 @@ mod tests {
             let (scene, cam, [from, to], state) = pair_of(kind, samples, false);
             let render = |path| {
                 let mut image = ImageF32::new(cam.width, cam.height);
-                let truth = scene.render_with(&cam, &from, samples, &mut image, path, Some((&to, &state)));
+                let truth = scene.render_with(
+                    &cam,
+                    &from,
+                    samples,
+                    &mut image,
+                    None,
+                    path,
+                    Some((&to, &state)),
+                    None,
+                );
                 (
                     image.as_slice().iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
                     truth,
@@ -1980,19 +2300,38 @@ mod tests {
             .map(|slot| FirstSides::new(&spans, (0..w).map(|x| x * 3 + slot)))
             .collect();
         let centre_xy = [0, 1].map(|k| (0..w).map(|x| bases[x * 3 + 2][k]).collect::<Vec<f64>>());
+        let one_solid = one_first_solid(&first_sides, &slots, 2);
+        assert!(
+            one_solid.iter().filter(|&&b| b).count() > w / 10,
+            "trunks in view"
+        );
+        // A level camera's sub-columns each share one down component (the shortcut is tested).
+        let shared = |slot: usize| {
+            let z = by_slot[slot][0][0];
+            by_slot[slot][0]
+                .iter()
+                .all(|d| d.to_bits() == z.to_bits())
+                .then_some(z)
+        };
+        let uniform_z = (shared(0).zip(shared(1)), shared(2));
+        let Some(((z0, z1), zc)) = uniform_z.0.zip(uniform_z.1) else {
+            panic!("the level camera's sub-columns share their down components")
+        };
         let (mut marked, mut solid_marked) = (0, 0);
         for y in 0..cam.height {
             let yf = y as f64;
-            let run = |classes: &mut RowClasses, dispatch: bool| {
+            let run_with = |classes: &mut RowClasses, dispatch: bool, shared_z: bool| {
                 let k = ClassifyRow::<4> {
                     planes: slots.map(|slot| &by_slot[slot]),
                     centre: &by_slot[2],
                     slopes: oys.map(|oy| slope(yf + oy)),
                     centre_slope: slope(yf),
+                    uniform_z: shared_z.then_some(([z0, z1, z0, z1], zc)),
                     open_ground: scene.world.ground && o.z < 0.0,
                     uniform_shading: Some(UniformShading {
                         first_sides: slots.map(|slot| &first_sides[slot]),
                         centre_first_side: &first_sides[2],
+                        one_first_solid: &one_solid,
                         centre_xy: &centre_xy,
                         uniform_down: None,
                         origin: o,
@@ -2007,12 +2346,16 @@ mod tests {
                 }
             };
             let (mut dispatched, mut plain) = (RowClasses::new(w), RowClasses::new(w));
-            run(&mut dispatched, true);
-            run(&mut plain, false);
-            assert_eq!(
-                (&dispatched.uniform, &dispatched.ground, &dispatched.solid),
-                (&plain.uniform, &plain.ground, &plain.solid)
-            );
+            run_with(&mut dispatched, true, true);
+            run_with(&mut plain, false, false);
+            let mut per_column = RowClasses::new(w);
+            run_with(&mut per_column, true, false);
+            for classes in [&dispatched, &per_column] {
+                assert_eq!(
+                    (&classes.uniform, &classes.ground, &classes.solid),
+                    (&plain.uniform, &plain.ground, &plain.solid)
+                );
+            }
             for x in 0..w {
                 let rays = slots.iter().zip(oys).map(|(&slot, oy)| (slot, slope(yf + oy)));
                 if plain.solid[x] {
