@@ -505,8 +505,8 @@ mod tests {
     use datasets::SceneKind;
 
     /// A stream handed back its frames gives the same frames, bit for bit, as rendering each
-    /// afresh: for a ground scene (whose buffers are refilled without zeroing) and a frontal
-    /// one (zeroed buffers), including the last frame (no pair truth to reuse or make).
+    /// afresh: for a ground scene and a frontal one (both refill the recycled buffers without
+    /// zeroing), including the last frame (no pair truth to reuse or make).
     #[test]
     fn recycled_frames_equal_fresh_ones() {
         for scene in [SceneKind::Forest, SceneKind::Wall] {
