@@ -10,8 +10,8 @@
 //! - Forward camera: camera z = body x, camera x = body y, camera y = body z.
 //!
 //! Motion with constant body velocity and constant body rates has a closed form:
-//! R(t) = R0 exp(t [w]x) and p(t) = p0 + R0 (t I + (1 - cos wt)/w^2 K + (t - sin(wt)/w)/w^2 K^2) v_b
-//! with K = [w]x, which the truth uses so that it is exact at every frame.
+//! R(t) = R0 exp(t \[w\]x) and p(t) = p0 + R0 (t I + (1 - cos wt)/w^2 K + (t - sin(wt)/w)/w^2 K^2) v_b
+//! with K = \[w\]x, which the truth uses so that it is exact at every frame.
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
@@ -29,7 +29,7 @@ pub fn euler_from_rotation(r: &Matrix3<f64>) -> (f64, f64, f64) {
     Rotation3::from_matrix_unchecked(*r).euler_angles()
 }
 
-/// The cross-product matrix [w]x.
+/// The cross-product matrix \[w\]x.
 #[must_use]
 pub fn skew(w: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -w.z, w.y, w.z, 0.0, -w.x, -w.y, w.x, 0.0)
