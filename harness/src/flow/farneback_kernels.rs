@@ -20,12 +20,11 @@
 //! Conventions: images are row-major f32; an expansion is one [`Coeffs`] per pixel in OpenCV's
 //! channel order `[r3, r2, r5, r4, r6, 0, 0, 0]` (see `farneback.rs`).
 
-use std::sync::{Mutex, PoisonError};
-
 use datasets::ImageF32;
 use rayon::prelude::*;
 
 use crate::imgproc::filter::{BorderMode, border_index};
+use crate::imgproc::pool::Pool;
 
 /// One pixel's expansion, padded to 8 lanes (two 4-lane vectors).
 pub(crate) type Coeffs = [f32; 8];
@@ -33,11 +32,24 @@ pub(crate) type Coeffs = [f32; 8];
 /// Large buffers kept for the next call. A fresh allocation of tens of megabytes costs a page
 /// fault per 4 KiB on first touch (measured: about 12 % of the CPU time of a 1280x720 flow);
 /// a recycled one does not. A buffer is handed out either zeroed or to a kernel that writes
-/// every value of it, so results never depend on what it held (tested).
-#[derive(Debug, Default)]
+/// every value of it, so results never depend on what it held (tested). Per method (freed
+/// with it), with no byte bound: a 1280x720 call holds about 60 MB of expansions.
+#[derive(Debug)]
 pub(crate) struct BufferPool {
-    floats: Mutex<Vec<Vec<f32>>>,
-    coeffs: Mutex<Vec<Vec<Coeffs>>>,
+    floats: Pool<f32>,
+    coeffs: Pool<Coeffs>,
+}
+
+/// Buffers kept per kind (a flow call uses about a dozen at once).
+const POOL_KEEP: usize = 24;
+
+impl Default for BufferPool {
+    fn default() -> Self {
+        Self {
+            floats: Pool::new(POOL_KEEP, usize::MAX),
+            coeffs: Pool::new(POOL_KEEP, usize::MAX),
+        }
+    }
 }
 
 impl Clone for BufferPool {
@@ -47,59 +59,28 @@ impl Clone for BufferPool {
     }
 }
 
-/// Buffers kept per kind (a flow call uses about a dozen at once).
-const POOL_KEEP: usize = 24;
-
-/// Takes the smallest kept buffer that holds `len` values (else the largest), resized to
-/// `len`: all zeros if `zeroed`, else only the values beyond its old length are (the caller
-/// overwrites every value).
-fn take<T: Copy>(pool: &Mutex<Vec<Vec<T>>>, len: usize, zero: T, zeroed: bool) -> Vec<T> {
-    let mut kept = pool.lock().unwrap_or_else(PoisonError::into_inner);
-    let fits = |v: &Vec<T>| v.capacity() >= len;
-    let pick = (0..kept.len())
-        .filter(|&i| fits(&kept[i]))
-        .min_by_key(|&i| kept[i].capacity())
-        .or_else(|| (0..kept.len()).max_by_key(|&i| kept[i].capacity()));
-    let mut v = pick.map(|i| kept.swap_remove(i)).unwrap_or_default();
-    drop(kept);
-    if zeroed {
-        v.clear();
-    } else {
-        v.truncate(len);
-    }
-    v.resize(len, zero);
-    v
-}
-
-fn give<T>(pool: &Mutex<Vec<Vec<T>>>, v: Vec<T>) {
-    let mut kept = pool.lock().unwrap_or_else(PoisonError::into_inner);
-    if kept.len() < POOL_KEEP {
-        kept.push(v);
-    }
-}
-
 impl BufferPool {
     /// `len` zeros.
     pub(crate) fn zeros(&self, len: usize) -> Vec<f32> {
-        take(&self.floats, len, 0.0, true)
+        self.floats.zeros(len)
     }
 
     /// `len` floats for a caller that writes every one (their values are unspecified).
     pub(crate) fn floats_to_overwrite(&self, len: usize) -> Vec<f32> {
-        take(&self.floats, len, 0.0, false)
+        self.floats.take(len)
     }
 
     /// `len` expansions for a caller that writes every one.
     pub(crate) fn coeffs_to_overwrite(&self, len: usize) -> Vec<Coeffs> {
-        take(&self.coeffs, len, [0.0; 8], false)
+        self.coeffs.take(len)
     }
 
     pub(crate) fn recycle_floats(&self, v: Vec<f32>) {
-        give(&self.floats, v);
+        self.floats.give(v);
     }
 
     pub(crate) fn recycle_coeffs(&self, v: Vec<Coeffs>) {
-        give(&self.coeffs, v);
+        self.coeffs.give(v);
     }
 }
 

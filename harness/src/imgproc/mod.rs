@@ -6,7 +6,7 @@
 //! - [`resize`]: bilinear resampling (`INTER_LINEAR`) and whole-factor area reduction.
 //! - [`pyramid`]: `pyrDown` and Gaussian pyramids.
 //! - [`gradient`]: 3x3 Sobel and Scharr derivatives.
-//! - `pool`: process-wide pools of plane buffers reused across calls.
+//! - `pool`: bounded pools of plane buffers reused across calls (process-wide or per method).
 
 pub mod filter;
 pub mod gradient;
