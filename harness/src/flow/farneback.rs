@@ -69,7 +69,7 @@ use crate::error::MethodError;
 #[cfg(test)]
 use crate::flow::farneback_kernels::{BAND_ROWS, BORDER_WEIGHTS, solve_scaled};
 use crate::flow::farneback_kernels::{
-    BufferPool, Coeffs, PolyExpandRow, PolyRowScratch, PolyTaps, UpdateMatricesRow, UpdateScratch,
+    BufferPool, Coeffs, PolyExpandRow, PolyRowScratch, PolyTaps, RowSimd, UpdateMatricesRow, UpdateScratch,
     blurred_level, solve, update_flow_box, upscale_flow,
 };
 use crate::flow::registry::{MethodKind, MethodSpec, ParamSpec};
@@ -359,11 +359,11 @@ fn poly_expand(src: &ImageF32, k: &PolyKernels, pool: &BufferPool) -> LevelExpan
     let taps = k.taps();
     let rows = coeffs.par_chunks_mut(w).enumerate();
     // The fixed-size rows through pulp (AVX2 where present; the same arithmetic on every path).
-    let arch = pulp::Arch::new();
+    let simd = RowSimd::new();
     let taps = &taps;
     match k.n {
         3 => rows.for_each_init(PolyRowScratch::default, |scratch, (y, out)| {
-            arch.dispatch(PolyExpandRow::<3> {
+            simd.run(PolyExpandRow::<3> {
                 src,
                 taps,
                 y,
@@ -372,7 +372,7 @@ fn poly_expand(src: &ImageF32, k: &PolyKernels, pool: &BufferPool) -> LevelExpan
             });
         }),
         5 => rows.for_each_init(PolyRowScratch::default, |scratch, (y, out)| {
-            arch.dispatch(PolyExpandRow::<5> {
+            simd.run(PolyExpandRow::<5> {
                 src,
                 taps,
                 y,
@@ -381,7 +381,7 @@ fn poly_expand(src: &ImageF32, k: &PolyKernels, pool: &BufferPool) -> LevelExpan
             });
         }),
         7 => rows.for_each_init(PolyRowScratch::default, |scratch, (y, out)| {
-            arch.dispatch(PolyExpandRow::<7> {
+            simd.run(PolyExpandRow::<7> {
                 src,
                 taps,
                 y,
@@ -587,11 +587,11 @@ fn update_matrices_row(r0: &LevelExpansion, r1: &LevelExpansion, flow: &[f32], y
 fn update_matrices(r0: &LevelExpansion, r1: &LevelExpansion, flow: &[f32], m: &mut [f32]) {
     let w = r0.width;
     let size = (r0.width, r0.height);
-    let arch = pulp::Arch::new();
+    let simd = RowSimd::new();
     m.par_chunks_mut(w * 5)
         .enumerate()
         .for_each_init(UpdateScratch::default, |scratch, (y, m_row)| {
-            arch.dispatch(UpdateMatricesRow {
+            simd.run(UpdateMatricesRow {
                 c0: &r0.coeffs,
                 c1: &r1.coeffs,
                 size,
@@ -605,7 +605,8 @@ fn update_matrices(r0: &LevelExpansion, r1: &LevelExpansion, flow: &[f32], m: &m
 
 /// `FarnebackUpdateFlow_Blur` without the interleaved matrix update: box-average the normal
 /// equations (interleaved, 5 per pixel) over `winsize` and solve for the flow. The plain
-/// version of `farneback_kernels::update_flow_box`, for tests.
+/// version of `farneback_kernels::update_flow_box` (which computes the equations too), for
+/// tests.
 #[cfg(test)]
 fn update_flow_box_plain(m: &[f32], w: usize, h: usize, winsize: usize, flow: &mut [f32]) {
     let r = winsize / 2;
@@ -872,7 +873,14 @@ impl Farneback {
         let mut flow: Vec<f32> = Vec::new();
         let mut flow_size = (0, 0);
         let finest = prev.levels.first().map_or(0, |l| l.width * l.height);
-        let mut m = self.pool.floats_to_overwrite(finest * 5);
+        // The Gaussian window reads frame-sized normal equations; the box window computes
+        // them row by row (`update_flow_box`).
+        let mut m = if p.gaussian {
+            self.pool.floats_to_overwrite(finest * 5)
+        } else {
+            Vec::new()
+        };
+        let groups = rayon::current_num_threads();
         for (r0, r1) in prev.levels.iter().zip(&next.levels).rev() {
             let (w, h) = (r0.width, r0.height);
             if flow.is_empty() {
@@ -882,18 +890,32 @@ impl Farneback {
                 self.pool.recycle_floats(std::mem::replace(&mut flow, finer));
             }
             flow_size = (w, h);
-            // Every value is written by `update_matrices` before it is read.
-            let m = &mut m[..w * h * 5];
-            update_matrices(r0, r1, &flow, m);
-            for i in 0..p.iterations {
-                if p.gaussian {
+            if p.gaussian {
+                // Every value is written by `update_matrices` before it is read.
+                let m = &mut m[..w * h * 5];
+                update_matrices(r0, r1, &flow, m);
+                for i in 0..p.iterations {
                     update_flow_gaussian(m, w, h, p.winsize, &mut flow);
-                } else {
-                    update_flow_box(m, w, h, p.winsize, &mut flow);
+                    if i + 1 < p.iterations {
+                        update_matrices(r0, r1, &flow, m);
+                    }
                 }
-                if i + 1 < p.iterations {
-                    update_matrices(r0, r1, &flow, m);
+            } else {
+                let mut next_flow = self.pool.floats_to_overwrite(w * h * 2);
+                for _ in 0..p.iterations {
+                    update_flow_box(
+                        &r0.coeffs,
+                        &r1.coeffs,
+                        (w, h),
+                        p.winsize,
+                        &flow,
+                        &mut next_flow,
+                        groups,
+                        &self.pool,
+                    );
+                    std::mem::swap(&mut flow, &mut next_flow);
                 }
+                self.pool.recycle_floats(next_flow);
             }
         }
         let (w, h) = flow_size;
@@ -1105,15 +1127,34 @@ mod tests {
 
     #[test]
     fn box_flow_update_matches_the_plain_version() {
-        // Heights around the band size, and window sizes from 1 to wider than a band.
-        for (w, h, winsize) in [(23, 70, 15), (30, 31, 3), (17, 40, 1), (19, 33, 41)] {
-            let planar: Vec<f32> = (0..w * h * 5).map(|i| noise(i, 4, 0.0, 2.0)).collect();
-            let mut fast = vec![0.0f32; w * h * 2];
-            update_flow_box(&planar, w, h, winsize, &mut fast);
+        // Heights around the band size, window sizes from 1 to wider than a band (even ones
+        // too), and the bands split into one run, a few, and more runs than bands.
+        for (w, h, winsize) in [(23, 70, 15), (30, 31, 3), (17, 40, 1), (19, 33, 41), (21, 75, 4)] {
+            let (a, b, flow) = random_equations_input(w, h);
+            let mut equations = vec![0.0f32; w * h * 5];
+            for (y, row) in equations.chunks_exact_mut(w * 5).enumerate() {
+                update_matrices_row(&a, &b, &flow, y, row);
+            }
             let mut plain = vec![0.0f32; w * h * 2];
-            update_flow_box_plain(&interleave_rows(&planar, w), w, h, winsize, &mut plain);
-            assert_eq!(fast, plain, "{w}x{h} winsize {winsize}");
-            assert!(fast.iter().all(|v| v.is_finite()));
+            update_flow_box_plain(&equations, w, h, winsize, &mut plain);
+            assert!(plain.iter().all(|v| v.is_finite()));
+            let pool = BufferPool::default();
+            for groups in [1, 2, 3, 100] {
+                // Dirty buffers: every value must be written.
+                let mut fast = vec![f32::NAN; w * h * 2];
+                pool.recycle_floats(vec![f32::NAN; (winsize + 2) * 5 * w]);
+                update_flow_box(
+                    &a.coeffs,
+                    &b.coeffs,
+                    (w, h),
+                    winsize,
+                    &flow,
+                    &mut fast,
+                    groups,
+                    &pool,
+                );
+                assert_eq!(fast, plain, "{w}x{h} winsize {winsize}, {groups} runs");
+            }
         }
     }
 

@@ -10,12 +10,16 @@
 //! - [`poly_expand_row_fixed`]: `FarnebackPolyExp` for one row with the neighbourhood size as
 //!   a constant, four pixels at a time with the six horizontal sums held in registers (the
 //!   taps unroll, the loads need no bounds checks).
-//! - [`update_matrices_row`]: `FarnebackUpdateMatrices` for one row, the bilinear sampling of
-//!   the second frame's expansion written as two 4-lane multiply-adds per tap.
+//! - [`update_matrices_row`]: `FarnebackUpdateMatrices` for one row: the sample positions
+//!   and bilinear weights eight lanes at a time, then the samples of the second frame's
+//!   expansion as one 8-lane multiply-add chain per pixel.
+//! - [`update_flow_box`]: `FarnebackUpdateFlow_Blur` with the matrix update folded in: each
+//!   band computes the normal equations of the rows its running sums need into a small ring
+//!   instead of reading a frame-sized plane, and solves four pixels at a time.
 //!
-//! The row kernels (level images, expansion, normal equations, box update) run through
-//! `pulp` dispatch, compiled for AVX2 where the CPU has it; Rust never fuses a multiply and an
-//! add on its own, so the values are the same on every path.
+//! The row kernels run through [`RowSimd`]: 128-bit SSE where the CPU has it (measured faster
+//! than AVX2 here), `pulp`'s dispatch otherwise. Rust never fuses a multiply and an add on
+//! its own, so the values are the same on every path.
 //!
 //! Conventions: images are row-major f32; an expansion is one [`Coeffs`] per pixel in OpenCV's
 //! channel order `[r3, r2, r5, r4, r6, 0, 0, 0]` (see `farneback.rs`).
@@ -25,6 +29,39 @@ use rayon::prelude::*;
 
 use crate::imgproc::filter::{BorderMode, border_index};
 use crate::imgproc::pool::Pool;
+
+/// How the row kernels are compiled and run: for SSE4.2 (128-bit vectors) where the CPU has
+/// it, else through `pulp`'s dispatch. On the Zen 1 cores this project is measured on, which
+/// split each 256-bit operation in two and make lane-crossing shuffles slow, the AVX2 builds
+/// of these kernels (gathers, transposes of the 8-lane expansions, f64 sums) ran slower than
+/// the SSE ones: the flow took 44 ms against 48 ms at 640x480. Without FMA contraction the
+/// values are the same on every path.
+#[derive(Clone, Copy)]
+pub(crate) struct RowSimd {
+    #[cfg(target_arch = "x86_64")]
+    sse: Option<pulp::x86::V2>,
+    arch: pulp::Arch,
+}
+
+impl RowSimd {
+    pub(crate) fn new() -> Self {
+        Self {
+            #[cfg(target_arch = "x86_64")]
+            sse: pulp::x86::V2::try_new(),
+            arch: pulp::Arch::new(),
+        }
+    }
+
+    /// Runs `op` on the chosen instruction set.
+    #[inline(always)]
+    pub(crate) fn run<Op: pulp::WithSimd>(self, op: Op) -> Op::Output {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(sse) = self.sse {
+            return pulp::Simd::vectorize(sse, op);
+        }
+        self.arch.dispatch(op)
+    }
+}
 
 /// One pixel's expansion, padded to 8 lanes (two 4-lane vectors).
 pub(crate) type Coeffs = [f32; 8];
@@ -155,11 +192,11 @@ pub(crate) fn blurred_level(
     // product per picked column once they are a quarter of the row or more; the sums are the
     // same either way (tap by tap from 0.0).
     let whole_rows = all_columns || nc * 4 >= w;
-    let arch = pulp::Arch::new();
+    let simd = RowSimd::new();
     hpass.par_chunks_mut(nc).enumerate().for_each_init(
         || (Vec::new(), vec![0.0f32; if all_columns { 0 } else { w }]),
         |(padded, full), (y, dst)| {
-            arch.dispatch(HorizontalRow {
+            simd.run(HorizontalRow {
                 row: src.row(y),
                 kernel,
                 columns: &columns,
@@ -174,7 +211,7 @@ pub(crate) fn blurred_level(
     let mut out = pool.floats_to_overwrite(dst_w * dst_h);
     if same_size {
         out.par_chunks_mut(w).enumerate().for_each(|(y, dst)| {
-            arch.dispatch(VerticalRows {
+            simd.run(VerticalRows {
                 hpass: &hpass,
                 columns: nc,
                 rows: h,
@@ -192,7 +229,7 @@ pub(crate) fn blurred_level(
             || (vec![0.0f32; nc], vec![0.0f32; nc]),
             |(top, bottom), (dy, dst)| {
                 let (sy, sy1, fy) = yt[dy];
-                arch.dispatch(VerticalRows {
+                simd.run(VerticalRows {
                     hpass: &hpass,
                     columns: nc,
                     rows: h,
@@ -483,6 +520,69 @@ pub(crate) struct UpdateScratch {
     samples: Vec<Coeffs>,
     /// The border weight of each pixel of the row.
     weights: Vec<f32>,
+    /// Per pixel: the index in the second expansion of the top-left sample, or
+    /// [`OUT_OF_RANGE`].
+    corner: Vec<u32>,
+    /// Per pixel: the four bilinear weights (top left, top right, bottom left, bottom right).
+    bilinear: [Vec<f32>; 4],
+}
+
+/// The `corner` of a position outside the second expansion.
+const OUT_OF_RANGE: u32 = u32::MAX;
+
+/// What [`update_matrices_row`] needs to place its bilinear samples on row `y`.
+#[derive(Clone, Copy)]
+struct SampleGeometry {
+    y: f32,
+    /// `w - 1` and `h - 1`: a position is inside when `0 <= x < w - 1`, `0 <= y < h - 1`.
+    last_x: f32,
+    last_y: f32,
+    width: u32,
+}
+
+impl SampleGeometry {
+    /// For the pixels `x0 .. x0 + 8` with flow `d` (`dx, dy` pairs): the index of each
+    /// sample's top-left neighbour in the second expansion (or [`OUT_OF_RANGE`]) and the four
+    /// bilinear weights (top left, top right, bottom left, bottom right).
+    #[inline(always)]
+    fn eight(&self, x0: usize, d: &[f32; 16]) -> ([u32; 8], [[f32; 8]; 4]) {
+        let (mut corner, mut weights) = ([0u32; 8], [[0.0f32; 8]; 4]);
+        for l in 0..8 {
+            let fx = (x0 + l) as f32 + d[2 * l];
+            let fy = self.y + d[2 * l + 1];
+            let inside = (fx >= 0.0) & (fx < self.last_x) & (fy >= 0.0) & (fy < self.last_y);
+            // OpenCV's `floor`, in float arithmetic and the integer from its bits (exact
+            // for every position inside; `as` and `floor` do not vectorise).
+            let (x1, y1) = (small_floor(fx), small_floor(fy));
+            let (ax, ay) = (fx - x1, fy - y1);
+            weights[0][l] = (1.0 - ax) * (1.0 - ay);
+            weights[1][l] = ax * (1.0 - ay);
+            weights[2][l] = (1.0 - ax) * ay;
+            weights[3][l] = ax * ay;
+            let index = small_float_to_u32(y1)
+                .wrapping_mul(self.width)
+                .wrapping_add(small_float_to_u32(x1));
+            corner[l] = if inside { index } else { OUT_OF_RANGE };
+        }
+        (corner, weights)
+    }
+}
+
+/// `v.floor()` for `0 <= v < 2^23`: `v + 2^23` has a unit ulp, so the sum rounds `v` to
+/// the nearest integer, which is one too high when above `v`. Other `v` give some value.
+#[inline(always)]
+fn small_floor(v: f32) -> f32 {
+    const TWO_POW_23: f32 = 8_388_608.0;
+    let nearest = (v + TWO_POW_23) - TWO_POW_23;
+    if nearest > v { nearest - 1.0 } else { nearest }
+}
+
+/// `v as u32` for an integral `0 <= v < 2^23`, from the bits of `v + 2^23` (whose mantissa
+/// is then `v`); any other `v` gives some value without panicking.
+#[inline(always)]
+fn small_float_to_u32(v: f32) -> u32 {
+    const TWO_POW_23: f32 = 8_388_608.0;
+    (v + TWO_POW_23).to_bits().wrapping_sub(TWO_POW_23.to_bits())
 }
 
 /// `FarnebackUpdateMatrices` for row `y`: from the expansions `c0`, `c1` (`w x h` each) and
@@ -510,44 +610,79 @@ pub(crate) fn update_matrices_row(
     let row0 = &c0[y * w..(y + 1) * w];
     let c1 = &c1[..w * h];
     let flow_row = &flow_row[..2 * w];
-    let UpdateScratch { samples, weights } = scratch;
+    let UpdateScratch {
+        samples,
+        weights,
+        corner,
+        bilinear,
+    } = scratch;
     samples.resize(w, [0.0; 8]);
+    corner.resize(w, 0);
+    for b in bilinear.iter_mut() {
+        b.resize(w, 0.0);
+    }
     let samples = &mut samples[..w];
+    let corner = &mut corner[..w];
+    let [b00, b01, b10, b11] = bilinear;
+    let (b00, b01, b10, b11) = (&mut b00[..w], &mut b01[..w], &mut b10[..w], &mut b11[..w]);
     let (wl, hl) = ((w - 1) as f32, (h - 1) as f32);
     let yf = y as f32;
-    for (x, ((p0, d), sample)) in row0
-        .iter()
-        .zip(flow_row.chunks_exact(2))
-        .zip(samples.iter_mut())
-        .enumerate()
-    {
-        let fx = x as f32 + d[0];
-        let fy = yf + d[1];
-        if fx >= 0.0 && fx < wl && fy >= 0.0 && fy < hl {
-            // Non-negative, so truncation is `floor`.
-            let (x1, y1) = (fx as i32 as usize, fy as i32 as usize);
-            let (ax, ay) = (fx - x1 as f32, fy - y1 as f32);
-            let a00 = (1.0 - ax) * (1.0 - ay);
-            let a01 = ax * (1.0 - ay);
-            let a10 = (1.0 - ax) * ay;
-            let a11 = ax * ay;
-            let i0 = y1 * w + x1;
-            let top = &c1[i0..i0 + 2];
-            let bottom = &c1[i0 + w..i0 + w + 2];
-            let (q00, q01, q10, q11) = (top[0], top[1], bottom[0], bottom[1]);
-            // Whole-array arithmetic (one 8-lane vector with AVX2), summed in the same order.
-            let (mut t0, mut t1, mut t2, mut t3) = ([0f32; 8], [0f32; 8], [0f32; 8], [0f32; 8]);
-            for c in 0..8 {
-                t0[c] = a00 * q00[c];
-                t1[c] = a01 * q01[c];
-                t2[c] = a10 * q10[c];
-                t3[c] = a11 * q11[c];
-            }
-            for c in 0..8 {
-                sample[c] = t0[c] + t1[c] + t2[c] + t3[c];
+    // The positions and weights first, eight independent lanes at a time (that vectorises,
+    // the float-to-integer conversions included); then the gathers.
+    let geometry = SampleGeometry {
+        y: yf,
+        last_x: wl,
+        last_y: hl,
+        width: w as u32,
+    };
+    for (block, d) in flow_row.chunks(16).enumerate() {
+        let x0 = block * 8;
+        let n = d.len() / 2;
+        if let Ok(d) = <&[f32; 16]>::try_from(d) {
+            // Fixed-length copies (a variable length would call `memcpy`).
+            let (c, a) = geometry.eight(x0, d);
+            corner[x0..x0 + 8].copy_from_slice(&c);
+            for (dst, src) in [&mut *b00, &mut *b01, &mut *b10, &mut *b11].into_iter().zip(&a) {
+                dst[x0..x0 + 8].copy_from_slice(src);
             }
         } else {
+            // The last partial block, through a zero-padded copy (the extra lanes go nowhere).
+            let mut padded = [0.0f32; 16];
+            padded[..d.len()].copy_from_slice(d);
+            let (c, a) = geometry.eight(x0, &padded);
+            corner[x0..x0 + n].copy_from_slice(&c[..n]);
+            for (dst, src) in [&mut *b00, &mut *b01, &mut *b10, &mut *b11].into_iter().zip(&a) {
+                dst[x0..x0 + n].copy_from_slice(&src[..n]);
+            }
+        }
+    }
+    for ((((((p0, sample), &c), &a00), &a01), &a10), &a11) in row0
+        .iter()
+        .zip(samples.iter_mut())
+        .zip(corner.iter())
+        .zip(b00.iter())
+        .zip(b01.iter())
+        .zip(b10.iter())
+        .zip(b11.iter())
+    {
+        if c == OUT_OF_RANGE {
             *sample = [0.0, 0.0, p0[2], p0[3], p0[4], 0.0, 0.0, 0.0];
+            continue;
+        }
+        let i0 = c as usize;
+        // In range: `i0 + w + 1 <= (h - 1) w + w - 1`. One bounds check for the block.
+        let block = &c1[i0..i0 + w + 2];
+        let (q00, q01, q10, q11) = (block[0], block[1], block[w], block[w + 1]);
+        // Whole-array arithmetic (one 8-lane vector with AVX2), summed in the same order.
+        let (mut t0, mut t1, mut t2, mut t3) = ([0f32; 8], [0f32; 8], [0f32; 8], [0f32; 8]);
+        for c in 0..8 {
+            t0[c] = a00 * q00[c];
+            t1[c] = a01 * q01[c];
+            t2[c] = a10 * q10[c];
+            t3[c] = a11 * q11[c];
+        }
+        for c in 0..8 {
+            sample[c] = t0[c] + t1[c] + t2[c] + t3[c];
         }
     }
     let y_scale = if y < border { BORDER_WEIGHTS[y] } else { 1.0 }
@@ -666,137 +801,274 @@ pub(crate) fn solve_scaled(sums: &[f64; 5], scale: f64, out: &mut [f32]) {
     );
 }
 
-/// `FarnebackUpdateFlow_Blur` without the interleaved matrix update: box-average the normal
-/// equations `m` (five planes per row, as [`update_matrices_row`] writes them) over `winsize`
-/// and solve for the flow. The vertical sums run down each band of [`BAND_ROWS`] rows (f64,
-/// as OpenCV), one plane at a time; the horizontal running sum and the solve per pixel.
-pub(crate) fn update_flow_box(m: &[f32], w: usize, h: usize, winsize: usize, flow: &mut [f32]) {
-    // The running column sums, one plane per term, padded by r + 1 replicated columns.
-    let pw = w + 2 * (winsize / 2 + 1);
-    let arch = pulp::Arch::new();
-    flow.par_chunks_mut(BAND_ROWS * w * 2).enumerate().for_each_init(
-        || vec![0.0f64; pw * 5],
-        |vsum, (band, out)| {
-            arch.dispatch(BoxBand {
-                m,
-                w,
-                h,
+/// `FarnebackUpdateFlow_Blur` with its interleaved matrix update: one flow iteration of the
+/// box window. The normal equations of each row come from the expansions `c0`, `c1` and the
+/// flow `flow_in` ([`update_matrices_row`]) as the running vertical sum needs them, into a
+/// ring of `2 (winsize / 2) + 2` rows (a few hundred KiB, so they stay in L2), and are box-averaged
+/// and solved into `flow_out`. OpenCV keeps a frame-sized matrix plane and updates it in
+/// place behind the sweep; here nothing frame-sized but the flow is written or read back, and
+/// the reads of the old flow never see the new one (two buffers), which is what OpenCV's lag
+/// of `winsize` rows ensures.
+///
+/// The vertical sums (f64, as OpenCV) restart at each band of [`BAND_ROWS`] rows, so the
+/// rounding does not depend on how the bands are split among threads. The bands are split
+/// into `groups` runs of consecutive bands, one task each; a run computes each row's
+/// equations once, plus the `winsize - 1` rows it shares with its neighbours. A row's
+/// equations depend on nothing but that row, so any split gives the same bytes.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn update_flow_box(
+    c0: &[Coeffs],
+    c1: &[Coeffs],
+    (w, h): (usize, usize),
+    winsize: usize,
+    flow_in: &[f32],
+    flow_out: &mut [f32],
+    groups: usize,
+    pool: &BufferPool,
+) {
+    let bands = h.div_ceil(BAND_ROWS);
+    let bands_per_group = bands.div_ceil(groups.clamp(1, bands.max(1)));
+    let simd = RowSimd::new();
+    flow_out[..w * h * 2]
+        .par_chunks_mut(bands_per_group * BAND_ROWS * w * 2)
+        .enumerate()
+        .for_each(|(group, out)| {
+            let ring_rows = 2 * (winsize / 2) + 2;
+            let mut ring = pool.floats_to_overwrite(ring_rows * 5 * w);
+            let op = BoxGroup {
+                c0,
+                c1,
+                size: (w, h),
                 winsize,
-                band,
-                vsum,
+                flow_in,
+                first_band: group * bands_per_group,
+                ring: &mut ring,
                 out,
-            });
-        },
-    );
+            };
+            simd.run(op);
+            pool.recycle_floats(ring);
+        });
 }
 
-/// One band of [`update_flow_box`] as a [`pulp::WithSimd`] operation (a struct: closures are
-/// not reliably inlined into pulp's `#[target_feature]` function).
-struct BoxBand<'a> {
-    m: &'a [f32],
-    w: usize,
-    h: usize,
+/// One run of bands of [`update_flow_box`] as a [`pulp::WithSimd`] operation (a struct:
+/// closures are not reliably inlined into pulp's `#[target_feature]` function).
+struct BoxGroup<'a> {
+    c0: &'a [Coeffs],
+    c1: &'a [Coeffs],
+    size: (usize, usize),
     winsize: usize,
-    band: usize,
-    vsum: &'a mut [f64],
+    flow_in: &'a [f32],
+    first_band: usize,
+    /// `2 (winsize / 2) + 2` rows of normal equations (five planes of `w` each).
+    ring: &'a mut [f32],
+    /// The flow rows of the run's bands.
     out: &'a mut [f32],
 }
 
-impl pulp::WithSimd for BoxBand<'_> {
+impl pulp::WithSimd for BoxGroup<'_> {
     type Output = ();
 
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _simd: S) {
-        box_band(self);
+        box_group(self);
     }
 }
 
-/// The flow of the rows of one band of [`update_flow_box`].
+/// A ring of rows of normal equations, computed in order: rows `next..` are still to do. Row
+/// `y` lives in slot `y % (2r + 2)`; at output row `y` the sums read rows `y + r` and
+/// `y - r - 1` (clamped to the image), `2r + 1` apart, so no slot still needed is
+/// overwritten.
+struct EquationRing<'a> {
+    c0: &'a [Coeffs],
+    c1: &'a [Coeffs],
+    size: (usize, usize),
+    flow_in: &'a [f32],
+    rows: &'a mut [f32],
+    next: usize,
+    scratch: UpdateScratch,
+}
+
+impl EquationRing<'_> {
+    /// Computes the equations of every row up to `y` (clamped to the image).
+    #[inline(always)]
+    fn fill_to(&mut self, y: usize) {
+        let (w, h) = self.size;
+        let slots = self.rows.len() / (5 * w);
+        while self.next <= y.min(h - 1) {
+            let row = self.next;
+            let slot = row % slots;
+            update_matrices_row(
+                self.c0,
+                self.c1,
+                self.size,
+                &self.flow_in[row * w * 2..(row + 1) * w * 2],
+                row,
+                &mut self.scratch,
+                &mut self.rows[slot * 5 * w..(slot + 1) * 5 * w],
+            );
+            self.next += 1;
+        }
+    }
+
+    /// The equations of row `y`, clamped to the image (computed by [`Self::fill_to`]).
+    #[inline(always)]
+    fn row(&self, y: isize) -> &[f32] {
+        let (w, h) = self.size;
+        let slots = self.rows.len() / (5 * w);
+        let slot = y.clamp(0, h as isize - 1) as usize % slots;
+        &self.rows[slot * 5 * w..(slot + 1) * 5 * w]
+    }
+}
+
+/// The flow of the rows of one run of bands of [`update_flow_box`].
 #[inline(always)]
-fn box_band(b: BoxBand<'_>) {
-    let BoxBand {
-        m,
-        w,
-        h,
+fn box_group(b: BoxGroup<'_>) {
+    let BoxGroup {
+        c0,
+        c1,
+        size: (w, h),
         winsize,
-        band,
-        vsum,
+        flow_in,
+        first_band,
+        ring,
         out,
     } = b;
     let r = winsize / 2;
     let scale = 1.0 / (winsize * winsize) as f64;
     let pad = r + 1;
     let pw = w + 2 * pad;
-    let y0 = band * BAND_ROWS;
-    let mrow = |y: isize| {
-        let y = y.clamp(0, h as isize - 1) as usize;
-        &m[y * w * 5..(y + 1) * w * 5]
+    let mut vsum = vec![0.0f64; pw * 5];
+    let start = (first_band * BAND_ROWS).saturating_sub(r);
+    let mut equations = EquationRing {
+        c0,
+        c1,
+        size: (w, h),
+        flow_in,
+        rows: ring,
+        next: start,
+        scratch: UpdateScratch::default(),
     };
-    for (plane, c) in vsum.chunks_exact_mut(pw).zip(0..) {
-        let inner = &mut plane[pad..pad + w];
-        inner.fill(0.0);
-        for j in -(r as isize)..=r as isize {
-            for (s, &v) in inner.iter_mut().zip(&mrow(y0 as isize + j)[c * w..(c + 1) * w]) {
-                *s += f64::from(v);
-            }
-        }
-    }
-    for (i, frow) in out.chunks_exact_mut(w * 2).enumerate() {
-        let y = (y0 + i) as isize;
-        let (add, sub) = (mrow(y + r as isize), mrow(y - r as isize - 1));
-        for ((plane, add), sub) in vsum
-            .chunks_exact_mut(pw)
-            .zip(add.chunks_exact(w))
-            .zip(sub.chunks_exact(w))
-        {
-            if i > 0 {
-                for ((s, &a), &b) in plane[pad..pad + w].iter_mut().zip(add).zip(sub) {
-                    *s += f64::from(a) - f64::from(b);
+    for (band, out) in out.chunks_mut(BAND_ROWS * w * 2).enumerate() {
+        let y0 = (first_band + band) * BAND_ROWS;
+        equations.fill_to(y0 + r);
+        for (plane, c) in vsum.chunks_exact_mut(pw).zip(0..) {
+            let inner = &mut plane[pad..pad + w];
+            inner.fill(0.0);
+            for j in -(r as isize)..=r as isize {
+                for (s, &v) in inner
+                    .iter_mut()
+                    .zip(&equations.row(y0 as isize + j)[c * w..(c + 1) * w])
+                {
+                    *s += f64::from(v);
                 }
             }
-            let (first, last) = (plane[pad], plane[pad + w - 1]);
-            plane[..pad].fill(first);
-            plane[pad + w..].fill(last);
         }
-        let (v0, rest) = vsum.split_at(pw);
-        let (v1, rest) = rest.split_at(pw);
-        let (v2, rest) = rest.split_at(pw);
-        let (v3, v4) = rest.split_at(pw);
-        let planes = [v0, v1, v2, v3, &v4[..pw]];
-        // Horizontal running sum over columns x - r ..= x + r.
-        let mut acc = [0.0f64; 5];
-        for (a, plane) in acc.iter_mut().zip(planes) {
-            for &v in &plane[1..2 * r + 2] {
-                *a += v;
+        for (i, frow) in out.chunks_exact_mut(w * 2).enumerate() {
+            let y = (y0 + i) as isize;
+            if i > 0 {
+                equations.fill_to(y as usize + r);
+                let (add, sub) = (equations.row(y + r as isize), equations.row(y - r as isize - 1));
+                for ((plane, add), sub) in vsum
+                    .chunks_exact_mut(pw)
+                    .zip(add.chunks_exact(w))
+                    .zip(sub.chunks_exact(w))
+                {
+                    for ((s, &a), &b) in plane[pad..pad + w].iter_mut().zip(add).zip(sub) {
+                        *s += f64::from(a) - f64::from(b);
+                    }
+                }
+            }
+            box_row(&mut vsum, w, r, scale, frow);
+        }
+    }
+}
+
+/// Solves one output row from the vertical sums `vsum` (five planes of `w + 2 (r + 1)`, the
+/// row's sums in the middle `w`): replicates the edge columns into the padding, then runs the
+/// horizontal sum over columns `x - r ..= x + r` and solves.
+#[inline(always)]
+fn box_row(vsum: &mut [f64], w: usize, r: usize, scale: f64, frow: &mut [f32]) {
+    let pad = r + 1;
+    let pw = w + 2 * pad;
+    for plane in vsum.chunks_exact_mut(pw) {
+        let (first, last) = (plane[pad], plane[pad + w - 1]);
+        plane[..pad].fill(first);
+        plane[pad + w..].fill(last);
+    }
+    let (v0, rest) = vsum.split_at(pw);
+    let (v1, rest) = rest.split_at(pw);
+    let (v2, rest) = rest.split_at(pw);
+    let (v3, v4) = rest.split_at(pw);
+    let planes = [v0, v1, v2, v3, &v4[..pw]];
+    let mut acc = [0.0f64; 5];
+    for (a, plane) in acc.iter_mut().zip(planes) {
+        for &v in &plane[1..2 * r + 2] {
+            *a += v;
+        }
+    }
+    let n = w - 1;
+    let added = |p| window(p, pad + r + 1, n);
+    let removed = |p| window(p, pad - r, n);
+    let (a0, a1, a2, a3, a4) = (
+        added(planes[0]),
+        added(planes[1]),
+        added(planes[2]),
+        added(planes[3]),
+        added(planes[4]),
+    );
+    let (b0, b1, b2, b3, b4) = (
+        removed(planes[0]),
+        removed(planes[1]),
+        removed(planes[2]),
+        removed(planes[3]),
+        removed(planes[4]),
+    );
+    let (first, rest) = frow[..2 * w].split_at_mut(2);
+    solve_scaled(&acc, scale, first);
+    // Four pixels at a time: their window sums (a serial chain per term) into registers,
+    // then the four solves side by side (they vectorise).
+    let mut blocks = rest.chunks_exact_mut(8);
+    let mut x = 0;
+    for out in &mut blocks {
+        let mut sums = [[0.0f64; 4]; 5];
+        for lane in 0..4 {
+            acc[0] += a0[x + lane] - b0[x + lane];
+            acc[1] += a1[x + lane] - b1[x + lane];
+            acc[2] += a2[x + lane] - b2[x + lane];
+            acc[3] += a3[x + lane] - b3[x + lane];
+            acc[4] += a4[x + lane] - b4[x + lane];
+            for (s, a) in sums.iter_mut().zip(acc) {
+                s[lane] = a;
             }
         }
-        let n = w - 1;
-        let added = |p| window(p, pad + r + 1, n);
-        let removed = |p| window(p, pad - r, n);
-        let (first, rest) = frow.split_at_mut(2);
-        solve_scaled(&acc, scale, first);
-        let (a0, a1, a2, a3, a4) = (
-            added(planes[0]),
-            added(planes[1]),
-            added(planes[2]),
-            added(planes[3]),
-            added(planes[4]),
+        let out: &mut [f32; 8] = out.try_into().expect("8 values");
+        solve_four(&sums, scale, out);
+        x += 4;
+    }
+    for o in blocks.into_remainder().chunks_exact_mut(2) {
+        acc[0] += a0[x] - b0[x];
+        acc[1] += a1[x] - b1[x];
+        acc[2] += a2[x] - b2[x];
+        acc[3] += a3[x] - b3[x];
+        acc[4] += a4[x] - b4[x];
+        solve_scaled(&acc, scale, o);
+        x += 1;
+    }
+}
+
+/// [`solve_scaled`] for four pixels (`sums[term][pixel]`), with the same arithmetic.
+#[inline(always)]
+fn solve_four(sums: &[[f64; 4]; 5], scale: f64, out: &mut [f32; 8]) {
+    for lane in 0..4 {
+        let (g11, g12, g22) = (
+            sums[0][lane] * scale,
+            sums[1][lane] * scale,
+            sums[2][lane] * scale,
         );
-        let (b0, b1, b2, b3, b4) = (
-            removed(planes[0]),
-            removed(planes[1]),
-            removed(planes[2]),
-            removed(planes[3]),
-            removed(planes[4]),
-        );
-        for (x, o) in (0..n).zip(rest.chunks_exact_mut(2)) {
-            acc[0] += a0[x] - b0[x];
-            acc[1] += a1[x] - b1[x];
-            acc[2] += a2[x] - b2[x];
-            acc[3] += a3[x] - b3[x];
-            acc[4] += a4[x] - b4[x];
-            solve_scaled(&acc, scale, o);
-        }
+        let (h1, h2) = (sums[3][lane] * scale, sums[4][lane] * scale);
+        let idet = 1.0 / (g11 * g22 - g12 * g12 + 1e-3);
+        out[2 * lane] = ((g11 * h2 - g12 * h1) * idet) as f32;
+        out[2 * lane + 1] = ((g22 * h1 - g12 * h2) * idet) as f32;
     }
 }
 
@@ -844,4 +1116,39 @@ pub(crate) fn upscale_flow(
         });
     pool.recycle_floats(rows);
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn small_floor_and_conversion_match_the_std_ones() {
+        // Integers, halves (ties of the rounding), values just off integers, and the ends of
+        // the range.
+        let mut values = vec![
+            0.0f32,
+            0.25,
+            0.5,
+            1.5,
+            2.5,
+            1e-7,
+            0.999_999_9,
+            8_388_607.0,
+            8_388_606.5,
+        ];
+        for i in 0..20_000u32 {
+            let v = i as f32 * 0.137;
+            values.extend([
+                v,
+                v.next_up(),
+                v.next_down().max(0.0),
+                (i as f32).next_down().max(0.0),
+            ]);
+        }
+        for v in values {
+            assert_eq!(small_floor(v), v.floor(), "{v}");
+            assert_eq!(small_float_to_u32(v.floor()), v.floor() as u32, "{v}");
+        }
+    }
 }
