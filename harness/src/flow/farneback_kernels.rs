@@ -278,13 +278,32 @@ impl pulp::WithSimd for HorizontalRow<'_> {
         } = self;
         let (w, ksize) = (row.len(), kernel.len());
         pad_row(row, ksize, padded);
+        // Eight pixels at a time with their sums in registers (a store per pixel, not per
+        // tap), each summed tap by tap from 0.0 as the plain filter does.
         let filter_whole = |dst: &mut [f32]| {
             let dst = &mut dst[..w];
-            dst.fill(0.0);
-            for (t, &k) in kernel.iter().enumerate() {
-                for (d, &s) in dst.iter_mut().zip(&padded[t..t + w]) {
-                    *d += k * s;
+            let padded = &padded[..w + ksize - 1];
+            let mut blocks = dst.chunks_exact_mut(8);
+            let mut x = 0;
+            for block in &mut blocks {
+                let window = &padded[x..x + 7 + ksize];
+                let mut acc = [0.0f32; 8];
+                for (t, &k) in kernel.iter().enumerate() {
+                    let taps = &window[t..t + 8];
+                    for i in 0..8 {
+                        acc[i] += k * taps[i];
+                    }
                 }
+                block.copy_from_slice(&acc);
+                x += 8;
+            }
+            for d in blocks.into_remainder() {
+                let mut acc = 0.0f32;
+                for (&k, &s) in kernel.iter().zip(&padded[x..x + ksize]) {
+                    acc += k * s;
+                }
+                *d = acc;
+                x += 1;
             }
         };
         if all_columns {
