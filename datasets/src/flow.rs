@@ -89,18 +89,19 @@ impl FlowField {
     pub fn from_planes(width: usize, height: usize, mut u: Vec<f32>, mut v: Vec<f32>) -> Self {
         assert_eq!(u.len(), width * height, "u plane size");
         assert_eq!(v.len(), width * height, "v plane size");
-        let mut valid = Vec::with_capacity(u.len());
-        u.par_iter_mut()
-            .zip(v.par_iter_mut())
-            .with_min_len(FROM_PLANES_BLOCK)
-            .map(|(a, b)| {
-                let ok = is_known(*a) & is_known(*b);
-                if !ok {
-                    (*a, *b) = (0.0, 0.0);
+        let mut valid = vec![false; u.len()];
+        // Blocks of plain loops (they vectorise; a per-element collect did not).
+        u.par_chunks_mut(FROM_PLANES_BLOCK)
+            .zip(v.par_chunks_mut(FROM_PLANES_BLOCK))
+            .zip(valid.par_chunks_mut(FROM_PLANES_BLOCK))
+            .for_each(|((u, v), valid)| {
+                for ((a, b), ok) in u.iter_mut().zip(v.iter_mut()).zip(valid.iter_mut()) {
+                    let known = is_known(*a) & is_known(*b);
+                    *a = if known { *a } else { 0.0 };
+                    *b = if known { *b } else { 0.0 };
+                    *ok = known;
                 }
-                ok
-            })
-            .collect_into_vec(&mut valid);
+            });
         Self {
             width,
             height,
@@ -228,7 +229,8 @@ const FROM_PLANES_BLOCK: usize = 1 << 14;
 /// Whether a stored component is a known value (Middlebury stores unknown as >= 1e9).
 #[inline]
 fn is_known(c: f32) -> bool {
-    c.is_finite() && c.abs() < 1e9
+    // `abs() < 1e9` is false for NaN and the infinities too.
+    c.abs() < 1e9
 }
 
 #[cfg(test)]

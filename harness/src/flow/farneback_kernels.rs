@@ -565,9 +565,13 @@ impl SampleGeometry {
     /// bilinear weights (top left, top right, bottom left, bottom right).
     #[inline(always)]
     fn eight(&self, x0: usize, d: &[f32; 16]) -> ([u32; 8], [[f32; 8]; 4]) {
+        const LANES: [f32; 8] = [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0];
         let (mut corner, mut weights) = ([0u32; 8], [[0.0f32; 8]; 4]);
+        // `(x0 + l) as f32`, exactly (integers below 2^24), without a 64-bit conversion per
+        // lane.
+        let base = x0 as f32;
         for l in 0..8 {
-            let fx = (x0 + l) as f32 + d[2 * l];
+            let fx = (base + LANES[l]) + d[2 * l];
             let fy = self.y + d[2 * l + 1];
             let inside = (fx >= 0.0) & (fx < self.last_x) & (fy >= 0.0) & (fy < self.last_y);
             // OpenCV's `floor`, in float arithmetic and the integer from its bits (exact
