@@ -1704,7 +1704,7 @@ impl pulp::WithSimd for SystemTask<'_> {
     type Output = ();
 
     #[inline(always)]
-    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+    fn with_simd<S: pulp::Simd>(self, simd: S) {
         let Self {
             rb,
             derivs,
@@ -1739,7 +1739,11 @@ impl pulp::WithSimd for SystemTask<'_> {
                 weights,
             };
             let [b1, b2, a12, i11, i22] = five_planes(block, l, n);
-            row.constants(b1, b2, a12, i11, i22);
+            if n < S::F32_LANES {
+                row.constants(b1, b2, a12, i11, i22);
+            } else {
+                row.constants_simd(simd, [b1, b2, a12, i11, i22]);
+            }
         }
     }
 }
@@ -1900,6 +1904,131 @@ impl SystemRow<'_> {
             i22[x] = 1.0 / (m[2] + sw);
         }
     }
+
+    /// [`Self::constants`] in explicit SIMD vectors, for rows of at least one vector: whole
+    /// vectors from the start, then one vector ending at the last cell, which overlaps the
+    /// previous one and rewrites its cells with the same values (the outputs are not inputs).
+    /// The compiler's own vectorised loop has a scalar tail of up to a vector and a half, with
+    /// eight divisions and two square roots a cell, and runtime alias checks of its 35 slices
+    /// on every row; rows here are 20 to 160 cells. The operations are those of
+    /// [`data_terms`] and [`Self::constants`] in the same order, without fused multiply-adds
+    /// (negation by the sign bit), so the result is the same bit for bit.
+    #[inline(always)]
+    fn constants_simd<S: pulp::Simd>(&self, simd: S, out: [&mut [f32]; 5]) {
+        let lanes = S::F32_LANES;
+        let n = out[0].len();
+        debug_assert!(n >= lanes);
+        let [b1, b2, a12, i11, i22] = out;
+        let whole = n / lanes;
+        self.constants_vectors(simd, 0, whole, [b1, b2, a12, i11, i22]);
+        if whole * lanes < n {
+            self.constants_vectors(simd, n - lanes, 1, [b1, b2, a12, i11, i22]);
+        }
+    }
+
+    /// [`Self::constants_simd`] on `count` vectors from cell `from`.
+    #[inline(always)]
+    fn constants_vectors<S: pulp::Simd>(&self, simd: S, from: usize, count: usize, out: [&mut [f32]; 5]) {
+        let end = from + count * S::F32_LANES;
+        let v = |s| simd_cells::<S>(s, from, end, count);
+        // Element by element, not `array::map`: its closure is not inlined here.
+        let [gx, gy, gz] = self.g;
+        let (gx, gy, gz) = (v(gx), v(gy), v(gz));
+        let [xx, xy, yy, xz, yz] = self.hh;
+        let (xx, xy, yy, xz, yz) = (v(xx), v(xy), v(yy), v(xz), v(yz));
+        let [p0, p1, p2, p3, p4] = self.products;
+        let (p0, p1, p2, p3, p4) = (v(p0), v(p1), v(p2), v(p3), v(p4));
+        let [er, el, ed, eu] = self.edges;
+        let (er, el, ed, eu) = (v(er), v(el), v(ed), v(eu));
+        let [uc, ur, ul, ud, uu] = self.u;
+        let (uc, ur, ul, ud, uu) = (v(uc), v(ur), v(ul), v(ud), v(uu));
+        let [vc, vr, vl, vd, vu] = self.v;
+        let (vc, vr, vl, vd, vu) = (v(vc), v(vr), v(vl), v(vd), v(vu));
+        let (dus, dvs) = (v(self.du), v(self.dv));
+        let [b1, b2, a12, i11, i22] = out;
+        let o = |o| simd_cells_mut::<S>(o, from, end, count);
+        let (b1, b2, a12, i11, i22) = (o(b1), o(b2), o(a12), o(i11), o(i22));
+        let (add, sub, mul, div) = (
+            |a, b| simd.add_f32s(a, b),
+            |a, b| simd.sub_f32s(a, b),
+            |a, b| simd.mul_f32s(a, b),
+            |a, b| simd.div_f32s(a, b),
+        );
+        let [delta2, gamma2, eps_sq] = self.weights;
+        let (delta2, gamma2, eps_sq) = (
+            simd.splat_f32s(delta2),
+            simd.splat_f32s(gamma2),
+            simd.splat_f32s(eps_sq),
+        );
+        let (zeta_sq, one) = (simd.splat_f32s(ZETA_SQ), simd.splat_f32s(1.0));
+        for j in 0..count {
+            // data_terms: the colour-constancy term.
+            let (gx, gy, gz, duk, dvk) = (gx[j], gy[j], gz[j], dus[j], dvs[j]);
+            let norm = add(add(mul(gx, gx), mul(gy, gy)), zeta_sq);
+            let r = add(add(gz, mul(gx, duk)), mul(gy, dvk));
+            let wc = div(
+                div(delta2, simd.sqrt_f32s(add(div(mul(r, r), norm), eps_sq))),
+                norm,
+            );
+            let neg_wc = simd.neg_f32s(wc);
+            let m0 = add(mul(mul(wc, gx), gx), zeta_sq);
+            let m1 = mul(mul(wc, gx), gy);
+            let m2 = add(mul(mul(wc, gy), gy), zeta_sq);
+            let m3 = mul(mul(neg_wc, gz), gx);
+            let m4 = mul(mul(neg_wc, gz), gy);
+            // The gradient-constancy term.
+            let (xx, xy, yy, xz, yz) = (xx[j], xy[j], yy[j], xz[j], yz[j]);
+            let n1 = add(add(mul(xx, xx), mul(xy, xy)), zeta_sq);
+            let n2 = add(add(mul(yy, yy), mul(xy, xy)), zeta_sq);
+            let rx = add(add(xz, mul(xx, duk)), mul(xy, dvk));
+            let ry = add(add(yz, mul(xy, duk)), mul(yy, dvk));
+            let wg = div(
+                gamma2,
+                simd.sqrt_f32s(add(add(div(mul(rx, rx), n1), div(mul(ry, ry), n2)), eps_sq)),
+            );
+            let m0 = add(m0, mul(wg, p0[j]));
+            let m1 = add(m1, mul(wg, p1[j]));
+            let m2 = add(m2, mul(wg, p2[j]));
+            let m3 = sub(m3, mul(wg, p3[j]));
+            let m4 = sub(m4, mul(wg, p4[j]));
+            // The smoothness of the base flow.
+            let (er, el, ed, eu) = (er[j], el[j], ed[j], eu[j]);
+            let sw = add(add(add(er, el), ed), eu);
+            let uc = uc[j];
+            let bu = add(
+                add(
+                    add(add(m3, mul(er, sub(ur[j], uc))), mul(el, sub(ul[j], uc))),
+                    mul(ed, sub(ud[j], uc)),
+                ),
+                mul(eu, sub(uu[j], uc)),
+            );
+            let vc = vc[j];
+            let bv = add(
+                add(
+                    add(add(m4, mul(er, sub(vr[j], vc))), mul(el, sub(vl[j], vc))),
+                    mul(ed, sub(vd[j], vc)),
+                ),
+                mul(eu, sub(vu[j], vc)),
+            );
+            b1[j] = bu;
+            b2[j] = bv;
+            a12[j] = m1;
+            i11[j] = div(one, add(m0, sw));
+            i22[j] = div(one, add(m2, sw));
+        }
+    }
+}
+
+/// Cells `from..end` of `s` as `count` SIMD vectors.
+#[inline(always)]
+fn simd_cells<S: pulp::Simd>(s: &[f32], from: usize, end: usize, count: usize) -> &[S::f32s] {
+    &S::as_simd_f32s(&s[from..end]).0[..count]
+}
+
+/// [`simd_cells`] for writing.
+#[inline(always)]
+fn simd_cells_mut<S: pulp::Simd>(s: &mut [f32], from: usize, end: usize, count: usize) -> &mut [S::f32s] {
+    &mut S::as_mut_simd_f32s(&mut s[from..end]).0[..count]
 }
 
 /// One fixed-point iteration's linear system in the padded layout (`(y + 1) * (w + 2) + x + 1`),
@@ -2829,6 +2958,70 @@ mod tests {
             variational_refinement_reference(&p, &l0, &l1, &mut ru, &mut rv);
             assert_ne!(u, u0, "the refinement moves the flow at {w}x{h}");
             assert_eq!((u, v), (ru, rv), "{w}x{h}");
+        }
+    }
+
+    #[test]
+    fn simd_system_constants_equal_the_plain_loop() {
+        // Whole vectors only (8, 16, 40 cells with AVX2), an overlapping last vector (9, 13,
+        // 21, 83), and rows shorter than a vector, which take the plain loop.
+        let val = |i: usize, s: usize| {
+            ((i as u32)
+                .wrapping_mul(2_654_435_761)
+                .wrapping_add(s as u32 * 7919)
+                % 2000) as f32
+                / 400.0
+                - 2.5
+        };
+        let inputs: Vec<Vec<f32>> = (0..31).map(|s| (0..100).map(|i| val(i, s)).collect()).collect();
+        let sl = |k: usize| &inputs[k][..];
+        // Edge weights are non-negative.
+        let weights: Vec<f32> = inputs[29].iter().map(|x| x.abs()).collect();
+        let row = SystemRow {
+            g: [sl(0), sl(1), sl(2)],
+            hh: [sl(3), sl(4), sl(5), sl(6), sl(7)],
+            products: [8, 9, 10, 11, 12].map(sl),
+            du: sl(13),
+            dv: sl(14),
+            edges: [0, 1, 2, 3].map(|k| &weights[k..]),
+            u: [19, 20, 21, 22, 23].map(sl),
+            v: [24, 25, 26, 27, 28].map(sl),
+            weights: [0.25, 5.0, 0.0001],
+        };
+        struct Dispatched<'a, 'b> {
+            row: &'a SystemRow<'b>,
+            out: [&'a mut [f32]; 5],
+        }
+        impl pulp::WithSimd for Dispatched<'_, '_> {
+            type Output = ();
+            #[inline(always)]
+            fn with_simd<S: pulp::Simd>(self, simd: S) {
+                let [b1, b2, a12, i11, i22] = self.out;
+                if b1.len() < S::F32_LANES {
+                    self.row.constants(b1, b2, a12, i11, i22);
+                } else {
+                    self.row.constants_simd(simd, [b1, b2, a12, i11, i22]);
+                }
+            }
+        }
+        for n in [1usize, 3, 4, 7, 8, 9, 13, 16, 21, 40, 83] {
+            let mut plain = vec![vec![f32::NAN; n]; 5];
+            let (p0, rest) = plain.split_at_mut(1);
+            let (p1, rest) = rest.split_at_mut(1);
+            let (p2, rest) = rest.split_at_mut(1);
+            let (p3, p4) = rest.split_at_mut(1);
+            row.constants(&mut p0[0], &mut p1[0], &mut p2[0], &mut p3[0], &mut p4[0]);
+            let mut fast = vec![vec![f32::NAN; n]; 5];
+            let out: [&mut [f32]; 5] = {
+                let mut it = fast.iter_mut().map(Vec::as_mut_slice);
+                std::array::from_fn(|_| it.next().unwrap_or_default())
+            };
+            pulp::Arch::new().dispatch(Dispatched { row: &row, out });
+            for (k, (a, b)) in plain.iter().zip(&fast).enumerate() {
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(a), bits(b), "constant {k} of a row of {n}");
+                assert!(a.iter().all(|x| x.is_finite()), "constant {k} of a row of {n}");
+            }
         }
     }
 
