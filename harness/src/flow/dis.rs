@@ -1652,7 +1652,7 @@ impl pulp::WithSimd for SmoothnessTask<'_> {
     type Output = ();
 
     #[inline(always)]
-    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+    fn with_simd<S: pulp::Simd>(self, simd: S) {
         let Self {
             rb,
             base: [base_u, base_v],
@@ -1678,7 +1678,11 @@ impl pulp::WithSimd for SmoothnessTask<'_> {
                 eps_sq,
             };
             let (rr, rd) = (&mut rr[1..=n], &mut rd[1..=n]);
-            row.weights(rr, rd);
+            if n < S::F32_LANES {
+                row.weights(rr, rd);
+            } else {
+                row.weights_simd(simd, rr, rd);
+            }
             row.edges(y + 1 == rb.h, n > 0 && 2 * (n - 1) + pp == rb.w - 1, rr, rd);
         }
     }
@@ -1725,7 +1729,7 @@ impl pulp::WithSimd for SystemTask<'_> {
             let row = SystemRow {
                 g: [d(0), d(1), d(2)],
                 hh: [d(3), d(4), d(5), d(6), d(7)],
-                products: [8, 9, 10, 11, 12].map(d),
+                products: [d(8), d(9), d(10), d(11), d(12)],
                 du: cells.of(&du[c], py, 1),
                 dv: cells.of(&dv[c], py, 1),
                 edges: [
@@ -1800,6 +1804,61 @@ impl SmoothnessRow<'_> {
         }
     }
 
+    /// [`Self::weights`] in explicit SIMD vectors, for rows of at least one vector: whole
+    /// vectors, then one vector ending at the last cell, overlapping (the outputs are not
+    /// inputs, so the shared cells get the same values again). Same operations in the same
+    /// order, so the same bits.
+    #[inline(always)]
+    fn weights_simd<S: pulp::Simd>(&self, simd: S, wr: &mut [f32], wd: &mut [f32]) {
+        let (n, lanes) = (wr.len(), S::F32_LANES);
+        debug_assert!(n >= lanes);
+        let whole = n / lanes;
+        self.weight_vectors(simd, 0, whole, wr, wd);
+        if whole * lanes < n {
+            self.weight_vectors(simd, n - lanes, 1, wr, wd);
+        }
+    }
+
+    /// [`Self::weights_simd`] on `count` vectors from cell `from`.
+    #[inline(always)]
+    fn weight_vectors<S: pulp::Simd>(
+        &self,
+        simd: S,
+        from: usize,
+        count: usize,
+        wr: &mut [f32],
+        wd: &mut [f32],
+    ) {
+        let end = from + count * S::F32_LANES;
+        let v = |s| simd_cells::<S>(s, from, end, count);
+        // Element by element, not `array::map`: its closure is not inlined here.
+        let [(uc, duc), (ur, dur), (ud, dud)] = self.u;
+        let (uc, duc, ur, dur, ud, dud) = (v(uc), v(duc), v(ur), v(dur), v(ud), v(dud));
+        let [(vc, dvc), (vr, dvr), (vd, dvd)] = self.v;
+        let (vc, dvc, vr, dvr, vd, dvd) = (v(vc), v(dvc), v(vr), v(dvr), v(vd), v(dvd));
+        let wr = simd_cells_mut::<S>(wr, from, end, count);
+        let wd = simd_cells_mut::<S>(wd, from, end, count);
+        let (add, sub, mul) = (
+            |a, b| simd.add_f32s(a, b),
+            |a, b| simd.sub_f32s(a, b),
+            |a, b| simd.mul_f32s(a, b),
+        );
+        let (alpha2, eps_sq) = (simd.splat_f32s(self.alpha2), simd.splat_f32s(self.eps_sq));
+        for j in 0..count {
+            let (fu, fv) = (add(uc[j], duc[j]), add(vc[j], dvc[j]));
+            let (ux, vx) = (sub(add(ur[j], dur[j]), fu), sub(add(vr[j], dvr[j]), fv));
+            let (uy, vy) = (sub(add(ud[j], dud[j]), fu), sub(add(vd[j], dvd[j]), fv));
+            // smoothness_weight
+            let sq = add(
+                add(add(add(mul(ux, ux), mul(uy, uy)), mul(vx, vx)), mul(vy, vy)),
+                eps_sq,
+            );
+            let weight = simd.div_f32s(alpha2, simd.sqrt_f32s(sq));
+            wr[j] = weight;
+            wd[j] = weight;
+        }
+    }
+
     /// The image's last row and column: the differences that leave the image are zero
     /// (OpenCV's replicated border), and so are the weights of the edges that leave it.
     fn edges(&self, last_row: bool, last_col: bool, wr: &mut [f32], wd: &mut [f32]) {
@@ -1839,12 +1898,19 @@ impl SmoothnessRow<'_> {
 
 /// The five constant planes of one colour row in a block of `5 * stride` (plane `k` at
 /// `k * stride`), cells `1..=n`.
+#[inline(always)]
 fn five_planes(block: &mut [f32], stride: usize, n: usize) -> [&mut [f32]; 5] {
     let (p0, rest) = block.split_at_mut(stride);
     let (p1, rest) = rest.split_at_mut(stride);
     let (p2, rest) = rest.split_at_mut(stride);
     let (p3, p4) = rest.split_at_mut(stride);
-    [p0, p1, p2, p3, p4].map(|p| &mut p[1..=n])
+    [
+        &mut p0[1..=n],
+        &mut p1[1..=n],
+        &mut p2[1..=n],
+        &mut p3[1..=n],
+        &mut p4[1..=n],
+    ]
 }
 
 /// One colour row's inputs for the linear system: the derivatives and their
@@ -2312,10 +2378,14 @@ impl SorRow<'_> {
     }
 }
 
-/// [`SorRow::sweep`] in explicit SIMD vectors (8 lanes with AVX2) and the plain loop for the
-/// tail. Rows here are short (20 to 160 cells), too short for the compiler's own vectorised
-/// loop, which steps 32 cells at a time; the operations are those of the plain loop, without
-/// fused multiply-adds, so the result is the same bit for bit.
+/// [`SorRow::sweep`] in explicit SIMD vectors (8 lanes with AVX2): whole vectors from the
+/// start, then, when the row does not end on a vector, one vector ending at the last cell,
+/// computed from the old values of its cells (saved before the whole vectors overwrite the
+/// ones it shares with them, and put back), so that the shared cells get the same values
+/// again; rows shorter than a vector take the plain loop. Rows here are short (20 to 160
+/// cells), too short for the compiler's own vectorised loop, which steps 32 cells at a time;
+/// the operations are those of the plain loop, without fused multiply-adds, so the result is
+/// the same bit for bit.
 struct SweepKernel<'a, 'b> {
     row: &'a SorRow<'b>,
     ru: &'a mut [f32],
@@ -2327,22 +2397,59 @@ impl pulp::WithSimd for SweepKernel<'_, '_> {
 
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, simd: S) {
-        let r = self.row;
+        let (r, lanes) = (self.row, S::F32_LANES);
         let n = self.ru.len();
-        let [er, el, ed, eu] = r.edges.map(|s| S::as_simd_f32s(&s[..n]).0);
-        let [ur, ul, ud, uu] = r.u.map(|s| S::as_simd_f32s(&s[..n]).0);
-        let [vr, vl, vd, vu] = r.v.map(|s| S::as_simd_f32s(&s[..n]).0);
-        let [b1, b2, a12, i11, i22] = r.consts.map(|s| S::as_simd_f32s(&s[..n]).0);
-        let (ru, _) = S::as_mut_simd_f32s(self.ru);
-        let (rv, _) = S::as_mut_simd_f32s(&mut self.rv[..n]);
-        let (om, om1) = (simd.splat_f32s(r.omega), simd.splat_f32s(1.0 - r.omega));
+        let (ru, rv) = (self.ru, &mut self.rv[..n]);
+        if n < lanes {
+            r.sweep(0, ru, rv);
+            return;
+        }
+        let whole = n / lanes;
+        let last = n - lanes;
+        let old = [
+            simd_cells::<S>(ru, last, n, 1)[0],
+            simd_cells::<S>(rv, last, n, 1)[0],
+        ];
+        r.sweep_vectors(simd, 0, whole, ru, rv);
+        if whole * lanes < n {
+            simd_cells_mut::<S>(ru, last, n, 1)[0] = old[0];
+            simd_cells_mut::<S>(rv, last, n, 1)[0] = old[1];
+            r.sweep_vectors(simd, last, 1, ru, rv);
+        }
+    }
+}
+
+impl SorRow<'_> {
+    /// [`Self::sweep`] of `count` vectors from cell `from`, in place.
+    #[inline(always)]
+    fn sweep_vectors<S: pulp::Simd>(
+        &self,
+        simd: S,
+        from: usize,
+        count: usize,
+        ru: &mut [f32],
+        rv: &mut [f32],
+    ) {
+        let end = from + count * S::F32_LANES;
+        let v = |s| simd_cells::<S>(s, from, end, count);
+        // Element by element, not `array::map`: its closure is not inlined here.
+        let [er, el, ed, eu] = self.edges;
+        let (er, el, ed, eu) = (v(er), v(el), v(ed), v(eu));
+        let [ur, ul, ud, uu] = self.u;
+        let (ur, ul, ud, uu) = (v(ur), v(ul), v(ud), v(uu));
+        let [vr, vl, vd, vu] = self.v;
+        let (vr, vl, vd, vu) = (v(vr), v(vl), v(vd), v(vu));
+        let [b1, b2, a12, i11, i22] = self.consts;
+        let (b1, b2, a12, i11, i22) = (v(b1), v(b2), v(a12), v(i11), v(i22));
+        let ru = simd_cells_mut::<S>(ru, from, end, count);
+        let rv = simd_cells_mut::<S>(rv, from, end, count);
+        let (om, om1) = (simd.splat_f32s(self.omega), simd.splat_f32s(1.0 - self.omega));
         let (add, sub, mul) = (
             |a, b| simd.add_f32s(a, b),
             |a, b| simd.sub_f32s(a, b),
             |a, b| simd.mul_f32s(a, b),
         );
-        let vectors = ru.len();
-        for j in 0..vectors {
+        for j in 0..count {
             let su = add(
                 add(add(mul(er[j], ur[j]), mul(el[j], ul[j])), mul(ed[j], ud[j])),
                 mul(eu[j], uu[j]),
@@ -2360,11 +2467,6 @@ impl pulp::WithSimd for SweepKernel<'_, '_> {
                 mul(mul(om, sub(add(b2[j], sv), mul(a12[j], nu))), i22[j]),
             );
             ru[j] = nu;
-        }
-        let done = n - S::as_simd_f32s(&self.ru[..n]).1.len();
-        // The tail (its slicing costs about as much as a few vectors, so only when there is one).
-        if done < n {
-            r.sweep(done, &mut self.ru[done..], &mut self.rv[done..n]);
         }
     }
 }
@@ -2401,12 +2503,14 @@ struct Cells {
 }
 
 impl Cells {
+    #[inline(always)]
     fn of<'a>(&self, plane: &'a [f32], r: usize, from: usize) -> &'a [f32] {
         &plane[r * self.stride + from..][..self.n]
     }
 
     /// Colour `c`'s row `py` (first column `p`) and, from the other colour, its right and
     /// lower neighbours, each as (base, increment).
+    #[inline(always)]
     fn centre_right_down<'a>(
         &self,
         base: &'a [Scratch; 2],
@@ -2425,6 +2529,7 @@ impl Cells {
 
     /// Colour `c`'s row `py` (first column `p`) and its right, left, lower and upper
     /// neighbours from the other colour.
+    #[inline(always)]
     fn neighbours<'a>(&self, planes: &'a [Scratch; 2], c: usize, p: usize, py: usize) -> [&'a [f32]; 5] {
         let o = 1 - c;
         [
@@ -2937,7 +3042,7 @@ mod tests {
     fn variational_refinement_matches_the_plain_reference() {
         // Odd and even widths (patch 8 needs at least 8x8): with an even width the second colour
         // owns the last column.
-        for (w, h) in [(37usize, 29usize), (36, 28), (10, 9), (9, 8)] {
+        for (w, h) in [(37usize, 29usize), (36, 28), (48, 12), (10, 9), (9, 8)] {
             let a = GrayImage::from_fn(w, h, |x, y| {
                 (128.0
                     + 60.0 * ((x as f32) * 0.4).sin() * ((y as f32) * 0.3).cos()
