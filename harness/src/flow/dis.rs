@@ -1293,12 +1293,46 @@ fn data_terms(
 fn warped_by_flow(l1: &DisLevel, u: &[f32], v: &[f32]) -> Scratch {
     let (w, h) = (l1.w, l1.h);
     let mut warped = Scratch::overwritten(w * h);
+    let arch = pulp::Arch::new();
     warped
-        .par_chunks_mut(w)
+        .par_chunks_mut(w * rows_per_task(w))
         .enumerate()
-        .with_min_len(rows_per_task(w))
-        .for_each(|(y, row)| {
-            let img = &l1.image_f[..w * h];
+        .for_each(|(t, rows)| {
+            arch.dispatch(WarpRows {
+                img: &l1.image_f[..w * h],
+                flow: [u, v],
+                size: (w, h),
+                first_row: t * rows_per_task(w),
+                rows,
+            });
+        });
+    warped
+}
+
+/// Rows `first_row..` of [`warped_by_flow`], dispatched through `pulp` (the bilinear reads
+/// are gathers, which AVX2 has).
+struct WarpRows<'a> {
+    img: &'a [f32],
+    flow: [&'a [f32]; 2],
+    size: (usize, usize),
+    first_row: usize,
+    rows: &'a mut [f32],
+}
+
+impl pulp::WithSimd for WarpRows<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        let Self {
+            img,
+            flow: [u, v],
+            size: (w, h),
+            first_row,
+            rows,
+        } = self;
+        for (r, row) in rows.chunks_exact_mut(w).enumerate() {
+            let y = first_row + r;
             let (ur, vr) = (&u[y * w..][..w], &v[y * w..][..w]);
             for (x, ((o, &du), &dv)) in row.iter_mut().zip(ur).zip(vr).enumerate() {
                 let sx = (x as f32 + du).clamp(0.0, (w - 1) as f32);
@@ -1314,8 +1348,8 @@ fn warped_by_flow(l1: &DisLevel, u: &[f32], v: &[f32]) -> Scratch {
                 *o = (1.0 - fy) * ((1.0 - fx) * r0[x0] + fx * r0[x1])
                     + fy * ((1.0 - fx) * r1[x0] + fx * r1[x1]);
             }
-        });
-    warped
+        }
+    }
 }
 
 /// OpenCV's `VariationalRefinement::calcUV` on one scale (see the module docs).
@@ -1350,7 +1384,9 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
     let zeros = || [Scratch::zeros(len), Scratch::zeros(len)];
     let (mut du, mut dv) = (zeros(), zeros());
     let (mut wr, mut wd) = (zeros(), zeros());
-    let mut consts = [Scratch::zeros(5 * len), Scratch::zeros(5 * len)];
+    // Every cell the sweeps read (cells 1..=n of rows 1..=h) is written by the system pass
+    // before it is read, and nothing reads the padding, so no zeroing.
+    let mut consts = [Scratch::overwritten(5 * len), Scratch::overwritten(5 * len)];
     let l = rb.stride;
     let task = rows_per_task(w);
     for _ in 0..p.variational_refinement_iterations {
