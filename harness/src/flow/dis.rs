@@ -1393,46 +1393,52 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
         // Robust smoothness weights from forward differences of the full flow u + du, as the
         // right and down edge weights of each pixel.
         // One task and one `pulp` dispatch per `task` rows (per row, they cost about as much
-        // as a short row's work).
-        for (c, (wr_c, wd_c)) in wr.iter_mut().zip(wd.iter_mut()).enumerate() {
-            wr_c[l..l * (h + 1)]
-                .par_chunks_mut(l * task)
-                .zip(wd_c[l..l * (h + 1)].par_chunks_mut(l * task))
-                .enumerate()
-                .for_each(|(t, (rrs, rds))| {
-                    arch.dispatch(SmoothnessTask {
-                        rb: &rb,
-                        base: [&base_u, &base_v],
-                        inc: [&du, &dv],
-                        c,
-                        first_row: 1 + t * task,
-                        alpha2,
-                        eps_sq,
-                        wr: rrs,
-                        wd: rds,
-                    });
+        // as a short row's work), both colours in one parallel pass (one fork-join, not two).
+        let [wr0, wr1] = &mut wr;
+        let [wd0, wd1] = &mut wd;
+        let rows = l..l * (h + 1);
+        colour_chunks(0, &mut wr0[rows.clone()], l * task)
+            .zip(colour_chunks(0, &mut wd0[rows.clone()], l * task))
+            .chain(
+                colour_chunks(1, &mut wr1[rows.clone()], l * task).zip(colour_chunks(
+                    1,
+                    &mut wd1[rows],
+                    l * task,
+                )),
+            )
+            .for_each(|((c, t, rrs), (_, _, rds))| {
+                arch.dispatch(SmoothnessTask {
+                    rb: &rb,
+                    base: [&base_u, &base_v],
+                    inc: [&du, &dv],
+                    c,
+                    first_row: 1 + t * task,
+                    alpha2,
+                    eps_sq,
+                    wr: rrs,
+                    wd: rds,
                 });
-        }
+            });
         // Data term linearised about the current increment, plus the smoothness of the base
-        // flow, folded into constants: [b1, b2, a12, 1 / (a11 + sum w), 1 / (a22 + sum w)].
-        for (c, k_c) in consts.iter_mut().enumerate() {
-            k_c[5 * l..5 * l * (h + 1)]
-                .par_chunks_mut(5 * l * task)
-                .enumerate()
-                .for_each(|(t, blocks)| {
-                    arch.dispatch(SystemTask {
-                        rb: &rb,
-                        derivs: &derivs[c],
-                        inc: [&du, &dv],
-                        edges: [&wr, &wd],
-                        base: [&base_u, &base_v],
-                        c,
-                        first_row: 1 + t * task,
-                        weights: [delta2, gamma2, eps_sq],
-                        blocks,
-                    });
+        // flow, folded into constants: [b1, b2, a12, 1 / (a11 + sum w), 1 / (a22 + sum w)];
+        // both colours in one pass.
+        let [k0, k1] = &mut consts;
+        let rows = 5 * l..5 * l * (h + 1);
+        colour_chunks(0, &mut k0[rows.clone()], 5 * l * task)
+            .chain(colour_chunks(1, &mut k1[rows], 5 * l * task))
+            .for_each(|(c, t, blocks)| {
+                arch.dispatch(SystemTask {
+                    rb: &rb,
+                    derivs: &derivs[c],
+                    inc: [&du, &dv],
+                    edges: [&wr, &wd],
+                    base: [&base_u, &base_v],
+                    c,
+                    first_row: 1 + t * task,
+                    weights: [delta2, gamma2, eps_sq],
+                    blocks,
                 });
-        }
+            });
         red_black_sor(
             &arch,
             &rb,
@@ -1447,6 +1453,19 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
         );
     }
     rayon::join(|| rb.add_merged(&du, u), || rb.add_merged(&dv, v));
+}
+
+/// `plane` in chunks of `chunk` values, each with colour `c` and its index: the tasks of one
+/// colour, to chain with the other colour's into one parallel pass.
+fn colour_chunks(
+    c: usize,
+    plane: &mut [f32],
+    chunk: usize,
+) -> impl IndexedParallelIterator<Item = (usize, usize, &mut [f32])> {
+    plane
+        .par_chunks_mut(chunk.max(1))
+        .enumerate()
+        .map(move |(t, x)| (c, t, x))
 }
 
 /// The refinement's per-scale inputs on the red-black split (see [`refinement_inputs`]).
