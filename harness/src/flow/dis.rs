@@ -48,9 +48,11 @@
 //! in one row-local pass straight into OpenCV's red-black layout (all thirteen derivative and
 //! product planes of a colour interleaved by row, one memory stream instead of thirteen), with
 //! the base flow, and runs its weights, linear system
-//! and SOR sweeps there on contiguous rows (row kernels dispatched through `pulp`, the sweep in
-//! explicit SIMD vectors, no fused multiply-adds, so every path gives the same bits), one rayon
-//! task and one dispatch per block of rows; the increment-independent gradient-constancy
+//! and SOR sweeps there on contiguous rows (row kernels dispatched through `pulp`; the weights,
+//! the system and the sweep in explicit SIMD vectors, a row's last partial vector recomputed
+//! overlapping the previous one instead of a scalar tail; no fused multiply-adds, so every path
+//! gives the same bits), one rayon task and one dispatch per block of rows, both colours in one
+//! parallel pass where they are independent; the increment-independent gradient-constancy
 //! products are computed once per scale (ten of the eighteen divisions per pixel and
 //! iteration). Patch structure-tensor sums are separable exact integer sums; densification
 //! computes each patch's vertical sample weights once per row. The final upsampling writes
