@@ -48,9 +48,11 @@
 //! in one row-local pass straight into OpenCV's red-black layout (all thirteen derivative and
 //! product planes of a colour interleaved by row, one memory stream instead of thirteen), with
 //! the base flow, and runs its weights, linear system
-//! and SOR sweeps there on contiguous rows (row kernels dispatched through `pulp`, the sweep in
-//! explicit SIMD vectors, no fused multiply-adds, so every path gives the same bits), one rayon
-//! task and one dispatch per block of rows; the increment-independent gradient-constancy
+//! and SOR sweeps there on contiguous rows (row kernels dispatched through `pulp`; the weights,
+//! the system and the sweep in explicit SIMD vectors, a row's last partial vector recomputed
+//! overlapping the previous one instead of a scalar tail; no fused multiply-adds, so every path
+//! gives the same bits), one rayon task and one dispatch per block of rows, both colours in one
+//! parallel pass where they are independent; the increment-independent gradient-constancy
 //! products are computed once per scale (ten of the eighteen divisions per pixel and
 //! iteration). Patch structure-tensor sums are separable exact integer sums; densification
 //! computes each patch's vertical sample weights once per row. The final upsampling writes
@@ -1293,12 +1295,46 @@ fn data_terms(
 fn warped_by_flow(l1: &DisLevel, u: &[f32], v: &[f32]) -> Scratch {
     let (w, h) = (l1.w, l1.h);
     let mut warped = Scratch::overwritten(w * h);
+    let arch = pulp::Arch::new();
     warped
-        .par_chunks_mut(w)
+        .par_chunks_mut(w * rows_per_task(w))
         .enumerate()
-        .with_min_len(rows_per_task(w))
-        .for_each(|(y, row)| {
-            let img = &l1.image_f[..w * h];
+        .for_each(|(t, rows)| {
+            arch.dispatch(WarpRows {
+                img: &l1.image_f[..w * h],
+                flow: [u, v],
+                size: (w, h),
+                first_row: t * rows_per_task(w),
+                rows,
+            });
+        });
+    warped
+}
+
+/// Rows `first_row..` of [`warped_by_flow`], dispatched through `pulp` (the bilinear reads
+/// are gathers, which AVX2 has).
+struct WarpRows<'a> {
+    img: &'a [f32],
+    flow: [&'a [f32]; 2],
+    size: (usize, usize),
+    first_row: usize,
+    rows: &'a mut [f32],
+}
+
+impl pulp::WithSimd for WarpRows<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        let Self {
+            img,
+            flow: [u, v],
+            size: (w, h),
+            first_row,
+            rows,
+        } = self;
+        for (r, row) in rows.chunks_exact_mut(w).enumerate() {
+            let y = first_row + r;
             let (ur, vr) = (&u[y * w..][..w], &v[y * w..][..w]);
             for (x, ((o, &du), &dv)) in row.iter_mut().zip(ur).zip(vr).enumerate() {
                 let sx = (x as f32 + du).clamp(0.0, (w - 1) as f32);
@@ -1314,8 +1350,8 @@ fn warped_by_flow(l1: &DisLevel, u: &[f32], v: &[f32]) -> Scratch {
                 *o = (1.0 - fy) * ((1.0 - fx) * r0[x0] + fx * r0[x1])
                     + fy * ((1.0 - fx) * r1[x0] + fx * r1[x1]);
             }
-        });
-    warped
+        }
+    }
 }
 
 /// OpenCV's `VariationalRefinement::calcUV` on one scale (see the module docs).
@@ -1350,53 +1386,61 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
     let zeros = || [Scratch::zeros(len), Scratch::zeros(len)];
     let (mut du, mut dv) = (zeros(), zeros());
     let (mut wr, mut wd) = (zeros(), zeros());
-    let mut consts = [Scratch::zeros(5 * len), Scratch::zeros(5 * len)];
+    // Every cell the sweeps read (cells 1..=n of rows 1..=h) is written by the system pass
+    // before it is read, and nothing reads the padding, so no zeroing.
+    let mut consts = [Scratch::overwritten(5 * len), Scratch::overwritten(5 * len)];
     let l = rb.stride;
     let task = rows_per_task(w);
     for _ in 0..p.variational_refinement_iterations {
         // Robust smoothness weights from forward differences of the full flow u + du, as the
         // right and down edge weights of each pixel.
         // One task and one `pulp` dispatch per `task` rows (per row, they cost about as much
-        // as a short row's work).
-        for (c, (wr_c, wd_c)) in wr.iter_mut().zip(wd.iter_mut()).enumerate() {
-            wr_c[l..l * (h + 1)]
-                .par_chunks_mut(l * task)
-                .zip(wd_c[l..l * (h + 1)].par_chunks_mut(l * task))
-                .enumerate()
-                .for_each(|(t, (rrs, rds))| {
-                    arch.dispatch(SmoothnessTask {
-                        rb: &rb,
-                        base: [&base_u, &base_v],
-                        inc: [&du, &dv],
-                        c,
-                        first_row: 1 + t * task,
-                        alpha2,
-                        eps_sq,
-                        wr: rrs,
-                        wd: rds,
-                    });
+        // as a short row's work), both colours in one parallel pass (one fork-join, not two).
+        let [wr0, wr1] = &mut wr;
+        let [wd0, wd1] = &mut wd;
+        let rows = l..l * (h + 1);
+        colour_chunks(0, &mut wr0[rows.clone()], l * task)
+            .zip(colour_chunks(0, &mut wd0[rows.clone()], l * task))
+            .chain(
+                colour_chunks(1, &mut wr1[rows.clone()], l * task).zip(colour_chunks(
+                    1,
+                    &mut wd1[rows],
+                    l * task,
+                )),
+            )
+            .for_each(|((c, t, rrs), (_, _, rds))| {
+                arch.dispatch(SmoothnessTask {
+                    rb: &rb,
+                    base: [&base_u, &base_v],
+                    inc: [&du, &dv],
+                    c,
+                    first_row: 1 + t * task,
+                    alpha2,
+                    eps_sq,
+                    wr: rrs,
+                    wd: rds,
                 });
-        }
+            });
         // Data term linearised about the current increment, plus the smoothness of the base
-        // flow, folded into constants: [b1, b2, a12, 1 / (a11 + sum w), 1 / (a22 + sum w)].
-        for (c, k_c) in consts.iter_mut().enumerate() {
-            k_c[5 * l..5 * l * (h + 1)]
-                .par_chunks_mut(5 * l * task)
-                .enumerate()
-                .for_each(|(t, blocks)| {
-                    arch.dispatch(SystemTask {
-                        rb: &rb,
-                        derivs: &derivs[c],
-                        inc: [&du, &dv],
-                        edges: [&wr, &wd],
-                        base: [&base_u, &base_v],
-                        c,
-                        first_row: 1 + t * task,
-                        weights: [delta2, gamma2, eps_sq],
-                        blocks,
-                    });
+        // flow, folded into constants: [b1, b2, a12, 1 / (a11 + sum w), 1 / (a22 + sum w)];
+        // both colours in one pass.
+        let [k0, k1] = &mut consts;
+        let rows = 5 * l..5 * l * (h + 1);
+        colour_chunks(0, &mut k0[rows.clone()], 5 * l * task)
+            .chain(colour_chunks(1, &mut k1[rows], 5 * l * task))
+            .for_each(|(c, t, blocks)| {
+                arch.dispatch(SystemTask {
+                    rb: &rb,
+                    derivs: &derivs[c],
+                    inc: [&du, &dv],
+                    edges: [&wr, &wd],
+                    base: [&base_u, &base_v],
+                    c,
+                    first_row: 1 + t * task,
+                    weights: [delta2, gamma2, eps_sq],
+                    blocks,
                 });
-        }
+            });
         red_black_sor(
             &arch,
             &rb,
@@ -1411,6 +1455,19 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
         );
     }
     rayon::join(|| rb.add_merged(&du, u), || rb.add_merged(&dv, v));
+}
+
+/// `plane` in chunks of `chunk` values, each with colour `c` and its index: the tasks of one
+/// colour, to chain with the other colour's into one parallel pass.
+fn colour_chunks(
+    c: usize,
+    plane: &mut [f32],
+    chunk: usize,
+) -> impl IndexedParallelIterator<Item = (usize, usize, &mut [f32])> {
+    plane
+        .par_chunks_mut(chunk.max(1))
+        .enumerate()
+        .map(move |(t, x)| (c, t, x))
 }
 
 /// The refinement's per-scale inputs on the red-black split (see [`refinement_inputs`]).
@@ -1652,7 +1709,7 @@ impl pulp::WithSimd for SmoothnessTask<'_> {
     type Output = ();
 
     #[inline(always)]
-    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+    fn with_simd<S: pulp::Simd>(self, simd: S) {
         let Self {
             rb,
             base: [base_u, base_v],
@@ -1678,7 +1735,11 @@ impl pulp::WithSimd for SmoothnessTask<'_> {
                 eps_sq,
             };
             let (rr, rd) = (&mut rr[1..=n], &mut rd[1..=n]);
-            row.weights(rr, rd);
+            if n < S::F32_LANES {
+                row.weights(rr, rd);
+            } else {
+                row.weights_simd(simd, rr, rd);
+            }
             row.edges(y + 1 == rb.h, n > 0 && 2 * (n - 1) + pp == rb.w - 1, rr, rd);
         }
     }
@@ -1704,7 +1765,7 @@ impl pulp::WithSimd for SystemTask<'_> {
     type Output = ();
 
     #[inline(always)]
-    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+    fn with_simd<S: pulp::Simd>(self, simd: S) {
         let Self {
             rb,
             derivs,
@@ -1725,7 +1786,7 @@ impl pulp::WithSimd for SystemTask<'_> {
             let row = SystemRow {
                 g: [d(0), d(1), d(2)],
                 hh: [d(3), d(4), d(5), d(6), d(7)],
-                products: [8, 9, 10, 11, 12].map(d),
+                products: [d(8), d(9), d(10), d(11), d(12)],
                 du: cells.of(&du[c], py, 1),
                 dv: cells.of(&dv[c], py, 1),
                 edges: [
@@ -1739,7 +1800,11 @@ impl pulp::WithSimd for SystemTask<'_> {
                 weights,
             };
             let [b1, b2, a12, i11, i22] = five_planes(block, l, n);
-            row.constants(b1, b2, a12, i11, i22);
+            if n < S::F32_LANES {
+                row.constants(b1, b2, a12, i11, i22);
+            } else {
+                row.constants_simd(simd, [b1, b2, a12, i11, i22]);
+            }
         }
     }
 }
@@ -1796,6 +1861,61 @@ impl SmoothnessRow<'_> {
         }
     }
 
+    /// [`Self::weights`] in explicit SIMD vectors, for rows of at least one vector: whole
+    /// vectors, then one vector ending at the last cell, overlapping (the outputs are not
+    /// inputs, so the shared cells get the same values again). Same operations in the same
+    /// order, so the same bits.
+    #[inline(always)]
+    fn weights_simd<S: pulp::Simd>(&self, simd: S, wr: &mut [f32], wd: &mut [f32]) {
+        let (n, lanes) = (wr.len(), S::F32_LANES);
+        debug_assert!(n >= lanes);
+        let whole = n / lanes;
+        self.weight_vectors(simd, 0, whole, wr, wd);
+        if whole * lanes < n {
+            self.weight_vectors(simd, n - lanes, 1, wr, wd);
+        }
+    }
+
+    /// [`Self::weights_simd`] on `count` vectors from cell `from`.
+    #[inline(always)]
+    fn weight_vectors<S: pulp::Simd>(
+        &self,
+        simd: S,
+        from: usize,
+        count: usize,
+        wr: &mut [f32],
+        wd: &mut [f32],
+    ) {
+        let end = from + count * S::F32_LANES;
+        let v = |s| simd_cells::<S>(s, from, end, count);
+        // Element by element, not `array::map`: its closure is not inlined here.
+        let [(uc, duc), (ur, dur), (ud, dud)] = self.u;
+        let (uc, duc, ur, dur, ud, dud) = (v(uc), v(duc), v(ur), v(dur), v(ud), v(dud));
+        let [(vc, dvc), (vr, dvr), (vd, dvd)] = self.v;
+        let (vc, dvc, vr, dvr, vd, dvd) = (v(vc), v(dvc), v(vr), v(dvr), v(vd), v(dvd));
+        let wr = simd_cells_mut::<S>(wr, from, end, count);
+        let wd = simd_cells_mut::<S>(wd, from, end, count);
+        let (add, sub, mul) = (
+            |a, b| simd.add_f32s(a, b),
+            |a, b| simd.sub_f32s(a, b),
+            |a, b| simd.mul_f32s(a, b),
+        );
+        let (alpha2, eps_sq) = (simd.splat_f32s(self.alpha2), simd.splat_f32s(self.eps_sq));
+        for j in 0..count {
+            let (fu, fv) = (add(uc[j], duc[j]), add(vc[j], dvc[j]));
+            let (ux, vx) = (sub(add(ur[j], dur[j]), fu), sub(add(vr[j], dvr[j]), fv));
+            let (uy, vy) = (sub(add(ud[j], dud[j]), fu), sub(add(vd[j], dvd[j]), fv));
+            // smoothness_weight
+            let sq = add(
+                add(add(add(mul(ux, ux), mul(uy, uy)), mul(vx, vx)), mul(vy, vy)),
+                eps_sq,
+            );
+            let weight = simd.div_f32s(alpha2, simd.sqrt_f32s(sq));
+            wr[j] = weight;
+            wd[j] = weight;
+        }
+    }
+
     /// The image's last row and column: the differences that leave the image are zero
     /// (OpenCV's replicated border), and so are the weights of the edges that leave it.
     fn edges(&self, last_row: bool, last_col: bool, wr: &mut [f32], wd: &mut [f32]) {
@@ -1835,12 +1955,19 @@ impl SmoothnessRow<'_> {
 
 /// The five constant planes of one colour row in a block of `5 * stride` (plane `k` at
 /// `k * stride`), cells `1..=n`.
+#[inline(always)]
 fn five_planes(block: &mut [f32], stride: usize, n: usize) -> [&mut [f32]; 5] {
     let (p0, rest) = block.split_at_mut(stride);
     let (p1, rest) = rest.split_at_mut(stride);
     let (p2, rest) = rest.split_at_mut(stride);
     let (p3, p4) = rest.split_at_mut(stride);
-    [p0, p1, p2, p3, p4].map(|p| &mut p[1..=n])
+    [
+        &mut p0[1..=n],
+        &mut p1[1..=n],
+        &mut p2[1..=n],
+        &mut p3[1..=n],
+        &mut p4[1..=n],
+    ]
 }
 
 /// One colour row's inputs for the linear system: the derivatives and their
@@ -1900,6 +2027,131 @@ impl SystemRow<'_> {
             i22[x] = 1.0 / (m[2] + sw);
         }
     }
+
+    /// [`Self::constants`] in explicit SIMD vectors, for rows of at least one vector: whole
+    /// vectors from the start, then one vector ending at the last cell, which overlaps the
+    /// previous one and rewrites its cells with the same values (the outputs are not inputs).
+    /// The compiler's own vectorised loop has a scalar tail of up to a vector and a half, with
+    /// eight divisions and two square roots a cell, and runtime alias checks of its 35 slices
+    /// on every row; rows here are 20 to 160 cells. The operations are those of
+    /// [`data_terms`] and [`Self::constants`] in the same order, without fused multiply-adds
+    /// (negation by the sign bit), so the result is the same bit for bit.
+    #[inline(always)]
+    fn constants_simd<S: pulp::Simd>(&self, simd: S, out: [&mut [f32]; 5]) {
+        let lanes = S::F32_LANES;
+        let n = out[0].len();
+        debug_assert!(n >= lanes);
+        let [b1, b2, a12, i11, i22] = out;
+        let whole = n / lanes;
+        self.constants_vectors(simd, 0, whole, [b1, b2, a12, i11, i22]);
+        if whole * lanes < n {
+            self.constants_vectors(simd, n - lanes, 1, [b1, b2, a12, i11, i22]);
+        }
+    }
+
+    /// [`Self::constants_simd`] on `count` vectors from cell `from`.
+    #[inline(always)]
+    fn constants_vectors<S: pulp::Simd>(&self, simd: S, from: usize, count: usize, out: [&mut [f32]; 5]) {
+        let end = from + count * S::F32_LANES;
+        let v = |s| simd_cells::<S>(s, from, end, count);
+        // Element by element, not `array::map`: its closure is not inlined here.
+        let [gx, gy, gz] = self.g;
+        let (gx, gy, gz) = (v(gx), v(gy), v(gz));
+        let [xx, xy, yy, xz, yz] = self.hh;
+        let (xx, xy, yy, xz, yz) = (v(xx), v(xy), v(yy), v(xz), v(yz));
+        let [p0, p1, p2, p3, p4] = self.products;
+        let (p0, p1, p2, p3, p4) = (v(p0), v(p1), v(p2), v(p3), v(p4));
+        let [er, el, ed, eu] = self.edges;
+        let (er, el, ed, eu) = (v(er), v(el), v(ed), v(eu));
+        let [uc, ur, ul, ud, uu] = self.u;
+        let (uc, ur, ul, ud, uu) = (v(uc), v(ur), v(ul), v(ud), v(uu));
+        let [vc, vr, vl, vd, vu] = self.v;
+        let (vc, vr, vl, vd, vu) = (v(vc), v(vr), v(vl), v(vd), v(vu));
+        let (dus, dvs) = (v(self.du), v(self.dv));
+        let [b1, b2, a12, i11, i22] = out;
+        let o = |o| simd_cells_mut::<S>(o, from, end, count);
+        let (b1, b2, a12, i11, i22) = (o(b1), o(b2), o(a12), o(i11), o(i22));
+        let (add, sub, mul, div) = (
+            |a, b| simd.add_f32s(a, b),
+            |a, b| simd.sub_f32s(a, b),
+            |a, b| simd.mul_f32s(a, b),
+            |a, b| simd.div_f32s(a, b),
+        );
+        let [delta2, gamma2, eps_sq] = self.weights;
+        let (delta2, gamma2, eps_sq) = (
+            simd.splat_f32s(delta2),
+            simd.splat_f32s(gamma2),
+            simd.splat_f32s(eps_sq),
+        );
+        let (zeta_sq, one) = (simd.splat_f32s(ZETA_SQ), simd.splat_f32s(1.0));
+        for j in 0..count {
+            // data_terms: the colour-constancy term.
+            let (gx, gy, gz, duk, dvk) = (gx[j], gy[j], gz[j], dus[j], dvs[j]);
+            let norm = add(add(mul(gx, gx), mul(gy, gy)), zeta_sq);
+            let r = add(add(gz, mul(gx, duk)), mul(gy, dvk));
+            let wc = div(
+                div(delta2, simd.sqrt_f32s(add(div(mul(r, r), norm), eps_sq))),
+                norm,
+            );
+            let neg_wc = simd.neg_f32s(wc);
+            let m0 = add(mul(mul(wc, gx), gx), zeta_sq);
+            let m1 = mul(mul(wc, gx), gy);
+            let m2 = add(mul(mul(wc, gy), gy), zeta_sq);
+            let m3 = mul(mul(neg_wc, gz), gx);
+            let m4 = mul(mul(neg_wc, gz), gy);
+            // The gradient-constancy term.
+            let (xx, xy, yy, xz, yz) = (xx[j], xy[j], yy[j], xz[j], yz[j]);
+            let n1 = add(add(mul(xx, xx), mul(xy, xy)), zeta_sq);
+            let n2 = add(add(mul(yy, yy), mul(xy, xy)), zeta_sq);
+            let rx = add(add(xz, mul(xx, duk)), mul(xy, dvk));
+            let ry = add(add(yz, mul(xy, duk)), mul(yy, dvk));
+            let wg = div(
+                gamma2,
+                simd.sqrt_f32s(add(add(div(mul(rx, rx), n1), div(mul(ry, ry), n2)), eps_sq)),
+            );
+            let m0 = add(m0, mul(wg, p0[j]));
+            let m1 = add(m1, mul(wg, p1[j]));
+            let m2 = add(m2, mul(wg, p2[j]));
+            let m3 = sub(m3, mul(wg, p3[j]));
+            let m4 = sub(m4, mul(wg, p4[j]));
+            // The smoothness of the base flow.
+            let (er, el, ed, eu) = (er[j], el[j], ed[j], eu[j]);
+            let sw = add(add(add(er, el), ed), eu);
+            let uc = uc[j];
+            let bu = add(
+                add(
+                    add(add(m3, mul(er, sub(ur[j], uc))), mul(el, sub(ul[j], uc))),
+                    mul(ed, sub(ud[j], uc)),
+                ),
+                mul(eu, sub(uu[j], uc)),
+            );
+            let vc = vc[j];
+            let bv = add(
+                add(
+                    add(add(m4, mul(er, sub(vr[j], vc))), mul(el, sub(vl[j], vc))),
+                    mul(ed, sub(vd[j], vc)),
+                ),
+                mul(eu, sub(vu[j], vc)),
+            );
+            b1[j] = bu;
+            b2[j] = bv;
+            a12[j] = m1;
+            i11[j] = div(one, add(m0, sw));
+            i22[j] = div(one, add(m2, sw));
+        }
+    }
+}
+
+/// Cells `from..end` of `s` as `count` SIMD vectors.
+#[inline(always)]
+fn simd_cells<S: pulp::Simd>(s: &[f32], from: usize, end: usize, count: usize) -> &[S::f32s] {
+    &S::as_simd_f32s(&s[from..end]).0[..count]
+}
+
+/// [`simd_cells`] for writing.
+#[inline(always)]
+fn simd_cells_mut<S: pulp::Simd>(s: &mut [f32], from: usize, end: usize, count: usize) -> &mut [S::f32s] {
+    &mut S::as_mut_simd_f32s(&mut s[from..end]).0[..count]
 }
 
 /// One fixed-point iteration's linear system in the padded layout (`(y + 1) * (w + 2) + x + 1`),
@@ -2183,10 +2435,14 @@ impl SorRow<'_> {
     }
 }
 
-/// [`SorRow::sweep`] in explicit SIMD vectors (8 lanes with AVX2) and the plain loop for the
-/// tail. Rows here are short (20 to 160 cells), too short for the compiler's own vectorised
-/// loop, which steps 32 cells at a time; the operations are those of the plain loop, without
-/// fused multiply-adds, so the result is the same bit for bit.
+/// [`SorRow::sweep`] in explicit SIMD vectors (8 lanes with AVX2): whole vectors from the
+/// start, then, when the row does not end on a vector, one vector ending at the last cell,
+/// computed from the old values of its cells (saved before the whole vectors overwrite the
+/// ones it shares with them, and put back), so that the shared cells get the same values
+/// again; rows shorter than a vector take the plain loop. Rows here are short (20 to 160
+/// cells), too short for the compiler's own vectorised loop, which steps 32 cells at a time;
+/// the operations are those of the plain loop, without fused multiply-adds, so the result is
+/// the same bit for bit.
 struct SweepKernel<'a, 'b> {
     row: &'a SorRow<'b>,
     ru: &'a mut [f32],
@@ -2198,22 +2454,59 @@ impl pulp::WithSimd for SweepKernel<'_, '_> {
 
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, simd: S) {
-        let r = self.row;
+        let (r, lanes) = (self.row, S::F32_LANES);
         let n = self.ru.len();
-        let [er, el, ed, eu] = r.edges.map(|s| S::as_simd_f32s(&s[..n]).0);
-        let [ur, ul, ud, uu] = r.u.map(|s| S::as_simd_f32s(&s[..n]).0);
-        let [vr, vl, vd, vu] = r.v.map(|s| S::as_simd_f32s(&s[..n]).0);
-        let [b1, b2, a12, i11, i22] = r.consts.map(|s| S::as_simd_f32s(&s[..n]).0);
-        let (ru, _) = S::as_mut_simd_f32s(self.ru);
-        let (rv, _) = S::as_mut_simd_f32s(&mut self.rv[..n]);
-        let (om, om1) = (simd.splat_f32s(r.omega), simd.splat_f32s(1.0 - r.omega));
+        let (ru, rv) = (self.ru, &mut self.rv[..n]);
+        if n < lanes {
+            r.sweep(0, ru, rv);
+            return;
+        }
+        let whole = n / lanes;
+        let last = n - lanes;
+        let old = [
+            simd_cells::<S>(ru, last, n, 1)[0],
+            simd_cells::<S>(rv, last, n, 1)[0],
+        ];
+        r.sweep_vectors(simd, 0, whole, ru, rv);
+        if whole * lanes < n {
+            simd_cells_mut::<S>(ru, last, n, 1)[0] = old[0];
+            simd_cells_mut::<S>(rv, last, n, 1)[0] = old[1];
+            r.sweep_vectors(simd, last, 1, ru, rv);
+        }
+    }
+}
+
+impl SorRow<'_> {
+    /// [`Self::sweep`] of `count` vectors from cell `from`, in place.
+    #[inline(always)]
+    fn sweep_vectors<S: pulp::Simd>(
+        &self,
+        simd: S,
+        from: usize,
+        count: usize,
+        ru: &mut [f32],
+        rv: &mut [f32],
+    ) {
+        let end = from + count * S::F32_LANES;
+        let v = |s| simd_cells::<S>(s, from, end, count);
+        // Element by element, not `array::map`: its closure is not inlined here.
+        let [er, el, ed, eu] = self.edges;
+        let (er, el, ed, eu) = (v(er), v(el), v(ed), v(eu));
+        let [ur, ul, ud, uu] = self.u;
+        let (ur, ul, ud, uu) = (v(ur), v(ul), v(ud), v(uu));
+        let [vr, vl, vd, vu] = self.v;
+        let (vr, vl, vd, vu) = (v(vr), v(vl), v(vd), v(vu));
+        let [b1, b2, a12, i11, i22] = self.consts;
+        let (b1, b2, a12, i11, i22) = (v(b1), v(b2), v(a12), v(i11), v(i22));
+        let ru = simd_cells_mut::<S>(ru, from, end, count);
+        let rv = simd_cells_mut::<S>(rv, from, end, count);
+        let (om, om1) = (simd.splat_f32s(self.omega), simd.splat_f32s(1.0 - self.omega));
         let (add, sub, mul) = (
             |a, b| simd.add_f32s(a, b),
             |a, b| simd.sub_f32s(a, b),
             |a, b| simd.mul_f32s(a, b),
         );
-        let vectors = ru.len();
-        for j in 0..vectors {
+        for j in 0..count {
             let su = add(
                 add(add(mul(er[j], ur[j]), mul(el[j], ul[j])), mul(ed[j], ud[j])),
                 mul(eu[j], uu[j]),
@@ -2231,11 +2524,6 @@ impl pulp::WithSimd for SweepKernel<'_, '_> {
                 mul(mul(om, sub(add(b2[j], sv), mul(a12[j], nu))), i22[j]),
             );
             ru[j] = nu;
-        }
-        let done = n - S::as_simd_f32s(&self.ru[..n]).1.len();
-        // The tail (its slicing costs about as much as a few vectors, so only when there is one).
-        if done < n {
-            r.sweep(done, &mut self.ru[done..], &mut self.rv[done..n]);
         }
     }
 }
@@ -2272,12 +2560,14 @@ struct Cells {
 }
 
 impl Cells {
+    #[inline(always)]
     fn of<'a>(&self, plane: &'a [f32], r: usize, from: usize) -> &'a [f32] {
         &plane[r * self.stride + from..][..self.n]
     }
 
     /// Colour `c`'s row `py` (first column `p`) and, from the other colour, its right and
     /// lower neighbours, each as (base, increment).
+    #[inline(always)]
     fn centre_right_down<'a>(
         &self,
         base: &'a [Scratch; 2],
@@ -2296,6 +2586,7 @@ impl Cells {
 
     /// Colour `c`'s row `py` (first column `p`) and its right, left, lower and upper
     /// neighbours from the other colour.
+    #[inline(always)]
     fn neighbours<'a>(&self, planes: &'a [Scratch; 2], c: usize, p: usize, py: usize) -> [&'a [f32]; 5] {
         let o = 1 - c;
         [
@@ -2808,7 +3099,7 @@ mod tests {
     fn variational_refinement_matches_the_plain_reference() {
         // Odd and even widths (patch 8 needs at least 8x8): with an even width the second colour
         // owns the last column.
-        for (w, h) in [(37usize, 29usize), (36, 28), (10, 9), (9, 8)] {
+        for (w, h) in [(37usize, 29usize), (36, 28), (48, 12), (10, 9), (9, 8)] {
             let a = GrayImage::from_fn(w, h, |x, y| {
                 (128.0
                     + 60.0 * ((x as f32) * 0.4).sin() * ((y as f32) * 0.3).cos()
@@ -2829,6 +3120,70 @@ mod tests {
             variational_refinement_reference(&p, &l0, &l1, &mut ru, &mut rv);
             assert_ne!(u, u0, "the refinement moves the flow at {w}x{h}");
             assert_eq!((u, v), (ru, rv), "{w}x{h}");
+        }
+    }
+
+    #[test]
+    fn simd_system_constants_equal_the_plain_loop() {
+        // Whole vectors only (8, 16, 40 cells with AVX2), an overlapping last vector (9, 13,
+        // 21, 83), and rows shorter than a vector, which take the plain loop.
+        let val = |i: usize, s: usize| {
+            ((i as u32)
+                .wrapping_mul(2_654_435_761)
+                .wrapping_add(s as u32 * 7919)
+                % 2000) as f32
+                / 400.0
+                - 2.5
+        };
+        let inputs: Vec<Vec<f32>> = (0..31).map(|s| (0..100).map(|i| val(i, s)).collect()).collect();
+        let sl = |k: usize| &inputs[k][..];
+        // Edge weights are non-negative.
+        let weights: Vec<f32> = inputs[29].iter().map(|x| x.abs()).collect();
+        let row = SystemRow {
+            g: [sl(0), sl(1), sl(2)],
+            hh: [sl(3), sl(4), sl(5), sl(6), sl(7)],
+            products: [8, 9, 10, 11, 12].map(sl),
+            du: sl(13),
+            dv: sl(14),
+            edges: [0, 1, 2, 3].map(|k| &weights[k..]),
+            u: [19, 20, 21, 22, 23].map(sl),
+            v: [24, 25, 26, 27, 28].map(sl),
+            weights: [0.25, 5.0, 0.0001],
+        };
+        struct Dispatched<'a, 'b> {
+            row: &'a SystemRow<'b>,
+            out: [&'a mut [f32]; 5],
+        }
+        impl pulp::WithSimd for Dispatched<'_, '_> {
+            type Output = ();
+            #[inline(always)]
+            fn with_simd<S: pulp::Simd>(self, simd: S) {
+                let [b1, b2, a12, i11, i22] = self.out;
+                if b1.len() < S::F32_LANES {
+                    self.row.constants(b1, b2, a12, i11, i22);
+                } else {
+                    self.row.constants_simd(simd, [b1, b2, a12, i11, i22]);
+                }
+            }
+        }
+        for n in [1usize, 3, 4, 7, 8, 9, 13, 16, 21, 40, 83] {
+            let mut plain = vec![vec![f32::NAN; n]; 5];
+            let (p0, rest) = plain.split_at_mut(1);
+            let (p1, rest) = rest.split_at_mut(1);
+            let (p2, rest) = rest.split_at_mut(1);
+            let (p3, p4) = rest.split_at_mut(1);
+            row.constants(&mut p0[0], &mut p1[0], &mut p2[0], &mut p3[0], &mut p4[0]);
+            let mut fast = vec![vec![f32::NAN; n]; 5];
+            let out: [&mut [f32]; 5] = {
+                let mut it = fast.iter_mut().map(Vec::as_mut_slice);
+                std::array::from_fn(|_| it.next().unwrap_or_default())
+            };
+            pulp::Arch::new().dispatch(Dispatched { row: &row, out });
+            for (k, (a, b)) in plain.iter().zip(&fast).enumerate() {
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(a), bits(b), "constant {k} of a row of {n}");
+                assert!(a.iter().all(|x| x.is_finite()), "constant {k} of a row of {n}");
+            }
         }
     }
 
