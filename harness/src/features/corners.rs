@@ -163,7 +163,10 @@ struct BandScratch {
 impl BandScratch {
     fn new(w: usize, block_size: usize) -> Self {
         let rows = BAND_ROWS + block_size - 1;
-        let plane = || vec![0f32; rows * w];
+        // Pooled (see `imgproc::pool`): a band writes every product row before reading it, and
+        // the tasks are many (one per band at most), so fresh zeroed planes would cost more
+        // than the band's products.
+        let plane = || pool::take::<f32>(rows * w);
         let bw = w + block_size - 1;
         Self {
             xx: plane(),
@@ -172,6 +175,15 @@ impl BandScratch {
             dx: vec![0.0; w],
             dy: vec![0.0; w],
             column_sums: std::array::from_fn(|_| vec![0.0; bw]),
+        }
+    }
+}
+
+impl Drop for BandScratch {
+    /// The product planes go back to their pool for the next task.
+    fn drop(&mut self) {
+        for plane in [&mut self.xx, &mut self.xy, &mut self.yy] {
+            pool::give(std::mem::take(plane));
         }
     }
 }
