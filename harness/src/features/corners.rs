@@ -124,28 +124,44 @@ const BAND_ROWS: usize = 16;
 /// the same on every path and for any thread count.
 #[must_use]
 pub fn corner_response(image: &GrayImage, block_size: usize, use_harris: bool, k: f32) -> Vec<f32> {
+    corner_response_and_max(image, block_size, use_harris, k).0
+}
+
+/// [`corner_response`] and its largest value (`f32::MIN` for an empty image), taken per row as
+/// it is written, while still in cache, instead of in a second pass over the whole plane (a
+/// maximum does not depend on the order it is taken in).
+fn corner_response_and_max(
+    image: &GrayImage,
+    block_size: usize,
+    use_harris: bool,
+    k: f32,
+) -> (Vec<f32>, f32) {
     let (w, h) = image.dimensions();
     if w == 0 || h == 0 || block_size == 0 {
-        return vec![0.0; w * h];
+        return (vec![0.0; w * h], if w * h == 0 { f32::MIN } else { 0.0 });
     }
     let arch = pulp::Arch::new();
     // Every value is written below, so a pooled buffer needs no clearing.
     let mut out = pool::take::<f32>(w * h);
-    out.par_chunks_mut(w * BAND_ROWS).enumerate().for_each_init(
-        || BandScratch::new(w, block_size),
-        |scratch, (band, out)| {
-            arch.dispatch(ResponseBand {
-                image,
-                first_row: band * BAND_ROWS,
-                block_size,
-                use_harris,
-                k,
-                scratch,
-                out,
-            });
-        },
-    );
-    out
+    let max = out
+        .par_chunks_mut(w * BAND_ROWS)
+        .enumerate()
+        .map_init(
+            || BandScratch::new(w, block_size),
+            |scratch, (band, out)| {
+                arch.dispatch(ResponseBand {
+                    image,
+                    first_row: band * BAND_ROWS,
+                    block_size,
+                    use_harris,
+                    k,
+                    scratch,
+                    out,
+                })
+            },
+        )
+        .reduce(|| f32::MIN, f32::max);
+    (out, max)
 }
 
 /// Per-task buffers of [`corner_response`].
@@ -201,17 +217,17 @@ struct ResponseBand<'a> {
 }
 
 impl pulp::WithSimd for ResponseBand<'_> {
-    type Output = ();
+    type Output = f32;
 
     #[inline(always)]
-    fn with_simd<S: pulp::Simd>(self, _simd: S) {
-        response_band(self);
+    fn with_simd<S: pulp::Simd>(self, _simd: S) -> f32 {
+        response_band(self)
     }
 }
 
-/// The responses of the rows `first_row..` that `band.out` holds.
+/// The responses of the rows `first_row..` that `band.out` holds; returns their largest value.
 #[inline(always)]
-fn response_band(band: ResponseBand<'_>) {
+fn response_band(band: ResponseBand<'_>) -> f32 {
     let ResponseBand {
         image,
         first_row,
@@ -251,6 +267,7 @@ fn response_band(band: ResponseBand<'_>) {
         }
     }
     let bw = w + block_size - 1;
+    let mut max = f32::MIN;
     for (i, row) in out.chunks_exact_mut(w).enumerate() {
         // Vertical box sums to sa[half..half + w], starting from the first row's products
         // (the same sum as from 0.0: the products are non-negative, or enter squared), then
@@ -273,7 +290,9 @@ fn response_band(band: ResponseBand<'_>) {
             }
         }
         row_box_responses([&sa[..bw], &sb[..bw], &sc[..bw]], block_size, use_harris, k, row);
+        max = max.max(row_max(row));
     }
+    max
 }
 
 /// Lanes of the register-blocked box sums: a chunk's partial sums stay in one vector register
@@ -392,8 +411,7 @@ pub fn good_features_to_track(
             ),
         });
     }
-    let eig = corner_response(image, params.block_size, params.use_harris, params.k);
-    let max = eig.par_chunks(w).map(row_max).reduce(|| f32::MIN, f32::max);
+    let (eig, max) = corner_response_and_max(image, params.block_size, params.use_harris, params.k);
     let threshold = max * params.quality_level;
     let mut candidates = local_maxima(&eig, w, h, threshold);
     pool::give(eig);
@@ -454,6 +472,7 @@ fn local_maxima(eig: &[f32], w: usize, h: usize, threshold: f32) -> Vec<(f32, us
 
 /// The largest value of `row` (`f32::MIN` when empty), in eight lanes so that it vectorises;
 /// a maximum does not depend on the order it is taken in.
+#[inline(always)]
 fn row_max(row: &[f32]) -> f32 {
     let mut lanes = [f32::MIN; 8];
     let chunks = row.chunks_exact(8);
@@ -661,6 +680,13 @@ mod tests {
             }
             let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&fast), bits(&plain), "block {block}, harris {harris}");
+            let (with_max, max) = corner_response_and_max(&img, block, harris, 0.04);
+            assert_eq!(bits(&with_max), bits(&plain));
+            assert_eq!(
+                max,
+                plain.iter().copied().fold(f32::MIN, f32::max),
+                "block {block}"
+            );
         }
     }
 
