@@ -142,7 +142,10 @@ impl LkPyramid {
         let mut reduced: Option<GrayImage> = None;
         for level in 0..=params.max_level {
             if level > 0 {
-                reduced = Some(pyr_down(reduced.as_ref().unwrap_or(frame)));
+                let smaller = pooled_pyr_down(reduced.as_ref().unwrap_or(frame));
+                if let Some(done) = reduced.replace(smaller) {
+                    pool::give(done.into_vec());
+                }
             }
             let current = reduced.as_ref().unwrap_or(frame);
             let (cw, ch) = current.dimensions();
@@ -152,6 +155,9 @@ impl LkPyramid {
             if cw.div_ceil(2) <= win || ch.div_ceil(2) <= win {
                 break;
             }
+        }
+        if let Some(done) = reduced {
+            pool::give(done.into_vec());
         }
         Ok(Self {
             levels,
@@ -337,11 +343,28 @@ fn scharr_row(image: &GrayImage, y: usize, t0: &mut [i16], t1: &mut [i16], dx: &
 /// integer sums are exact, so the result equals the plain reference bit for bit.
 #[must_use]
 pub fn pyr_down(src: &GrayImage) -> GrayImage {
+    let mut dst = GrayImage::new(src.width().div_ceil(2), src.height().div_ceil(2));
+    pyr_down_into(src, &mut dst);
+    dst
+}
+
+/// [`pyr_down`] into a pooled buffer (the pyramid's intermediate levels are given back once
+/// copied into their padded planes): no zeroing, no fresh pages.
+fn pooled_pyr_down(src: &GrayImage) -> GrayImage {
+    let (dw, dh) = (src.width().div_ceil(2), src.height().div_ceil(2));
+    // The buffer has exactly dw * dh pixels, so `from_vec` accepts it.
+    let mut dst =
+        GrayImage::from_vec(dw, dh, pool::take::<u8>(dw * dh)).unwrap_or_else(|_| GrayImage::new(dw, dh));
+    pyr_down_into(src, &mut dst);
+    dst
+}
+
+/// [`pyr_down`] of `src` into `dst`, which must be its size; every pixel is written.
+fn pyr_down_into(src: &GrayImage, dst: &mut GrayImage) {
     let (w, h) = src.dimensions();
-    let (dw, dh) = (w.div_ceil(2), h.div_ceil(2));
-    let mut dst = GrayImage::new(dw, dh);
-    if w == 0 || h == 0 {
-        return dst;
+    let dw = w.div_ceil(2);
+    if w == 0 || h == 0 || dst.dimensions() != (dw, h.div_ceil(2)) {
+        return;
     }
     let arch = pulp::Arch::new();
     dst.as_mut_slice().par_chunks_mut(dw).enumerate().for_each_init(
@@ -357,7 +380,6 @@ pub fn pyr_down(src: &GrayImage) -> GrayImage {
             });
         },
     );
-    dst
 }
 
 /// One output row of [`pyr_down`] as a [`pulp::WithSimd`] operation.
@@ -1094,6 +1116,9 @@ mod tests {
         for (w, h) in [(31, 20), (32, 17), (5, 5), (1, 3), (2, 2), (3, 4), (4, 1), (6, 7)] {
             let img = texture(w, h);
             assert_eq!(pyr_down(&img), pyr_down_reference(&img));
+            // A pooled buffer holds old values: every pixel must be overwritten.
+            pool::give(vec![0xA5u8; w.div_ceil(2) * h.div_ceil(2)]);
+            assert_eq!(pooled_pyr_down(&img), pyr_down_reference(&img));
         }
     }
 
