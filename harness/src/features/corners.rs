@@ -146,6 +146,9 @@ fn corner_response_and_max(
     let max = out
         .par_chunks_mut(w * BAND_ROWS)
         .enumerate()
+        // One task per band (about 0.1 ms at 1280 pixels wide), so that the threads finish
+        // together; the band scratch is pooled, so a task's setup is cheap.
+        .with_max_len(1)
         .map_init(
             || BandScratch::new(w, block_size),
             |scratch, (band, out)| {

@@ -801,6 +801,9 @@ impl pulp::WithSimd for TrackPoint<'_> {
     }
 }
 
+/// Points per rayon task of [`track_pyramids`] at most.
+const POINTS_PER_TASK: usize = 2;
+
 /// Tracks `points` from `prev` into `next`. The pyramids must have been built for `params`'
 /// window (their padding is sized for it), which every caller in this module guarantees;
 /// hence crate-private.
@@ -813,8 +816,12 @@ pub(crate) fn track_pyramids(
 ) -> Vec<Track> {
     let levels = prev.len().min(next.len());
     let arch = pulp::Arch::new();
+    // One task per few points: a point costs tens of microseconds and their costs differ
+    // (lost points stop early), so rayon's default of a few large pieces per thread leaves one
+    // thread idle while the other finishes its last piece.
     let forward: Vec<Track> = points
         .par_iter()
+        .with_max_len(POINTS_PER_TASK)
         .map_init(
             || Scratch::new(params.win_size),
             |s, &p| {
@@ -840,6 +847,7 @@ pub(crate) fn track_pyramids(
     }
     forward
         .into_par_iter()
+        .with_max_len(POINTS_PER_TASK)
         .map_init(
             || Scratch::new(params.win_size),
             |s, mut t| {
