@@ -10,7 +10,10 @@
 //!   Levels stop early, as `buildOpticalFlowPyramid`, when the next level would be no larger than
 //!   the window.
 //! - Per level the Scharr derivatives of the first frame (`[3 10 3]` smoothing, central
-//!   difference; `i16`), padded with zeros; images padded by reflection.
+//!   difference; `i16`), zero outside the image; images padded by reflection. Unlike OpenCV,
+//!   which stores whole derivative planes per level, they are computed for each window's
+//!   pixels when the window is sampled (the same integers): a few hundred windows cover a
+//!   fraction of the image, and the planes were most of the pyramid's time and memory traffic.
 //! - Per point, from the coarsest level: the window of the first frame and its derivatives are
 //!   sampled with 14-bit fixed-point bilinear weights (intensities kept with 5 fractional bits),
 //!   the 2x2 gradient matrix G is formed; if its smallest eigenvalue divided by the window area
@@ -24,12 +27,11 @@
 //! Integer sums are exact (`i64`), where OpenCV accumulates in `float`; the difference is
 //! below OpenCV's own float rounding. Speed: the window loops run over rows rounded up to whole
 //! 8-lane vectors (the columns past the window masked to zero), specialised for the constant
-//! row lengths 8..=32, and the per-point tracking, the `pyrDown` rows and the Scharr rows are
-//! compiled for AVX2 through `pulp` dispatch; all of it is integer arithmetic, so every path
-//! gives the same result. Points run in parallel (rayon, order-preserving), the
-//! pyramid rows too, and `detect_and_track` builds both pyramids while the corners are found;
-//! output is the same for any thread count. The second frame's pyramid has no derivative
-//! planes unless the forward-backward check tracks back from it.
+//! row lengths 8..=32, and the per-point tracking (window derivatives included) and the
+//! `pyrDown` rows are compiled for AVX2 through `pulp` dispatch; all of it is integer
+//! arithmetic, so every path gives the same result. Points run in parallel (rayon,
+//! order-preserving), the pyramid rows too, and `detect_and_track` builds both pyramids while
+//! the corners are found; output is the same for any thread count.
 //!
 //! Conventions: x = column, y = row, pixel centres at integers; a point's window is centred
 //! on it (`(win_size - 1) / 2` either side).
@@ -79,8 +81,8 @@ impl Default for PyrLkParams {
     }
 }
 
-/// A pyramid level: the image padded by reflection and (optionally) its Scharr derivatives
-/// padded with zeros, both with `pad` pixels on every side.
+/// A pyramid level: the image padded by reflection with `pad` pixels on every side (its
+/// Scharr derivatives are computed per window, see [`window_derivatives`]).
 #[derive(Clone, Debug, PartialEq)]
 struct Level {
     width: usize,
@@ -89,22 +91,16 @@ struct Level {
     /// Padded row length.
     stride: usize,
     image: Vec<u8>,
-    /// The x and y derivatives per padded pixel, one plane each (contiguous rows for the
-    /// window loops); empty when not computed.
-    dx: Vec<i16>,
-    dy: Vec<i16>,
 }
 
 impl Drop for Level {
-    /// The planes go back to their pools for the next pyramid.
+    /// The plane goes back to its pool for the next pyramid.
     fn drop(&mut self) {
         pool::give(std::mem::take(&mut self.image));
-        pool::give(std::mem::take(&mut self.dx));
-        pool::give(std::mem::take(&mut self.dy));
     }
 }
 
-/// The image pyramid of one frame for a given window, with derivatives per level.
+/// The image pyramid of one frame for a given window.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LkPyramid {
     levels: Vec<Level>,
@@ -112,19 +108,8 @@ pub struct LkPyramid {
 }
 
 impl LkPyramid {
-    /// Builds the pyramid of `frame` for `params` (derivatives included).
+    /// Builds the pyramid of `frame` for `params`.
     pub fn new(method: &str, frame: &GrayImage, params: &PyrLkParams) -> Result<Self, MethodError> {
-        Self::build(method, frame, params, true)
-    }
-
-    /// As [`LkPyramid::new`]; without `derivatives` the Scharr planes are left empty (the second
-    /// frame of a forward-only track never reads them).
-    fn build(
-        method: &str,
-        frame: &GrayImage,
-        params: &PyrLkParams,
-        derivatives: bool,
-    ) -> Result<Self, MethodError> {
         let (w, h) = frame.dimensions();
         let win = params.win_size;
         if w < win || h < win {
@@ -149,7 +134,7 @@ impl LkPyramid {
             }
             let current = reduced.as_ref().unwrap_or(frame);
             let (cw, ch) = current.dimensions();
-            levels.push(Level::new(current, pad, derivatives));
+            levels.push(Level::new(current, pad));
             // OpenCV's buildOpticalFlowPyramid: stop when the next level is no larger than
             // the window.
             if cw.div_ceil(2) <= win || ch.div_ceil(2) <= win {
@@ -186,22 +171,22 @@ impl LkPyramid {
         })
     }
 
-    /// The Scharr derivatives (dx, dy) of `level` at (x, y).
+    /// The Scharr derivatives (dx, dy) of `level` at (x, y), as the tracker computes them.
     #[must_use]
     pub fn level_deriv(&self, level: usize, x: usize, y: usize) -> (i16, i16) {
         let l = &self.levels[level];
-        let i = (y + l.pad) * l.stride + x + l.pad;
-        (l.dx[i], l.dy[i])
+        let (mut t0, mut t1, mut dx, mut dy) = ([0i16; 3], [0i16; 3], [0i16; 1], [0i16; 1]);
+        window_derivatives(l, x + l.pad, y + l.pad, 1, 1, &mut t0, &mut t1, &mut dx, &mut dy);
+        (dx[0], dy[0])
     }
 }
 
 impl Level {
-    fn new(image: &GrayImage, pad: usize, derivatives: bool) -> Self {
+    fn new(image: &GrayImage, pad: usize) -> Self {
         let (w, h) = image.dimensions();
         let stride = w + 2 * pad;
         let rows = h + 2 * pad;
-        // Pooled buffers (see `imgproc::pool`): the image is written whole below, and so are
-        // the derivative planes, their padding with explicit zeros.
+        // A pooled buffer (see `imgproc::pool`): the image is written whole below.
         let mut padded = pool::take::<u8>(stride * rows);
         padded.par_chunks_mut(stride).enumerate().for_each(|(py, row)| {
             let src = image.row(reflect101(py as isize - pad as isize, h));
@@ -224,113 +209,69 @@ impl Level {
                 }
             }
         });
-        if !derivatives {
-            return Self {
-                width: w,
-                height: h,
-                pad,
-                stride,
-                image: padded,
-                dx: Vec::new(),
-                dy: Vec::new(),
-            };
-        }
-        let mut dx = pool::take::<i16>(stride * rows);
-        let mut dy = pool::take::<i16>(stride * rows);
-        for plane in [&mut dx, &mut dy] {
-            plane[..pad * stride].fill(0);
-            plane[(pad + h) * stride..].fill(0);
-        }
-        let arch = pulp::Arch::new();
-        dx[pad * stride..(pad + h) * stride]
-            .par_chunks_mut(stride)
-            .zip(dy[pad * stride..(pad + h) * stride].par_chunks_mut(stride))
-            .enumerate()
-            .for_each_init(
-                || (vec![0i16; w + 2], vec![0i16; w + 2]),
-                |(t0, t1), (y, (rx, ry))| {
-                    for row in [&mut *rx, &mut *ry] {
-                        row[..pad].fill(0);
-                        row[pad + w..].fill(0);
-                    }
-                    arch.dispatch(ScharrRow {
-                        image,
-                        y,
-                        t0,
-                        t1,
-                        dx: &mut rx[pad..pad + w],
-                        dy: &mut ry[pad..pad + w],
-                    });
-                },
-            );
         Self {
             width: w,
             height: h,
             pad,
             stride,
             image: padded,
-            dx,
-            dy,
         }
     }
 }
 
-/// [`scharr_row`] as a [`pulp::WithSimd`] operation (a struct: a closure is not reliably
-/// inlined into pulp's `#[target_feature]` function).
-struct ScharrRow<'a> {
-    image: &'a GrayImage,
-    y: usize,
-    t0: &'a mut [i16],
-    t1: &'a mut [i16],
-    dx: &'a mut [i16],
-    dy: &'a mut [i16],
-}
-
-impl pulp::WithSimd for ScharrRow<'_> {
-    type Output = ();
-
-    #[inline(always)]
-    fn with_simd<S: pulp::Simd>(self, _simd: S) {
-        scharr_row(self.image, self.y, self.t0, self.t1, self.dx, self.dy);
-    }
-}
-
-/// One row of OpenCV's `calcScharrDeriv`: `dx`, `dy` get the derivatives of row `y`.
+/// OpenCV's `calcScharrDeriv` (`[3 10 3]` smoothing, central difference) of the `rows` x `cols`
+/// pixels of `l` from padded coordinates (`px0`, `py0`), zero outside the image (the padding
+/// of OpenCV's derivative planes), into `dx`, `dy` (rows of `cols`); `t0`, `t1` hold `cols + 2`
+/// values. The padded image holds the reflect-101 border, so the pixels next to the edge get
+/// OpenCV's reflected derivatives. Needs `px0, py0 >= 1` and one padded pixel beyond the block
+/// on the right and below, which the tracker's windows leave (`pad = padded_win(win) + 1`).
 ///
-/// All in `i16` (16 lanes per AVX2 register), which holds every value exactly: the vertical
+/// Computed per window while tracking instead of as whole derivative planes per level: the
+/// windows of a few hundred points cover a fraction of the image, and the planes were most of
+/// the pyramid's memory traffic. All in `i16`, which holds every value exactly: the vertical
 /// sums are at most `16 * 255`, the differences at most `255`, the results at most `16 * 255`.
 #[inline(always)]
-fn scharr_row(image: &GrayImage, y: usize, t0: &mut [i16], t1: &mut [i16], dx: &mut [i16], dy: &mut [i16]) {
-    let (w, h) = image.dimensions();
-    let r0 = &image.row(reflect101(y as isize - 1, h))[..w];
-    let r1 = &image.row(y)[..w];
-    let r2 = &image.row(reflect101(y as isize + 1, h))[..w];
-    {
-        let (t0, t1) = (&mut t0[1..=w], &mut t1[1..=w]);
-        for x in 0..w {
+#[allow(clippy::too_many_arguments)]
+fn window_derivatives(
+    l: &Level,
+    px0: usize,
+    py0: usize,
+    rows: usize,
+    cols: usize,
+    t0: &mut [i16],
+    t1: &mut [i16],
+    dx: &mut [i16],
+    dy: &mut [i16],
+) {
+    let (t0, t1) = (&mut t0[..cols + 2], &mut t1[..cols + 2]);
+    // The block's columns inside the image: lo..hi.
+    let lo = l.pad.saturating_sub(px0).min(cols);
+    let hi = (l.pad + l.width).saturating_sub(px0).clamp(lo, cols);
+    for y in 0..rows {
+        let (rx, ry) = (&mut dx[y * cols..][..cols], &mut dy[y * cols..][..cols]);
+        let py = py0 + y;
+        if py < l.pad || py >= l.pad + l.height || lo == hi {
+            rx.fill(0);
+            ry.fill(0);
+            continue;
+        }
+        let row = |r: usize| &l.image[r * l.stride + px0 - 1..][..cols + 2];
+        let (r0, r1, r2) = (row(py - 1), row(py), row(py + 1));
+        for x in 0..cols + 2 {
             let (a, b, c) = (i16::from(r0[x]), i16::from(r1[x]), i16::from(r2[x]));
             t0[x] = (a + c) * 3 + b * 10;
             t1[x] = c - a;
         }
-    }
-    // Reflect-101 columns: t[-1] = t[1], t[w] = t[w - 2].
-    if w > 1 {
-        t0[0] = t0[2];
-        t1[0] = t1[2];
-        t0[w + 1] = t0[w - 1];
-        t1[w + 1] = t1[w - 1];
-    } else {
-        t0[0] = t0[1];
-        t1[0] = t1[1];
-        t0[2] = t0[1];
-        t1[2] = t1[1];
-    }
-    let (t0a, t0c) = (&t0[..w], &t0[2..w + 2]);
-    let (t1a, t1b, t1c) = (&t1[..w], &t1[1..w + 1], &t1[2..w + 2]);
-    let (dx, dy) = (&mut dx[..w], &mut dy[..w]);
-    for x in 0..w {
-        dx[x] = t0c[x] - t0a[x];
-        dy[x] = (t1c[x] + t1a[x]) * 3 + t1b[x] * 10;
+        let (t0a, t0c) = (&t0[..cols], &t0[2..cols + 2]);
+        let (t1a, t1b, t1c) = (&t1[..cols], &t1[1..cols + 1], &t1[2..cols + 2]);
+        for x in 0..cols {
+            rx[x] = t0c[x] - t0a[x];
+            ry[x] = (t1c[x] + t1a[x]) * 3 + t1b[x] * 10;
+        }
+        for r in [rx, ry] {
+            r[..lo].fill(0);
+            r[hi..].fill(0);
+        }
     }
 }
 
@@ -492,6 +433,12 @@ struct Scratch {
     iywin: Vec<i32>,
     /// All ones for the window's columns, zero past them (AND masks for the last chunk).
     mask: Vec<i32>,
+    /// The Scharr derivatives of the window's pixels and the row and column past it, rows of
+    /// `stride + 1` (see [`window_derivatives`]), and that function's row sums.
+    dx: Vec<i16>,
+    dy: Vec<i16>,
+    t0: Vec<i16>,
+    t1: Vec<i16>,
 }
 
 impl Scratch {
@@ -503,6 +450,10 @@ impl Scratch {
             ixwin: vec![0; stride * win],
             iywin: vec![0; stride * win],
             mask: (0..stride).map(|x| if x < win { -1 } else { 0 }).collect(),
+            dx: vec![0; (stride + 1) * (win + 1)],
+            dy: vec![0; (stride + 1) * (win + 1)],
+            t0: vec![0; stride + 3],
+            t1: vec![0; stride + 3],
         }
     }
 }
@@ -638,12 +589,25 @@ fn window_gradient_rows(
     let [w0, w1, w2, w3] = w.map(i32::from);
     let bilinear =
         |a: i32, b: i32, c: i32, d: i32, bits: i32| descale(a * w0 + b * w1 + c * w2 + d * w3, bits);
+    // The derivatives the bilinear samples read: `win + 1` rows of `ws + 1`.
+    let dws = ws + 1;
+    window_derivatives(
+        li,
+        ipx,
+        ipy,
+        win + 1,
+        dws,
+        &mut scratch.t0,
+        &mut scratch.t1,
+        &mut scratch.dx,
+        &mut scratch.dy,
+    );
     for y in 0..win {
         let base = (ipy + y) * stride + ipx;
         // Rows of `ws + 1` pixels: the padding (at least `ws + 1`) keeps them in the image.
         let (s0, s1) = (&li.image[base..][..ws + 1], &li.image[base + stride..][..ws + 1]);
-        let (x0, x1) = (&li.dx[base..][..ws + 1], &li.dx[base + stride..][..ws + 1]);
-        let (y0, y1) = (&li.dy[base..][..ws + 1], &li.dy[base + stride..][..ws + 1]);
+        let (x0, x1) = (&scratch.dx[y * dws..][..dws], &scratch.dx[(y + 1) * dws..][..dws]);
+        let (y0, y1) = (&scratch.dy[y * dws..][..dws], &scratch.dy[(y + 1) * dws..][..dws]);
         let iw = &mut scratch.iwin[y * ws..][..ws];
         let ixw = &mut scratch.ixwin[y * ws..][..ws];
         let iyw = &mut scratch.iywin[y * ws..][..ws];
@@ -1038,7 +1002,7 @@ impl SparseFlow for LucasKanade {
         points: &[[f32; 2]],
     ) -> Result<Vec<Track>, MethodError> {
         MethodError::check_same_size(NAME, prev, next)?;
-        let (pp, pn) = rayon::join(|| self.pyramid(prev), || self.next_pyramid(next));
+        let (pp, pn) = rayon::join(|| self.pyramid(prev), || self.pyramid(next));
         Ok(track_pyramids(&pp?, &pn?, points, &self.tracker))
     }
 
@@ -1048,17 +1012,9 @@ impl SparseFlow for LucasKanade {
         MethodError::check_same_size(NAME, prev, next)?;
         let (points, (pp, pn)) = rayon::join(
             || self.detect(prev),
-            || rayon::join(|| self.pyramid(prev), || self.next_pyramid(next)),
+            || rayon::join(|| self.pyramid(prev), || self.pyramid(next)),
         );
         Ok(track_pyramids(&pp?, &pn?, &points?, &self.tracker))
-    }
-}
-
-impl LucasKanade {
-    /// The second frame's pyramid: derivatives only when the forward-backward check tracks
-    /// back from it.
-    fn next_pyramid(&self, frame: &GrayImage) -> Result<LkPyramid, MethodError> {
-        LkPyramid::build(NAME, frame, &self.tracker, self.tracker.fb_threshold > 0.0)
     }
 }
 
@@ -1158,7 +1114,7 @@ mod tests {
     }
 
     #[test]
-    fn scharr_matches_the_plain_reference_and_padding_is_zero() {
+    fn scharr_matches_the_plain_reference_and_is_zero_outside_the_image() {
         let img = texture(19, 13);
         let params = PyrLkParams {
             win_size: 5,
@@ -1179,10 +1135,42 @@ mod tests {
                 assert_eq!(pyr.level_deriv(0, x as usize, y as usize), (dx as i16, dy as i16));
             }
         }
-        let l = &pyr.levels[0];
-        assert!(l.dx[..l.pad * l.stride].iter().all(|&d| d == 0));
-        assert!(l.dy[..l.pad * l.stride].iter().all(|&d| d == 0));
         assert_eq!(pyr.level_image(0), img);
+        // A block over the whole padded plane (all but the outermost ring, which the kernel
+        // reads as neighbours): zero outside the image, the reference inside.
+        let l = &pyr.levels[0];
+        let (rows, cols) = (h + 2 * l.pad - 2, l.stride - 2);
+        let (mut t0, mut t1) = (vec![0; cols + 2], vec![0; cols + 2]);
+        let (mut dx, mut dy) = (vec![0; rows * cols], vec![0; rows * cols]);
+        window_derivatives(l, 1, 1, rows, cols, &mut t0, &mut t1, &mut dx, &mut dy);
+        for by in 0..rows {
+            for bx in 0..cols {
+                let want = scharr_reference(l, (by + 1) * l.stride + bx + 1);
+                let got = (i32::from(dx[by * cols + bx]), i32::from(dy[by * cols + bx]));
+                assert_eq!(got, want, "padded ({}, {})", bx + 1, by + 1);
+            }
+        }
+    }
+
+    /// Plain Scharr derivatives (dx, dy) at the padded offset `k` of `l`: the kernel applied to
+    /// the reflect-101 image, zero outside the image.
+    fn scharr_reference(l: &Level, k: usize) -> (i32, i32) {
+        let x = (k % l.stride) as isize - l.pad as isize;
+        let y = (k / l.stride) as isize - l.pad as isize;
+        if x < 0 || y < 0 || x >= l.width as isize || y >= l.height as isize {
+            return (0, 0);
+        }
+        let px = |x: isize, y: isize| {
+            let (x, y) = (reflect101(x, l.width), reflect101(y, l.height));
+            i32::from(l.image[(y + l.pad) * l.stride + x + l.pad])
+        };
+        let dx = 3 * (px(x + 1, y - 1) - px(x - 1, y - 1))
+            + 10 * (px(x + 1, y) - px(x - 1, y))
+            + 3 * (px(x + 1, y + 1) - px(x - 1, y + 1));
+        let dy = 3 * (px(x - 1, y + 1) - px(x - 1, y - 1))
+            + 10 * (px(x, y + 1) - px(x, y - 1))
+            + 3 * (px(x + 1, y + 1) - px(x + 1, y - 1));
+        (dx, dy)
     }
 
     /// Plain window sums, pixel by pixel over exactly `win` columns with explicit bilinear
@@ -1210,8 +1198,14 @@ mod tests {
                     sample(&|k| i32::from(li.image[k]), li, prev_at, x, y, wp),
                     W_BITS - 5,
                 );
-                let gx = descale(sample(&|k| i32::from(li.dx[k]), li, prev_at, x, y, wp), W_BITS);
-                let gy = descale(sample(&|k| i32::from(li.dy[k]), li, prev_at, x, y, wp), W_BITS);
+                let gx = descale(
+                    sample(&|k| scharr_reference(li, k).0, li, prev_at, x, y, wp),
+                    W_BITS,
+                );
+                let gy = descale(
+                    sample(&|k| scharr_reference(li, k).1, li, prev_at, x, y, wp),
+                    W_BITS,
+                );
                 let j = descale(
                     sample(&|k| i32::from(lj.image[k]), lj, next_at, x, y, wn),
                     W_BITS - 5,
