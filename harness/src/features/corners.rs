@@ -505,7 +505,12 @@ fn select_spread(
         let cell = min_distance as usize;
         let gw = w.div_ceil(cell);
         let gh = h.div_ceil(cell);
-        let mut grid: Vec<Vec<[f32; 2]>> = vec![Vec::new(); gw * gh];
+        // The accepted corners of each cell as a linked list through `corners`: `first[cell]`
+        // and `next[corner]` hold corner indices (`NONE` ends a list). One flat allocation
+        // instead of a vector per cell (tens of thousands at 1280x720), on this serial path.
+        const NONE: usize = usize::MAX;
+        let mut first = vec![NONE; gw * gh];
+        let mut next: Vec<usize> = Vec::new();
         let min_sq = min_distance * min_distance;
         for &(_, ofs) in candidates {
             let (y, x) = (ofs / w, ofs % w);
@@ -513,17 +518,21 @@ fn select_spread(
             let mut good = true;
             'search: for gy in cy.saturating_sub(1)..=(cy + 1).min(gh - 1) {
                 for gx in cx.saturating_sub(1)..=(cx + 1).min(gw - 1) {
-                    for q in &grid[gy * gw + gx] {
+                    let mut i = first[gy * gw + gx];
+                    while i != NONE {
+                        let q: [f32; 2] = corners[i];
                         let (dx, dy) = (p[0] - q[0], p[1] - q[1]);
                         if dx * dx + dy * dy < min_sq {
                             good = false;
                             break 'search;
                         }
+                        i = next[i];
                     }
                 }
             }
             if good {
-                grid[cy * gw + cx].push(p);
+                next.push(first[cy * gw + cx]);
+                first[cy * gw + cx] = corners.len();
                 corners.push(p);
                 if corners.len() >= limit {
                     break;
@@ -720,6 +729,37 @@ mod tests {
         for n in [0, 1, 7, 8, 9, 37] {
             let row = &eig[5..5 + n];
             assert_eq!(row_max(row), row.iter().copied().fold(f32::MIN, f32::max));
+        }
+    }
+
+    #[test]
+    fn grid_selection_equals_the_plain_greedy_selection() {
+        let (w, h) = (97, 61);
+        // Pseudo-random distinct pixels, in a fixed order (as if sorted by response).
+        let mut offsets: Vec<usize> = (0..w * h).filter(|i| (i * 7919) % 11 < 3).collect();
+        offsets.sort_by_key(|&i| (i * 104_729) % 1009);
+        let candidates: Vec<(f32, usize)> = offsets.iter().map(|&o| (1.0, o)).collect();
+        for (min_distance, max_corners) in [(7.0f32, 0), (7.0, 40), (2.5, 0), (1.0, 0), (10.0, 15)] {
+            let min_sq = min_distance * min_distance;
+            let mut plain: Vec<[f32; 2]> = Vec::new();
+            for &(_, o) in &candidates {
+                let p = [(o % w) as f32, (o / w) as f32];
+                if plain.iter().all(|q| {
+                    let (dx, dy) = (p[0] - q[0], p[1] - q[1]);
+                    dx * dx + dy * dy >= min_sq
+                }) {
+                    plain.push(p);
+                    if plain.len() == max_corners {
+                        break;
+                    }
+                }
+            }
+            let grid = select_spread(&candidates, w, h, min_distance, max_corners);
+            assert_eq!(
+                grid, plain,
+                "min_distance {min_distance}, max_corners {max_corners}"
+            );
+            assert!(plain.len() > 10, "{}", plain.len());
         }
     }
 
