@@ -766,7 +766,7 @@ impl pulp::WithSimd for TrackPoint<'_> {
 }
 
 /// Points per rayon task of [`track_pyramids`] at most.
-const POINTS_PER_TASK: usize = 2;
+const POINTS_PER_TASK: usize = 4;
 
 /// Tracks `points` from `prev` into `next`. The pyramids must have been built for `params`'
 /// window (their padding is sized for it), which every caller in this module guarantees;
@@ -782,7 +782,8 @@ pub(crate) fn track_pyramids(
     let arch = pulp::Arch::new();
     // One task per few points: a point costs tens of microseconds and their costs differ
     // (lost points stop early), so rayon's default of a few large pieces per thread leaves one
-    // thread idle while the other finishes its last piece.
+    // thread idle while the other finishes its last piece. Not one or two per task: each task
+    // sets up its own window buffers, which showed on one thread at 640x480 (257 points).
     let forward: Vec<Track> = points
         .par_iter()
         .with_max_len(POINTS_PER_TASK)
