@@ -124,28 +124,47 @@ const BAND_ROWS: usize = 16;
 /// the same on every path and for any thread count.
 #[must_use]
 pub fn corner_response(image: &GrayImage, block_size: usize, use_harris: bool, k: f32) -> Vec<f32> {
+    corner_response_and_max(image, block_size, use_harris, k).0
+}
+
+/// [`corner_response`] and its largest value (`f32::MIN` for an empty image), taken per row as
+/// it is written, while still in cache, instead of in a second pass over the whole plane (a
+/// maximum does not depend on the order it is taken in).
+fn corner_response_and_max(
+    image: &GrayImage,
+    block_size: usize,
+    use_harris: bool,
+    k: f32,
+) -> (Vec<f32>, f32) {
     let (w, h) = image.dimensions();
     if w == 0 || h == 0 || block_size == 0 {
-        return vec![0.0; w * h];
+        return (vec![0.0; w * h], if w * h == 0 { f32::MIN } else { 0.0 });
     }
     let arch = pulp::Arch::new();
     // Every value is written below, so a pooled buffer needs no clearing.
     let mut out = pool::take::<f32>(w * h);
-    out.par_chunks_mut(w * BAND_ROWS).enumerate().for_each_init(
-        || BandScratch::new(w, block_size),
-        |scratch, (band, out)| {
-            arch.dispatch(ResponseBand {
-                image,
-                first_row: band * BAND_ROWS,
-                block_size,
-                use_harris,
-                k,
-                scratch,
-                out,
-            });
-        },
-    );
-    out
+    let max = out
+        .par_chunks_mut(w * BAND_ROWS)
+        .enumerate()
+        // One task per band (about 0.1 ms at 1280 pixels wide), so that the threads finish
+        // together; the band scratch is pooled, so a task's setup is cheap.
+        .with_max_len(1)
+        .map_init(
+            || BandScratch::new(w, block_size),
+            |scratch, (band, out)| {
+                arch.dispatch(ResponseBand {
+                    image,
+                    first_row: band * BAND_ROWS,
+                    block_size,
+                    use_harris,
+                    k,
+                    scratch,
+                    out,
+                })
+            },
+        )
+        .reduce(|| f32::MIN, f32::max);
+    (out, max)
 }
 
 /// Per-task buffers of [`corner_response`].
@@ -163,7 +182,10 @@ struct BandScratch {
 impl BandScratch {
     fn new(w: usize, block_size: usize) -> Self {
         let rows = BAND_ROWS + block_size - 1;
-        let plane = || vec![0f32; rows * w];
+        // Pooled (see `imgproc::pool`): a band writes every product row before reading it, and
+        // the tasks are many (one per band at most), so fresh zeroed planes would cost more
+        // than the band's products.
+        let plane = || pool::take::<f32>(rows * w);
         let bw = w + block_size - 1;
         Self {
             xx: plane(),
@@ -172,6 +194,15 @@ impl BandScratch {
             dx: vec![0.0; w],
             dy: vec![0.0; w],
             column_sums: std::array::from_fn(|_| vec![0.0; bw]),
+        }
+    }
+}
+
+impl Drop for BandScratch {
+    /// The product planes go back to their pool for the next task.
+    fn drop(&mut self) {
+        for plane in [&mut self.xx, &mut self.xy, &mut self.yy] {
+            pool::give(std::mem::take(plane));
         }
     }
 }
@@ -189,17 +220,17 @@ struct ResponseBand<'a> {
 }
 
 impl pulp::WithSimd for ResponseBand<'_> {
-    type Output = ();
+    type Output = f32;
 
     #[inline(always)]
-    fn with_simd<S: pulp::Simd>(self, _simd: S) {
-        response_band(self);
+    fn with_simd<S: pulp::Simd>(self, _simd: S) -> f32 {
+        response_band(self)
     }
 }
 
-/// The responses of the rows `first_row..` that `band.out` holds.
+/// The responses of the rows `first_row..` that `band.out` holds; returns their largest value.
 #[inline(always)]
-fn response_band(band: ResponseBand<'_>) {
+fn response_band(band: ResponseBand<'_>) -> f32 {
     let ResponseBand {
         image,
         first_row,
@@ -239,6 +270,7 @@ fn response_band(band: ResponseBand<'_>) {
         }
     }
     let bw = w + block_size - 1;
+    let mut max = f32::MIN;
     for (i, row) in out.chunks_exact_mut(w).enumerate() {
         // Vertical box sums to sa[half..half + w], starting from the first row's products
         // (the same sum as from 0.0: the products are non-negative, or enter squared), then
@@ -261,7 +293,9 @@ fn response_band(band: ResponseBand<'_>) {
             }
         }
         row_box_responses([&sa[..bw], &sb[..bw], &sc[..bw]], block_size, use_harris, k, row);
+        max = max.max(row_max(row));
     }
+    max
 }
 
 /// Lanes of the register-blocked box sums: a chunk's partial sums stay in one vector register
@@ -380,8 +414,7 @@ pub fn good_features_to_track(
             ),
         });
     }
-    let eig = corner_response(image, params.block_size, params.use_harris, params.k);
-    let max = eig.par_chunks(w).map(row_max).reduce(|| f32::MIN, f32::max);
+    let (eig, max) = corner_response_and_max(image, params.block_size, params.use_harris, params.k);
     let threshold = max * params.quality_level;
     let mut candidates = local_maxima(&eig, w, h, threshold);
     pool::give(eig);
@@ -442,6 +475,7 @@ fn local_maxima(eig: &[f32], w: usize, h: usize, threshold: f32) -> Vec<(f32, us
 
 /// The largest value of `row` (`f32::MIN` when empty), in eight lanes so that it vectorises;
 /// a maximum does not depend on the order it is taken in.
+#[inline(always)]
 fn row_max(row: &[f32]) -> f32 {
     let mut lanes = [f32::MIN; 8];
     let chunks = row.chunks_exact(8);
@@ -471,7 +505,12 @@ fn select_spread(
         let cell = min_distance as usize;
         let gw = w.div_ceil(cell);
         let gh = h.div_ceil(cell);
-        let mut grid: Vec<Vec<[f32; 2]>> = vec![Vec::new(); gw * gh];
+        // The accepted corners of each cell as a linked list through `corners`: `first[cell]`
+        // and `next[corner]` hold corner indices (`NONE` ends a list). One flat allocation
+        // instead of a vector per cell (tens of thousands at 1280x720), on this serial path.
+        const NONE: usize = usize::MAX;
+        let mut first = vec![NONE; gw * gh];
+        let mut next: Vec<usize> = Vec::new();
         let min_sq = min_distance * min_distance;
         for &(_, ofs) in candidates {
             let (y, x) = (ofs / w, ofs % w);
@@ -479,17 +518,21 @@ fn select_spread(
             let mut good = true;
             'search: for gy in cy.saturating_sub(1)..=(cy + 1).min(gh - 1) {
                 for gx in cx.saturating_sub(1)..=(cx + 1).min(gw - 1) {
-                    for q in &grid[gy * gw + gx] {
+                    let mut i = first[gy * gw + gx];
+                    while i != NONE {
+                        let q: [f32; 2] = corners[i];
                         let (dx, dy) = (p[0] - q[0], p[1] - q[1]);
                         if dx * dx + dy * dy < min_sq {
                             good = false;
                             break 'search;
                         }
+                        i = next[i];
                     }
                 }
             }
             if good {
-                grid[cy * gw + cx].push(p);
+                next.push(first[cy * gw + cx]);
+                first[cy * gw + cx] = corners.len();
                 corners.push(p);
                 if corners.len() >= limit {
                     break;
@@ -649,6 +692,13 @@ mod tests {
             }
             let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&fast), bits(&plain), "block {block}, harris {harris}");
+            let (with_max, max) = corner_response_and_max(&img, block, harris, 0.04);
+            assert_eq!(bits(&with_max), bits(&plain));
+            assert_eq!(
+                max,
+                plain.iter().copied().fold(f32::MIN, f32::max),
+                "block {block}"
+            );
         }
     }
 
@@ -679,6 +729,37 @@ mod tests {
         for n in [0, 1, 7, 8, 9, 37] {
             let row = &eig[5..5 + n];
             assert_eq!(row_max(row), row.iter().copied().fold(f32::MIN, f32::max));
+        }
+    }
+
+    #[test]
+    fn grid_selection_equals_the_plain_greedy_selection() {
+        let (w, h) = (97, 61);
+        // Pseudo-random distinct pixels, in a fixed order (as if sorted by response).
+        let mut offsets: Vec<usize> = (0..w * h).filter(|i| (i * 7919) % 11 < 3).collect();
+        offsets.sort_by_key(|&i| (i * 104_729) % 1009);
+        let candidates: Vec<(f32, usize)> = offsets.iter().map(|&o| (1.0, o)).collect();
+        for (min_distance, max_corners) in [(7.0f32, 0), (7.0, 40), (2.5, 0), (1.0, 0), (10.0, 15)] {
+            let min_sq = min_distance * min_distance;
+            let mut plain: Vec<[f32; 2]> = Vec::new();
+            for &(_, o) in &candidates {
+                let p = [(o % w) as f32, (o / w) as f32];
+                if plain.iter().all(|q| {
+                    let (dx, dy) = (p[0] - q[0], p[1] - q[1]);
+                    dx * dx + dy * dy >= min_sq
+                }) {
+                    plain.push(p);
+                    if plain.len() == max_corners {
+                        break;
+                    }
+                }
+            }
+            let grid = select_spread(&candidates, w, h, min_distance, max_corners);
+            assert_eq!(
+                grid, plain,
+                "min_distance {min_distance}, max_corners {max_corners}"
+            );
+            assert!(plain.len() > 10, "{}", plain.len());
         }
     }
 
