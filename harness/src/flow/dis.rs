@@ -2285,145 +2285,63 @@ impl RedBlack {
 
 /// `iterations` red-black SOR sweeps with relaxation `omega` of the refinement's system, on
 /// the split increments `[du, dv]`, in place. Red (`x + y` even) first, then black; each new
-/// `du` is used at once by its `dv`, as OpenCV's `RedBlackSOR_ParBody`. It equals
-/// [`red_black_sor_reference`] bit for bit, whatever the number of bands
-/// ([`red_black_sor_in_bands`]); one band per thread, so one fork-join per call instead of one
-/// per half-sweep.
+/// `du` is used at once by its `dv`, as OpenCV's `RedBlackSOR_ParBody`. Rows run in parallel
+/// (a colour reads only the other one), so the result does not depend on the thread count, and
+/// it equals [`red_black_sor_reference`] bit for bit.
 #[inline(never)] // a phase of its own in profiles
 fn red_black_sor(
     arch: &pulp::Arch,
     rb: &RedBlack,
     sys: &SorPlanes<'_>,
-    uv: [&mut [Scratch; 2]; 2],
-    iterations: usize,
-    omega: f32,
-) {
-    let bands = rayon::current_num_threads().min(rb.h / MIN_SOR_BAND_ROWS).max(1);
-    red_black_sor_in_bands(arch, rb, sys, uv, iterations, omega, bands);
-}
-
-/// The fewest image rows per band of [`red_black_sor_in_bands`]: each band recomputes up to
-/// `2 iterations - 1` rows beyond each of its inner edges (45 row sweeps per edge for 5
-/// iterations), which must stay small against its own `2 iterations` sweeps of every row.
-const MIN_SOR_BAND_ROWS: usize = 24;
-
-/// [`red_black_sor`] in `bands` bands of rows, one task each, with no synchronisation between
-/// the half-sweeps. A half-sweep changes a row from its neighbour rows only, so after `k` of
-/// the `K = 2 iterations` half-sweeps, row `y` depends on the start values of rows within `k`
-/// of it. Each band therefore copies its rows and `K` rows above and below, runs half-sweep `k`
-/// on its rows and the `K - 1 - k` rows beyond each of its edges (a shrinking halo: the rows
-/// that the band's final values still depend on), and writes back only its own rows. Every
-/// cell of a band is then updated from the same neighbour values, in the same order, as in
-/// one sweep of the whole plane, so the result does not depend on `bands`. With one band the
-/// sweeps run in place.
-fn red_black_sor_in_bands(
-    arch: &pulp::Arch,
-    rb: &RedBlack,
-    sys: &SorPlanes<'_>,
     [u, v]: [&mut [Scratch; 2]; 2],
     iterations: usize,
     omega: f32,
-    bands: usize,
 ) {
-    let (l, h) = (rb.stride, rb.h);
-    let half_sweeps = 2 * iterations;
-    if bands <= 1 {
-        sweep_band(arch, rb, sys, [u, v], 0, 1..h + 1, half_sweeps, omega);
-        return;
-    }
-    // Bands of padded rows (the first and last hold the zero padding rows, copied through).
-    let band_rows = (h + 2).div_ceil(bands);
-    let mut out = [(); 4].map(|()| Scratch::overwritten(rb.len()));
-    let [ou0, ou1, ov0, ov1] = &mut out;
-    let (start_u, start_v) = (&*u, &*v);
-    let chunk = l * band_rows;
-    ou0.par_chunks_mut(chunk)
-        .zip(ou1.par_chunks_mut(chunk))
-        .zip(ov0.par_chunks_mut(chunk).zip(ov1.par_chunks_mut(chunk)))
-        .enumerate()
-        .for_each(|(b, ((ou0, ou1), (ov0, ov1)))| {
-            let own = b * band_rows..(b * band_rows + ou0.len() / l);
-            let (lo, hi) = (
-                own.start.saturating_sub(half_sweeps),
-                (own.end + half_sweeps).min(h + 2),
-            );
-            let local = |plane: &[f32]| {
-                let mut s = Scratch::overwritten((hi - lo) * l);
-                s.copy_from_slice(&plane[lo * l..hi * l]);
-                s
+    let l = rb.stride;
+    let rows = rows_per_task(rb.w);
+    let interior = l..l * (rb.h + 1);
+    for _ in 0..iterations {
+        for c in 0..2 {
+            let o = 1 - c;
+            let (cur_u, other_u) = split_pair(u, c);
+            let (cur_v, other_v) = split_pair(v, c);
+            let colour = SweepColour {
+                rb,
+                c,
+                // Right, left, down, up.
+                edge_planes: [&sys.wr[c], &sys.wr[o], &sys.wd[c], &sys.wd[o]],
+                other_u,
+                other_v,
+                consts: &sys.consts[c],
+                omega,
             };
-            let (mut lu, mut lv) = (
-                [local(&start_u[0]), local(&start_u[1])],
-                [local(&start_v[0]), local(&start_v[1])],
-            );
-            let rows = own.start.max(1)..own.end.min(h + 1);
-            sweep_band(arch, rb, sys, [&mut lu, &mut lv], lo, rows, half_sweeps, omega);
-            let mine = (own.start - lo) * l..(own.end - lo) * l;
-            for (dst, src) in [(ou0, &lu[0]), (ou1, &lu[1]), (ov0, &lv[0]), (ov1, &lv[1])] {
-                dst.copy_from_slice(&src[mine.clone()]);
-            }
-        });
-    let [ou0, ou1, ov0, ov1] = out;
-    *u = [ou0, ou1];
-    *v = [ov0, ov1];
-}
-
-/// `half_sweeps` half-sweeps (red first) of [`red_black_sor_in_bands`] that leave padded rows
-/// `rows` as in a sweep of the whole plane, on increment planes `[u, v]` (per colour) that hold
-/// the padded rows from `base` (all the rows within `half_sweeps` of `rows`).
-#[allow(clippy::too_many_arguments)]
-fn sweep_band(
-    arch: &pulp::Arch,
-    rb: &RedBlack,
-    sys: &SorPlanes<'_>,
-    [u, v]: [&mut [Scratch; 2]; 2],
-    base: usize,
-    rows: std::ops::Range<usize>,
-    half_sweeps: usize,
-    omega: f32,
-) {
-    let (l, h) = (rb.stride, rb.h);
-    for k in 0..half_sweeps {
-        let (c, reach) = (k % 2, half_sweeps - 1 - k);
-        let from = rows.start.saturating_sub(reach).max(1);
-        let to = (rows.end + reach).min(h + 1);
-        if from >= to {
-            continue;
+            // One task and one dispatch per `rows` rows: per row, both cost about as much as
+            // the sweep of a short row itself.
+            cur_u[interior.clone()]
+                .par_chunks_mut(l * rows)
+                .zip(cur_v[interior.clone()].par_chunks_mut(l * rows))
+                .enumerate()
+                .for_each(|(t, (ru, rv))| {
+                    arch.dispatch(SweepRows {
+                        colour: &colour,
+                        first_row: 1 + t * rows,
+                        ru,
+                        rv,
+                    });
+                });
         }
-        let o = 1 - c;
-        let (cur_u, other_u) = split_pair(u, c);
-        let (cur_v, other_v) = split_pair(v, c);
-        let colour = SweepColour {
-            rb,
-            c,
-            // Right, left, down, up.
-            edge_planes: [&sys.wr[c], &sys.wr[o], &sys.wd[c], &sys.wd[o]],
-            other_u,
-            other_v,
-            base,
-            consts: &sys.consts[c],
-            omega,
-        };
-        let span = (from - base) * l..(to - base) * l;
-        arch.dispatch(SweepRows {
-            colour: &colour,
-            first_row: from,
-            ru: &mut cur_u[span.clone()],
-            rv: &mut cur_v[span],
-        });
     }
 }
 
 /// One colour's half-sweep inputs: the edge weight planes (right, left, down, up, the left
-/// and up ones of the other colour), the other colour's increments (padded rows from `base`)
-/// and this colour's constants.
+/// and up ones of the other colour), the other colour's increments and this colour's
+/// constants.
 struct SweepColour<'a> {
     rb: &'a RedBlack,
     c: usize,
     edge_planes: [&'a [f32]; 4],
     other_u: &'a [f32],
     other_v: &'a [f32],
-    base: usize,
     consts: &'a [f32],
     omega: f32,
 }
@@ -2447,7 +2365,6 @@ impl pulp::WithSimd for SweepRows<'_, '_> {
             edge_planes: [cwr, owr, cwd, owd],
             other_u,
             other_v,
-            base,
             consts: k,
             omega,
         } = *self.colour;
@@ -2459,8 +2376,6 @@ impl pulp::WithSimd for SweepRows<'_, '_> {
             .enumerate()
         {
             let py = self.first_row + r;
-            // The row in the increment planes.
-            let q = py - base;
             let (p, n) = rb.row_span(py - 1, c);
             let cells = Cells { stride: l, n };
             let at = |a, r, from| cells.of(a, r, from);
@@ -2469,16 +2384,16 @@ impl pulp::WithSimd for SweepRows<'_, '_> {
             let row = SorRow {
                 edges: [at(cwr, py, 1), at(owr, py, p), at(cwd, py, 1), at(owd, py - 1, 1)],
                 u: [
-                    at(other_u, q, p + 1),
-                    at(other_u, q, p),
-                    at(other_u, q + 1, 1),
-                    at(other_u, q - 1, 1),
+                    at(other_u, py, p + 1),
+                    at(other_u, py, p),
+                    at(other_u, py + 1, 1),
+                    at(other_u, py - 1, 1),
                 ],
                 v: [
-                    at(other_v, q, p + 1),
-                    at(other_v, q, p),
-                    at(other_v, q + 1, 1),
-                    at(other_v, q - 1, 1),
+                    at(other_v, py, p + 1),
+                    at(other_v, py, p),
+                    at(other_v, py + 1, 1),
+                    at(other_v, py - 1, 1),
                 ],
                 consts: [plane(0), plane(1), plane(2), plane(3), plane(4)],
                 omega,
@@ -3285,9 +3200,6 @@ mod tests {
             (40, 4),
             // Several tasks of `rows_per_task` rows.
             (300, 40),
-            // Bands taller and shorter than the halo of 10 rows.
-            (21, 64),
-            (40, 33),
         ] {
             let pw = w + 2;
             let n = pw * (h + 2);
@@ -3334,61 +3246,26 @@ mod tests {
             let split = |f: &[f32]| [0, 1].map(|c| rb.split_from(c, f, pw, pw + 1));
             let (wr_s, wd_s) = (split(&wr), split(&wd));
             let consts = [0, 1].map(|c| Scratch::from_vec(rb.split_rhs(c, &rhs)));
-            let (start_u, start_v) = (split(&du), split(&dv));
+            let (mut su, mut sv) = (split(&du), split(&dv));
             let planes = SorPlanes {
                 wr: &wr_s,
                 wd: &wd_s,
                 consts: &consts,
             };
+            red_black_sor(&pulp::Arch::new(), &rb, &planes, [&mut su, &mut sv], 5, 1.6);
             red_black_sor_reference(&sys, &mut du, &mut dv, 5, 1.6);
             let interior = |f: &[f32]| -> Vec<f32> {
                 (0..h).flat_map(|y| f[(y + 1) * pw + 1..][..w].to_vec()).collect()
             };
+            let (mut mu, mut mv) = (vec![0f32; w * h], vec![0f32; w * h]);
+            rb.merge_plain(&su, &mut mu);
+            rb.merge_plain(&sv, &mut mv);
             assert_ne!(
                 interior(&du),
                 vec![0f32; w * h],
                 "{w}x{h}: the sweeps move the increments"
             );
-            // One band (in place), bands of fewer rows than the halo, of single rows, more
-            // bands than padded rows, and the thread-count choice.
-            for bands in [1, 2, 3, 7, h + 2, h + 5, 0] {
-                let (mut su, mut sv) = (start_u.clone(), start_v.clone());
-                if bands == 0 {
-                    red_black_sor(&pulp::Arch::new(), &rb, &planes, [&mut su, &mut sv], 5, 1.6);
-                } else {
-                    red_black_sor_in_bands(
-                        &pulp::Arch::new(),
-                        &rb,
-                        &planes,
-                        [&mut su, &mut sv],
-                        5,
-                        1.6,
-                        bands,
-                    );
-                }
-                // The padding stays zero.
-                for (c, (a, b)) in su.iter().zip(&sv).enumerate() {
-                    let l = rb.stride;
-                    for r in 0..h + 2 {
-                        let (_, n) = if (1..=h).contains(&r) {
-                            rb.row_span(r - 1, c)
-                        } else {
-                            (0, 0)
-                        };
-                        let row = |p: &[f32]| {
-                            p[r * l..(r + 1) * l]
-                                .iter()
-                                .enumerate()
-                                .all(|(j, x)| (1..=n).contains(&j) || *x == 0.0)
-                        };
-                        assert!(row(a) && row(b), "{w}x{h}, {bands} bands: padding of row {r}");
-                    }
-                }
-                let (mut mu, mut mv) = (vec![0f32; w * h], vec![0f32; w * h]);
-                rb.merge_plain(&su, &mut mu);
-                rb.merge_plain(&sv, &mut mv);
-                assert_eq!((mu, mv), (interior(&du), interior(&dv)), "{w}x{h}, {bands} bands");
-            }
+            assert_eq!((mu, mv), (interior(&du), interior(&dv)), "{w}x{h}");
         }
     }
 
