@@ -59,8 +59,11 @@
 //! straight into the field, vectorised. Planes come from a per-thread pool (`Scratch`) so that
 //! repeated calls do not pay page faults or zeroing for fresh memory. The whole computation
 //! runs inside rayon's pool (see `in_pool`): called from outside, each of its few hundred small
-//! parallel steps would otherwise hand its work to a pool thread and wait. Each optimised step keeps a test against
-//! a plain reference version of itself.
+//! parallel steps would otherwise hand its work to a pool thread and wait. For a frame pair
+//! (`compute`) the coarse levels' flow, whose small passes leave the second thread mostly
+//! idle, runs alongside the finest level's frame data, which does not depend on it (at
+//! 1280x720 `fast` on 2 threads, about 1.7x rather than 1.5x faster than on one). Each
+//! optimised step keeps a test against a plain reference version of itself.
 //!
 //! Conventions: flow from the first frame to the second, pixels, x right, y down. Every step
 //! runs on rayon over stripes or rows with order-preserving writes, so output is the same for
@@ -472,6 +475,22 @@ impl Dis {
     pub fn frame_data(&self, frame: &GrayImage) -> Result<DisFrame, MethodError> {
         let (w, h) = frame.dimensions();
         let p = &self.params;
+        let levels = self
+            .pyramid_images(frame)?
+            .iter()
+            .map(|image| DisLevel::new(image, p.patch_size, p.patch_stride))
+            .collect();
+        Ok(DisFrame {
+            width: w,
+            height: h,
+            levels,
+        })
+    }
+
+    /// The images of `frame`'s pyramid, finest first.
+    fn pyramid_images(&self, frame: &GrayImage) -> Result<Vec<GrayImage>, MethodError> {
+        let (w, h) = frame.dimensions();
+        let p = &self.params;
         let coarsest = self.coarsest_scale(w, h);
         if w < p.patch_size || h < p.patch_size || coarsest < p.finest_scale as i64 {
             return Err(MethodError::ImageTooSmall {
@@ -486,19 +505,13 @@ impl Dis {
             });
         }
         let coarsest = coarsest as usize;
-        let mut levels = Vec::with_capacity(coarsest - p.finest_scale + 1);
-        let mut current = area_reduce(frame, 1 << p.finest_scale);
-        for scale in p.finest_scale..=coarsest {
-            if scale > p.finest_scale {
-                current = area_reduce(&current, 2);
-            }
-            levels.push(DisLevel::new(&current, p.patch_size, p.patch_stride));
+        let mut images = Vec::with_capacity(coarsest - p.finest_scale + 1);
+        images.push(area_reduce(frame, 1 << p.finest_scale));
+        for _ in p.finest_scale..coarsest {
+            let coarser = images.last().map(|finer| area_reduce(finer, 2));
+            images.extend(coarser);
         }
-        Ok(DisFrame {
-            width: w,
-            height: h,
-            levels,
-        })
+        Ok(images)
     }
 
     /// The flow between two frames' data (same size).
@@ -512,35 +525,62 @@ impl Dis {
                 next_height: next.height,
             });
         }
+        let (ux, uy) = self.flow_over_levels(&prev.levels, &next.levels, None, None);
+        Ok(self.finest_to_field(
+            &ux,
+            &uy,
+            (prev.levels[0].w, prev.levels[0].h),
+            (prev.width, prev.height),
+        ))
+    }
+
+    /// The flow from the coarsest of `prev`/`next`'s levels (the last) to the finest (the
+    /// first), starting from `flow` (zero when `None`) at the coarsest, then resized to the
+    /// next finer level's size `finer` if given (`flow` and `finer` let the coarse levels run
+    /// apart from the finest, see [`DenseFlow::compute`]).
+    fn flow_over_levels(
+        &self,
+        prev: &[DisLevel],
+        next: &[DisLevel],
+        flow: Option<(Scratch, Scratch)>,
+        finer: Option<(usize, usize)>,
+    ) -> (Scratch, Scratch) {
         let p = &self.params;
-        let n = prev.levels.len();
-        let (mut ux, mut uy) = {
-            let l = &prev.levels[n - 1];
-            (Scratch::zeros(l.w * l.h), Scratch::zeros(l.w * l.h))
-        };
-        for k in (0..n).rev() {
-            let (l0, l1) = (&prev.levels[k], &next.levels[k]);
+        let (mut ux, mut uy) = flow.unwrap_or_else(|| {
+            let (w, h) = prev.last().map_or(finer.unwrap_or((0, 0)), |l| (l.w, l.h));
+            (Scratch::zeros(w * h), Scratch::zeros(w * h))
+        });
+        for k in (0..prev.len()).rev() {
+            let (l0, l1) = (&prev[k], &next[k]);
             let (sx, sy) = inverse_search(p, l0, l1, &ux, &uy);
             (ux, uy) = densify(p, l0, l1, &sx, &sy);
             if p.variational_refinement_iterations > 0 {
                 variational_refinement(p, l0, l1, &mut ux, &mut uy);
             }
-            if k > 0 {
-                let c = &prev.levels[k - 1];
-                ux = Scratch::from_vec(resize_linear(&ux, l0.w, l0.h, 1, c.w, c.h));
-                uy = Scratch::from_vec(resize_linear(&uy, l0.w, l0.h, 1, c.w, c.h));
+            let to = if k > 0 {
+                Some((prev[k - 1].w, prev[k - 1].h))
+            } else {
+                finer
+            };
+            if let Some((cw, ch)) = to {
+                ux = Scratch::from_vec(resize_linear(&ux, l0.w, l0.h, 1, cw, ch));
+                uy = Scratch::from_vec(resize_linear(&uy, l0.w, l0.h, 1, cw, ch));
                 ux.par_iter_mut().chain(uy.par_iter_mut()).for_each(|v| *v *= 2.0);
             }
         }
-        let l = &prev.levels[0];
-        let factor = (1u32 << p.finest_scale) as f32;
-        Ok(upsample_to_field(
-            &ux,
-            &uy,
-            (l.w, l.h),
-            factor,
-            (prev.width, prev.height),
-        ))
+        (ux, uy)
+    }
+
+    /// The finest level's flow (`size`) as the frame's field.
+    fn finest_to_field(
+        &self,
+        ux: &[f32],
+        uy: &[f32],
+        size: (usize, usize),
+        frame: (usize, usize),
+    ) -> FlowField {
+        let factor = (1u32 << self.params.finest_scale) as f32;
+        upsample_to_field(ux, uy, size, factor, frame)
     }
 
     /// A stream over consecutive frames reusing each frame's pyramid.
@@ -2822,9 +2862,28 @@ impl DenseFlow for Dis {
 
     fn compute(&self, prev: &GrayImage, next: &GrayImage) -> Result<FlowField, MethodError> {
         MethodError::check_same_size(NAME, prev, next)?;
+        // The same steps as `frame_data` and `flow_between`, reordered: the coarse levels' flow
+        // (small levels, many short and partly serial passes) runs alongside the finest level's
+        // frame data (independent of it), which fills the second thread's gaps there.
+        let p = &self.params;
         in_pool(|| {
-            let (a, b) = rayon::join(|| self.frame_data(prev), || self.frame_data(next));
-            self.flow_between(&a?, &b?)
+            let (a, b) = rayon::join(|| self.pyramid_images(prev), || self.pyramid_images(next));
+            let (a, b) = (a?, b?);
+            let level = |image: &GrayImage| DisLevel::new(image, p.patch_size, p.patch_stride);
+            let coarse = |images: &[GrayImage]| images[1..].iter().map(level).collect::<Vec<_>>();
+            let (ca, cb) = rayon::join(|| coarse(&a), || coarse(&b));
+            let finest = (a[0].width(), a[0].height());
+            let (flow, (fa, fb)) = rayon::join(
+                || self.flow_over_levels(&ca, &cb, None, Some(finest)),
+                || rayon::join(|| level(&a[0]), || level(&b[0])),
+            );
+            let (ux, uy) = self.flow_over_levels(
+                std::slice::from_ref(&fa),
+                std::slice::from_ref(&fb),
+                Some(flow),
+                None,
+            );
+            Ok(self.finest_to_field(&ux, &uy, finest, prev.dimensions()))
         })
     }
 
@@ -3091,6 +3150,28 @@ mod tests {
                     } as u8;
                     assert_eq!(r.get(x, y), want);
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn compute_equals_the_flow_between_the_frames_data() {
+        // One pyramid level (no coarse levels to overlap), two and three with `fast`; every
+        // preset.
+        for (w, h) in [(100usize, 40usize), (200, 150), (420, 300)] {
+            let a = GrayImage::from_fn(w, h, |x, y| {
+                (128.0 + 60.0 * ((x as f32) * 0.21).sin() * ((y as f32) * 0.17).cos()) as u8
+            });
+            let b = GrayImage::from_fn(w, h, |x, y| a.get((x + 2).min(w - 1), (y + 1).min(h - 1)));
+            for preset in [DisPreset::UltraFast, DisPreset::Fast, DisPreset::Medium] {
+                let dis = Dis::new(DisParams::preset(preset));
+                let levels = dis.frame_data(&a).unwrap().levels.len();
+                let fresh = dis.compute(&a, &b).unwrap();
+                let staged = dis
+                    .flow_between(&dis.frame_data(&a).unwrap(), &dis.frame_data(&b).unwrap())
+                    .unwrap();
+                assert!(fresh.u().iter().any(|&x| x != 0.0), "{w}x{h} {preset:?}");
+                assert_eq!(fresh, staged, "{w}x{h} {preset:?}, {levels} levels");
             }
         }
     }
