@@ -474,12 +474,7 @@ impl Dis {
     /// Builds the per-frame data of `frame` (pyramid, gradients, patch Hessians).
     pub fn frame_data(&self, frame: &GrayImage) -> Result<DisFrame, MethodError> {
         let (w, h) = frame.dimensions();
-        let p = &self.params;
-        let levels = self
-            .pyramid_images(frame)?
-            .iter()
-            .map(|image| DisLevel::new(image, p.patch_size, p.patch_stride))
-            .collect();
+        let levels = self.levels_of(&self.pyramid_images(frame)?);
         Ok(DisFrame {
             width: w,
             height: h,
@@ -569,6 +564,29 @@ impl Dis {
             }
         }
         (ux, uy)
+    }
+
+    /// The per-level data of pyramid images.
+    fn levels_of(&self, images: &[GrayImage]) -> Vec<DisLevel> {
+        images.iter().map(|image| self.level_of(image)).collect()
+    }
+
+    fn level_of(&self, image: &GrayImage) -> DisLevel {
+        DisLevel::new(image, self.params.patch_size, self.params.patch_stride)
+    }
+
+    /// The finest level's step from the coarse levels' `flow` (resized to it), as the field
+    /// of a `frame`-sized frame pair.
+    fn finest_flow(
+        &self,
+        prev: &DisLevel,
+        next: &DisLevel,
+        flow: (Scratch, Scratch),
+        frame: (usize, usize),
+    ) -> FlowField {
+        let (prev, next) = (std::slice::from_ref(prev), std::slice::from_ref(next));
+        let (ux, uy) = self.flow_over_levels(prev, next, Some(flow), None);
+        self.finest_to_field(&ux, &uy, (prev[0].w, prev[0].h), frame)
     }
 
     /// The finest level's flow (`size`) as the frame's field.
@@ -2865,25 +2883,16 @@ impl DenseFlow for Dis {
         // The same steps as `frame_data` and `flow_between`, reordered: the coarse levels' flow
         // (small levels, many short and partly serial passes) runs alongside the finest level's
         // frame data (independent of it), which fills the second thread's gaps there.
-        let p = &self.params;
         in_pool(|| {
             let (a, b) = rayon::join(|| self.pyramid_images(prev), || self.pyramid_images(next));
             let (a, b) = (a?, b?);
-            let level = |image: &GrayImage| DisLevel::new(image, p.patch_size, p.patch_stride);
-            let coarse = |images: &[GrayImage]| images[1..].iter().map(level).collect::<Vec<_>>();
-            let (ca, cb) = rayon::join(|| coarse(&a), || coarse(&b));
+            let (ca, cb) = rayon::join(|| self.levels_of(&a[1..]), || self.levels_of(&b[1..]));
             let finest = (a[0].width(), a[0].height());
             let (flow, (fa, fb)) = rayon::join(
                 || self.flow_over_levels(&ca, &cb, None, Some(finest)),
-                || rayon::join(|| level(&a[0]), || level(&b[0])),
+                || rayon::join(|| self.level_of(&a[0]), || self.level_of(&b[0])),
             );
-            let (ux, uy) = self.flow_over_levels(
-                std::slice::from_ref(&fa),
-                std::slice::from_ref(&fb),
-                Some(flow),
-                None,
-            );
-            Ok(self.finest_to_field(&ux, &uy, finest, prev.dimensions()))
+            Ok(self.finest_flow(&fa, &fb, flow, prev.dimensions()))
         })
     }
 
@@ -2914,12 +2923,28 @@ impl DenseFlowStream for DisStream<'_> {
         let method = self.method;
         let previous = self.previous.as_ref();
         let (data, out) = in_pool(|| {
-            let data = method.frame_data(frame)?;
-            let out = match previous {
-                Some(prev) => Some(method.flow_between(prev, &data)?),
-                None => None,
+            let Some(prev) = previous else {
+                return Ok((method.frame_data(frame)?, None));
             };
-            Ok::<_, MethodError>((data, out))
+            // As `compute`: the coarse levels' flow alongside the new frame's finest level.
+            let images = method.pyramid_images(frame)?;
+            let coarse = method.levels_of(&images[1..]);
+            let finest = (images[0].width(), images[0].height());
+            let (flow, level) = rayon::join(
+                || method.flow_over_levels(&prev.levels[1..], &coarse, None, Some(finest)),
+                || method.level_of(&images[0]),
+            );
+            let out = method.finest_flow(&prev.levels[0], &level, flow, frame.dimensions());
+            let levels = std::iter::once(level).chain(coarse).collect();
+            let (width, height) = frame.dimensions();
+            Ok::<_, MethodError>((
+                DisFrame {
+                    width,
+                    height,
+                    levels,
+                },
+                Some(out),
+            ))
         })?;
         self.previous = Some(data);
         Ok(out)
@@ -3155,7 +3180,7 @@ mod tests {
     }
 
     #[test]
-    fn compute_equals_the_flow_between_the_frames_data() {
+    fn compute_and_streams_equal_the_flow_between_the_frames_data() {
         // One pyramid level (no coarse levels to overlap), two and three with `fast`; every
         // preset.
         for (w, h) in [(100usize, 40usize), (200, 150), (420, 300)] {
@@ -3172,6 +3197,12 @@ mod tests {
                     .unwrap();
                 assert!(fresh.u().iter().any(|&x| x != 0.0), "{w}x{h} {preset:?}");
                 assert_eq!(fresh, staged, "{w}x{h} {preset:?}, {levels} levels");
+                // A stream (reusing the previous frame's data) gives the same pairs' flows.
+                let mut stream = dis.dis_stream();
+                assert!(stream.push(&a).unwrap().is_none());
+                assert_eq!(stream.push(&b).unwrap(), Some(fresh), "{w}x{h} {preset:?}");
+                let back = stream.push(&a).unwrap();
+                assert_eq!(back, Some(dis.compute(&b, &a).unwrap()), "{w}x{h} {preset:?}");
             }
         }
     }
