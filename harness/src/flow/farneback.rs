@@ -404,7 +404,7 @@ fn poly_expand(src: &ImageF32, k: &PolyKernels, pool: &BufferPool) -> LevelExpan
 #[cfg(test)]
 fn poly_expand_plain(src: &ImageF32, k: &PolyKernels) -> LevelExpansion {
     let (w, h) = src.dimensions();
-    let mut coeffs = vec![[0.0f32; 8]; w * h];
+    let mut coeffs = vec![[0.0f32; 5]; w * h];
     coeffs
         .par_chunks_mut(w)
         .enumerate()
@@ -492,7 +492,6 @@ fn poly_expand_row(src: &ImageF32, k: &PolyKernels, y: usize, s: &mut PolyScratc
         o[2] = b1[x] * k.ig03 + b5[x] * k.ig33;
         o[3] = b1[x] * k.ig03 + b4[x] * k.ig33;
         o[4] = b6[x] * k.ig55;
-        o[5..].fill(0.0);
     }
 }
 
@@ -540,8 +539,8 @@ fn update_matrices_row(r0: &LevelExpansion, r1: &LevelExpansion, flow: &[f32], y
             let a11 = ax * ay;
             let i0 = y1 as usize * w + x1 as usize;
             let (q00, q01, q10, q11) = (&c1[i0], &c1[i0 + 1], &c1[i0 + w], &c1[i0 + w + 1]);
-            let mut s = [0.0f32; 8];
-            for c in 0..8 {
+            let mut s = [0.0f32; 5];
+            for c in 0..5 {
                 s[c] = a00 * q00[c] + a01 * q01[c] + a10 * q10[c] + a11 * q11[c];
             }
             r2 = s[0];

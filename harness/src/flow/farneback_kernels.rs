@@ -12,7 +12,7 @@
 //!   taps unroll, the loads need no bounds checks).
 //! - [`update_matrices_row`]: `FarnebackUpdateMatrices` for one row: the sample positions
 //!   and bilinear weights eight lanes at a time, then the samples of the second frame's
-//!   expansion as one 8-lane multiply-add chain per pixel.
+//!   expansion as one 5-lane multiply-add chain per pixel.
 //! - [`update_flow_box`]: `FarnebackUpdateFlow_Blur` with the matrix update folded in: each
 //!   band computes the normal equations of the rows its running sums need into a small ring
 //!   instead of reading a frame-sized plane, and solves four pixels at a time.
@@ -22,7 +22,7 @@
 //! its own, so the values are the same on every path.
 //!
 //! Conventions: images are row-major f32; an expansion is one [`Coeffs`] per pixel in OpenCV's
-//! channel order `[r3, r2, r5, r4, r6, 0, 0, 0]` (see `farneback.rs`).
+//! channel order `[r3, r2, r5, r4, r6]` (see `farneback.rs`).
 
 use datasets::ImageF32;
 use rayon::prelude::*;
@@ -33,7 +33,7 @@ use crate::imgproc::pool::Pool;
 /// How the row kernels are compiled and run: for SSE4.2 (128-bit vectors) where the CPU has
 /// it, else through `pulp`'s dispatch. On the Zen 1 cores this project is measured on, which
 /// split each 256-bit operation in two and make lane-crossing shuffles slow, the AVX2 builds
-/// of these kernels (gathers, transposes of the 8-lane expansions, f64 sums) ran slower than
+/// of these kernels (gathers, transposes of the expansions, f64 sums) ran slower than
 /// the SSE ones: the flow took 44 ms against 48 ms at 640x480. Without FMA contraction the
 /// values are the same on every path.
 #[derive(Clone, Copy)]
@@ -63,8 +63,10 @@ impl RowSimd {
     }
 }
 
-/// One pixel's expansion, padded to 8 lanes (two 4-lane vectors).
-pub(crate) type Coeffs = [f32; 8];
+/// One pixel's expansion. Unpadded: padded to 8 lanes (two 4-lane vectors) the gathers were
+/// no cheaper, and the expansions' memory traffic was 60 % larger (the flow took 7 % longer
+/// at 1280x720).
+pub(crate) type Coeffs = [f32; 5];
 
 /// Large buffers kept for the next call. A fresh allocation of tens of megabytes costs a page
 /// fault per 4 KiB on first touch (measured: about 12 % of the CPU time of a 1280x720 flow);
@@ -522,9 +524,6 @@ pub(crate) fn poly_expand_row_fixed<const N: usize>(
             h1[x] * k.ig03 + h5[x] * k.ig33,
             h1[x] * k.ig03 + h4[x] * k.ig33,
             h6[x] * k.ig55,
-            0.0,
-            0.0,
-            0.0,
         ];
     }
 }
@@ -612,7 +611,7 @@ fn small_float_to_u32(v: f32) -> u32 {
 /// the row's flow `(dx, dy)` pairs, writes `G11, G12, G22, h1, h2` into `m_row` as five
 /// planes of `w` (`m_row[k * w + x]`).
 ///
-/// Two passes over the row: the bilinear samples of `c1` at `x + d`, 8 lanes at a time (an
+/// Two passes over the row: the bilinear samples of `c1` at `x + d`, one pixel's 5 lanes at a time (an
 /// out-of-range position samples `[0, 0, c0[2], c0[3], c0[4]]`, which makes the in-range
 /// formulas give exactly OpenCV's out-of-range values, as `(c + c) * 0.5 = c`); then the
 /// normal equations from the samples, `c0`, the flow and the border weight, with the same
@@ -639,7 +638,7 @@ pub(crate) fn update_matrices_row(
         corner,
         bilinear,
     } = scratch;
-    samples.resize(w, [0.0; 8]);
+    samples.resize(w, [0.0; 5]);
     corner.resize(w, 0);
     for b in bilinear.iter_mut() {
         b.resize(w, 0.0);
@@ -689,22 +688,22 @@ pub(crate) fn update_matrices_row(
         .zip(b11.iter())
     {
         if c == OUT_OF_RANGE {
-            *sample = [0.0, 0.0, p0[2], p0[3], p0[4], 0.0, 0.0, 0.0];
+            *sample = [0.0, 0.0, p0[2], p0[3], p0[4]];
             continue;
         }
         let i0 = c as usize;
         // In range: `i0 + w + 1 <= (h - 1) w + w - 1`. One bounds check for the block.
         let block = &c1[i0..i0 + w + 2];
         let (q00, q01, q10, q11) = (block[0], block[1], block[w], block[w + 1]);
-        // Whole-array arithmetic (one 8-lane vector with AVX2), summed in the same order.
-        let (mut t0, mut t1, mut t2, mut t3) = ([0f32; 8], [0f32; 8], [0f32; 8], [0f32; 8]);
-        for c in 0..8 {
+        // Whole-array arithmetic (a 4-lane vector and one lane), summed in the same order.
+        let (mut t0, mut t1, mut t2, mut t3) = ([0f32; 5], [0f32; 5], [0f32; 5], [0f32; 5]);
+        for c in 0..5 {
             t0[c] = a00 * q00[c];
             t1[c] = a01 * q01[c];
             t2[c] = a10 * q10[c];
             t3[c] = a11 * q11[c];
         }
-        for c in 0..8 {
+        for c in 0..5 {
             sample[c] = t0[c] + t1[c] + t2[c] + t3[c];
         }
     }
