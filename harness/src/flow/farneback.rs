@@ -747,7 +747,7 @@ fn update_flow_gaussian(m: &[f32], w: usize, h: usize, winsize: usize, flow: &mu
 }
 
 /// Farneback's method. It keeps the large buffers of its last calls for the next ones (about
-/// 150 bytes per frame pixel, so ~140 MB after a 1280x720 call), which saves the page faults of
+/// 90 bytes per frame pixel, so ~85 MB after a 1280x720 call), which saves the page faults of
 /// fresh allocations; dropping the method frees them.
 #[derive(Clone, Debug)]
 pub struct Farneback {

@@ -72,7 +72,7 @@ pub(crate) type Coeffs = [f32; 5];
 /// fault per 4 KiB on first touch (measured: about 12 % of the CPU time of a 1280x720 flow);
 /// a recycled one does not. A buffer is handed out either zeroed or to a kernel that writes
 /// every value of it, so results never depend on what it held (tested). Per method (freed
-/// with it), with no byte bound: a 1280x720 call holds about 60 MB of expansions.
+/// with it), with no byte bound: a 1280x720 call holds about 50 MB of expansions.
 #[derive(Debug)]
 pub(crate) struct BufferPool {
     floats: Pool<f32>,
