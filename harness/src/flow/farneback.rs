@@ -834,7 +834,15 @@ impl Farneback {
     pub fn expand(&self, frame: &GrayImage) -> Result<FrameExpansion, MethodError> {
         let (w, h) = frame.dimensions();
         self.check_size(w, h)?;
-        let full = frame.to_f32();
+        // The frame as floats, in a pooled buffer (a fresh one costs a page fault per 4 KiB).
+        let mut floats = self.pool.floats_to_overwrite(w * h);
+        for (f, &p) in floats.iter_mut().zip(frame.as_slice()) {
+            *f = f32::from(p);
+        }
+        let full = ImageF32::from_vec(w, h, floats).map_err(|e| MethodError::Failed {
+            method: NAME.into(),
+            message: e.to_string(),
+        })?;
         let levels = self
             .geometry(w, h)
             .iter()
@@ -846,6 +854,7 @@ impl Farneback {
                 expansion
             })
             .collect();
+        self.pool.recycle_floats(full.into_vec());
         Ok(FrameExpansion {
             frame_width: w,
             frame_height: h,
