@@ -1124,22 +1124,16 @@ mod tests {
         };
         let pyr = LkPyramid::new("t", &img, &params).unwrap();
         let (w, h) = img.dimensions();
-        let px = |x: isize, y: isize| i32::from(img.get(reflect101(x, w), reflect101(y, h)));
-        for y in 0..h as isize {
-            for x in 0..w as isize {
-                let dx = 3 * (px(x + 1, y - 1) - px(x - 1, y - 1))
-                    + 10 * (px(x + 1, y) - px(x - 1, y))
-                    + 3 * (px(x + 1, y + 1) - px(x - 1, y + 1));
-                let dy = 3 * (px(x - 1, y + 1) - px(x - 1, y - 1))
-                    + 10 * (px(x, y + 1) - px(x, y - 1))
-                    + 3 * (px(x + 1, y + 1) - px(x + 1, y - 1));
-                assert_eq!(pyr.level_deriv(0, x as usize, y as usize), (dx as i16, dy as i16));
+        assert_eq!(pyr.level_image(0), img);
+        let l = &pyr.levels[0];
+        for y in 0..h {
+            for x in 0..w {
+                let (dx, dy) = scharr_reference(l, (y + l.pad) * l.stride + x + l.pad);
+                assert_eq!(pyr.level_deriv(0, x, y), (dx as i16, dy as i16));
             }
         }
-        assert_eq!(pyr.level_image(0), img);
         // A block over the whole padded plane (all but the outermost ring, which the kernel
         // reads as neighbours): zero outside the image, the reference inside.
-        let l = &pyr.levels[0];
         let (rows, cols) = (h + 2 * l.pad - 2, l.stride - 2);
         let (mut t0, mut t1) = (vec![0; cols + 2], vec![0; cols + 2]);
         let (mut dx, mut dy) = (vec![0; rows * cols], vec![0; rows * cols]);
