@@ -2306,21 +2306,11 @@ impl RedBlack {
             });
     }
 
-    /// Both colours back into an unpadded plane.
+    /// Both colours back into an unpadded plane (the two colours cover every pixel).
     #[cfg(test)]
     fn merge_plain(&self, split: &[Scratch; 2], out: &mut [f32]) {
-        out.par_chunks_mut(self.w)
-            .enumerate()
-            .with_min_len(rows_per_task(self.w))
-            .for_each(|(y, row)| {
-                for (c, plane) in split.iter().enumerate() {
-                    let (p, n) = self.row_span(y, c);
-                    let cells = &plane[(y + 1) * self.stride + 1..][..n];
-                    for (o, v) in row[p..].iter_mut().step_by(2).zip(cells) {
-                        *o = *v;
-                    }
-                }
-            });
+        out.fill(0.0);
+        self.add_merged(split, out);
     }
 
     /// Colour `c` of the five planes of `rhs` (unpadded, `y * w + x`), as rows of five planes
