@@ -50,10 +50,16 @@ fn dense_flow_writes_flo_and_json() {
         out.to_str().unwrap(),
         "--repeat",
         "3",
+        "--warmup",
+        "1",
         "--json",
     ]);
     assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
     let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(
+        (json["repeat"].as_u64(), json["warmup"].as_u64()),
+        (Some(3), Some(1))
+    );
     assert_eq!(json["method"], "farneback");
     assert_eq!(json["params"]["levels"], 2);
     assert_eq!(json["params"]["winsize"], 15);
@@ -62,6 +68,11 @@ fn dense_flow_writes_flo_and_json() {
         (Some(96), Some(80))
     );
     assert!(json["median_ms"].as_f64().unwrap() > 0.0);
+    let min_ms = json["min_ms"].as_f64().unwrap();
+    assert!(
+        min_ms > 0.0 && min_ms <= json["median_ms"].as_f64().unwrap(),
+        "{json}"
+    );
     let flow = datasets::flo::read_flo(&out).unwrap();
     assert_eq!(flow.dimensions(), (96, 80));
     let (u, v) = flow.get(48, 40).unwrap();

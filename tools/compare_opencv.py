@@ -7,14 +7,17 @@ each method times OpenCV single-threaded (cv2.setNumThreads(1)), median of --rep
 Lucas-Kanade corners included, as the OpenCV side times goodFeaturesToTrack +
 calcOpticalFlowPyrLK) with RAYON_NUM_THREADS=1 and 2, interleaving the three round by round so
 that a shared machine's load drifts hit all three alike, and taking medians over --repeat
-rounds. Within a round each side is timed warm: OpenCV after one untimed call, uavflow as the
-median of --inner calls in one process (its first call pays the page faults of fresh buffers,
-which OpenCV's warm-up call also pays untimed). Prints one line per method and size:
+rounds. Within a round each side is timed warm, after one untimed call (uavflow's `--warmup 1`,
+in the same process as its --inner timed calls): a process's first call pays for fresh buffers
+and the thread pool's start. Prints one line per method and size:
 
     method size opencv_ms ours_1t_ms ours_2t_ms ours/opencv(1t) speedup(2t/1t)
 
+With --stat min, each round's figure is the fastest of its --inner calls instead of their median,
+on both sides (for a machine shared with bursts of other load).
+
 Run from the repository root after `cargo build --release`:
-    python3 tools/compare_opencv.py [--repeat 7] [--inner 5] [--sizes 640x480,1280x720]
+    python3 tools/compare_opencv.py [--repeat 7] [--inner 5] [--sizes 640x480,1280x720] [--stat min]
 """
 
 import argparse
@@ -32,9 +35,13 @@ import cv2
 def opencv_methods():
     fb = dict(pyr_scale=0.5, levels=3, winsize=15, iterations=3, poly_n=5, poly_sigma=1.1)
 
+    # Dense outputs are passed back in, so OpenCV refills one array as uavflow refills one field
+    # (`DenseFlow::compute_into`); without OPTFLOW_USE_INITIAL_FLOW their contents are not read.
+    out = {}
+
     def farneback(a, b):
-        cv2.calcOpticalFlowFarneback(a, b, None, fb["pyr_scale"], fb["levels"], fb["winsize"],
-                                     fb["iterations"], fb["poly_n"], fb["poly_sigma"], 0)
+        out["fb"] = cv2.calcOpticalFlowFarneback(a, b, out.get("fb"), fb["pyr_scale"], fb["levels"], fb["winsize"],
+                                                 fb["iterations"], fb["poly_n"], fb["poly_sigma"], 0)
 
     def lucas_kanade(a, b):
         pts = cv2.goodFeaturesToTrack(a, 500, 0.3, 7, blockSize=7)
@@ -44,7 +51,7 @@ def opencv_methods():
     dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FAST)
 
     def dis_fast(a, b):
-        dis.calc(a, b, None)
+        out["dis"] = dis.calc(a, b, out.get("dis"))
 
     return [
         ("farneback", farneback, []),
@@ -53,23 +60,24 @@ def opencv_methods():
     ]
 
 
-def time_opencv(fn, a, b, repeat):
+def time_opencv(fn, a, b, repeat, stat):
     fn(a, b)  # warm-up, untimed
     times = []
     for _ in range(repeat):
         t = time.perf_counter()
         fn(a, b)
         times.append((time.perf_counter() - t) * 1e3)
-    return statistics.median(times)
+    return statistics.median(times) if stat == "median" else min(times)
 
 
-def time_ours(binary, method, extra, prev, nxt, repeat, threads, out):
+def time_ours(binary, method, extra, prev, nxt, repeat, threads, out, stat):
     env = dict(os.environ, RAYON_NUM_THREADS=str(threads))
-    cmd = [binary, "flow", "--method", method, *extra, prev, nxt, "--out", out, "--repeat", str(repeat), "--json"]
+    cmd = [binary, "flow", "--method", method, *extra, prev, nxt, "--out", out, "--repeat", str(repeat),
+           "--warmup", "1", "--json"]
     r = subprocess.run(cmd, env=env, capture_output=True, text=True)
     if r.returncode != 0:
         return None, r.stderr.strip()
-    return json.loads(r.stdout)["median_ms"], None
+    return json.loads(r.stdout)[f"{stat}_ms"], None
 
 
 def main():
@@ -80,10 +88,14 @@ def main():
     ap.add_argument("--sizes", default="640x480,1280x720")
     ap.add_argument("--scene", default="forest")
     ap.add_argument("--methods", default="farneback,lucas-kanade,dis")
+    ap.add_argument("--stat", choices=["median", "min"], default="median",
+                    help="each round's figure per side: the median or the minimum of its --inner calls "
+                         "(min resists a shared machine's bursts; both sides get the same)")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     wanted = set(args.methods.split(","))
-    print(f"OpenCV {cv2.__version__}; median of {args.repeat} rounds x {args.inner} calls; scene {args.scene}")
+    print(f"OpenCV {cv2.__version__}; median over {args.repeat} rounds of each round's {args.stat} of "
+          f"{args.inner} calls; scene {args.scene}")
     print(f"{'method':<14} {'size':<10} {'opencv_ms':>10} {'ours_1t':>9} {'ours_2t':>9} {'ours/cv':>8} {'2t/1t':>6}")
     with tempfile.TemporaryDirectory() as tmp:
         for size in args.sizes.split(","):
@@ -96,13 +108,13 @@ def main():
                 if name not in wanted:
                     continue
                 # Interleave the three timings round by round so that a busy machine's load
-                # drifts affect them alike; each round's uavflow figure is its own median.
+                # drifts affect them alike; each round's figure is its own median (or min).
                 out = os.path.join(tmp, "out.flo")
                 cv_t, one_t, two_t, err = [], [], [], None
                 for _ in range(args.repeat):
-                    cv_t.append(time_opencv(fn, a, b, args.inner))
-                    one, err = time_ours(args.binary, name, extra, prev, nxt, args.inner, 1, out)
-                    two, _ = time_ours(args.binary, name, extra, prev, nxt, args.inner, 2, out)
+                    cv_t.append(time_opencv(fn, a, b, args.inner, args.stat))
+                    one, err = time_ours(args.binary, name, extra, prev, nxt, args.inner, 1, out, args.stat)
+                    two, _ = time_ours(args.binary, name, extra, prev, nxt, args.inner, 2, out, args.stat)
                     if one is None or two is None:
                         break
                     one_t.append(one)

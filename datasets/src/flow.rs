@@ -111,6 +111,39 @@ impl FlowField {
         }
     }
 
+    /// Refills this field as `width` x `height` from interleaved `(u, v)` pairs (OpenCV's
+    /// two-channel flow layout), with [`Self::from_planes`]'s validity rule, reusing its
+    /// buffers: a caller computing pair after pair keeps one field and pays no allocation,
+    /// zero-filling or page faults per call. One parallel pass writes every vector and flag.
+    ///
+    /// # Panics
+    /// When `uv` does not hold `2 * width * height` values.
+    pub fn fill_from_interleaved(&mut self, width: usize, height: usize, uv: &[f32]) {
+        let n = width * height;
+        assert_eq!(uv.len(), 2 * n, "interleaved flow size");
+        // Every entry is overwritten below, so the resized buffers' old values never show.
+        let field = std::mem::replace(self, Self::new(0, 0));
+        *self = field.reuse(width, height);
+        self.u
+            .par_chunks_mut(FROM_PLANES_BLOCK)
+            .zip(self.v.par_chunks_mut(FROM_PLANES_BLOCK))
+            .zip(self.valid.par_chunks_mut(FROM_PLANES_BLOCK))
+            .zip(uv.par_chunks(2 * FROM_PLANES_BLOCK))
+            .for_each(|(((u, v), valid), uv)| {
+                for (((a, b), ok), pair) in u
+                    .iter_mut()
+                    .zip(v.iter_mut())
+                    .zip(valid.iter_mut())
+                    .zip(uv.chunks_exact(2))
+                {
+                    let known = is_known(pair[0]) & is_known(pair[1]);
+                    *a = if known { pair[0] } else { 0.0 };
+                    *b = if known { pair[1] } else { 0.0 };
+                    *ok = known;
+                }
+            });
+    }
+
     /// Width in pixels.
     #[must_use]
     pub fn width(&self) -> usize {
@@ -223,7 +256,7 @@ impl FlowField {
     }
 }
 
-/// Values per parallel block of [`FlowField::from_planes`].
+/// Values per parallel block of [`FlowField::from_planes`] and [`FlowField::fill_from_interleaved`].
 const FROM_PLANES_BLOCK: usize = 1 << 14;
 
 /// Whether a stored component is a known value (Middlebury stores unknown as >= 1e9).
@@ -265,6 +298,32 @@ mod tests {
             assert_eq!(f.valid()[i], known, "vector {i}");
             let want = if known { (u[i], v[i]) } else { (0.0, 0.0) };
             assert_eq!((f.u()[i], f.v()[i]), want, "vector {i}");
+        }
+    }
+
+    #[test]
+    fn fill_from_interleaved_equals_from_planes_whatever_the_field_held() {
+        let (w, h) = (301, 170);
+        let value = |i: usize| match i % 89 {
+            5 => f32::NAN,
+            30 => -3e9,
+            61 => f32::INFINITY,
+            _ => i as f32 * 0.125 - 3000.0,
+        };
+        let u: Vec<f32> = (0..w * h).map(value).collect();
+        let v: Vec<f32> = (0..w * h).map(|i| value(i + 44)).collect();
+        let uv: Vec<f32> = u.iter().zip(&v).flat_map(|(&a, &b)| [a, b]).collect();
+        let want = FlowField::from_planes(w, h, u, v);
+        // Same size holding other vectors, larger, smaller and empty: all overwritten alike.
+        for before in [
+            FlowField::uniform(w, h, 7.0, -7.0),
+            FlowField::uniform(w + 40, h + 3, 1.0, 2.0),
+            FlowField::uniform(20, 10, 1.0, 2.0),
+            FlowField::new(0, 0),
+        ] {
+            let mut f = before;
+            f.fill_from_interleaved(w, h, &uv);
+            assert!(f == want, "refilled field differs from from_planes");
         }
     }
 

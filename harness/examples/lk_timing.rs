@@ -15,9 +15,10 @@ use harness::flow::registry::build_flow;
 use harness::flow::{FlowMethod, Track};
 use harness::params::ParamMap;
 
-/// The result of one call.
+/// The result of one call: a dense method refills one field (`DenseFlow::compute_into`, as
+/// `uavflow flow --repeat` does), a sparse one returns its tracks.
 enum Output {
-    Dense(datasets::flow::FlowField),
+    Dense,
     Sparse(Vec<Track>),
 }
 
@@ -32,9 +33,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let threads: usize = args.get(4).map_or(Ok(1), |s| s.parse())?;
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
     let method = build_flow(&args[0], &ParamMap::new())?;
-    let run = || -> Result<Output, String> {
+    let mut field = datasets::flow::FlowField::new(0, 0);
+    let mut run = || -> Result<Output, String> {
         match &method {
-            FlowMethod::Dense(m) => m.compute(&prev, &next).map(Output::Dense),
+            FlowMethod::Dense(m) => m.compute_into(&prev, &next, &mut field).map(|()| Output::Dense),
             FlowMethod::Sparse(m) => m.detect_and_track(&prev, &next).map(Output::Sparse),
         }
         .map_err(|e| e.to_string())
@@ -55,7 +57,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ))
     })?;
     let count = match &last {
-        Output::Dense(f) => format!("{}x{} vectors", f.width(), f.height()),
+        Output::Dense => format!("{}x{} vectors", field.width(), field.height()),
         Output::Sparse(t) => format!("{} tracks", t.len()),
     };
     println!(
@@ -66,7 +68,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     if let Some(out) = args.get(5) {
         match &last {
-            Output::Dense(f) => datasets::flo::write_flo(Path::new(out), f)?,
+            Output::Dense => datasets::flo::write_flo(Path::new(out), &field)?,
             Output::Sparse(tracks) => {
                 let mut text = String::from("x,y,u,v,status\n");
                 for t in tracks {

@@ -1,11 +1,12 @@
 //! `uavflow flow --method NAME [--param KEY=VALUE ...] PREV.png NEXT.png --out FILE
-//! [--repeat N] [--json]`: one flow method on one pair of frames.
+//! [--repeat N] [--warmup N] [--json]`: one flow method on one pair of frames.
 //!
 //! Dense methods write a Middlebury `.flo` (invalid vectors as 1e10); sparse ones a CSV
 //! `x,y,u,v,status` (one row per point detected by the method in PREV; `status` 1 tracked, 0
 //! not, `u,v` 0 when not tracked). `--json` prints one object with `method`, `params`, `width`,
-//! `height`, `repeat`, `median_ms` (the method's compute time alone, median over the repeats;
-//! reading and writing files excluded) and the output's `valid` count.
+//! `height`, `repeat`, `median_ms` and `min_ms` (the method's compute time alone, median and
+//! minimum over the repeats; reading and writing files excluded) and the output's `valid`
+//! count. A dense method refills one field on every repeat (`DenseFlow::compute_into`).
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -39,6 +40,9 @@ pub struct FlowArgs {
     /// Run the method this many times and report the median time.
     #[arg(long, default_value_t = 1)]
     pub repeat: u32,
+    /// Untimed calls before the timed ones (a warm process: thread pool, buffer pools, caches).
+    #[arg(long, default_value_t = 0)]
+    pub warmup: u32,
     /// Print a JSON summary on stdout.
     #[arg(long)]
     pub json: bool,
@@ -48,14 +52,23 @@ fn read_frame(path: &std::path::Path) -> Result<GrayImage> {
     datasets::png_io::read_gray(path).with_context(|| format!("reading frame {}", path.display()))
 }
 
-/// Runs `f` `repeat` times; returns its last result and the median time in ms.
-fn timed<T>(repeat: u32, mut f: impl FnMut() -> Result<T>) -> Result<(T, f64)> {
+/// The times of repeated calls, in ms.
+struct Timing {
+    median_ms: f64,
+    min_ms: f64,
+}
+
+/// Runs `f` `warmup` times untimed, then `repeat` (at least 1) times; returns its last result
+/// and the times of the `repeat` calls.
+fn timed<T>(warmup: u32, repeat: u32, mut f: impl FnMut() -> Result<T>) -> Result<(T, Timing)> {
+    for _ in 0..warmup {
+        drop(f()?);
+    }
     let mut times = Vec::with_capacity(repeat as usize);
     let mut last = None;
-    for _ in 0..repeat {
+    for _ in 0..repeat.max(1) {
         // The previous result is dropped before the next call, as a consumer of one pair after
-        // another would drop it (and as the OpenCV side of tools/compare_opencv.py does), so
-        // the allocator can hand its memory straight back.
+        // another would drop it, so the allocator can hand its memory straight back.
         drop(last.take());
         let t = Instant::now();
         let out = f()?;
@@ -64,12 +77,16 @@ fn timed<T>(repeat: u32, mut f: impl FnMut() -> Result<T>) -> Result<(T, f64)> {
     }
     times.sort_by(f64::total_cmp);
     let n = times.len();
-    let median = if n % 2 == 1 {
+    let median_ms = if n % 2 == 1 {
         times[n / 2]
     } else {
         0.5 * (times[n / 2 - 1] + times[n / 2])
     };
-    Ok((last.expect("repeat >= 1"), median))
+    let timing = Timing {
+        median_ms,
+        min_ms: times[0],
+    };
+    Ok((last.expect("repeat >= 1"), timing))
 }
 
 fn write_tracks(path: &std::path::Path, tracks: &[Track]) -> Result<()> {
@@ -99,17 +116,22 @@ pub fn run(args: &FlowArgs) -> Result<Outcome> {
     let prev = read_frame(&args.prev)?;
     let next = read_frame(&args.next)?;
     let (width, height) = prev.dimensions();
-    let (valid, median_ms) = match &method {
+    let (valid, timing) = match &method {
         FlowMethod::Dense(m) => {
-            let (flow, ms): (FlowField, f64) = timed(args.repeat, || Ok(m.compute(&prev, &next)?))?;
+            // One field, refilled by every call, as a consumer of pair after pair keeps it (and
+            // as the OpenCV side of tools/compare_opencv.py passes its previous output back).
+            let mut flow = FlowField::new(0, 0);
+            let ((), timing) = timed(args.warmup, args.repeat, || {
+                Ok(m.compute_into(&prev, &next, &mut flow)?)
+            })?;
             datasets::flo::write_flo(&args.out, &flow)
                 .with_context(|| format!("writing {}", args.out.display()))?;
-            (flow.valid_count(), ms)
+            (flow.valid_count(), timing)
         }
         FlowMethod::Sparse(m) => {
-            let (tracks, ms) = timed(args.repeat, || Ok(m.detect_and_track(&prev, &next)?))?;
+            let (tracks, timing) = timed(args.warmup, args.repeat, || Ok(m.detect_and_track(&prev, &next)?))?;
             write_tracks(&args.out, &tracks)?;
-            (tracks.iter().filter(|t| t.flow().is_some()).count(), ms)
+            (tracks.iter().filter(|t| t.flow().is_some()).count(), timing)
         }
     };
     if args.json {
@@ -119,7 +141,9 @@ pub fn run(args: &FlowArgs) -> Result<Outcome> {
             "width": width,
             "height": height,
             "repeat": args.repeat,
-            "median_ms": median_ms,
+            "warmup": args.warmup,
+            "median_ms": timing.median_ms,
+            "min_ms": timing.min_ms,
             "threads": rayon::current_num_threads(),
             "valid": valid,
             "out": args.out.display().to_string(),

@@ -526,6 +526,7 @@ impl Dis {
             &uy,
             (prev.levels[0].w, prev.levels[0].h),
             (prev.width, prev.height),
+            FlowField::new(0, 0),
         ))
     }
 
@@ -576,29 +577,31 @@ impl Dis {
     }
 
     /// The finest level's step from the coarse levels' `flow` (resized to it), as the field
-    /// of a `frame`-sized frame pair.
+    /// of a `frame`-sized frame pair, in `reused`'s buffers.
     fn finest_flow(
         &self,
         prev: &DisLevel,
         next: &DisLevel,
         flow: (Scratch, Scratch),
         frame: (usize, usize),
+        reused: FlowField,
     ) -> FlowField {
         let (prev, next) = (std::slice::from_ref(prev), std::slice::from_ref(next));
         let (ux, uy) = self.flow_over_levels(prev, next, Some(flow), None);
-        self.finest_to_field(&ux, &uy, (prev[0].w, prev[0].h), frame)
+        self.finest_to_field(&ux, &uy, (prev[0].w, prev[0].h), frame, reused)
     }
 
-    /// The finest level's flow (`size`) as the frame's field.
+    /// The finest level's flow (`size`) as the frame's field, in `reused`'s buffers.
     fn finest_to_field(
         &self,
         ux: &[f32],
         uy: &[f32],
         size: (usize, usize),
         frame: (usize, usize),
+        reused: FlowField,
     ) -> FlowField {
         let factor = (1u32 << self.params.finest_scale) as f32;
-        upsample_to_field(ux, uy, size, factor, frame)
+        upsample_to_field(ux, uy, size, factor, frame, reused)
     }
 
     /// A stream over consecutive frames reusing each frame's pyramid.
@@ -623,12 +626,14 @@ fn upsample_to_field(
     src: (usize, usize),
     factor: f32,
     dst: (usize, usize),
+    reused: FlowField,
 ) -> FlowField {
     let ((sw, sh), (w, h)) = (src, dst);
-    let mut field = FlowField::new(w, h);
     if w == 0 || h == 0 || sw == 0 || sh == 0 {
-        return field;
+        return FlowField::new(w, h);
     }
+    // Every vector and flag is written below, so the reused buffers' old values never show.
+    let mut field = reused.reuse(w, h);
     let (xt, yt) = (linear_taps(sw, w), linear_taps(sh, h));
     let arch = pulp::Arch::new();
     // One source row of both planes, interpolated horizontally as `resize_linear` does.
@@ -1453,51 +1458,59 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
         // Robust smoothness weights from forward differences of the full flow u + du, as the
         // right and down edge weights of each pixel.
         // One task and one `pulp` dispatch per `task` rows (per row, they cost about as much
-        // as a short row's work), both colours in one parallel pass (one fork-join, not two).
+        // as a short row's work), both colours of those rows in the same task: one fork-join,
+        // and rayon's splitting then tends to hand each thread the same rows in every pass of the
+        // iteration (the sweeps split rows alike), which it finds in its own cache. Chaining
+        // the colours instead gave one colour to each thread here and the other to the
+        // sweeps: 2 threads at 1280x720 took 6% longer.
         let [wr0, wr1] = &mut wr;
         let [wd0, wd1] = &mut wd;
         let rows = l..l * (h + 1);
         colour_chunks(0, &mut wr0[rows.clone()], l * task)
             .zip(colour_chunks(0, &mut wd0[rows.clone()], l * task))
-            .chain(
+            .zip(
                 colour_chunks(1, &mut wr1[rows.clone()], l * task).zip(colour_chunks(
                     1,
                     &mut wd1[rows],
                     l * task,
                 )),
             )
-            .for_each(|((c, t, rrs), (_, _, rds))| {
-                arch.dispatch(SmoothnessTask {
-                    rb: &rb,
-                    base: [&base_u, &base_v],
-                    inc: [&du, &dv],
-                    c,
-                    first_row: 1 + t * task,
-                    alpha2,
-                    eps_sq,
-                    wr: rrs,
-                    wd: rds,
-                });
+            .for_each(|(first, second)| {
+                for ((c, t, rrs), (_, _, rds)) in [first, second] {
+                    arch.dispatch(SmoothnessTask {
+                        rb: &rb,
+                        base: [&base_u, &base_v],
+                        inc: [&du, &dv],
+                        c,
+                        first_row: 1 + t * task,
+                        alpha2,
+                        eps_sq,
+                        wr: rrs,
+                        wd: rds,
+                    });
+                }
             });
         // Data term linearised about the current increment, plus the smoothness of the base
         // flow, folded into constants: [b1, b2, a12, 1 / (a11 + sum w), 1 / (a22 + sum w)];
-        // both colours in one pass.
+        // both colours of the same rows in one task, as above.
         let [k0, k1] = &mut consts;
         let rows = 5 * l..5 * l * (h + 1);
         colour_chunks(0, &mut k0[rows.clone()], 5 * l * task)
-            .chain(colour_chunks(1, &mut k1[rows], 5 * l * task))
-            .for_each(|(c, t, blocks)| {
-                arch.dispatch(SystemTask {
-                    rb: &rb,
-                    derivs: &derivs[c],
-                    inc: [&du, &dv],
-                    edges: [&wr, &wd],
-                    base: [&base_u, &base_v],
-                    c,
-                    first_row: 1 + t * task,
-                    weights: [delta2, gamma2, eps_sq],
-                    blocks,
-                });
+            .zip(colour_chunks(1, &mut k1[rows], 5 * l * task))
+            .for_each(|(first, second)| {
+                for (c, t, blocks) in [first, second] {
+                    arch.dispatch(SystemTask {
+                        rb: &rb,
+                        derivs: &derivs[c],
+                        inc: [&du, &dv],
+                        edges: [&wr, &wd],
+                        base: [&base_u, &base_v],
+                        c,
+                        first_row: 1 + t * task,
+                        weights: [delta2, gamma2, eps_sq],
+                        blocks,
+                    });
+                }
             });
         red_black_sor(
             &arch,
@@ -1516,7 +1529,7 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
 }
 
 /// `plane` in chunks of `chunk` values, each with colour `c` and its index: the tasks of one
-/// colour, to chain with the other colour's into one parallel pass.
+/// colour, to zip with the other colour's into one parallel pass.
 fn colour_chunks(
     c: usize,
     plane: &mut [f32],
@@ -2869,7 +2882,19 @@ impl DenseFlow for Dis {
     }
 
     fn compute(&self, prev: &GrayImage, next: &GrayImage) -> Result<FlowField, MethodError> {
+        let mut out = FlowField::new(0, 0);
+        self.compute_into(prev, next, &mut out)?;
+        Ok(out)
+    }
+
+    fn compute_into(
+        &self,
+        prev: &GrayImage,
+        next: &GrayImage,
+        out: &mut FlowField,
+    ) -> Result<(), MethodError> {
         MethodError::check_same_size(NAME, prev, next)?;
+        let reused = std::mem::replace(out, FlowField::new(0, 0));
         // The same steps as `frame_data` and `flow_between`, reordered: the coarse levels' flow
         // (small levels, many short and partly serial passes) runs alongside the finest level's
         // frame data (independent of it), which fills the second thread's gaps there.
@@ -2882,7 +2907,8 @@ impl DenseFlow for Dis {
                 || self.flow_over_levels(&ca, &cb, None, Some(finest)),
                 || rayon::join(|| self.level_of(&a[0]), || self.level_of(&b[0])),
             );
-            Ok(self.finest_flow(&fa, &fb, flow, prev.dimensions()))
+            *out = self.finest_flow(&fa, &fb, flow, prev.dimensions(), reused);
+            Ok(())
         })
     }
 
@@ -2924,7 +2950,13 @@ impl DenseFlowStream for DisStream<'_> {
                 || method.flow_over_levels(&prev.levels[1..], &coarse, None, Some(finest)),
                 || method.level_of(&images[0]),
             );
-            let out = method.finest_flow(&prev.levels[0], &level, flow, frame.dimensions());
+            let out = method.finest_flow(
+                &prev.levels[0],
+                &level,
+                flow,
+                frame.dimensions(),
+                FlowField::new(0, 0),
+            );
             let levels = std::iter::once(level).chain(coarse).collect();
             let (width, height) = frame.dimensions();
             Ok::<_, MethodError>((
@@ -3382,8 +3414,17 @@ mod tests {
             .collect();
         v[5] = f32::NAN;
         v[20] = 3e9;
-        for (w, h) in [(52usize, 28usize), (53, 30), (13, 7), (7, 3)] {
-            let field = upsample_to_field(&u, &v, (sw, sh), 4.0, (w, h));
+        // Into a fresh field and into reused ones holding other vectors (same size, larger).
+        let sizes = [(52usize, 28usize), (53, 30), (13, 7), (7, 3)];
+        let reused = |w: usize, h: usize| {
+            [
+                FlowField::new(0, 0),
+                FlowField::uniform(w, h, 9.0, -9.0),
+                FlowField::uniform(w + 5, h + 2, 1.0, 1.0),
+            ]
+        };
+        for ((w, h), before) in sizes.iter().flat_map(|&(w, h)| reused(w, h).map(|f| ((w, h), f))) {
+            let field = upsample_to_field(&u, &v, (sw, sh), 4.0, (w, h), before);
             let (ru, rv) = (
                 resize_linear(&u, sw, sh, 1, w, h),
                 resize_linear(&v, sw, sh, 1, w, h),

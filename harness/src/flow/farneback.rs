@@ -69,7 +69,7 @@ use crate::error::MethodError;
 #[cfg(test)]
 use crate::flow::farneback_kernels::{BAND_ROWS, BORDER_WEIGHTS, solve_scaled};
 use crate::flow::farneback_kernels::{
-    BufferPool, Coeffs, PolyExpandRow, PolyRowScratch, PolyTaps, RowSimd, UpdateMatricesRow, UpdateScratch,
+    BufferPool, Coeffs, PolyExpandRow, PolyRowScratch, PolyTaps, UpdateMatricesRow, UpdateScratch,
     blurred_level, solve, update_flow_box, upscale_flow,
 };
 use crate::flow::registry::{MethodKind, MethodSpec, ParamSpec};
@@ -359,11 +359,11 @@ fn poly_expand(src: &ImageF32, k: &PolyKernels, pool: &BufferPool) -> LevelExpan
     let taps = k.taps();
     let rows = coeffs.par_chunks_mut(w).enumerate();
     // The fixed-size rows through pulp (AVX2 where present; the same arithmetic on every path).
-    let simd = RowSimd::new();
+    let simd = pulp::Arch::new();
     let taps = &taps;
     match k.n {
         3 => rows.for_each_init(PolyRowScratch::default, |scratch, (y, out)| {
-            simd.run(PolyExpandRow::<3> {
+            simd.dispatch(PolyExpandRow::<3> {
                 src,
                 taps,
                 y,
@@ -372,7 +372,7 @@ fn poly_expand(src: &ImageF32, k: &PolyKernels, pool: &BufferPool) -> LevelExpan
             });
         }),
         5 => rows.for_each_init(PolyRowScratch::default, |scratch, (y, out)| {
-            simd.run(PolyExpandRow::<5> {
+            simd.dispatch(PolyExpandRow::<5> {
                 src,
                 taps,
                 y,
@@ -381,7 +381,7 @@ fn poly_expand(src: &ImageF32, k: &PolyKernels, pool: &BufferPool) -> LevelExpan
             });
         }),
         7 => rows.for_each_init(PolyRowScratch::default, |scratch, (y, out)| {
-            simd.run(PolyExpandRow::<7> {
+            simd.dispatch(PolyExpandRow::<7> {
                 src,
                 taps,
                 y,
@@ -586,11 +586,11 @@ fn update_matrices_row(r0: &LevelExpansion, r1: &LevelExpansion, flow: &[f32], y
 fn update_matrices(r0: &LevelExpansion, r1: &LevelExpansion, flow: &[f32], m: &mut [f32]) {
     let w = r0.width;
     let size = (r0.width, r0.height);
-    let simd = RowSimd::new();
+    let simd = pulp::Arch::new();
     m.par_chunks_mut(w * 5)
         .enumerate()
         .for_each_init(UpdateScratch::default, |scratch, (y, m_row)| {
-            simd.run(UpdateMatricesRow {
+            simd.dispatch(UpdateMatricesRow {
                 c0: &r0.coeffs,
                 c1: &r1.coeffs,
                 size,
@@ -868,6 +868,19 @@ impl Farneback {
         prev: &FrameExpansion,
         next: &FrameExpansion,
     ) -> Result<FlowField, MethodError> {
+        let mut out = FlowField::new(0, 0);
+        self.flow_from_expansions_into(prev, next, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`Self::flow_from_expansions`] written into `out`, reusing its buffers (see
+    /// [`DenseFlow::compute_into`]).
+    pub fn flow_from_expansions_into(
+        &self,
+        prev: &FrameExpansion,
+        next: &FrameExpansion,
+        out: &mut FlowField,
+    ) -> Result<(), MethodError> {
         if (prev.frame_width, prev.frame_height) != (next.frame_width, next.frame_height) {
             return Err(MethodError::SizeMismatch {
                 method: NAME.into(),
@@ -927,18 +940,10 @@ impl Farneback {
             }
         }
         let (w, h) = flow_size;
-        let (mut u, mut v) = (vec![0.0f32; w * h], vec![0.0f32; w * h]);
-        u.par_chunks_mut(w)
-            .zip(v.par_chunks_mut(w))
-            .zip(flow.par_chunks(2 * w))
-            .for_each(|((u, v), d)| {
-                for ((u, v), d) in u.iter_mut().zip(v.iter_mut()).zip(d.chunks_exact(2)) {
-                    (*u, *v) = (d[0], d[1]);
-                }
-            });
+        out.fill_from_interleaved(w, h, &flow[..w * h * 2]);
         self.pool.recycle_floats(m);
         self.pool.recycle_floats(flow);
-        Ok(FlowField::from_planes(w, h, u, v))
+        Ok(())
     }
 }
 
@@ -961,10 +966,21 @@ impl DenseFlow for Farneback {
     }
 
     fn compute(&self, prev: &GrayImage, next: &GrayImage) -> Result<FlowField, MethodError> {
+        let mut out = FlowField::new(0, 0);
+        self.compute_into(prev, next, &mut out)?;
+        Ok(out)
+    }
+
+    fn compute_into(
+        &self,
+        prev: &GrayImage,
+        next: &GrayImage,
+        out: &mut FlowField,
+    ) -> Result<(), MethodError> {
         MethodError::check_same_size(NAME, prev, next)?;
         let (a, b) = rayon::join(|| self.expand(prev), || self.expand(next));
         let (a, b) = (a?, b?);
-        let flow = self.flow_from_expansions(&a, &b);
+        let flow = self.flow_from_expansions_into(&a, &b, out);
         self.recycle(a);
         self.recycle(b);
         flow

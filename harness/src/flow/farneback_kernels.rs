@@ -17,9 +17,10 @@
 //!   band computes the normal equations of the rows its running sums need into a small ring
 //!   instead of reading a frame-sized plane, and solves four pixels at a time.
 //!
-//! The row kernels run through [`RowSimd`]: 128-bit SSE where the CPU has it (measured faster
-//! than AVX2 here), `pulp`'s dispatch otherwise. Rust never fuses a multiply and an add on
-//! its own, so the values are the same on every path.
+//! The row kernels run through `pulp`'s dispatch (AVX2 where the CPU has it). Rust never fuses
+//! a multiply and an add on its own, so the values are the same on every path. (On the Zen 1
+//! cores of earlier sessions the 128-bit SSE builds of these kernels were 7-8 % faster, as
+//! Zen 1 splits 256-bit operations; on the Intel Xeon measured since, AVX2 is 4-7 % faster.)
 //!
 //! Conventions: images are row-major f32; an expansion is one [`Coeffs`] per pixel in OpenCV's
 //! channel order `[r3, r2, r5, r4, r6]` (see `farneback.rs`).
@@ -29,39 +30,6 @@ use rayon::prelude::*;
 
 use crate::imgproc::filter::{BorderMode, border_index};
 use crate::imgproc::pool::Pool;
-
-/// How the row kernels are compiled and run: for SSE4.2 (128-bit vectors) where the CPU has
-/// it, else through `pulp`'s dispatch. On the Zen 1 cores this project is measured on, which
-/// split each 256-bit operation in two and make lane-crossing shuffles slow, the AVX2 builds
-/// of these kernels (gathers, transposes of the expansions, f64 sums) ran slower than
-/// the SSE ones: the flow took 44 ms against 48 ms at 640x480. Without FMA contraction the
-/// values are the same on every path.
-#[derive(Clone, Copy)]
-pub(crate) struct RowSimd {
-    #[cfg(target_arch = "x86_64")]
-    sse: Option<pulp::x86::V2>,
-    arch: pulp::Arch,
-}
-
-impl RowSimd {
-    pub(crate) fn new() -> Self {
-        Self {
-            #[cfg(target_arch = "x86_64")]
-            sse: pulp::x86::V2::try_new(),
-            arch: pulp::Arch::new(),
-        }
-    }
-
-    /// Runs `op` on the chosen instruction set.
-    #[inline(always)]
-    pub(crate) fn run<Op: pulp::WithSimd>(self, op: Op) -> Op::Output {
-        #[cfg(target_arch = "x86_64")]
-        if let Some(sse) = self.sse {
-            return pulp::Simd::vectorize(sse, op);
-        }
-        self.arch.dispatch(op)
-    }
-}
 
 /// One pixel's expansion. Unpadded: padded to 8 lanes (two 4-lane vectors) the gathers were
 /// no cheaper, and the expansions' memory traffic was 60 % larger (the flow took 7 % longer
@@ -194,11 +162,11 @@ pub(crate) fn blurred_level(
     // product per picked column once they are a quarter of the row or more; the sums are the
     // same either way (tap by tap from 0.0).
     let whole_rows = all_columns || nc * 4 >= w;
-    let simd = RowSimd::new();
+    let simd = pulp::Arch::new();
     hpass.par_chunks_mut(nc).enumerate().for_each_init(
         || (Vec::new(), vec![0.0f32; if all_columns { 0 } else { w }]),
         |(padded, full), (y, dst)| {
-            simd.run(HorizontalRow {
+            simd.dispatch(HorizontalRow {
                 row: src.row(y),
                 kernel,
                 columns: &columns,
@@ -213,7 +181,7 @@ pub(crate) fn blurred_level(
     let mut out = pool.floats_to_overwrite(dst_w * dst_h);
     if same_size {
         out.par_chunks_mut(w).enumerate().for_each(|(y, dst)| {
-            simd.run(VerticalRows {
+            simd.dispatch(VerticalRows {
                 hpass: &hpass,
                 columns: nc,
                 rows: h,
@@ -231,7 +199,7 @@ pub(crate) fn blurred_level(
             || (vec![0.0f32; nc], vec![0.0f32; nc]),
             |(top, bottom), (dy, dst)| {
                 let (sy, sy1, fy) = yt[dy];
-                simd.run(VerticalRows {
+                simd.dispatch(VerticalRows {
                     hpass: &hpass,
                     columns: nc,
                     rows: h,
@@ -850,7 +818,7 @@ pub(crate) fn update_flow_box(
 ) {
     let bands = h.div_ceil(BAND_ROWS);
     let bands_per_group = bands.div_ceil(groups.clamp(1, bands.max(1)));
-    let simd = RowSimd::new();
+    let simd = pulp::Arch::new();
     flow_out[..w * h * 2]
         .par_chunks_mut(bands_per_group * BAND_ROWS * w * 2)
         .enumerate()
@@ -867,7 +835,7 @@ pub(crate) fn update_flow_box(
                 ring: &mut ring,
                 out,
             };
-            simd.run(op);
+            simd.dispatch(op);
             pool.recycle_floats(ring);
         });
 }

@@ -31,6 +31,21 @@ pub trait DenseFlow: Send + Sync {
     /// Forward flow from `prev` to `next`.
     fn compute(&self, prev: &GrayImage, next: &GrayImage) -> Result<FlowField, MethodError>;
 
+    /// [`DenseFlow::compute`] written into `out`, whose buffers are reused when they are large
+    /// enough: a caller computing pair after pair (a timing loop, a stream's consumer) keeps
+    /// one field and skips a frame-sized allocation, its zero-filling and its page faults per
+    /// call, as OpenCV's output arrays do. The result equals `compute`'s whatever `out` held;
+    /// on error `out` is left empty or as it was. The default calls `compute`.
+    fn compute_into(
+        &self,
+        prev: &GrayImage,
+        next: &GrayImage,
+        out: &mut FlowField,
+    ) -> Result<(), MethodError> {
+        *out = self.compute(prev, next)?;
+        Ok(())
+    }
+
     /// A stream over consecutive frames. The default keeps the previous frame and calls
     /// [`DenseFlow::compute`]; methods with reusable per-frame work override it.
     fn stream(&self) -> Box<dyn DenseFlowStream + '_> {

@@ -185,6 +185,33 @@ mod tests {
     }
 
     #[test]
+    fn every_dense_method_computes_into_a_reused_field_as_afresh() {
+        use datasets::{FlowField, GrayImage};
+        let (w, h) = (96usize, 72usize);
+        let a = GrayImage::from_fn(w, h, |x, y| {
+            (128.0 + 50.0 * ((x as f32) * 0.3).sin() * ((y as f32) * 0.23).cos()) as u8
+        });
+        let b = GrayImage::from_fn(w, h, |x, y| a.get((x + 1).min(w - 1), (y + 2).min(h - 1)));
+        for spec in flow_method_specs()
+            .into_iter()
+            .filter(|s| s.kind == MethodKind::Dense)
+        {
+            let m = build_dense(spec.name, &ParamMap::new()).unwrap();
+            let want = m.compute(&a, &b).unwrap();
+            // Same size holding other vectors, larger, smaller, empty.
+            for mut out in [
+                FlowField::uniform(w, h, 3.0, -3.0),
+                FlowField::uniform(w + 7, h + 1, 1.0, 1.0),
+                FlowField::uniform(5, 4, 1.0, 1.0),
+                FlowField::new(0, 0),
+            ] {
+                m.compute_into(&a, &b, &mut out).unwrap();
+                assert!(out == want, "{}: compute_into differs from compute", spec.name);
+            }
+        }
+    }
+
+    #[test]
     fn unknown_method_suggests_a_near_miss() {
         let e = build_flow("farnback", &ParamMap::new())
             .err()
