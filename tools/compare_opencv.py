@@ -17,7 +17,7 @@ With --stat min, each round's figure is the fastest of its --inner calls instead
 on both sides (for a machine shared with bursts of other load).
 
 Run from the repository root after `cargo build --release`:
-    python3 tools/compare_opencv.py [--repeat 7] [--inner 5] [--sizes 640x480,1280x720] [--stat min]
+    python3 tools/compare_opencv.py [--repeat 7] [--inner 11] [--sizes 640x480,1280x720] [--stat min]
 """
 
 import argparse
@@ -84,7 +84,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--binary", default="target/release/uavflow")
     ap.add_argument("--repeat", type=int, default=7, help="rounds; the medians are over these")
-    ap.add_argument("--inner", type=int, default=5, help="warm calls per round and side")
+    ap.add_argument("--inner", type=int, default=11, help="warm calls per round and side")
     ap.add_argument("--sizes", default="640x480,1280x720")
     ap.add_argument("--scene", default="forest")
     ap.add_argument("--methods", default="farneback,lucas-kanade,dis")
