@@ -1462,7 +1462,7 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
         // and rayon's splitting then tends to hand each thread the same rows in every pass of the
         // iteration (the sweeps split rows alike), which it finds in its own cache. Chaining
         // the colours instead gave one colour to each thread here and the other to the
-        // sweeps: 2 threads at 1280x720 took 6% longer.
+        // sweeps: 2 threads at 1280x720 took 8-9% longer.
         let [wr0, wr1] = &mut wr;
         let [wd0, wd1] = &mut wd;
         let rows = l..l * (h + 1);
