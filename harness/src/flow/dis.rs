@@ -76,7 +76,7 @@ use rayon::prelude::*;
 use crate::error::MethodError;
 use crate::features::corners::reflect101;
 use crate::flow::registry::{MethodKind, MethodSpec, ParamSpec};
-use crate::flow::{DenseFlow, DenseFlowStream, FlowMethod};
+use crate::flow::{DenseFlow, DenseFlowStream, FlowMethod, compute_via_into};
 use crate::imgproc::resize::{linear_taps, resize_linear};
 use crate::params::{ParamMap, ParamReader, ParamValue};
 
@@ -2882,9 +2882,7 @@ impl DenseFlow for Dis {
     }
 
     fn compute(&self, prev: &GrayImage, next: &GrayImage) -> Result<FlowField, MethodError> {
-        let mut out = FlowField::new(0, 0);
-        self.compute_into(prev, next, &mut out)?;
-        Ok(out)
+        compute_via_into(self, prev, next)
     }
 
     fn compute_into(

@@ -73,7 +73,7 @@ use crate::flow::farneback_kernels::{
     blurred_level, solve, update_flow_box, upscale_flow,
 };
 use crate::flow::registry::{MethodKind, MethodSpec, ParamSpec};
-use crate::flow::{DenseFlow, DenseFlowStream, FlowMethod};
+use crate::flow::{DenseFlow, DenseFlowStream, FlowMethod, compute_via_into};
 use crate::imgproc::filter::gaussian_kernel;
 use crate::params::{ParamMap, ParamReader, ParamValue};
 
@@ -966,9 +966,7 @@ impl DenseFlow for Farneback {
     }
 
     fn compute(&self, prev: &GrayImage, next: &GrayImage) -> Result<FlowField, MethodError> {
-        let mut out = FlowField::new(0, 0);
-        self.compute_into(prev, next, &mut out)?;
-        Ok(out)
+        compute_via_into(self, prev, next)
     }
 
     fn compute_into(

@@ -56,6 +56,17 @@ pub trait DenseFlow: Send + Sync {
     }
 }
 
+/// [`DenseFlow::compute`] for a method whose real work is in its `compute_into`: into a new field.
+pub(crate) fn compute_via_into<M: DenseFlow + ?Sized>(
+    method: &M,
+    prev: &GrayImage,
+    next: &GrayImage,
+) -> Result<FlowField, MethodError> {
+    let mut out = FlowField::new(0, 0);
+    method.compute_into(prev, next, &mut out)?;
+    Ok(out)
+}
+
 /// A dense method fed one frame at a time.
 pub trait DenseFlowStream: Send {
     /// Adds the next frame; returns the flow from the previous frame to this one (`None` for
