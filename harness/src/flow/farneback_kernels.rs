@@ -997,22 +997,9 @@ fn box_row(vsum: &mut [f64], w: usize, r: usize, scale: f64, frow: &mut [f32]) {
         }
     }
     let n = w - 1;
-    let added = |p| window(p, pad + r + 1, n);
-    let removed = |p| window(p, pad - r, n);
-    let (a0, a1, a2, a3, a4) = (
-        added(planes[0]),
-        added(planes[1]),
-        added(planes[2]),
-        added(planes[3]),
-        added(planes[4]),
-    );
-    let (b0, b1, b2, b3, b4) = (
-        removed(planes[0]),
-        removed(planes[1]),
-        removed(planes[2]),
-        removed(planes[3]),
-        removed(planes[4]),
-    );
+    // Per term, the columns entering and leaving the window as it moves right.
+    let added = planes.map(|p| window(p, pad + r + 1, n));
+    let removed = planes.map(|p| window(p, pad - r, n));
     let (first, rest) = frow[..2 * w].split_at_mut(2);
     solve_scaled(&acc, scale, first);
     // Four pixels at a time: their window sums (a serial chain per term) into registers,
@@ -1022,11 +1009,9 @@ fn box_row(vsum: &mut [f64], w: usize, r: usize, scale: f64, frow: &mut [f32]) {
     for out in &mut blocks {
         let mut sums = [[0.0f64; 4]; 5];
         for lane in 0..4 {
-            acc[0] += a0[x + lane] - b0[x + lane];
-            acc[1] += a1[x + lane] - b1[x + lane];
-            acc[2] += a2[x + lane] - b2[x + lane];
-            acc[3] += a3[x + lane] - b3[x + lane];
-            acc[4] += a4[x + lane] - b4[x + lane];
+            for t in 0..5 {
+                acc[t] += added[t][x + lane] - removed[t][x + lane];
+            }
             for (s, a) in sums.iter_mut().zip(acc) {
                 s[lane] = a;
             }
@@ -1036,11 +1021,9 @@ fn box_row(vsum: &mut [f64], w: usize, r: usize, scale: f64, frow: &mut [f32]) {
         x += 4;
     }
     for o in blocks.into_remainder().chunks_exact_mut(2) {
-        acc[0] += a0[x] - b0[x];
-        acc[1] += a1[x] - b1[x];
-        acc[2] += a2[x] - b2[x];
-        acc[3] += a3[x] - b3[x];
-        acc[4] += a4[x] - b4[x];
+        for t in 0..5 {
+            acc[t] += added[t][x] - removed[t][x];
+        }
         solve_scaled(&acc, scale, o);
         x += 1;
     }
