@@ -248,38 +248,10 @@ impl pulp::WithSimd for HorizontalRow<'_> {
         } = self;
         let (w, ksize) = (row.len(), kernel.len());
         pad_row(row, ksize, padded);
-        // Eight pixels at a time with their sums in registers (a store per pixel, not per
-        // tap), each summed tap by tap from 0.0 as the plain filter does.
-        let filter_whole = |dst: &mut [f32]| {
-            let dst = &mut dst[..w];
-            let padded = &padded[..w + ksize - 1];
-            let mut blocks = dst.chunks_exact_mut(8);
-            let mut x = 0;
-            for block in &mut blocks {
-                let window = &padded[x..x + 7 + ksize];
-                let mut acc = [0.0f32; 8];
-                for (t, &k) in kernel.iter().enumerate() {
-                    let taps = &window[t..t + 8];
-                    for i in 0..8 {
-                        acc[i] += k * taps[i];
-                    }
-                }
-                block.copy_from_slice(&acc);
-                x += 8;
-            }
-            for d in blocks.into_remainder() {
-                let mut acc = 0.0f32;
-                for (&k, &s) in kernel.iter().zip(&padded[x..x + ksize]) {
-                    acc += k * s;
-                }
-                *d = acc;
-                x += 1;
-            }
-        };
         if all_columns {
-            filter_whole(dst);
+            filter_whole_row(padded, kernel, &mut dst[..w]);
         } else if whole_rows {
-            filter_whole(full);
+            filter_whole_row(padded, kernel, &mut full[..w]);
             for (d, &c) in dst.iter_mut().zip(columns) {
                 *d = full[c];
             }
@@ -292,6 +264,39 @@ impl pulp::WithSimd for HorizontalRow<'_> {
                 *d = acc;
             }
         }
+    }
+}
+
+/// The horizontal pass of [`HorizontalRow`] over a whole row: `dst[x]` is the kernel's
+/// correlation with `padded[x..x + ksize]`. Eight pixels at a time with their sums in
+/// registers (a store per pixel, not per tap), each summed tap by tap from 0.0 as the plain
+/// filter does. A function, not a closure, so that it inlines into the caller's
+/// `#[target_feature]` body (a closure was compiled apart, for SSE only).
+#[inline(always)]
+fn filter_whole_row(padded: &[f32], kernel: &[f32], dst: &mut [f32]) {
+    let (w, ksize) = (dst.len(), kernel.len());
+    let padded = &padded[..w + ksize - 1];
+    let mut blocks = dst.chunks_exact_mut(8);
+    let mut x = 0;
+    for block in &mut blocks {
+        let window = &padded[x..x + 7 + ksize];
+        let mut acc = [0.0f32; 8];
+        for (t, &k) in kernel.iter().enumerate() {
+            let taps = &window[t..t + 8];
+            for i in 0..8 {
+                acc[i] += k * taps[i];
+            }
+        }
+        block.copy_from_slice(&acc);
+        x += 8;
+    }
+    for d in blocks.into_remainder() {
+        let mut acc = 0.0f32;
+        for (&k, &s) in kernel.iter().zip(&padded[x..x + ksize]) {
+            acc += k * s;
+        }
+        *d = acc;
+        x += 1;
     }
 }
 
@@ -1003,14 +1008,18 @@ fn box_row(vsum: &mut [f64], w: usize, r: usize, scale: f64, frow: &mut [f32]) {
     let (first, rest) = frow[..2 * w].split_at_mut(2);
     solve_scaled(&acc, scale, first);
     // Four pixels at a time: their window sums (a serial chain per term) into registers,
-    // then the four solves side by side (they vectorise).
-    let mut blocks = rest.chunks_exact_mut(8);
-    let mut x = 0;
-    for out in &mut blocks {
+    // then the four solves side by side (they vectorise). The columns come in lockstep
+    // chunks of four (a zip of exact chunks, which compiles to one counted loop with no
+    // bounds checks; indexing ten slices by `x` checked each access).
+    let quads = |t: usize| added[t].chunks_exact(4).zip(removed[t].chunks_exact(4));
+    let columns = quads(0).zip(quads(1)).zip(quads(2)).zip(quads(3)).zip(quads(4));
+    let (body, tail) = rest.split_at_mut(8 * (n / 4));
+    for (out, ((((c0, c1), c2), c3), c4)) in body.chunks_exact_mut(8).zip(columns) {
+        let terms = [c0, c1, c2, c3, c4];
         let mut sums = [[0.0f64; 4]; 5];
         for lane in 0..4 {
-            for t in 0..5 {
-                acc[t] += added[t][x + lane] - removed[t][x + lane];
+            for (a, (add, sub)) in acc.iter_mut().zip(terms) {
+                *a += add[lane] - sub[lane];
             }
             for (s, a) in sums.iter_mut().zip(acc) {
                 s[lane] = a;
@@ -1018,9 +1027,9 @@ fn box_row(vsum: &mut [f64], w: usize, r: usize, scale: f64, frow: &mut [f32]) {
         }
         let out: &mut [f32; 8] = out.try_into().expect("8 values");
         solve_four(&sums, scale, out);
-        x += 4;
     }
-    for o in blocks.into_remainder().chunks_exact_mut(2) {
+    let mut x = 4 * (n / 4);
+    for o in tail.chunks_exact_mut(2) {
         for t in 0..5 {
             acc[t] += added[t][x] - removed[t][x];
         }
