@@ -56,7 +56,7 @@
 //! products are computed once per scale (ten of the eighteen divisions per pixel and
 //! iteration). Patch structure-tensor sums are separable exact integer sums; densification
 //! computes each patch's vertical sample weights once per row. The final upsampling writes
-//! straight into the field, vectorised. Planes come from a per-thread pool (`Scratch`) so that
+//! straight into the field, vectorised. Planes come from a process-wide pool (`Scratch`) so that
 //! repeated calls do not pay page faults or zeroing for fresh memory. The whole computation
 //! runs inside rayon's pool (see `in_pool`): called from outside, each of its few hundred small
 //! parallel steps would otherwise hand its work to a pool thread and wait. For a frame pair
@@ -102,21 +102,53 @@ fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
     rayon::scope(|_| f())
 }
 
-/// f32 planes reused across calls on the same thread: a frame pair allocates some 50 planes
+/// f32 planes reused across calls: a frame pair allocates some 50 planes
 /// (about 5 MB at 640x480, freed at the end of the call), and fresh memory costs a page fault
 /// per 4 KiB (glibc, which returns the freed heap top to the OS) or a zeroing pass (allocators
 /// that keep freed pages), about 2 ms a pair here, 15% of the method. A [`Scratch`] returns its
-/// buffer to its thread's pool when dropped; the pool keeps at most [`scratch::MAX_BUFFERS`]
+/// buffer to the process-wide pool when dropped; the pool keeps at most [`scratch::MAX_BUFFERS`]
 /// buffers and [`scratch::MAX_BYTES`] bytes, dropping its smallest buffers first.
 mod scratch {
-    use std::cell::RefCell;
     use std::ops::{Deref, DerefMut};
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    use std::sync::{Mutex, PoisonError};
 
     pub(super) const MAX_BUFFERS: usize = 128;
     pub(super) const MAX_BYTES: usize = 32 << 20;
 
+    /// The buffers kept, with their start offsets. One pool for all threads: with per-thread
+    /// pools, a plane taken on one worker and dropped on the other (rayon moves the halves of
+    /// a join freely) left one pool short and the other full, so that on 2 threads every call
+    /// allocated 1-5 MB afresh (and a new process took some 25 calls to settle at all).
+    static POOL: Kept = Mutex::new(Vec::new());
+
+    /// A pool's buffers, with their start offsets.
+    type Kept = Mutex<Vec<(Vec<f32>, usize)>>;
+
+    #[cfg(test)]
     thread_local! {
-        static POOL: RefCell<Vec<(Vec<f32>, usize)>> = const { RefCell::new(Vec::new()) };
+        /// A pool of the calling test's own (see [`with_private_pool`]).
+        static PRIVATE: std::cell::Cell<Option<&'static Kept>> = const { std::cell::Cell::new(None) };
+    }
+
+    /// The pool that planes made on this thread come from and go back to.
+    fn pool() -> &'static Kept {
+        #[cfg(test)]
+        if let Some(private) = PRIVATE.with(std::cell::Cell::get) {
+            return private;
+        }
+        &POOL
+    }
+
+    /// Runs `f` with a fresh pool for the planes made on this thread, so that a test can
+    /// check reuse without other tests' threads taking its buffers from the shared pool.
+    #[cfg(test)]
+    pub(super) fn with_private_pool<R>(f: impl FnOnce() -> R) -> R {
+        let private: &'static Kept = Box::leak(Box::new(Mutex::new(Vec::new())));
+        PRIVATE.with(|p| p.set(Some(private)));
+        let out = f();
+        PRIVATE.with(|p| p.set(None));
+        out
     }
 
     /// Start offsets of successive new buffers, in f32s: multiples of 64 bytes up to 4 KiB
@@ -125,18 +157,23 @@ mod scratch {
     const STAGGER_STEP: usize = 16;
     const STAGGER_STEPS: usize = 64;
 
-    thread_local! {
-        static NEXT_STAGGER: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
-    }
+    static NEXT_STAGGER: AtomicUsize = AtomicUsize::new(0);
 
     /// A pooled buffer seen as `len` f32s from `offset`. The vector itself is always
     /// initialised to its full length, so that a reused buffer never needs filling beyond what
     /// its user asks.
-    #[derive(Default)]
     pub(super) struct Scratch {
         buf: Vec<f32>,
         offset: usize,
         len: usize,
+        /// Where the buffer goes back to.
+        home: &'static Kept,
+    }
+
+    impl Default for Scratch {
+        fn default() -> Self {
+            Self::from_vec(Vec::new())
+        }
     }
 
     impl Scratch {
@@ -150,38 +187,43 @@ mod scratch {
         /// `len` values for a caller that overwrites every one of them: a reused buffer keeps
         /// its old values (any f32s), saving the zeroing pass.
         pub(super) fn overwritten(len: usize) -> Self {
-            let (buf, offset) = take(len);
-            Self { buf, offset, len }
+            let home = pool();
+            let (buf, offset) = take(home, len);
+            Self {
+                buf,
+                offset,
+                len,
+                home,
+            }
         }
 
         /// Adopts a vector (returned to the pool when dropped).
         pub(super) fn from_vec(buf: Vec<f32>) -> Self {
             let len = buf.len();
-            Self { buf, offset: 0, len }
+            Self {
+                buf,
+                offset: 0,
+                len,
+                home: pool(),
+            }
         }
     }
 
     /// The smallest pooled buffer that holds `len` values after its offset (and at most about
     /// twice that), or a new one (zeroed by the allocator, often for free) with the next
     /// stagger.
-    fn take(len: usize) -> (Vec<f32>, usize) {
-        POOL.try_with(|pool| {
-            let mut pool = pool.try_borrow_mut().ok()?;
+    fn take(home: &Kept, len: usize) -> (Vec<f32>, usize) {
+        let reused = {
+            let mut pool = home.lock().unwrap_or_else(PoisonError::into_inner);
             let best = (0..pool.len())
                 .filter(|&i| (len..=2 * len + 1024).contains(&(pool[i].0.len() - pool[i].1)))
-                .min_by_key(|&i| pool[i].0.len())?;
-            Some(pool.swap_remove(best))
-        })
-        .ok()
-        .flatten()
-        .unwrap_or_else(|| {
-            let k = NEXT_STAGGER.try_with(|n| {
-                let k = n.get();
-                n.set((k + 1) % STAGGER_STEPS);
-                k
-            });
+                .min_by_key(|&i| pool[i].0.len());
+            best.map(|i| pool.swap_remove(i))
+        };
+        reused.unwrap_or_else(|| {
+            let k = NEXT_STAGGER.fetch_add(1, Ordering::Relaxed) % STAGGER_STEPS;
             // Successive offsets 0, 37, 10, ... (times 64 bytes): 37 is prime to 64.
-            let offset = k.map_or(0, |k| (k * 37) % STAGGER_STEPS) * STAGGER_STEP;
+            let offset = (k * 37) % STAGGER_STEPS * STAGGER_STEP;
             (vec![0.0; offset + len], offset)
         })
     }
@@ -192,25 +234,21 @@ mod scratch {
             if v.is_empty() {
                 return;
             }
-            // During thread teardown the pool may be gone: the vector is then simply freed.
-            let _ = POOL.try_with(|pool| {
-                if let Ok(mut pool) = pool.try_borrow_mut() {
-                    if v.len() * 4 > MAX_BYTES {
-                        return;
-                    }
-                    pool.push((v, self.offset));
-                    // Over a limit, the smallest buffers go first: the large ones are the
-                    // expensive ones to get fresh, and a call frees its finest (largest)
-                    // level's planes last, when a first-come pool would already be full.
-                    let mut bytes: usize = pool.iter().map(|b| b.0.len() * 4).sum();
-                    while pool.len() > MAX_BUFFERS || bytes > MAX_BYTES {
-                        let Some(smallest) = (0..pool.len()).min_by_key(|&i| pool[i].0.len()) else {
-                            break;
-                        };
-                        bytes -= pool.swap_remove(smallest).0.len() * 4;
-                    }
-                }
-            });
+            if v.len() * 4 > MAX_BYTES {
+                return;
+            }
+            let mut pool = self.home.lock().unwrap_or_else(PoisonError::into_inner);
+            pool.push((v, self.offset));
+            // Over a limit, the smallest buffers go first: the large ones are the expensive
+            // ones to get fresh, and a call frees its finest (largest) level's planes last,
+            // when a first-come pool would already be full.
+            let mut bytes: usize = pool.iter().map(|b| b.0.len() * 4).sum();
+            while pool.len() > MAX_BUFFERS || bytes > MAX_BYTES {
+                let Some(smallest) = (0..pool.len()).min_by_key(|&i| pool[i].0.len()) else {
+                    break;
+                };
+                bytes -= pool.swap_remove(smallest).0.len() * 4;
+            }
         }
     }
 
@@ -2977,12 +3015,16 @@ mod tests {
 
     #[test]
     fn scratch_planes_are_reused_and_zeros_are_zero() {
+        scratch::with_private_pool(scratch_reuse_checks);
+    }
+
+    fn scratch_reuse_checks() {
         let mut a = Scratch::zeros(10_000);
         assert!(a.iter().all(|&x| x == 0.0));
         a.fill(7.0);
         let ptr = a.as_ptr();
         drop(a);
-        // The same buffer comes back (same thread), cleared for `zeros`...
+        // The same buffer comes back, cleared for `zeros`...
         let b = Scratch::zeros(9000);
         assert_eq!(b.as_ptr(), ptr);
         assert_eq!(b.len(), 9000);
@@ -3005,11 +3047,15 @@ mod tests {
 
     #[test]
     fn split_planes_are_zero_padded_even_in_reused_buffers() {
+        scratch::with_private_pool(split_padding_checks);
+    }
+
+    fn split_padding_checks() {
         let (w, h) = (7, 5);
         let rb = RedBlack::new(w, h);
         let plane: Vec<f32> = (0..w * h).map(|i| i as f32 + 1.0).collect();
         for c in 0..2 {
-            // A dirty buffer of the right size in this thread's pool, for the split to reuse.
+            // A dirty buffer of the right size in the pool, for the split to reuse.
             let mut dirty = Scratch::overwritten(rb.len());
             dirty.fill(f32::NAN);
             let ptr = dirty.as_ptr();
@@ -3471,6 +3517,10 @@ mod tests {
 
     #[test]
     fn fused_refinement_inputs_equal_the_plane_by_plane_pipeline() {
+        scratch::with_private_pool(fused_inputs_checks);
+    }
+
+    fn fused_inputs_checks() {
         for (w, h) in [(1usize, 1usize), (2, 3), (3, 2), (17, 9), (40, 30)] {
             let val = |k: usize, s: usize| ((k * (31 + s) + 7 * s) % 23) as f32 * 0.37 - 4.0;
             let i0: Vec<f32> = (0..w * h).map(|k| val(k, 0)).collect();
@@ -3478,7 +3528,7 @@ mod tests {
             let u: Vec<f32> = (0..w * h).map(|k| val(k, 2) * 0.1).collect();
             let v: Vec<f32> = (0..w * h).map(|k| val(k, 3) * -0.2).collect();
             let rb = RedBlack::new(w, h);
-            // Dirty buffers in this thread's pool: the fused pass must write every cell.
+            // Dirty buffers in the pool: the fused pass must write every cell.
             for k in [1, DERIV_PLANES] {
                 for _ in 0..6 {
                     drop(Scratch::from_vec(vec![f32::NAN; k * rb.len()]));
