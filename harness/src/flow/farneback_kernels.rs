@@ -1028,13 +1028,11 @@ fn box_row(vsum: &mut [f64], w: usize, r: usize, scale: f64, frow: &mut [f32]) {
         let out: &mut [f32; 8] = out.try_into().expect("8 values");
         solve_four(&sums, scale, out);
     }
-    let mut x = 4 * (n / 4);
-    for o in tail.chunks_exact_mut(2) {
+    for (x, o) in (4 * (n / 4)..).zip(tail.chunks_exact_mut(2)) {
         for t in 0..5 {
             acc[t] += added[t][x] - removed[t][x];
         }
         solve_scaled(&acc, scale, o);
-        x += 1;
     }
 }
 
