@@ -109,21 +109,70 @@ fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
 /// buffer to the process-wide pool when dropped; the pool keeps at most [`scratch::MAX_BUFFERS`]
 /// buffers and [`scratch::MAX_BYTES`] bytes, dropping its smallest buffers first.
 mod scratch {
+    use std::collections::BTreeMap;
     use std::ops::{Deref, DerefMut};
     use std::sync::atomic::{AtomicUsize, Ordering};
     use std::sync::{Mutex, PoisonError};
 
-    pub(super) const MAX_BUFFERS: usize = 128;
-    pub(super) const MAX_BYTES: usize = 32 << 20;
+    /// Limits of the pool. A 1280x720 call on 2 threads has more than 128 planes and 32 MB
+    /// live at once (the coarse levels run alongside the finest level's frame data); at those
+    /// earlier limits, some 40 planes a call were dropped and allocated afresh.
+    pub(super) const MAX_BUFFERS: usize = 1024;
+    pub(super) const MAX_BYTES: usize = 128 << 20;
 
     /// The buffers kept, with their start offsets. One pool for all threads: with per-thread
     /// pools, a plane taken on one worker and dropped on the other (rayon moves the halves of
     /// a join freely) left one pool short and the other full, so that on 2 threads every call
     /// allocated 1-5 MB afresh (and a new process took some 25 calls to settle at all).
-    static POOL: Kept = Mutex::new(Vec::new());
+    static POOL: Kept = Mutex::new(Buffers::new());
 
-    /// A pool's buffers, with their start offsets.
-    type Kept = Mutex<Vec<(Vec<f32>, usize)>>;
+    /// A pool.
+    type Kept = Mutex<Buffers>;
+
+    /// A pool's buffers with their start offsets, by usable length (after the offset).
+    pub(super) struct Buffers {
+        by_len: BTreeMap<usize, Vec<(Vec<f32>, usize)>>,
+        count: usize,
+        bytes: usize,
+    }
+
+    impl Buffers {
+        const fn new() -> Self {
+            Self {
+                by_len: BTreeMap::new(),
+                count: 0,
+                bytes: 0,
+            }
+        }
+
+        /// The buffer of the smallest usable length in `range`, if any.
+        fn take(&mut self, range: std::ops::RangeInclusive<usize>) -> Option<(Vec<f32>, usize)> {
+            let (&usable, bufs) = self.by_len.range_mut(range).next()?;
+            let buf = bufs.pop()?;
+            if bufs.is_empty() {
+                self.by_len.remove(&usable);
+            }
+            self.count -= 1;
+            self.bytes -= buf.0.len() * 4;
+            Some(buf)
+        }
+
+        /// Keeps `buf`; over a limit, the smallest buffers go first: the large ones are the
+        /// expensive ones to get fresh, and a call frees its finest (largest) level's planes
+        /// last, when a first-come pool would already be full.
+        fn give(&mut self, buf: (Vec<f32>, usize)) {
+            self.count += 1;
+            self.bytes += buf.0.len() * 4;
+            self.by_len.entry(buf.0.len() - buf.1).or_default().push(buf);
+            while self.count > MAX_BUFFERS || self.bytes > MAX_BYTES {
+                let smallest = self.by_len.keys().next().copied();
+                let Some(dropped) = smallest.and_then(|usable| self.take(usable..=usable)) else {
+                    break;
+                };
+                drop(dropped);
+            }
+        }
+    }
 
     #[cfg(test)]
     thread_local! {
@@ -144,7 +193,7 @@ mod scratch {
     /// check reuse without other tests' threads taking its buffers from the shared pool.
     #[cfg(test)]
     pub(super) fn with_private_pool<R>(f: impl FnOnce() -> R) -> R {
-        let private: &'static Kept = Box::leak(Box::new(Mutex::new(Vec::new())));
+        let private: &'static Kept = Box::leak(Box::new(Mutex::new(Buffers::new())));
         PRIVATE.with(|p| p.set(Some(private)));
         let out = f();
         PRIVATE.with(|p| p.set(None));
@@ -213,13 +262,10 @@ mod scratch {
     /// twice that), or a new one (zeroed by the allocator, often for free) with the next
     /// stagger.
     fn take(home: &Kept, len: usize) -> (Vec<f32>, usize) {
-        let reused = {
-            let mut pool = home.lock().unwrap_or_else(PoisonError::into_inner);
-            let best = (0..pool.len())
-                .filter(|&i| (len..=2 * len + 1024).contains(&(pool[i].0.len() - pool[i].1)))
-                .min_by_key(|&i| pool[i].0.len());
-            best.map(|i| pool.swap_remove(i))
-        };
+        let reused = home
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .take(len..=2 * len + 1024);
         reused.unwrap_or_else(|| {
             let k = NEXT_STAGGER.fetch_add(1, Ordering::Relaxed) % STAGGER_STEPS;
             // Successive offsets 0, 37, 10, ... (times 64 bytes): 37 is prime to 64.
@@ -231,24 +277,44 @@ mod scratch {
     impl Drop for Scratch {
         fn drop(&mut self) {
             let v = std::mem::take(&mut self.buf);
-            if v.is_empty() {
+            if v.is_empty() || v.len() * 4 > MAX_BYTES {
                 return;
             }
-            if v.len() * 4 > MAX_BYTES {
-                return;
+            let offset = self.offset;
+            self.home
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner)
+                .give((v, offset));
+        }
+    }
+
+    #[cfg(test)]
+    mod tests {
+        use super::*;
+
+        #[test]
+        fn the_pool_hands_out_the_smallest_fit_and_drops_the_smallest_when_full() {
+            let mut pool = Buffers::new();
+            for (len, offset) in [(100, 0), (300, 16), (150, 0), (90, 0)] {
+                pool.give((vec![0.0; len], offset));
             }
-            let mut pool = self.home.lock().unwrap_or_else(PoisonError::into_inner);
-            pool.push((v, self.offset));
-            // Over a limit, the smallest buffers go first: the large ones are the expensive
-            // ones to get fresh, and a call frees its finest (largest) level's planes last,
-            // when a first-come pool would already be full.
-            let mut bytes: usize = pool.iter().map(|b| b.0.len() * 4).sum();
-            while pool.len() > MAX_BUFFERS || bytes > MAX_BYTES {
-                let Some(smallest) = (0..pool.len()).min_by_key(|&i| pool[i].0.len()) else {
-                    break;
-                };
-                bytes -= pool.swap_remove(smallest).0.len() * 4;
+            // Usable lengths 100, 284, 150, 90: for 95..=300 the smallest fit is 100.
+            assert_eq!(pool.take(95..=300).map(|b| b.0.len()), Some(100));
+            assert_eq!(pool.take(200..=300).map(|b| (b.0.len(), b.1)), Some((300, 16)));
+            assert_eq!(pool.take(200..=300), None);
+            assert_eq!((pool.count, pool.bytes), (2, (150 + 90) * 4));
+            // Over the count limit, the smallest buffers go first.
+            for len in 0..MAX_BUFFERS {
+                pool.give((vec![0.0; 1000 + len], 0));
             }
+            assert_eq!(pool.count, MAX_BUFFERS);
+            assert_eq!(pool.take(0..=999), None, "the 90 and 150 buffers were dropped");
+            assert_eq!(pool.take(1000..=1001).map(|b| b.0.len()), Some(1000));
+            // One more over the limit drops the (now) smallest, 1001.
+            pool.give((vec![0.0; 5000], 0));
+            pool.give((vec![0.0; 5001], 0));
+            assert_eq!(pool.count, MAX_BUFFERS);
+            assert_eq!(pool.take(1001..=1002).map(|b| b.0.len()), Some(1002));
         }
     }
 
