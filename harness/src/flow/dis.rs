@@ -288,36 +288,6 @@ mod scratch {
         }
     }
 
-    #[cfg(test)]
-    mod tests {
-        use super::*;
-
-        #[test]
-        fn the_pool_hands_out_the_smallest_fit_and_drops_the_smallest_when_full() {
-            let mut pool = Buffers::new();
-            for (len, offset) in [(100, 0), (300, 16), (150, 0), (90, 0)] {
-                pool.give((vec![0.0; len], offset));
-            }
-            // Usable lengths 100, 284, 150, 90: for 95..=300 the smallest fit is 100.
-            assert_eq!(pool.take(95..=300).map(|b| b.0.len()), Some(100));
-            assert_eq!(pool.take(200..=300).map(|b| (b.0.len(), b.1)), Some((300, 16)));
-            assert_eq!(pool.take(200..=300), None);
-            assert_eq!((pool.count, pool.bytes), (2, (150 + 90) * 4));
-            // Over the count limit, the smallest buffers go first.
-            for len in 0..MAX_BUFFERS {
-                pool.give((vec![0.0; 1000 + len], 0));
-            }
-            assert_eq!(pool.count, MAX_BUFFERS);
-            assert_eq!(pool.take(0..=999), None, "the 90 and 150 buffers were dropped");
-            assert_eq!(pool.take(1000..=1001).map(|b| b.0.len()), Some(1000));
-            // One more over the limit drops the (now) smallest, 1001.
-            pool.give((vec![0.0; 5000], 0));
-            pool.give((vec![0.0; 5001], 0));
-            assert_eq!(pool.count, MAX_BUFFERS);
-            assert_eq!(pool.take(1001..=1002).map(|b| b.0.len()), Some(1002));
-        }
-    }
-
     impl Clone for Scratch {
         fn clone(&self) -> Self {
             let mut out = Self::overwritten(self.len);
@@ -348,6 +318,36 @@ mod scratch {
     impl DerefMut for Scratch {
         fn deref_mut(&mut self) -> &mut [f32] {
             &mut self.buf[self.offset..self.offset + self.len]
+        }
+    }
+
+    #[cfg(test)]
+    mod tests {
+        use super::*;
+
+        #[test]
+        fn the_pool_hands_out_the_smallest_fit_and_drops_the_smallest_when_full() {
+            let mut pool = Buffers::new();
+            for (len, offset) in [(100, 0), (300, 16), (150, 0), (90, 0)] {
+                pool.give((vec![0.0; len], offset));
+            }
+            // Usable lengths 100, 284, 150, 90: for 95..=300 the smallest fit is 100.
+            assert_eq!(pool.take(95..=300).map(|b| b.0.len()), Some(100));
+            assert_eq!(pool.take(200..=300).map(|b| (b.0.len(), b.1)), Some((300, 16)));
+            assert_eq!(pool.take(200..=300), None);
+            assert_eq!((pool.count, pool.bytes), (2, (150 + 90) * 4));
+            // Over the count limit, the smallest buffers go first.
+            for len in 0..MAX_BUFFERS {
+                pool.give((vec![0.0; 1000 + len], 0));
+            }
+            assert_eq!(pool.count, MAX_BUFFERS);
+            assert_eq!(pool.take(0..=999), None, "the 90 and 150 buffers were dropped");
+            assert_eq!(pool.take(1000..=1001).map(|b| b.0.len()), Some(1000));
+            // One more over the limit drops the (now) smallest, 1001.
+            pool.give((vec![0.0; 5000], 0));
+            pool.give((vec![0.0; 5001], 0));
+            assert_eq!(pool.count, MAX_BUFFERS);
+            assert_eq!(pool.take(1001..=1002).map(|b| b.0.len()), Some(1002));
         }
     }
 }
