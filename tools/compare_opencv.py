@@ -7,9 +7,12 @@ each method times OpenCV single-threaded (cv2.setNumThreads(1)), median of --rep
 Lucas-Kanade corners included, as the OpenCV side times goodFeaturesToTrack +
 calcOpticalFlowPyrLK) with RAYON_NUM_THREADS=1 and 2, interleaving the three round by round so
 that a shared machine's load drifts hit all three alike, and taking medians over --repeat
-rounds. Within a round each side is timed warm, after one untimed call (uavflow's `--warmup 1`,
-in the same process as its --inner timed calls): a process's first call pays for fresh buffers
-and the thread pool's start. Prints one line per method and size:
+rounds. Within a round each side is timed warm: OpenCV after one untimed call, in this one
+long-lived process; uavflow, a fresh process per round, after --warmup untimed calls (default 3,
+in the same process as its --inner timed calls): a process's first calls pay for the thread
+pool's start and for filling the buffer pools with fresh memory (on the VM measured here a first
+touch of memory costs up to 6 ms per 2 MB, against 0.3 ms for recently used pages), and on 2
+threads the pools take a few calls to hold every plane. Prints one line per method and size:
 
     method size opencv_ms ours_1t_ms ours_2t_ms ours/opencv(1t) speedup(2t/1t)
 
@@ -17,7 +20,7 @@ With --stat min, each round's figure is the fastest of its --inner calls instead
 on both sides (for a machine shared with bursts of other load).
 
 Run from the repository root after `cargo build --release`:
-    python3 tools/compare_opencv.py [--repeat 7] [--inner 11] [--sizes 640x480,1280x720] [--stat min]
+    python3 tools/compare_opencv.py [--repeat 7] [--inner 11] [--warmup 3] [--sizes 640x480,1280x720] [--stat min]
 """
 
 import argparse
@@ -70,10 +73,10 @@ def time_opencv(fn, a, b, repeat, stat):
     return statistics.median(times) if stat == "median" else min(times)
 
 
-def time_ours(binary, method, extra, prev, nxt, repeat, threads, out, stat):
+def time_ours(binary, method, extra, prev, nxt, repeat, threads, out, stat, warmup):
     env = dict(os.environ, RAYON_NUM_THREADS=str(threads))
     cmd = [binary, "flow", "--method", method, *extra, prev, nxt, "--out", out, "--repeat", str(repeat),
-           "--warmup", "1", "--json"]
+           "--warmup", str(warmup), "--json"]
     r = subprocess.run(cmd, env=env, capture_output=True, text=True)
     if r.returncode != 0:
         return None, r.stderr.strip()
@@ -85,6 +88,7 @@ def main():
     ap.add_argument("--binary", default="target/release/uavflow")
     ap.add_argument("--repeat", type=int, default=7, help="rounds; the medians are over these")
     ap.add_argument("--inner", type=int, default=11, help="warm calls per round and side")
+    ap.add_argument("--warmup", type=int, default=3, help="uavflow's untimed calls per round (its --warmup)")
     ap.add_argument("--sizes", default="640x480,1280x720")
     ap.add_argument("--scene", default="forest")
     ap.add_argument("--methods", default="farneback,lucas-kanade,dis")
@@ -113,8 +117,8 @@ def main():
                 cv_t, one_t, two_t, err = [], [], [], None
                 for _ in range(args.repeat):
                     cv_t.append(time_opencv(fn, a, b, args.inner, args.stat))
-                    one, err = time_ours(args.binary, name, extra, prev, nxt, args.inner, 1, out, args.stat)
-                    two, _ = time_ours(args.binary, name, extra, prev, nxt, args.inner, 2, out, args.stat)
+                    one, err = time_ours(args.binary, name, extra, prev, nxt, args.inner, 1, out, args.stat, args.warmup)
+                    two, _ = time_ours(args.binary, name, extra, prev, nxt, args.inner, 2, out, args.stat, args.warmup)
                     if one is None or two is None:
                         break
                     one_t.append(one)
