@@ -102,8 +102,8 @@ fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
     rayon::scope(|_| f())
 }
 
-/// f32 planes reused across calls: a frame pair allocates some 50 planes
-/// (about 5 MB at 640x480, freed at the end of the call), and fresh memory costs a page fault
+/// f32 planes reused across calls: a frame pair allocates dozens of planes (about 5 MB at
+/// 640x480, freed at the end of the call), and fresh memory costs a page fault
 /// per 4 KiB (glibc, which returns the freed heap top to the OS) or a zeroing pass (allocators
 /// that keep freed pages), about 2 ms a pair here, 15% of the method. A [`Scratch`] returns its
 /// buffer to the process-wide pool when dropped; the pool keeps at most [`scratch::MAX_BUFFERS`]
@@ -130,7 +130,7 @@ mod scratch {
     type Kept = Mutex<Buffers>;
 
     /// A pool's buffers with their start offsets, by usable length (after the offset).
-    pub(super) struct Buffers {
+    struct Buffers {
         by_len: BTreeMap<usize, Vec<(Vec<f32>, usize)>>,
         count: usize,
         bytes: usize,
