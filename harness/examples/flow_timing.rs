@@ -1,11 +1,12 @@
-//! Times one flow method of the registry (default parameters) on two PNG frames: warm-up
-//! call, then the median and the minimum of REPEAT calls on THREADS threads, in milliseconds, for comparing
-//! with OpenCV on the same frames. With OUT, the last result is written as `uavflow flow`
+//! Times one flow method of the registry on two PNG frames in-process (for profilers and A/B
+//! runs of builds): a warm-up call, then the median and the minimum of REPEAT calls on THREADS
+//! threads, in milliseconds. Parameters are the method's defaults, or KEY=VALUE as
+//! `uavflow flow --param` takes them. With OUT, the last result is written as `uavflow flow`
 //! writes it (`.flo` for dense methods, CSV `x,y,u,v,status` for sparse ones), so outputs can
 //! be compared byte for byte across versions.
 //!
-//! `cargo run --release -p uavflow-harness --example lk_timing -- METHOD PREV.png NEXT.png
-//! [REPEAT [THREADS [OUT]]]`
+//! `cargo run --release -p uavflow-harness --example flow_timing -- METHOD PREV.png NEXT.png
+//! [REPEAT [THREADS [OUT]]] [KEY=VALUE ...]`
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -13,7 +14,7 @@ use std::time::Instant;
 
 use harness::flow::registry::build_flow;
 use harness::flow::{FlowMethod, Track};
-use harness::params::ParamMap;
+use harness::params::parse_key_values;
 
 /// The result of one call: a dense method refills one field (`DenseFlow::compute_into`, as
 /// `uavflow flow --repeat` does), a sparse one returns its tracks.
@@ -23,16 +24,21 @@ enum Output {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
+    let all: Vec<String> = std::env::args().skip(1).collect();
+    // The positional arguments, then the parameters (the first argument with a `=`).
+    let split = all.iter().position(|a| a.contains('=')).unwrap_or(all.len());
+    let (args, params) = all.split_at(split);
     if args.len() < 3 {
-        return Err("usage: lk_timing METHOD PREV.png NEXT.png [REPEAT [THREADS [OUT]]]".into());
+        return Err(
+            "usage: flow_timing METHOD PREV.png NEXT.png [REPEAT [THREADS [OUT]]] [KEY=VALUE ...]".into(),
+        );
     }
     let prev = datasets::png_io::read_gray(Path::new(&args[1]))?;
     let next = datasets::png_io::read_gray(Path::new(&args[2]))?;
     let repeat: usize = args.get(3).map_or(Ok(20), |s| s.parse())?;
     let threads: usize = args.get(4).map_or(Ok(1), |s| s.parse())?;
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
-    let method = build_flow(&args[0], &ParamMap::new())?;
+    let method = build_flow(&args[0], &parse_key_values(params)?)?;
     let mut field = datasets::flow::FlowField::new(0, 0);
     let mut run = || -> Result<Output, String> {
         match &method {
