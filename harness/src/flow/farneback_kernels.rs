@@ -30,6 +30,7 @@ use rayon::prelude::*;
 
 use crate::imgproc::filter::{BorderMode, border_index};
 use crate::imgproc::pool::Pool;
+use crate::imgproc::prefetch::prefetch;
 
 /// One pixel's expansion. Unpadded: padded to 8 lanes (two 4-lane vectors) the gathers were
 /// no cheaper, and the expansions' memory traffic was 60 % larger (the flow took 7 % longer
@@ -491,6 +492,9 @@ pub(crate) fn poly_expand_row_fixed<const N: usize>(
     }
     let (h1, h2, h3, h4, h5, h6) = (&h1[..w], &h2[..w], &h3[..w], &h4[..w], &h5[..w], &h6[..w]);
     for (x, o) in out[..w].iter_mut().enumerate() {
+        // The output lines are fresh (a frame's expansion is far larger than L2): asked for
+        // 64 pixels ahead, their fetch overlaps the stores.
+        prefetch((o as *const Coeffs).wrapping_add(64));
         *o = [
             h3[x] * k.ig11,
             h2[x] * k.ig11,
@@ -633,6 +637,8 @@ pub(crate) fn update_matrices_row(
     for (block, d) in flow_row.chunks(16).enumerate() {
         let x0 = block * 8;
         let n = d.len() / 2;
+        // The next row's flow, a row ahead (see `imgproc::prefetch`).
+        prefetch(d.as_ptr().wrapping_add(2 * w));
         if let Ok(d) = <&[f32; 16]>::try_from(d) {
             // Fixed-length copies (a variable length would call `memcpy`).
             let (c, a) = geometry.eight(x0, d);
@@ -665,6 +671,11 @@ pub(crate) fn update_matrices_row(
             continue;
         }
         let i0 = c as usize;
+        // A row ahead: the second-frame row the next output row reads first (`i0 + w` is
+        // read now, so its lines are cached by then) and the next first-frame row. Without
+        // these, 1280x720 stalled on L3 here (`imgproc::prefetch`); 640x480 fits in L3 anyway.
+        prefetch(c1.as_ptr().wrapping_add(i0 + 2 * w));
+        prefetch((p0 as *const Coeffs).wrapping_add(w));
         // In range: `i0 + w + 1 <= (h - 1) w + w - 1`. One bounds check for the block.
         let block = &c1[i0..i0 + w + 2];
         let (q00, q01, q10, q11) = (block[0], block[1], block[w], block[w + 1]);
@@ -1015,6 +1026,8 @@ fn box_row(vsum: &mut [f64], w: usize, r: usize, scale: f64, frow: &mut [f32]) {
     let columns = quads(0).zip(quads(1)).zip(quads(2)).zip(quads(3)).zip(quads(4));
     let (body, tail) = rest.split_at_mut(8 * (n / 4));
     for (out, ((((c0, c1), c2), c3), c4)) in body.chunks_exact_mut(8).zip(columns) {
+        // The flow output lines, fresh, 64 pixels ahead.
+        prefetch(out.as_ptr().wrapping_add(128));
         let terms = [c0, c1, c2, c3, c4];
         let mut sums = [[0.0f64; 4]; 5];
         for lane in 0..4 {

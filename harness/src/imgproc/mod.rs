@@ -7,10 +7,12 @@
 //! - [`pyramid`]: `pyrDown` and Gaussian pyramids.
 //! - [`gradient`]: 3x3 Sobel and Scharr derivatives.
 //! - `pool`: bounded pools of plane buffers reused across calls (process-wide or per method).
+//! - `prefetch`: a cache hint for kernels whose input streams come from beyond L2.
 
 pub mod filter;
 pub mod gradient;
 pub mod integral;
 pub(crate) mod pool;
+pub(crate) mod prefetch;
 pub mod pyramid;
 pub mod resize;
