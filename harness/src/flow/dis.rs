@@ -77,7 +77,7 @@ use crate::error::MethodError;
 use crate::features::corners::reflect101;
 use crate::flow::registry::{MethodKind, MethodSpec, ParamSpec};
 use crate::flow::{DenseFlow, DenseFlowStream, FlowMethod, compute_via_into};
-use crate::imgproc::resize::{linear_taps, resize_linear};
+use crate::imgproc::resize::linear_taps;
 use crate::params::{ParamMap, ParamReader, ParamValue};
 
 /// The registry name.
@@ -85,13 +85,22 @@ pub const NAME: &str = "dis";
 
 /// OpenCV's border of the second frame for the inverse search.
 const BORDER: usize = 16;
-/// Rows per rayon task for a plane `w` wide: about 4k pixels. Small enough that the two finest
+/// Rows per rayon task for a `w x h` plane: about 4k pixels, in an even number of near-equal
+/// tasks when there is more than one, so that two threads get about equal halves (160x90 in tasks of
+/// 26 rows gave them 52 and 38 rows; 23 rows give 46 and 44; rounding can leave a count odd
+/// for some sizes). Small enough that the two finest
 /// levels split (at 1280x720 and `finest_scale` 2 they are 320x180 and 160x90, 94% of the
 /// per-level work), large enough that the many small per-row loops of the coarsest levels run
 /// as one task each. (The whole computation runs inside the pool, see [`in_pool`], so a task
-/// costs a deque push, not a thread hand-over.)
-fn rows_per_task(w: usize) -> usize {
-    (1usize << 12).div_ceil(w.max(1))
+/// costs a deque push, not a thread hand-over.) Tasks only share out rows whose values do not
+/// depend on one another, so the split never changes a result.
+fn rows_per_task(w: usize, h: usize) -> usize {
+    let rows = (1usize << 12).div_ceil(w.max(1));
+    let tasks = h.div_ceil(rows);
+    if tasks <= 1 {
+        return rows;
+    }
+    h.div_ceil(tasks + tasks % 2)
 }
 
 /// Runs `f` on a thread of rayon's pool. DIS makes a few hundred small parallel calls per
@@ -360,7 +369,7 @@ fn zip_map(a: &[f32], b: &[f32], w: usize, f: impl Fn(f32, f32) -> f32 + Sync) -
     let mut out = Scratch::overwritten(a.len());
     out.par_chunks_mut(w.max(1))
         .zip(a.par_chunks(w.max(1)).zip(b.par_chunks(w.max(1))))
-        .with_min_len(rows_per_task(w))
+        .with_min_len(rows_per_task(w, a.len() / w.max(1)))
         .for_each(|(o, (a, b))| {
             for ((o, &a), &b) in o.iter_mut().zip(a).zip(b) {
                 *o = f(a, b);
@@ -663,9 +672,7 @@ impl Dis {
                 finer
             };
             if let Some((cw, ch)) = to {
-                ux = Scratch::from_vec(resize_linear(&ux, l0.w, l0.h, 1, cw, ch));
-                uy = Scratch::from_vec(resize_linear(&uy, l0.w, l0.h, 1, cw, ch));
-                ux.par_iter_mut().chain(uy.par_iter_mut()).for_each(|v| *v *= 2.0);
+                (ux, uy) = upscaled_level_flow(&ux, &uy, (l0.w, l0.h), (cw, ch));
             }
         }
         (ux, uy)
@@ -719,11 +726,9 @@ impl Dis {
 }
 
 /// The finest level's flow `(u, v)` of size `src` resized to `dst` (OpenCV `INTER_LINEAR`, the
-/// arithmetic of [`resize_linear`]) and multiplied by `factor`, written straight into a field
+/// arithmetic of [`resize_linear`](crate::imgproc::resize::resize_linear)) and multiplied by `factor`, written straight into a field
 /// with `FlowField::from_planes`'s validity rule (a non-finite or `|c| >= 1e9` vector is invalid
-/// and zero). Rows run in parallel; each task keeps the two horizontally interpolated source
-/// rows it blends and interpolates a source row only when it first needs it, so there are no
-/// frame-sized temporaries (their page faults cost more than the arithmetic here).
+/// and zero), rows in parallel ([`for_each_resized_row`]).
 fn upsample_to_field(
     u: &[f32],
     v: &[f32],
@@ -738,8 +743,64 @@ fn upsample_to_field(
     }
     // Every vector and flag is written below, so the reused buffers' old values never show.
     let mut field = reused.reuse(w, h);
-    let (xt, yt) = (linear_taps(sw, w), linear_taps(sh, h));
     let arch = pulp::Arch::new();
+    let (fu, fv, valid) = field.planes_mut();
+    let rows = fu
+        .par_chunks_mut(w)
+        .zip(fv.par_chunks_mut(w))
+        .zip(valid.par_chunks_mut(w));
+    for_each_resized_row(u, v, src, dst, rows, |((ru, rv), rk), rows, fy| {
+        arch.dispatch(BlendRows {
+            rows,
+            fy,
+            factor,
+            ru,
+            rv,
+            rk,
+        });
+    });
+    field
+}
+
+/// A coarser level's flow `(u, v)` of size `src` as the start of the next finer level's,
+/// `dst`: resized as [`resize_linear`](crate::imgproc::resize::resize_linear) does, then doubled (exact, so in one pass with it).
+fn upscaled_level_flow(u: &[f32], v: &[f32], src: (usize, usize), dst: (usize, usize)) -> (Scratch, Scratch) {
+    let (w, h) = dst;
+    // Every value is written below (empty sizes write none and have none).
+    let (mut fu, mut fv) = (Scratch::overwritten(w * h), Scratch::overwritten(w * h));
+    if w == 0 || h == 0 || src.0 == 0 || src.1 == 0 {
+        fu.fill(0.0);
+        fv.fill(0.0);
+        return (fu, fv);
+    }
+    let rows = fu.par_chunks_mut(w).zip(fv.par_chunks_mut(w));
+    for_each_resized_row(u, v, src, dst, rows, |(ru, rv), [u0, u1, v0, v1], fy| {
+        let b0 = 1.0 - fy;
+        let (u0, u1, v0, v1) = (&u0[..w], &u1[..w], &v0[..w], &v1[..w]);
+        for x in 0..w {
+            ru[x] = (b0 * u0[x] + fy * u1[x]) * 2.0;
+            rv[x] = (b0 * v0[x] + fy * v1[x]) * 2.0;
+        }
+    });
+    (fu, fv)
+}
+
+/// The bilinear resize of two planes `(u, v)` from `src` to `dst` (OpenCV `INTER_LINEAR`, the
+/// arithmetic of [`resize_linear`](crate::imgproc::resize::resize_linear)), one destination row at a time: `emit(row, [u0, u1, v0,
+/// v1], fy)` gets the `dst`-row item of `rows`, the two horizontally interpolated source rows of
+/// each plane and the weight of the second (the result is `(1 - fy) * u0 + fy * u1`). Rows run in
+/// parallel; each task keeps the two source rows it blends and interpolates a source row only when
+/// it first needs it, so there are no plane-sized temporaries (their page faults cost more than
+/// the arithmetic here). `src` and `dst` are not empty.
+fn for_each_resized_row<T: Send>(
+    u: &[f32],
+    v: &[f32],
+    (sw, sh): (usize, usize),
+    (w, h): (usize, usize),
+    rows: impl IndexedParallelIterator<Item = T>,
+    emit: impl Fn(T, [&[f32]; 4], f32) + Sync,
+) {
+    let (xt, yt) = (linear_taps(sw, w), linear_taps(sh, h));
     // One source row of both planes, interpolated horizontally as `resize_linear` does.
     let horizontal = |y: usize, out_u: &mut [f32], out_v: &mut [f32]| {
         let (ru, rv) = (&u[y * sw..(y + 1) * sw], &v[y * sw..(y + 1) * sw]);
@@ -749,49 +810,35 @@ fn upsample_to_field(
             *ov = rv[s] * (1.0 - f) + rv[s1] * f;
         }
     };
-    let (fu, fv, valid) = field.planes_mut();
-    fu.par_chunks_mut(w)
-        .zip(fv.par_chunks_mut(w))
-        .zip(valid.par_chunks_mut(w))
-        .enumerate()
-        .with_min_len(rows_per_task(w))
-        .for_each_init(
-            || {
-                [
-                    (usize::MAX, vec![0f32; w], vec![0f32; w]),
-                    (usize::MAX, vec![0f32; w], vec![0f32; w]),
-                ]
-            },
-            |slots, (dy, ((ru, rv), rk))| {
-                let (sy, fy) = yt[dy];
-                let sy1 = (sy + 1).min(sh - 1);
-                // Slot 0 holds row `sy`, slot 1 row `sy1` (a row moves from 1 to 0 as dy grows).
-                if slots[0].0 != sy {
-                    if slots[1].0 == sy {
-                        slots.swap(0, 1);
-                    } else {
-                        let (_, a, b) = &mut slots[0];
-                        horizontal(sy, a, b);
-                        slots[0].0 = sy;
-                    }
+    rows.enumerate().with_min_len(rows_per_task(w, h)).for_each_init(
+        || {
+            [
+                (usize::MAX, vec![0f32; w], vec![0f32; w]),
+                (usize::MAX, vec![0f32; w], vec![0f32; w]),
+            ]
+        },
+        |slots, (dy, row)| {
+            let (sy, fy) = yt[dy];
+            let sy1 = (sy + 1).min(sh - 1);
+            // Slot 0 holds row `sy`, slot 1 row `sy1` (a row moves from 1 to 0 as dy grows).
+            if slots[0].0 != sy {
+                if slots[1].0 == sy {
+                    slots.swap(0, 1);
+                } else {
+                    let (_, a, b) = &mut slots[0];
+                    horizontal(sy, a, b);
+                    slots[0].0 = sy;
                 }
-                if slots[1].0 != sy1 {
-                    let (_, a, b) = &mut slots[1];
-                    horizontal(sy1, a, b);
-                    slots[1].0 = sy1;
-                }
-                let [(_, u0, v0), (_, u1, v1)] = &*slots;
-                arch.dispatch(BlendRows {
-                    rows: [u0, u1, v0, v1],
-                    fy,
-                    factor,
-                    ru,
-                    rv,
-                    rk,
-                });
-            },
-        );
-    field
+            }
+            if slots[1].0 != sy1 {
+                let (_, a, b) = &mut slots[1];
+                horizontal(sy1, a, b);
+                slots[1].0 = sy1;
+            }
+            let [(_, u0, v0), (_, u1, v1)] = &*slots;
+            emit(row, [u0, u1, v0, v1], fy);
+        },
+    );
 }
 
 /// One output row of [`upsample_to_field`]: rows `[u0, u1, v0, v1]` blended with weight `fy`
@@ -1237,7 +1284,7 @@ fn densify(p: &DisParams, l0: &DisLevel, l1: &DisLevel, sx: &[f32], sy: &[f32]) 
     u.par_chunks_mut(w)
         .zip(v.par_chunks_mut(w))
         .enumerate()
-        .with_min_len(rows_per_task(w))
+        .with_min_len(rows_per_task(w, h))
         .for_each_init(Vec::new, |vertical, (i, (ru, rv))| {
             let (is0, is1) = range(i, hs);
             let i0_row = &l0.image_f[i * w..(i + 1) * w];
@@ -1368,7 +1415,7 @@ fn central_diff(f: &[f32], w: usize, h: usize, along_x: bool) -> Scratch {
     let mut out = Scratch::overwritten(w * h);
     out.par_chunks_mut(w)
         .enumerate()
-        .with_min_len(rows_per_task(w))
+        .with_min_len(rows_per_task(w, h))
         .for_each(|(y, row)| {
             if along_x {
                 // Interior by slices (vectorises), then the two replicated edges.
@@ -1464,14 +1511,14 @@ fn warped_by_flow(l1: &DisLevel, u: &[f32], v: &[f32]) -> Scratch {
     let mut warped = Scratch::overwritten(w * h);
     let arch = pulp::Arch::new();
     warped
-        .par_chunks_mut(w * rows_per_task(w))
+        .par_chunks_mut(w * rows_per_task(w, h))
         .enumerate()
         .for_each(|(t, rows)| {
             arch.dispatch(WarpRows {
                 img: &l1.image_f[..w * h],
                 flow: [u, v],
                 size: (w, h),
-                first_row: t * rows_per_task(w),
+                first_row: t * rows_per_task(w, h),
                 rows,
             });
         });
@@ -1557,7 +1604,7 @@ fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [
     // before it is read, and nothing reads the padding, so no zeroing.
     let mut consts = [Scratch::overwritten(5 * len), Scratch::overwritten(5 * len)];
     let l = rb.stride;
-    let task = rows_per_task(w);
+    let task = rows_per_task(w, h);
     for _ in 0..p.variational_refinement_iterations {
         // Robust smoothness weights from forward differences of the full flow u + du, as the
         // right and down edge weights of each pixel.
@@ -1675,7 +1722,7 @@ fn refinement_inputs(
     v: &[f32],
 ) -> RefinementInputs {
     let (h, l, len) = (rb.h, rb.stride, rb.len());
-    let task = rows_per_task(rb.w);
+    let task = rows_per_task(rb.w, rb.h);
     // The two colours' derivative rows, then the base u and v per colour.
     let mut planes: Vec<Scratch> = [DERIV_PLANES, DERIV_PLANES, 1, 1, 1, 1]
         .map(|k| Scratch::overwritten(k * len))
@@ -2393,7 +2440,7 @@ impl RedBlack {
         out[l..(h + 1) * l]
             .par_chunks_mut(l)
             .enumerate()
-            .with_min_len(rows_per_task(self.w))
+            .with_min_len(rows_per_task(self.w, self.h))
             .for_each(|(y, dst)| {
                 let (p, n) = self.row_span(y, c);
                 split_row(&src[offset + y * row..], p, n, dst);
@@ -2411,7 +2458,7 @@ impl RedBlack {
     fn add_merged(&self, split: &[Scratch; 2], out: &mut [f32]) {
         out.par_chunks_mut(self.w)
             .enumerate()
-            .with_min_len(rows_per_task(self.w))
+            .with_min_len(rows_per_task(self.w, self.h))
             .for_each(|(y, row)| {
                 for (c, plane) in split.iter().enumerate() {
                     let (p, n) = self.row_span(y, c);
@@ -2463,7 +2510,7 @@ fn red_black_sor(
     omega: f32,
 ) {
     let l = rb.stride;
-    let rows = rows_per_task(rb.w);
+    let rows = rows_per_task(rb.w, rb.h);
     let interior = l..l * (rb.h + 1);
     for _ in 0..iterations {
         for c in 0..2 {
@@ -3078,6 +3125,7 @@ impl DenseFlowStream for DisStream<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::imgproc::resize::resize_linear;
 
     #[test]
     fn scratch_planes_are_reused_and_zeros_are_zero() {
@@ -3554,6 +3602,65 @@ mod tests {
             assert_eq!(bits(&field), bits(&want), "{w}x{h}");
             assert_eq!(field.valid(), want.valid(), "{w}x{h}");
         }
+    }
+
+    #[test]
+    fn level_flow_upscaling_equals_resize_then_double() {
+        let (sw, sh) = (41usize, 23usize);
+        let u: Vec<f32> = (0..sw * sh)
+            .map(|k| ((k * 37) % 23) as f32 * 0.37 - 3.0)
+            .collect();
+        let v: Vec<f32> = (0..sw * sh)
+            .map(|k| ((k * 11) % 17) as f32 * -0.21 + 1.0)
+            .collect();
+        // The pyramid's sizes (odd ones included), one that is no upscaling, and enough rows
+        // for several tasks (`rows_per_task`).
+        for (w, h) in [
+            (82usize, 46usize),
+            (83, 47),
+            (41, 23),
+            (7, 3),
+            (160, 90),
+            (320, 180),
+        ] {
+            let (gu, gv) = upscaled_level_flow(&u, &v, (sw, sh), (w, h));
+            let bits = |p: &[f32]| -> Vec<u32> { p.iter().map(|x| x.to_bits()).collect() };
+            let want = |p: &[f32]| -> Vec<u32> {
+                resize_linear(p, sw, sh, 1, w, h)
+                    .iter()
+                    .map(|x| (x * 2.0).to_bits())
+                    .collect()
+            };
+            assert_eq!(bits(&gu), want(&u), "u {w}x{h}");
+            assert_eq!(bits(&gv), want(&v), "v {w}x{h}");
+        }
+    }
+
+    #[test]
+    fn tasks_split_rows_evenly_in_an_even_count() {
+        for (w, h) in [
+            (160usize, 90usize),
+            (320, 180),
+            (160, 120),
+            (80, 45),
+            (40, 22),
+            (1, 1),
+            (7, 4096),
+        ] {
+            let rows = rows_per_task(w, h);
+            let tasks = h.div_ceil(rows);
+            assert!(rows >= 1 && rows * w >= 1 << 11, "{w}x{h}: {rows} rows");
+            if tasks > 1 {
+                assert_eq!(tasks % 2, 0, "{w}x{h}: {tasks} tasks of {rows} rows");
+                // The last task is at most one row per task short of the others.
+                assert!(
+                    h - (tasks - 1) * rows + tasks >= rows,
+                    "{w}x{h}: {tasks} x {rows}"
+                );
+            }
+        }
+        assert_eq!(rows_per_task(160, 90), 23);
+        assert_eq!(rows_per_task(80, 45), 52);
     }
 
     #[test]
