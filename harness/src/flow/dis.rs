@@ -1054,7 +1054,7 @@ struct Sample {
     w: [f32; 4],
 }
 
-#[inline]
+#[inline(always)]
 fn sample_at(l: &DisLevel, psz: usize, i: usize, j: usize, ux: f32, uy: f32) -> Sample {
     let b = BORDER as f32;
     let ii = (i as f32 + uy + b).clamp(b - psz as f32 + 1.0, b + l.h as f32 - 1.0);
@@ -1070,29 +1070,15 @@ fn sample_at(l: &DisLevel, psz: usize, i: usize, j: usize, ux: f32, uy: f32) -> 
     }
 }
 
-/// SSD (or mean-normalised SSD) of the patch at (i, j) against the sample; with `grad`, also
-/// the steepest-descent vector. Returns (ssd, dux, duy).
+/// SSD (or mean-normalised SSD) of a patch from its `sums` ([`patch_sums_8`] or
+/// [`patch_sums_any`]: sum diff, sum diff^2, sum diff gx, sum diff gy); with `grad` (the
+/// patch's gradient sums), also the steepest-descent vector. Returns (ssd, dux, duy).
 ///
 /// The sums run in OpenCV's SIMD order for 8x8 patches (four lanes, lane `l` taking columns
 /// `l` and `l + 4` of every row, then `(l0 + l2) + (l1 + l3)`), which also lets them vectorise;
 /// other patch sizes sum per column the same way, with `psz` lanes.
-#[inline]
-#[allow(clippy::too_many_arguments)] // the hot loop's inputs, kept flat for speed
-fn patch_distance(
-    l0: &DisLevel,
-    l1: &DisLevel,
-    psz: usize,
-    i: usize,
-    j: usize,
-    s: &Sample,
-    mean_norm: bool,
-    grad: Option<(f32, f32)>,
-) -> (f32, f32, f32) {
-    let sums = if psz == 8 {
-        patch_sums_8(l0, l1, i, j, s, grad.is_some())
-    } else {
-        patch_sums_any(l0, l1, psz, i, j, s, grad.is_some())
-    };
+#[inline(always)]
+fn patch_distance(sums: [f32; 4], psz: usize, mean_norm: bool, grad: Option<(f32, f32)>) -> (f32, f32, f32) {
     let [sum_diff, sum_sq, sx, sy] = sums;
     let n = (psz * psz) as f32;
     if mean_norm {
@@ -1141,6 +1127,83 @@ fn patch_sums_8(l0: &DisLevel, l1: &DisLevel, i: usize, j: usize, s: &Sample, wi
     [reduce(d4), reduce(q4), reduce(x4), reduce(y4)]
 }
 
+/// [`patch_sums_8`] in AVX2 registers: a row's eight differences as one 8-lane vector, whose
+/// halves (columns `l` and `l + 4`) are then summed into OpenCV's four lanes, so every value
+/// and every sum is the plain version's. (Compiled from the plain loops, the differences took
+/// two 4-lane vectors at baseline SSE2, or were scalarised under AVX2.)
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn patch_sums_8_v3(
+    simd: pulp::x86::V3,
+    l0: &DisLevel,
+    l1: &DisLevel,
+    i: usize,
+    j: usize,
+    s: &Sample,
+    with_grad: bool,
+) -> [f32; 4] {
+    use pulp::Simd;
+    // Plain calls, no closures: a closure is compiled apart from the `#[target_feature]`
+    // body, and each vector operation in it became a call.
+    let quad = pulp::x86::V3_128b(simd);
+    let we = l1.w + 2 * BORDER;
+    let (ext, img, gxs, gys) = (&l1.ext_f[..], &l0.image_f[..], &l0.gx_f[..], &l0.gy_f[..]);
+    let [w0, w1, w2, w3] = [
+        simd.splat_f32s(s.w[0]),
+        simd.splat_f32s(s.w[1]),
+        simd.splat_f32s(s.w[2]),
+        simd.splat_f32s(s.w[3]),
+    ];
+    let zero = quad.splat_f32s(0.0);
+    let (mut d4, mut q4, mut x4, mut y4) = (zero, zero, zero, zero);
+    for r in 0..8 {
+        let a = &ext[s.base + r * we..][..9];
+        let b = &ext[s.base + (r + 1) * we..][..9];
+        let o = (i + r) * l0.w + j;
+        let (a0, a1, b0, b1) = (lanes8(a), lanes8(&a[1..]), lanes8(b), lanes8(&b[1..]));
+        let sampled = simd.add_f32s(
+            simd.add_f32s(
+                simd.add_f32s(simd.mul_f32s(w0, a0), simd.mul_f32s(w1, a1)),
+                simd.mul_f32s(w2, b0),
+            ),
+            simd.mul_f32s(w3, b1),
+        );
+        let diff = simd.sub_f32s(sampled, lanes8(&img[o..]));
+        let [dl, dr] = halves(diff);
+        let [sl, sr] = halves(simd.mul_f32s(diff, diff));
+        q4 = quad.add_f32s(q4, quad.add_f32s(sl, sr));
+        d4 = quad.add_f32s(d4, quad.add_f32s(dl, dr));
+        if with_grad {
+            let [xl, xr] = halves(simd.mul_f32s(diff, lanes8(&gxs[o..])));
+            let [yl, yr] = halves(simd.mul_f32s(diff, lanes8(&gys[o..])));
+            x4 = quad.add_f32s(x4, quad.add_f32s(xl, xr));
+            y4 = quad.add_f32s(y4, quad.add_f32s(yl, yr));
+        }
+    }
+    let (d4, q4, x4, y4): ([f32; 4], [f32; 4], [f32; 4], [f32; 4]) =
+        (pulp::cast(d4), pulp::cast(q4), pulp::cast(x4), pulp::cast(y4));
+    [
+        (d4[0] + d4[2]) + (d4[1] + d4[3]),
+        (q4[0] + q4[2]) + (q4[1] + q4[3]),
+        (x4[0] + x4[2]) + (x4[1] + x4[3]),
+        (y4[0] + y4[2]) + (y4[1] + y4[3]),
+    ]
+}
+
+/// The first eight values of `v` as a vector.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn lanes8(v: &[f32]) -> pulp::f32x8 {
+    pulp::cast(*<&[f32; 8]>::try_from(&v[..8]).expect("8 lanes"))
+}
+
+/// Lanes 0-3 and 4-7 of `v`.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn halves(v: pulp::f32x8) -> [pulp::f32x4; 2] {
+    pulp::cast(v)
+}
+
 /// As [`patch_sums_8`] for any patch size: one accumulator per column, summed left to right.
 fn patch_sums_any(
     l0: &DisLevel,
@@ -1178,91 +1241,229 @@ fn patch_sums_any(
 /// OpenCV's `PatchInverseSearch_ParBody`: sparse flow per patch, 8 stripes in parallel.
 #[inline(never)] // a phase of its own in profiles
 fn inverse_search(p: &DisParams, l0: &DisLevel, l1: &DisLevel, ux: &[f32], uy: &[f32]) -> (Scratch, Scratch) {
-    let (ws, hs, psz, pstr) = (l0.ws, l0.hs, p.patch_size, p.patch_stride);
-    let psz2 = psz / 2;
+    inverse_search_with(p, l0, l1, ux, uy, true)
+}
+
+/// [`inverse_search`]; `explicit_simd` lets 8x8 patches use [`patch_sums_8_v3`] where the CPU
+/// has AVX2 (the tests compare both paths).
+fn inverse_search_with(
+    p: &DisParams,
+    l0: &DisLevel,
+    l1: &DisLevel,
+    ux: &[f32],
+    uy: &[f32],
+    explicit_simd: bool,
+) -> (Scratch, Scratch) {
+    let (ws, hs) = (l0.ws, l0.hs);
     let mut s = vec![[0f32; 2]; ws * hs];
-    let (stripes, passes) = if p.use_spatial_propagation {
-        (STRIPES, 2)
+    let stripes = if p.use_spatial_propagation {
+        STRIPES
     } else {
         // Without propagation patches are independent: one "stripe" per patch row.
-        (hs, 1)
+        hs
     };
     let stripe_rows = hs.div_ceil(stripes).max(1);
-    let inner = p.grad_descent_iterations / passes;
-    let mn = p.use_mean_normalization;
+    #[cfg(target_arch = "x86_64")]
+    let v3 = pulp::x86::V3::try_new().filter(|_| explicit_simd && p.patch_size == 8);
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = explicit_simd;
     s.par_chunks_mut(stripe_rows * ws)
         .enumerate()
         .for_each(|(stripe, sv)| {
-            let is0 = stripe * stripe_rows;
-            let rows = sv.len() / ws;
-            for pass in 0..passes {
-                let forward = pass % 2 == 0;
-                for r in 0..rows {
-                    let lr = if forward { r } else { rows - 1 - r };
-                    let is = is0 + lr;
-                    let i = is * pstr;
-                    for c in 0..ws {
-                        let js = if forward { c } else { ws - 1 - c };
-                        let j = js * pstr;
-                        let k = lr * ws + js;
-                        if pass == 0 {
-                            let o = (i + psz2) * l0.w + j + psz2;
-                            sv[k] = [ux[o], uy[o]];
-                        }
-                        if p.use_spatial_propagation {
-                            let ssd = |v: [f32; 2]| {
-                                let smp = sample_at(l1, psz, i, j, v[0], v[1]);
-                                patch_distance(l0, l1, psz, i, j, &smp, mn, None).0
-                            };
-                            let mut min_ssd = ssd(sv[k]);
-                            if c > 0 {
-                                let n = if forward { k - 1 } else { k + 1 };
-                                let d = ssd(sv[n]);
-                                if d < min_ssd {
-                                    min_ssd = d;
-                                    sv[k] = sv[n];
-                                }
-                            }
-                            if r > 0 {
-                                let n = if forward { k - ws } else { k + ws };
-                                let d = ssd(sv[n]);
-                                if d < min_ssd {
-                                    sv[k] = sv[n];
-                                }
-                            }
-                        }
-                        let t = &l0.tensor[is * ws + js];
-                        let mut det = t[0] * t[1] - t[2] * t[2];
-                        if det.abs() < EPS {
-                            det = EPS;
-                        }
-                        let (h11, h12, h22) = (t[1] / det, -t[2] / det, t[0] / det);
-                        let start = sv[k];
-                        let mut cur = start;
-                        let mut prev_ssd = INF;
-                        for _ in 0..inner {
-                            let smp = sample_at(l1, psz, i, j, cur[0], cur[1]);
-                            let (ssd, du, dv) =
-                                patch_distance(l0, l1, psz, i, j, &smp, mn, Some((t[3], t[4])));
-                            cur[0] -= h11 * du + h12 * dv;
-                            cur[1] -= h12 * du + h22 * dv;
-                            if ssd >= prev_ssd {
-                                break;
-                            }
-                            prev_ssd = ssd;
-                        }
-                        if (cur[0] - start[0]).hypot(cur[1] - start[1]) <= psz as f32 {
-                            sv[k] = cur;
-                        }
-                    }
-                }
+            let stripe = SearchStripe {
+                p,
+                l0,
+                l1,
+                ux,
+                uy,
+                first_row: stripe * stripe_rows,
+                sv,
+            };
+            #[cfg(target_arch = "x86_64")]
+            if let Some(simd) = v3 {
+                simd.vectorize(SearchStripeV3 { simd, stripe });
+                return;
             }
+            stripe.run(&PlainSums {
+                l0,
+                l1,
+                psz: p.patch_size,
+            });
         });
     let (mut sx, mut sy) = (Scratch::overwritten(s.len()), Scratch::overwritten(s.len()));
     for ((x, y), v) in sx.iter_mut().zip(sy.iter_mut()).zip(&s) {
         (*x, *y) = (v[0], v[1]);
     }
     (sx, sy)
+}
+
+/// One stripe of patch rows of [`inverse_search_with`]: its flow vectors `sv`, from patch row
+/// `first_row`.
+struct SearchStripe<'a> {
+    p: &'a DisParams,
+    l0: &'a DisLevel,
+    l1: &'a DisLevel,
+    ux: &'a [f32],
+    uy: &'a [f32],
+    first_row: usize,
+    sv: &'a mut [[f32; 2]],
+}
+
+impl SearchStripe<'_> {
+    /// The forward and backward passes over the stripe, with `sums` the patch sums. (No
+    /// closures in here: one is compiled apart from a `#[target_feature]` caller, and in the
+    /// AVX2 path each vector operation in it became a call.)
+    #[inline(always)]
+    fn run(self, sums: &impl PatchSums) {
+        let Self {
+            p,
+            l0,
+            l1,
+            ux,
+            uy,
+            first_row: is0,
+            sv,
+        } = self;
+        let (ws, psz, pstr) = (l0.ws, p.patch_size, p.patch_stride);
+        let psz2 = psz / 2;
+        let passes = if p.use_spatial_propagation { 2 } else { 1 };
+        let inner = p.grad_descent_iterations / passes;
+        let mn = p.use_mean_normalization;
+        let rows = sv.len() / ws;
+        for pass in 0..passes {
+            let forward = pass % 2 == 0;
+            for r in 0..rows {
+                let lr = if forward { r } else { rows - 1 - r };
+                let is = is0 + lr;
+                let i = is * pstr;
+                for c in 0..ws {
+                    let js = if forward { c } else { ws - 1 - c };
+                    let j = js * pstr;
+                    let k = lr * ws + js;
+                    if pass == 0 {
+                        let o = (i + psz2) * l0.w + j + psz2;
+                        sv[k] = [ux[o], uy[o]];
+                    }
+                    if p.use_spatial_propagation {
+                        let mut min_ssd = candidate_ssd(sums, l1, psz, mn, (i, j), sv[k]);
+                        if c > 0 {
+                            let n = if forward { k - 1 } else { k + 1 };
+                            let d = candidate_ssd(sums, l1, psz, mn, (i, j), sv[n]);
+                            if d < min_ssd {
+                                min_ssd = d;
+                                sv[k] = sv[n];
+                            }
+                        }
+                        if r > 0 {
+                            let n = if forward { k - ws } else { k + ws };
+                            let d = candidate_ssd(sums, l1, psz, mn, (i, j), sv[n]);
+                            if d < min_ssd {
+                                sv[k] = sv[n];
+                            }
+                        }
+                    }
+                    let t = &l0.tensor[is * ws + js];
+                    let mut det = t[0] * t[1] - t[2] * t[2];
+                    if det.abs() < EPS {
+                        det = EPS;
+                    }
+                    let (h11, h12, h22) = (t[1] / det, -t[2] / det, t[0] / det);
+                    let start = sv[k];
+                    let mut cur = start;
+                    let mut prev_ssd = INF;
+                    for _ in 0..inner {
+                        let smp = sample_at(l1, psz, i, j, cur[0], cur[1]);
+                        let (ssd, du, dv) =
+                            patch_distance(sums.sums(&smp, i, j, true), psz, mn, Some((t[3], t[4])));
+                        cur[0] -= h11 * du + h12 * dv;
+                        cur[1] -= h12 * du + h22 * dv;
+                        if ssd >= prev_ssd {
+                            break;
+                        }
+                        prev_ssd = ssd;
+                    }
+                    if (cur[0] - start[0]).hypot(cur[1] - start[1]) <= psz as f32 {
+                        sv[k] = cur;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// [`SearchStripe::run`] with [`patch_sums_8_v3`], as the body of an AVX2 function (a struct:
+/// closures are not reliably inlined into pulp's `#[target_feature]` function).
+#[cfg(target_arch = "x86_64")]
+struct SearchStripeV3<'a> {
+    simd: pulp::x86::V3,
+    stripe: SearchStripe<'a>,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl pulp::NullaryFnOnce for SearchStripeV3<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn call(self) {
+        let Self { simd, stripe } = self;
+        let (l0, l1) = (stripe.l0, stripe.l1);
+        stripe.run(&V3Sums { simd, l0, l1 });
+    }
+}
+
+/// The (mean-normalised) SSD of the patch at pixel `(i, j)` displaced by `flow`: a
+/// spatial-propagation candidate's cost.
+#[inline(always)]
+fn candidate_ssd(
+    sums: &impl PatchSums,
+    l1: &DisLevel,
+    psz: usize,
+    mean_norm: bool,
+    (i, j): (usize, usize),
+    flow: [f32; 2],
+) -> f32 {
+    let smp = sample_at(l1, psz, i, j, flow[0], flow[1]);
+    patch_distance(sums.sums(&smp, i, j, false), psz, mean_norm, None).0
+}
+
+/// The patch sums of the inverse search: sum diff, sum diff^2, sum diff gx, sum diff gy of the
+/// patch at pixel `(i, j)` against `sample`.
+trait PatchSums {
+    fn sums(&self, sample: &Sample, i: usize, j: usize, with_grad: bool) -> [f32; 4];
+}
+
+/// [`patch_sums_8`] or [`patch_sums_any`], compiled for the baseline CPU.
+struct PlainSums<'a> {
+    l0: &'a DisLevel,
+    l1: &'a DisLevel,
+    psz: usize,
+}
+
+impl PatchSums for PlainSums<'_> {
+    #[inline(always)]
+    fn sums(&self, sample: &Sample, i: usize, j: usize, with_grad: bool) -> [f32; 4] {
+        if self.psz == 8 {
+            patch_sums_8(self.l0, self.l1, i, j, sample, with_grad)
+        } else {
+            patch_sums_any(self.l0, self.l1, self.psz, i, j, sample, with_grad)
+        }
+    }
+}
+
+/// [`patch_sums_8_v3`] (8x8 patches on AVX2).
+#[cfg(target_arch = "x86_64")]
+struct V3Sums<'a> {
+    simd: pulp::x86::V3,
+    l0: &'a DisLevel,
+    l1: &'a DisLevel,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl PatchSums for V3Sums<'_> {
+    #[inline(always)]
+    fn sums(&self, sample: &Sample, i: usize, j: usize, with_grad: bool) -> [f32; 4] {
+        patch_sums_8_v3(self.simd, self.l0, self.l1, i, j, sample, with_grad)
+    }
 }
 
 /// OpenCV's `Densification_ParBody`: weighted average of the covering patches' vectors.
@@ -3213,6 +3414,75 @@ mod tests {
         let plain = vec![1f32; 100_000];
         assert_eq!(Scratch::overwritten(100_000).as_ptr(), ptr);
         drop(plain);
+    }
+
+    /// A textured frame pair: `next` is `prev` moved by about (1.7, -0.6) px with some local
+    /// change, so the search has work to do.
+    fn search_pair(w: usize, h: usize) -> (GrayImage, GrayImage) {
+        let tex = |x: f64, y: f64| {
+            let v = 128.0 + 60.0 * (x * 0.31).sin() * (y * 0.17).cos() + 40.0 * ((x + 2.0 * y) * 0.11).sin();
+            v.clamp(0.0, 255.0) as u8
+        };
+        let prev = GrayImage::from_fn(w, h, |x, y| tex(x as f64, y as f64));
+        let next = GrayImage::from_fn(w, h, |x, y| {
+            let (x, y) = (x as f64, y as f64);
+            tex(x - 1.7 - 0.01 * y, y + 0.6 + 0.005 * x)
+        });
+        (prev, next)
+    }
+
+    #[test]
+    fn explicit_simd_patch_sums_equal_the_plain_ones() {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(simd) = pulp::x86::V3::try_new() {
+            let (prev, next) = search_pair(61, 47);
+            let (l0, l1) = (DisLevel::new(&prev, 8, 4), DisLevel::new(&next, 8, 4));
+            for (i, j) in [(0usize, 0usize), (3, 5), (39, 53), (20, 17)] {
+                for (k, flow) in [(0.0f32, 0.0f32), (1.3, -0.7), (-40.0, 25.5), (9.99, 0.01)]
+                    .iter()
+                    .enumerate()
+                {
+                    let smp = sample_at(&l1, 8, i, j, flow.0, flow.1);
+                    for grad in [false, true] {
+                        let want = patch_sums_8(&l0, &l1, i, j, &smp, grad);
+                        let got = simd.vectorize(|| patch_sums_8_v3(simd, &l0, &l1, i, j, &smp, grad));
+                        assert_eq!(
+                            got.map(f32::to_bits),
+                            want.map(f32::to_bits),
+                            "({i}, {j}) flow {k} {grad}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn explicit_simd_inverse_search_equals_the_plain_one() {
+        let (prev, next) = search_pair(97, 73);
+        for preset in [DisPreset::UltraFast, DisPreset::Fast, DisPreset::Medium] {
+            let p = DisParams::preset(preset);
+            let (l0, l1) = (
+                DisLevel::new(&prev, p.patch_size, p.patch_stride),
+                DisLevel::new(&next, p.patch_size, p.patch_stride),
+            );
+            let n = l0.w * l0.h;
+            let ux: Vec<f32> = (0..n).map(|k| ((k * 7) % 13) as f32 * 0.2 - 1.0).collect();
+            let uy: Vec<f32> = (0..n).map(|k| ((k * 5) % 11) as f32 * -0.15 + 0.5).collect();
+            let (fx, fy) = inverse_search_with(&p, &l0, &l1, &ux, &uy, true);
+            let (px, py) = inverse_search_with(&p, &l0, &l1, &ux, &uy, false);
+            let bits = |v: &[f32]| -> Vec<u32> { v.iter().map(|x| x.to_bits()).collect() };
+            assert_eq!(bits(&fx), bits(&px), "{preset:?} x");
+            assert_eq!(bits(&fy), bits(&py), "{preset:?} y");
+            // The search moved the patches from their start (the flow at their centres).
+            let (psz2, stride) = (p.patch_size / 2, p.patch_stride);
+            let moved = (0..l0.ws * l0.hs).filter(|&k| {
+                let (is, js) = (k / l0.ws, k % l0.ws);
+                let o = (is * stride + psz2) * l0.w + js * stride + psz2;
+                (fx[k] - ux[o]).abs() > 0.1
+            });
+            assert!(moved.count() > l0.ws * l0.hs / 2, "{preset:?}");
+        }
     }
 
     #[test]
