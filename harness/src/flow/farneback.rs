@@ -1086,8 +1086,9 @@ mod tests {
 
     #[test]
     fn fixed_size_poly_expansion_matches_the_plain_row_loop() {
-        // Widths that are and are not multiples of 4, and narrower than the padding.
-        for (w, h) in [(37, 23), (40, 17), (16, 16)] {
+        // Widths that are and are not multiples of 4 and 8 (the vertical sums' blocks),
+        // narrower than a block, and narrower than the padding.
+        for (w, h) in [(37, 23), (40, 17), (16, 16), (5, 12), (29, 9)] {
             let img = crate::imgproc::filter::tests::noise_image(w, h, 11);
             for n in [3, 5, 7] {
                 let k = PolyKernels::new(n, 0.3 * n as f64 + 0.2);

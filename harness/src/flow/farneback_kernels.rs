@@ -415,6 +415,39 @@ fn horizontal_sums_four<const N: usize>(
     s6[..4].copy_from_slice(&b6);
 }
 
+/// The vertical sums with `g`, `x g` and `x^2 g` of pixels `x..x + L` of a row: `centre` is
+/// the row, `pairs[t - 1]` its rows `t` above and below (replicated at the edges). The same
+/// operations in the same order as the plain version (which accumulates the second and third
+/// into zeroed rows, tap by tap).
+#[inline(always)]
+fn vertical_sums<const N: usize, const L: usize>(
+    centre: &[f32],
+    pairs: &[(&[f32], &[f32]); N],
+    k: &PolyTaps,
+    x: usize,
+    [c0, c1, c2]: [&mut [f32]; 3],
+) {
+    let g0 = k.g[0];
+    let centre = &centre[x..x + L];
+    let (mut s0, mut s1, mut s2) = ([0.0f32; L], [0.0f32; L], [0.0f32; L]);
+    for l in 0..L {
+        s0[l] = centre[l] * g0;
+    }
+    for (t, &(up, down)) in (1..=N).zip(pairs) {
+        let (g, xg, xxg) = (k.g[t], k.xg[t], k.xxg[t]);
+        let (up, down) = (&up[x..x + L], &down[x..x + L]);
+        for l in 0..L {
+            let p = up[l] + down[l];
+            s0[l] += g * p;
+            s1[l] += xg * (down[l] - up[l]);
+            s2[l] += xxg * p;
+        }
+    }
+    c0[x..x + L].copy_from_slice(&s0);
+    c1[x..x + L].copy_from_slice(&s1);
+    c2[x..x + L].copy_from_slice(&s2);
+}
+
 /// Scratch rows of [`poly_expand_row_fixed`].
 #[derive(Default)]
 pub(crate) struct PolyRowScratch {
@@ -445,24 +478,22 @@ pub(crate) fn poly_expand_row_fixed<const N: usize>(
     // Vertical part: rows y - t and y + t, replicated at the top and bottom.
     {
         let (c0, c1, c2) = (&mut v0[N..N + w], &mut v1[N..N + w], &mut v2[N..N + w]);
-        let g0 = k.g[0];
-        for (d, &p) in c0.iter_mut().zip(&src.row(y)[..w]) {
-            *d = p * g0;
+        let centre = &src.row(y)[..w];
+        let mut pairs: [(&[f32], &[f32]); N] = [(&[], &[]); N];
+        for (t, pair) in (1..=N).zip(pairs.iter_mut()) {
+            *pair = (
+                &src.row(y.saturating_sub(t))[..w],
+                &src.row((y + t).min(h - 1))[..w],
+            );
         }
-        // The plain version accumulates these two into zeroed rows.
-        c1.fill(0.0);
-        c2.fill(0.0);
-        for t in 1..=N {
-            let (g, xg, xxg) = (k.g[t], k.xg[t], k.xxg[t]);
-            let up = &src.row(y.saturating_sub(t))[..w];
-            let down = &src.row((y + t).min(h - 1))[..w];
-            let (c0, c1, c2) = (&mut c0[..w], &mut c1[..w], &mut c2[..w]);
-            for x in 0..w {
-                let p = up[x] + down[x];
-                c0[x] += g * p;
-                c1[x] += xg * (down[x] - up[x]);
-                c2[x] += xxg * p;
-            }
+        // Eight pixels at a time with the three sums in registers over all taps (the rows
+        // streamed through memory once per tap were a load and a store per sum and tap).
+        let body = w / 8 * 8;
+        for x in (0..body).step_by(8) {
+            vertical_sums::<N, 8>(centre, &pairs, k, x, [&mut *c0, &mut *c1, &mut *c2]);
+        }
+        for x in body..w {
+            vertical_sums::<N, 1>(centre, &pairs, k, x, [&mut *c0, &mut *c1, &mut *c2]);
         }
     }
     for s in [&mut *v0, &mut *v1, &mut *v2] {
