@@ -542,8 +542,9 @@ pub(crate) const BORDER_WEIGHTS: [f32; 5] = [0.14, 0.14, 0.4472, 0.4472, 0.4472]
 /// Scratch rows of [`update_matrices_row`].
 #[derive(Default)]
 pub(crate) struct UpdateScratch {
-    /// The bilinear samples of the second expansion (or the out-of-range stand-in).
-    samples: Vec<Coeffs>,
+    /// The bilinear samples of the second expansion (or the out-of-range stand-in), one plane
+    /// per channel (the equations read them eight pixels at a time).
+    samples: [Vec<f32>; 5],
     /// The border weight of each pixel of the row.
     weights: Vec<f32>,
     /// Per pixel: the index in the second expansion of the top-left sample, or
@@ -619,9 +620,11 @@ fn small_float_to_u32(v: f32) -> u32 {
 /// the row's flow `(dx, dy)` pairs, writes `G11, G12, G22, h1, h2` into `m_row` as five
 /// planes of `w` (`m_row[k * w + x]`).
 ///
-/// Two passes over the row: the bilinear samples of `c1` at `x + d`, one pixel's 5 lanes at a time (an
-/// out-of-range position samples `[0, 0, c0[2], c0[3], c0[4]]`, which makes the in-range
-/// formulas give exactly OpenCV's out-of-range values, as `(c + c) * 0.5 = c`); then the
+/// Two passes over the row: the bilinear samples of `c1` at `x + d`, one pixel's 5 lanes at a
+/// time, stored as five planes (an out-of-range position samples `[0, 0, c0[2], c0[3],
+/// c0[4]]`, which makes the in-range formulas give exactly OpenCV's out-of-range values, as
+/// `(c + c) * 0.5 = c`; stored per pixel, the second pass had to pick them out lane by lane,
+/// 4-6 % slower); then the
 /// normal equations from the samples, `c0`, the flow and the border weight, with the same
 /// arithmetic for every pixel (a weight of 1 multiplies exactly). A position is in range
 /// when `0 <= x + dx < w - 1` and `0 <= y + dy < h - 1` (OpenCV's test on `floor`, done on
@@ -646,12 +649,21 @@ pub(crate) fn update_matrices_row(
         corner,
         bilinear,
     } = scratch;
-    samples.resize(w, [0.0; 5]);
+    for plane in samples.iter_mut() {
+        plane.resize(w, 0.0);
+    }
     corner.resize(w, 0);
     for b in bilinear.iter_mut() {
         b.resize(w, 0.0);
     }
-    let samples = &mut samples[..w];
+    let [s0, s1, s2, s3, s4] = samples;
+    let (s0, s1, s2, s3, s4) = (
+        &mut s0[..w],
+        &mut s1[..w],
+        &mut s2[..w],
+        &mut s3[..w],
+        &mut s4[..w],
+    );
     let corner = &mut corner[..w];
     let [b00, b01, b10, b11] = bilinear;
     let (b00, b01, b10, b11) = (&mut b00[..w], &mut b01[..w], &mut b10[..w], &mut b11[..w]);
@@ -688,39 +700,39 @@ pub(crate) fn update_matrices_row(
             }
         }
     }
-    for ((((((p0, sample), &c), &a00), &a01), &a10), &a11) in row0
+    for (x, (((((p0, &c), &a00), &a01), &a10), &a11)) in row0
         .iter()
-        .zip(samples.iter_mut())
         .zip(corner.iter())
         .zip(b00.iter())
         .zip(b01.iter())
         .zip(b10.iter())
         .zip(b11.iter())
+        .enumerate()
     {
-        if c == OUT_OF_RANGE {
-            *sample = [0.0, 0.0, p0[2], p0[3], p0[4]];
-            continue;
+        let mut sample = [0.0, 0.0, p0[2], p0[3], p0[4]];
+        if c != OUT_OF_RANGE {
+            let i0 = c as usize;
+            // A row ahead: the second-frame row the next output row reads first (`i0 + w` is
+            // read now, so its lines are cached by then) and the next first-frame row. Without
+            // these, 1280x720 stalled on L3 here (`imgproc::prefetch`); 640x480 fits in L3 anyway.
+            prefetch(c1.as_ptr().wrapping_add(i0 + 2 * w));
+            prefetch((p0 as *const Coeffs).wrapping_add(w));
+            // In range: `i0 + w + 1 <= (h - 1) w + w - 1`. One bounds check for the block.
+            let block = &c1[i0..i0 + w + 2];
+            let (q00, q01, q10, q11) = (block[0], block[1], block[w], block[w + 1]);
+            // Whole-array arithmetic (a 4-lane vector and one lane), summed in the same order.
+            let (mut t0, mut t1, mut t2, mut t3) = ([0f32; 5], [0f32; 5], [0f32; 5], [0f32; 5]);
+            for c in 0..5 {
+                t0[c] = a00 * q00[c];
+                t1[c] = a01 * q01[c];
+                t2[c] = a10 * q10[c];
+                t3[c] = a11 * q11[c];
+            }
+            for c in 0..5 {
+                sample[c] = t0[c] + t1[c] + t2[c] + t3[c];
+            }
         }
-        let i0 = c as usize;
-        // A row ahead: the second-frame row the next output row reads first (`i0 + w` is
-        // read now, so its lines are cached by then) and the next first-frame row. Without
-        // these, 1280x720 stalled on L3 here (`imgproc::prefetch`); 640x480 fits in L3 anyway.
-        prefetch(c1.as_ptr().wrapping_add(i0 + 2 * w));
-        prefetch((p0 as *const Coeffs).wrapping_add(w));
-        // In range: `i0 + w + 1 <= (h - 1) w + w - 1`. One bounds check for the block.
-        let block = &c1[i0..i0 + w + 2];
-        let (q00, q01, q10, q11) = (block[0], block[1], block[w], block[w + 1]);
-        // Whole-array arithmetic (a 4-lane vector and one lane), summed in the same order.
-        let (mut t0, mut t1, mut t2, mut t3) = ([0f32; 5], [0f32; 5], [0f32; 5], [0f32; 5]);
-        for c in 0..5 {
-            t0[c] = a00 * q00[c];
-            t1[c] = a01 * q01[c];
-            t2[c] = a10 * q10[c];
-            t3[c] = a11 * q11[c];
-        }
-        for c in 0..5 {
-            sample[c] = t0[c] + t1[c] + t2[c] + t3[c];
-        }
+        (s0[x], s1[x], s2[x], s3[x], s4[x]) = (sample[0], sample[1], sample[2], sample[3], sample[4]);
     }
     let y_scale = if y < border { BORDER_WEIGHTS[y] } else { 1.0 }
         * if y + border >= h {
@@ -740,9 +752,9 @@ pub(crate) fn update_matrices_row(
     let (m1, rest) = rest.split_at_mut(w);
     let (m2, rest) = rest.split_at_mut(w);
     let (m3, m4) = rest.split_at_mut(w);
-    for ((((((((p0, s), d), &scale), o0), o1), o2), o3), o4) in row0
+    let (s0, s1, s2, s3, s4) = (&s0[..w], &s1[..w], &s2[..w], &s3[..w], &s4[..w]);
+    for (x, (((((((p0, d), &scale), o0), o1), o2), o3), o4)) in row0
         .iter()
-        .zip(samples.iter())
         .zip(flow_row.chunks_exact(2))
         .zip(weights.iter())
         .zip(m0.iter_mut())
@@ -750,7 +762,9 @@ pub(crate) fn update_matrices_row(
         .zip(m2.iter_mut())
         .zip(m3.iter_mut())
         .zip(m4.iter_mut())
+        .enumerate()
     {
+        let s = [s0[x], s1[x], s2[x], s3[x], s4[x]];
         let (dx, dy) = (d[0], d[1]);
         let r4 = (p0[2] + s[2]) * 0.5;
         let r5 = (p0[3] + s[3]) * 0.5;
