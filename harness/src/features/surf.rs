@@ -111,7 +111,7 @@ fn hessian_at(ii: &IntegralImage, cx: usize, cy: usize, size: usize) -> (f32, i8
 
 /// The five row bands of the box filters of side `size` centred on row `cy`, as pairs of
 /// integral-table rows, so that a box over a band is four reads of two short rows instead of
-/// four 2-D lookups: the same integer sums as [`hessian_at`], hence the same responses.
+/// four 2-D lookups: the same integer sums as `hessian_at`, hence the same responses.
 struct HessianBands<'a> {
     size: usize,
     /// (top row, bottom row) of: the Dxx lobes, the Dyy outer box, the Dyy middle lobe, the Dxy

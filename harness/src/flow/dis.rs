@@ -86,9 +86,9 @@ pub const NAME: &str = "dis";
 /// OpenCV's border of the second frame for the inverse search.
 const BORDER: usize = 16;
 /// Rows per rayon task for a `w x h` plane: about 4k pixels, in an even number of near-equal
-/// tasks when there is more than one, so that two threads get about equal halves (160x90 in tasks of
-/// 26 rows gave them 52 and 38 rows; 23 rows give 46 and 44; rounding can leave a count odd
-/// for some sizes). Small enough that the two finest
+/// tasks when there is more than one, so that two threads get about equal halves (160x90 in
+/// tasks of 26 rows gave them 52 and 38 rows; 23 rows give 46 and 44; rounding can leave a
+/// count odd for some sizes). Small enough that the two finest
 /// levels split (at 1280x720 and `finest_scale` 2 they are 320x180 and 160x90, 94% of the
 /// per-level work), large enough that the many small per-row loops of the coarsest levels run
 /// as one task each. (The whole computation runs inside the pool, see [`in_pool`], so a task
@@ -726,9 +726,10 @@ impl Dis {
 }
 
 /// The finest level's flow `(u, v)` of size `src` resized to `dst` (OpenCV `INTER_LINEAR`, the
-/// arithmetic of [`resize_linear`](crate::imgproc::resize::resize_linear)) and multiplied by `factor`, written straight into a field
-/// with `FlowField::from_planes`'s validity rule (a non-finite or `|c| >= 1e9` vector is invalid
-/// and zero), rows in parallel ([`for_each_resized_row`]).
+/// arithmetic of [`resize_linear`](crate::imgproc::resize::resize_linear)) and multiplied by
+/// `factor`, written straight into a field with `FlowField::from_planes`'s validity rule (a
+/// non-finite or `|c| >= 1e9` vector is invalid and zero), rows in parallel
+/// ([`for_each_resized_row`]).
 fn upsample_to_field(
     u: &[f32],
     v: &[f32],
@@ -763,10 +764,11 @@ fn upsample_to_field(
 }
 
 /// A coarser level's flow `(u, v)` of size `src` as the start of the next finer level's,
-/// `dst`: resized as [`resize_linear`](crate::imgproc::resize::resize_linear) does, then doubled (exact, so in one pass with it).
+/// `dst`: resized as [`resize_linear`](crate::imgproc::resize::resize_linear) does, then
+/// doubled (exact, so in one pass with it).
 fn upscaled_level_flow(u: &[f32], v: &[f32], src: (usize, usize), dst: (usize, usize)) -> (Scratch, Scratch) {
     let (w, h) = dst;
-    // Every value is written below (empty sizes write none and have none).
+    // Every value is written below; an empty source gives zeros, as `resize_linear` does.
     let (mut fu, mut fv) = (Scratch::overwritten(w * h), Scratch::overwritten(w * h));
     if w == 0 || h == 0 || src.0 == 0 || src.1 == 0 {
         fu.fill(0.0);
@@ -786,12 +788,13 @@ fn upscaled_level_flow(u: &[f32], v: &[f32], src: (usize, usize), dst: (usize, u
 }
 
 /// The bilinear resize of two planes `(u, v)` from `src` to `dst` (OpenCV `INTER_LINEAR`, the
-/// arithmetic of [`resize_linear`](crate::imgproc::resize::resize_linear)), one destination row at a time: `emit(row, [u0, u1, v0,
-/// v1], fy)` gets the `dst`-row item of `rows`, the two horizontally interpolated source rows of
-/// each plane and the weight of the second (the result is `(1 - fy) * u0 + fy * u1`). Rows run in
-/// parallel; each task keeps the two source rows it blends and interpolates a source row only when
-/// it first needs it, so there are no plane-sized temporaries (their page faults cost more than
-/// the arithmetic here). `src` and `dst` are not empty.
+/// arithmetic of [`resize_linear`](crate::imgproc::resize::resize_linear)), one destination
+/// row at a time: `emit(row, [u0, u1, v0, v1], fy)` gets the `dst`-row item of `rows`, the
+/// two horizontally interpolated source rows of each plane and the weight of the second (the
+/// result is `(1 - fy) * u0 + fy * u1`). Rows run in parallel; each task keeps the two source
+/// rows it blends and interpolates a source row only when it first needs it, so there are no
+/// plane-sized temporaries (their page faults cost more than the arithmetic here). `src` and
+/// `dst` are not empty.
 fn for_each_resized_row<T: Send>(
     u: &[f32],
     v: &[f32],
@@ -1776,7 +1779,7 @@ impl pulp::WithSimd for WarpRows<'_> {
 /// fixed-point iteration then computes its smoothness weights, its linear system and its SOR
 /// sweeps colour by colour on contiguous rows (vectorised, dispatched through `pulp`), and the
 /// increments are merged back once at the end. The per-pixel arithmetic is that of
-/// [`variational_refinement_reference`], so the two agree bit for bit.
+/// `variational_refinement_reference`, so the two agree bit for bit.
 #[inline(never)] // a phase of its own in profiles
 fn variational_refinement(p: &DisParams, l0: &DisLevel, l1: &DisLevel, u: &mut [f32], v: &mut [f32]) {
     const OMEGA: f32 = 1.6;
@@ -1910,8 +1913,8 @@ struct RefinementInputs {
 /// gradient-constancy products and the base flow (u, v), split into colours, in one row-local
 /// pass: each row's derivatives are computed from the (at most five) image rows around it into
 /// row buffers and written straight into the split planes, instead of a dozen full-plane
-/// passes and their split passes. The operations are those of [`central_diff`], the
-/// element-wise means and differences, [`products_of`] and [`RedBlack::split_from`], so the
+/// passes and their split passes. The operations are those of `central_diff`, the
+/// element-wise means and differences, [`products_of`] and `RedBlack::split_from`, so the
 /// values are the same bits (a test checks that).
 #[inline(never)] // a phase of its own in profiles
 fn refinement_inputs(
@@ -2061,7 +2064,7 @@ impl pulp::WithSimd for InputsTask<'_, '_> {
     }
 }
 
-/// One row of [`central_diff`] along x (`out` as long as `src`).
+/// One row of `central_diff` along x (`out` as long as `src`).
 #[inline(always)]
 fn diff_x_row(src: &[f32], out: &mut [f32]) {
     let w = src.len();
@@ -2093,7 +2096,7 @@ fn mean_rows(a: &[f32], b: &[f32], out: &mut [f32]) {
 }
 
 /// Colour cells `1..=n` of a padded split row `dst` from an image row whose colour starts at
-/// column `p`, zeros in the row's padding ([`RedBlack::split_from`]'s row).
+/// column `p`, zeros in the row's padding (`RedBlack::split_from`'s row).
 #[inline(always)]
 fn split_row(src: &[f32], p: usize, n: usize, dst: &mut [f32]) {
     dst[0] = 0.0;
@@ -2578,7 +2581,7 @@ fn simd_cells_mut<S: pulp::Simd>(s: &mut [f32], from: usize, end: usize, count: 
 }
 
 /// One fixed-point iteration's linear system in the padded layout (`(y + 1) * (w + 2) + x + 1`),
-/// as [`red_black_sor_reference`] reads it: `wr`, `wd` the right and down edge weights (zero on
+/// as `red_black_sor_reference` reads it: `wr`, `wd` the right and down edge weights (zero on
 /// and beyond the image edge), `rhs` per pixel `[b1, b2, a12, 1 / a11, 1 / a22]` (diagonals with
 /// the smoothness weights folded in).
 #[cfg(test)]
@@ -2700,7 +2703,7 @@ impl RedBlack {
 /// the split increments `[du, dv]`, in place. Red (`x + y` even) first, then black; each new
 /// `du` is used at once by its `dv`, as OpenCV's `RedBlackSOR_ParBody`. Rows run in parallel
 /// (a colour reads only the other one), so the result does not depend on the thread count, and
-/// it equals [`red_black_sor_reference`] bit for bit.
+/// it equals `red_black_sor_reference` bit for bit.
 #[inline(never)] // a phase of its own in profiles
 fn red_black_sor(
     arch: &pulp::Arch,

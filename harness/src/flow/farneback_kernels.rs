@@ -620,13 +620,13 @@ fn small_float_to_u32(v: f32) -> u32 {
 /// the row's flow `(dx, dy)` pairs, writes `G11, G12, G22, h1, h2` into `m_row` as five
 /// planes of `w` (`m_row[k * w + x]`).
 ///
-/// Two passes over the row: the bilinear samples of `c1` at `x + d`, one pixel's 5 lanes at a
-/// time, stored as five planes (an out-of-range position samples `[0, 0, c0[2], c0[3],
-/// c0[4]]`, which makes the in-range formulas give exactly OpenCV's out-of-range values, as
-/// `(c + c) * 0.5 = c`; stored per pixel, the second pass had to pick them out lane by lane,
-/// 4-6 % slower); then the
-/// normal equations from the samples, `c0`, the flow and the border weight, with the same
-/// arithmetic for every pixel (a weight of 1 multiplies exactly). A position is in range
+/// Two passes over the row. First the bilinear samples of `c1` at `x + d`, one pixel's 5
+/// lanes at a time, stored as five planes (an out-of-range position samples `[0, 0, c0[2],
+/// c0[3], c0[4]]`, which makes the in-range formulas give exactly OpenCV's out-of-range
+/// values, as `(c + c) * 0.5 = c`; stored per pixel, the second pass had to pick them out
+/// lane by lane and was 4-6 % slower). Then the normal equations from the samples, `c0`, the
+/// flow and the border weight, with the same arithmetic for every pixel (a weight of 1
+/// multiplies exactly). A position is in range
 /// when `0 <= x + dx < w - 1` and `0 <= y + dy < h - 1` (OpenCV's test on `floor`, done on
 /// the float; a NaN position, which finite frames never produce, counts as out of range).
 #[inline(always)]
