@@ -55,7 +55,9 @@
 //! parallel pass where they are independent; the increment-independent gradient-constancy
 //! products are computed once per scale (ten of the eighteen divisions per pixel and
 //! iteration). Patch structure-tensor sums are separable exact integer sums; densification
-//! computes each patch's vertical sample weights once per row. The final upsampling writes
+//! computes each patch's vertical sample weights once per row, and a block of rows is
+//! densified as soon as the search stripes it reads are done (`search_and_densify`), which
+//! fills the wait for the slowest stripe (4% on 2 threads at 1280x720). The final upsampling writes
 //! straight into the field, vectorised. Planes come from a process-wide pool (`Scratch`) so that
 //! repeated calls do not pay page faults or zeroing for fresh memory. The whole computation
 //! runs inside rayon's pool (see `in_pool`): called from outside, each of its few hundred small
@@ -71,6 +73,9 @@
 //! Hessians for the next pair; its output equals [`DenseFlow::compute`].
 
 use datasets::{FlowField, GrayImage};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Mutex, OnceLock, PoisonError};
+
 use rayon::prelude::*;
 
 use crate::error::MethodError;
@@ -661,8 +666,7 @@ impl Dis {
         });
         for k in (0..prev.len()).rev() {
             let (l0, l1) = (&prev[k], &next[k]);
-            let (sx, sy) = inverse_search(p, l0, l1, &ux, &uy);
-            (ux, uy) = densify(p, l0, l1, &sx, &sy);
+            (ux, uy) = search_and_densify(p, l0, l1, &ux, &uy);
             if p.variational_refinement_iterations > 0 {
                 variational_refinement(p, l0, l1, &mut ux, &mut uy);
             }
@@ -1241,14 +1245,136 @@ fn patch_sums_any(
     acc
 }
 
-/// OpenCV's `PatchInverseSearch_ParBody`: sparse flow per patch, 8 stripes in parallel.
-#[inline(never)] // a phase of its own in profiles
-fn inverse_search(p: &DisParams, l0: &DisLevel, l1: &DisLevel, ux: &[f32], uy: &[f32]) -> (Scratch, Scratch) {
-    inverse_search_with(p, l0, l1, ux, uy, true)
+/// Patch rows per stripe of the inverse search on a grid of `hs` patch rows: OpenCV's 8
+/// stripes with spatial propagation, else one per patch row (the patches are then independent).
+fn search_stripe_rows(p: &DisParams, hs: usize) -> usize {
+    let stripes = if p.use_spatial_propagation { STRIPES } else { hs };
+    hs.div_ceil(stripes).max(1)
 }
 
-/// [`inverse_search`]; `explicit_simd` lets 8x8 patches use [`patch_sums_8_v3`] where the CPU
-/// has AVX2 (the tests compare both paths).
+/// The code a stripe of the inverse search runs: the plain patch sums, or on AVX2 CPUs and
+/// 8x8 patches [`patch_sums_8_v3`] (`explicit_simd`; the tests compare both).
+#[derive(Clone, Copy)]
+struct SearchKernel {
+    #[cfg(target_arch = "x86_64")]
+    v3: Option<pulp::x86::V3>,
+}
+
+impl SearchKernel {
+    fn new(p: &DisParams, explicit_simd: bool) -> Self {
+        #[cfg(target_arch = "x86_64")]
+        return Self {
+            v3: pulp::x86::V3::try_new().filter(|_| explicit_simd && p.patch_size == 8),
+        };
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let _ = (p, explicit_simd);
+            Self {}
+        }
+    }
+
+    fn run(self, stripe: SearchStripe<'_>) {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(simd) = self.v3 {
+            simd.vectorize(SearchStripeV3 { simd, stripe });
+            return;
+        }
+        let (l0, l1, psz) = (stripe.l0, stripe.l1, stripe.p.patch_size);
+        stripe.run(&PlainSums { l0, l1, psz });
+    }
+}
+
+/// OpenCV's `PatchInverseSearch_ParBody` (sparse flow per patch, stripes in parallel) followed
+/// by its `Densification_ParBody`, as one task graph: a block of output rows is densified as
+/// soon as the stripes holding its covering patches are done, not after the last stripe. The
+/// stripes' costs differ (a patch's descent stops when its SSD stops falling), so with a
+/// barrier between the two steps one thread waited for the other's last stripe; now it
+/// densifies meanwhile. Each row reads only finished stripes, so the values are those of
+/// the two steps one after the other (a test checks it).
+#[inline(never)] // a phase of its own in profiles
+fn search_and_densify(
+    p: &DisParams,
+    l0: &DisLevel,
+    l1: &DisLevel,
+    ux: &[f32],
+    uy: &[f32],
+) -> (Scratch, Scratch) {
+    let (w, h, ws, hs) = (l0.w, l0.h, l0.ws, l0.hs);
+    let kernel = SearchKernel::new(p, true);
+    let stripe_rows = search_stripe_rows(p, hs);
+    let mut patches = vec![[0f32; 2]; ws * hs];
+    let densify = Densify::new(p, l0, l1);
+    let (mut u, mut v) = (Scratch::overwritten(w * h), Scratch::overwritten(w * h));
+    let rows = rows_per_task(w, h);
+    // Per block of `rows` output rows: the first and last stripe its patches lie in, how many
+    // of those are still running, and its rows of u and v (taken by its task).
+    let needs: Vec<(usize, usize)> = (0..h.div_ceil(rows))
+        .map(|b| {
+            let (first, _) = densify.patch_range(b * rows, hs);
+            let (_, last) = densify.patch_range(((b + 1) * rows).min(h) - 1, hs);
+            (first / stripe_rows, last / stripe_rows)
+        })
+        .collect();
+    let pending: Vec<AtomicUsize> = needs.iter().map(|&(a, b)| AtomicUsize::new(b - a + 1)).collect();
+    let outputs: Vec<OutputRows<'_>> = u
+        .chunks_mut(rows * w)
+        .zip(v.chunks_mut(rows * w))
+        .map(|block| Mutex::new(Some(block)))
+        .collect();
+    let finished: Vec<OnceLock<&[[f32; 2]]>> =
+        (0..hs.div_ceil(stripe_rows)).map(|_| OnceLock::new()).collect();
+    let (needs, pending, outputs, finished, densify) = (&needs, &pending, &outputs, &finished, &densify);
+    let densify_block = move |b: usize| {
+        let taken = outputs[b].lock().unwrap_or_else(PoisonError::into_inner).take();
+        let Some((ru, rv)) = taken else { return };
+        let patch_row = |is: usize| {
+            let stripe = finished[is / stripe_rows]
+                .get()
+                .expect("a block runs after its stripes");
+            &stripe[(is % stripe_rows) * ws..][..ws]
+        };
+        let mut buffers = DensifyBuffers::default();
+        for (r, (ru, rv)) in ru.chunks_mut(w).zip(rv.chunks_mut(w)).enumerate() {
+            densify.row(b * rows + r, &patch_row, ru, rv, &mut buffers);
+        }
+    };
+    rayon::scope(|scope| {
+        for (k, sv) in patches.chunks_mut(stripe_rows * ws).enumerate() {
+            scope.spawn(move |scope| {
+                let first_row = k * stripe_rows;
+                kernel.run(SearchStripe {
+                    p,
+                    l0,
+                    l1,
+                    ux,
+                    uy,
+                    first_row,
+                    sv: &mut *sv,
+                });
+                let _ = finished[k].set(sv);
+                for (b, _) in needs
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, (a, z))| (*a..=*z).contains(&k))
+                {
+                    // The block's last stripe to finish hands it on.
+                    if pending[b].fetch_sub(1, Ordering::AcqRel) == 1 {
+                        scope.spawn(move |_| densify_block(b));
+                    }
+                }
+            });
+        }
+    });
+    (u, v)
+}
+
+/// A block of output rows of u and v in [`search_and_densify`], taken once by the task that
+/// densifies it.
+type OutputRows<'a> = Mutex<Option<(&'a mut [f32], &'a mut [f32])>>;
+
+/// OpenCV's `PatchInverseSearch_ParBody` alone: the sparse flow per patch (the test path of
+/// [`search_and_densify`]'s first step).
+#[cfg(test)]
 fn inverse_search_with(
     p: &DisParams,
     l0: &DisLevel,
@@ -1259,21 +1385,12 @@ fn inverse_search_with(
 ) -> (Scratch, Scratch) {
     let (ws, hs) = (l0.ws, l0.hs);
     let mut s = vec![[0f32; 2]; ws * hs];
-    let stripes = if p.use_spatial_propagation {
-        STRIPES
-    } else {
-        // Without propagation patches are independent: one "stripe" per patch row.
-        hs
-    };
-    let stripe_rows = hs.div_ceil(stripes).max(1);
-    #[cfg(target_arch = "x86_64")]
-    let v3 = pulp::x86::V3::try_new().filter(|_| explicit_simd && p.patch_size == 8);
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = explicit_simd;
+    let stripe_rows = search_stripe_rows(p, hs);
+    let kernel = SearchKernel::new(p, explicit_simd);
     s.par_chunks_mut(stripe_rows * ws)
         .enumerate()
         .for_each(|(stripe, sv)| {
-            let stripe = SearchStripe {
+            kernel.run(SearchStripe {
                 p,
                 l0,
                 l1,
@@ -1281,16 +1398,6 @@ fn inverse_search_with(
                 uy,
                 first_row: stripe * stripe_rows,
                 sv,
-            };
-            #[cfg(target_arch = "x86_64")]
-            if let Some(simd) = v3 {
-                simd.vectorize(SearchStripeV3 { simd, stripe });
-                return;
-            }
-            stripe.run(&PlainSums {
-                l0,
-                l1,
-                psz: p.patch_size,
             });
         });
     let (mut sx, mut sy) = (Scratch::overwritten(s.len()), Scratch::overwritten(s.len()));
@@ -1300,7 +1407,7 @@ fn inverse_search_with(
     (sx, sy)
 }
 
-/// One stripe of patch rows of [`inverse_search_with`]: its flow vectors `sv`, from patch row
+/// One stripe of patch rows of [`search_and_densify`]: its flow vectors `sv`, from patch row
 /// `first_row`.
 struct SearchStripe<'a> {
     p: &'a DisParams,
@@ -1469,78 +1576,132 @@ impl PatchSums for V3Sums<'_> {
     }
 }
 
-/// OpenCV's `Densification_ParBody`: weighted average of the covering patches' vectors.
-#[inline(never)] // a phase of its own in profiles
-fn densify(p: &DisParams, l0: &DisLevel, l1: &DisLevel, sx: &[f32], sy: &[f32]) -> (Scratch, Scratch) {
-    let (w, h, ws, hs) = (l0.w, l0.h, l0.ws, l0.hs);
-    let (psz, pstr) = (p.patch_size, p.patch_stride);
-    // The patches covering index i start in (i - psz, i]; at the far edge OpenCV keeps the last.
-    let range = |i: usize, n: usize| {
+/// OpenCV's `Densification_ParBody` for one level: each pixel's flow is the weighted average
+/// of the vectors of the patches covering it.
+struct Densify<'a> {
+    l0: &'a DisLevel,
+    l1: &'a DisLevel,
+    patch_size: usize,
+    patch_stride: usize,
+    /// The covering patch columns of each pixel column, once, not per pixel (two integer
+    /// divisions each).
+    columns: Vec<(usize, usize)>,
+}
+
+/// A task's buffers for [`Densify::row`].
+#[derive(Default)]
+struct DensifyBuffers {
+    /// The covering patch rows' vectors, as two planes.
+    sx: Vec<f32>,
+    sy: Vec<f32>,
+    /// Per covering patch: the offset of its sample's upper row, and the weights of its
+    /// lower and upper rows.
+    vertical: Vec<(usize, f32, f32)>,
+}
+
+impl<'a> Densify<'a> {
+    fn new(p: &DisParams, l0: &'a DisLevel, l1: &'a DisLevel) -> Self {
+        let mut densify = Self {
+            l0,
+            l1,
+            patch_size: p.patch_size,
+            patch_stride: p.patch_stride,
+            columns: Vec::new(),
+        };
+        densify.columns = (0..l0.w).map(|j| densify.patch_range(j, l0.ws)).collect();
+        densify
+    }
+
+    /// The first and last of the `n` patches (along one axis) covering pixel index `i`: those
+    /// starting in `(i - patch_size, i]`; at the far edge OpenCV keeps the last.
+    fn patch_range(&self, i: usize, n: usize) -> (usize, usize) {
+        let (psz, pstr) = (self.patch_size, self.patch_stride);
         let end = (i / pstr).min(n - 1);
         let start = if i >= psz { (i - psz) / pstr + 1 } else { 0 };
         (start.min(end), end)
-    };
-    // The column ranges once, not per pixel (two integer divisions each).
-    let columns: Vec<(usize, usize)> = (0..w).map(|j| range(j, ws)).collect();
-    let img1 = &l1.image_f[..];
+    }
+
+    /// Row `i` of the dense flow into `ru`, `rv`; `patch_row(is)` is row `is` of the patch
+    /// grid's vectors.
+    fn row<'s>(
+        &self,
+        i: usize,
+        patch_row: &impl Fn(usize) -> &'s [[f32; 2]],
+        ru: &mut [f32],
+        rv: &mut [f32],
+        buffers: &mut DensifyBuffers,
+    ) {
+        let (l0, w, h, ws) = (self.l0, self.l0.w, self.l0.h, self.l0.ws);
+        let (is0, is1) = self.patch_range(i, l0.hs);
+        let i0_row = &l0.image_f[i * w..(i + 1) * w];
+        let img1 = &self.l1.image_f[..];
+        let DensifyBuffers { sx, sy, vertical } = buffers;
+        sx.clear();
+        sy.clear();
+        for is in is0..=is1 {
+            for s in patch_row(is) {
+                sx.push(s[0]);
+                sy.push(s[1]);
+            }
+        }
+        // The vertical half of each covering patch's bilinear sample depends on the row and
+        // the patch only: once per row, not once per pixel.
+        vertical.clear();
+        vertical.extend(sy.iter().map(|&dy| {
+            let im = (i as f32 + dy).clamp(0.0, h as f32 - 1.0 - EPS);
+            // Clamped non-negative (a NaN gives 0 either way), so the truncation is the
+            // floor; through i32 it is one instruction.
+            let il = im as i32;
+            let (ilf, iuf) = (il as f32, il as f32 + 1.0);
+            (il as usize * w, im - ilf, iuf - im)
+        }));
+        let (vertical, planes, rows) = (&vertical[..], (&sx[..], &sy[..]), (0, is1 - is0));
+        let mut j = 0;
+        while j < w {
+            // Four pixels whose covering patches are the same (the ranges only grow with j,
+            // so the first and last agreeing suffices) go together, lane by lane with the
+            // per-pixel arithmetic; the rest one by one.
+            let columns = self.columns[j];
+            if j + DENSIFY_LANES <= w && columns == self.columns[j + DENSIFY_LANES - 1] {
+                let (u4, v4) = densify_pixels::<DENSIFY_LANES>(
+                    j,
+                    rows,
+                    columns,
+                    ws,
+                    vertical,
+                    planes,
+                    img1,
+                    &i0_row[j..j + DENSIFY_LANES],
+                    w,
+                );
+                ru[j..j + DENSIFY_LANES].copy_from_slice(&u4);
+                rv[j..j + DENSIFY_LANES].copy_from_slice(&v4);
+                j += DENSIFY_LANES;
+            } else {
+                let ([u1], [v1]) =
+                    densify_pixels::<1>(j, rows, columns, ws, vertical, planes, img1, &i0_row[j..=j], w);
+                (ru[j], rv[j]) = (u1, v1);
+                j += 1;
+            }
+        }
+    }
+}
+
+/// The densification alone, from the patch vectors `(sx, sy)` (the test path of
+/// [`search_and_densify`]'s second step).
+#[cfg(test)]
+fn densify(p: &DisParams, l0: &DisLevel, l1: &DisLevel, sx: &[f32], sy: &[f32]) -> (Scratch, Scratch) {
+    let (w, h) = (l0.w, l0.h);
+    let patches: Vec<[f32; 2]> = sx.iter().zip(sy).map(|(&x, &y)| [x, y]).collect();
+    let patch_row = |is: usize| &patches[is * l0.ws..][..l0.ws];
+    let densify = Densify::new(p, l0, l1);
     let mut u = Scratch::overwritten(w * h);
     let mut v = Scratch::overwritten(w * h);
     u.par_chunks_mut(w)
         .zip(v.par_chunks_mut(w))
         .enumerate()
-        .with_min_len(rows_per_task(w, h))
-        .for_each_init(Vec::new, |vertical, (i, (ru, rv))| {
-            let (is0, is1) = range(i, hs);
-            let i0_row = &l0.image_f[i * w..(i + 1) * w];
-            // The vertical half of each covering patch's bilinear sample depends on the row
-            // and the patch only: once per row, not once per pixel. Per patch: the offset of
-            // the sample's upper row, and the weights of its lower and upper rows.
-            vertical.clear();
-            vertical.extend((is0 * ws..(is1 + 1) * ws).map(|k| {
-                let im = (i as f32 + sy[k]).clamp(0.0, h as f32 - 1.0 - EPS);
-                // Clamped non-negative (a NaN gives 0 either way), so the truncation is the
-                // floor; through i32 it is one instruction.
-                let il = im as i32;
-                let (ilf, iuf) = (il as f32, il as f32 + 1.0);
-                (il as usize * w, im - ilf, iuf - im)
-            }));
-            let vertical = &vertical[..];
-            let mut j = 0;
-            while j < w {
-                // Four pixels whose covering patches are the same (the ranges only grow with
-                // j, so the first and last agreeing suffices) go together, lane by lane with
-                // the per-pixel arithmetic; the rest one by one.
-                if j + DENSIFY_LANES <= w && columns[j] == columns[j + DENSIFY_LANES - 1] {
-                    let (u4, v4) = densify_pixels::<DENSIFY_LANES>(
-                        j,
-                        (is0, is1),
-                        columns[j],
-                        ws,
-                        vertical,
-                        (sx, sy),
-                        img1,
-                        &i0_row[j..j + DENSIFY_LANES],
-                        w,
-                    );
-                    ru[j..j + DENSIFY_LANES].copy_from_slice(&u4);
-                    rv[j..j + DENSIFY_LANES].copy_from_slice(&v4);
-                    j += DENSIFY_LANES;
-                } else {
-                    let ([u1], [v1]) = densify_pixels::<1>(
-                        j,
-                        (is0, is1),
-                        columns[j],
-                        ws,
-                        vertical,
-                        (sx, sy),
-                        img1,
-                        &i0_row[j..=j],
-                        w,
-                    );
-                    (ru[j], rv[j]) = (u1, v1);
-                    j += 1;
-                }
-            }
+        .for_each_init(DensifyBuffers::default, |buffers, (i, (ru, rv))| {
+            densify.row(i, &patch_row, ru, rv, buffers);
         });
     (u, v)
 }
@@ -3485,6 +3646,46 @@ mod tests {
                 (fx[k] - ux[o]).abs() > 0.1
             });
             assert!(moved.count() > l0.ws * l0.hs / 2, "{preset:?}");
+        }
+    }
+
+    #[test]
+    fn search_and_densify_equals_the_search_then_the_plain_densification() {
+        // Sizes whose blocks of rows straddle stripes in different ways (and a single block),
+        // propagation on and off (one stripe per patch row), on 1 and 2 threads.
+        for (w, h) in [(97usize, 73usize), (160, 90), (41, 300), (24, 16)] {
+            let (prev, next) = search_pair(w, h);
+            for (preset, propagation) in [
+                (DisPreset::Fast, true),
+                (DisPreset::Medium, true),
+                (DisPreset::Fast, false),
+            ] {
+                let p = DisParams {
+                    use_spatial_propagation: propagation,
+                    ..DisParams::preset(preset)
+                };
+                let (l0, l1) = (
+                    DisLevel::new(&prev, p.patch_size, p.patch_stride),
+                    DisLevel::new(&next, p.patch_size, p.patch_stride),
+                );
+                let n = w * h;
+                let ux: Vec<f32> = (0..n).map(|k| ((k * 7) % 13) as f32 * 0.2 - 1.0).collect();
+                let uy: Vec<f32> = (0..n).map(|k| ((k * 5) % 11) as f32 * -0.15 + 0.5).collect();
+                let (sx, sy) = inverse_search_with(&p, &l0, &l1, &ux, &uy, true);
+                let want = densify_reference(&p, &l0, &l1, &sx, &sy);
+                for threads in [1, 2] {
+                    let pool = rayon::ThreadPoolBuilder::new()
+                        .num_threads(threads)
+                        .build()
+                        .unwrap();
+                    let (u, v) = pool.install(|| search_and_densify(&p, &l0, &l1, &ux, &uy));
+                    let got: Vec<[f32; 2]> = u.iter().zip(v.iter()).map(|(&a, &b)| [a, b]).collect();
+                    assert_eq!(
+                        got, want,
+                        "{w}x{h} {preset:?} propagation {propagation}, {threads} threads"
+                    );
+                }
+            }
         }
     }
 
