@@ -9,12 +9,14 @@
 //! - [`runner`]: suites, sweeps and reproducible parallel runs.
 //! - [`results`]: the rows the runner writes and the reports read.
 //! - [`params`]: parameter maps and their typed reader.
+//! - [`parallel`]: running a method's call with the pool's workers kept awake.
 
 pub mod error;
 pub mod features;
 pub mod flow;
 pub mod imgproc;
 pub mod metrics;
+pub mod parallel;
 pub mod params;
 pub mod pipelines;
 pub mod results;

@@ -83,6 +83,7 @@ use crate::features::corners::reflect101;
 use crate::flow::registry::{MethodKind, MethodSpec, ParamSpec};
 use crate::flow::{DenseFlow, DenseFlowStream, FlowMethod, compute_via_into};
 use crate::imgproc::resize::linear_taps;
+use crate::parallel::with_workers_awake;
 use crate::params::{ParamMap, ParamReader, ParamValue};
 
 /// The registry name.
@@ -108,12 +109,13 @@ fn rows_per_task(w: usize, h: usize) -> usize {
     h.div_ceil(tasks + tasks % 2)
 }
 
-/// Runs `f` on a thread of rayon's pool. DIS makes a few hundred small parallel calls per
-/// frame pair (rows of small pyramid levels, SOR sweeps); called from outside the pool, each of
-/// them would hand its work to a pool thread and wait for it (two context switches, about as
-/// long as the work itself at these sizes), while inside the pool they run on the spot.
+/// Runs `f` on a thread of rayon's pool with the other workers kept awake
+/// ([`with_workers_awake`]). DIS makes a few hundred small parallel calls per frame pair (rows
+/// of small pyramid levels, SOR sweeps); called from outside the pool, each of them would hand
+/// its work to a pool thread and wait for it (two context switches, about as long as the work
+/// itself at these sizes), while inside the pool they run on the spot.
 fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
-    rayon::scope(|_| f())
+    with_workers_awake(f)
 }
 
 /// f32 planes reused across calls: a frame pair allocates dozens of planes (about 5 MB at

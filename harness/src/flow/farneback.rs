@@ -75,6 +75,7 @@ use crate::flow::farneback_kernels::{
 use crate::flow::registry::{MethodKind, MethodSpec, ParamSpec};
 use crate::flow::{DenseFlow, DenseFlowStream, FlowMethod, compute_via_into};
 use crate::imgproc::filter::gaussian_kernel;
+use crate::parallel::with_workers_awake;
 use crate::params::{ParamMap, ParamReader, ParamValue};
 
 /// The registry name.
@@ -976,12 +977,14 @@ impl DenseFlow for Farneback {
         out: &mut FlowField,
     ) -> Result<(), MethodError> {
         MethodError::check_same_size(NAME, prev, next)?;
-        let (a, b) = rayon::join(|| self.expand(prev), || self.expand(next));
-        let (a, b) = (a?, b?);
-        let flow = self.flow_from_expansions_into(&a, &b, out);
-        self.recycle(a);
-        self.recycle(b);
-        flow
+        with_workers_awake(|| {
+            let (a, b) = rayon::join(|| self.expand(prev), || self.expand(next));
+            let (a, b) = (a?, b?);
+            let flow = self.flow_from_expansions_into(&a, &b, out);
+            self.recycle(a);
+            self.recycle(b);
+            flow
+        })
     }
 
     fn stream(&self) -> Box<dyn DenseFlowStream + '_> {

@@ -44,6 +44,7 @@ use crate::features::corners::{ShiTomasiParams, good_features_to_track, reflect1
 use crate::flow::registry::{MethodKind, MethodSpec, ParamSpec};
 use crate::flow::{FlowMethod, SparseFlow, Track, TrackStatus};
 use crate::imgproc::pool;
+use crate::parallel::with_workers_awake;
 use crate::params::{ParamMap, ParamReader, ParamValue};
 
 /// The registry name.
@@ -1003,19 +1004,23 @@ impl SparseFlow for LucasKanade {
         points: &[[f32; 2]],
     ) -> Result<Vec<Track>, MethodError> {
         MethodError::check_same_size(NAME, prev, next)?;
-        let (pp, pn) = rayon::join(|| self.pyramid(prev), || self.pyramid(next));
-        Ok(track_pyramids(&pp?, &pn?, points, &self.tracker))
+        with_workers_awake(|| {
+            let (pp, pn) = rayon::join(|| self.pyramid(prev), || self.pyramid(next));
+            Ok(track_pyramids(&pp?, &pn?, points, &self.tracker))
+        })
     }
 
     /// Corners of `prev` and both pyramids built concurrently (they are independent), then the
     /// tracks; the same result as detecting first.
     fn detect_and_track(&self, prev: &GrayImage, next: &GrayImage) -> Result<Vec<Track>, MethodError> {
         MethodError::check_same_size(NAME, prev, next)?;
-        let (points, (pp, pn)) = rayon::join(
-            || self.detect(prev),
-            || rayon::join(|| self.pyramid(prev), || self.pyramid(next)),
-        );
-        Ok(track_pyramids(&pp?, &pn?, &points?, &self.tracker))
+        with_workers_awake(|| {
+            let (points, (pp, pn)) = rayon::join(
+                || self.detect(prev),
+                || rayon::join(|| self.pyramid(prev), || self.pyramid(next)),
+            );
+            Ok(track_pyramids(&pp?, &pn?, &points?, &self.tracker))
+        })
     }
 }
 
