@@ -56,8 +56,9 @@
 //! products are computed once per scale (ten of the eighteen divisions per pixel and
 //! iteration). Patch structure-tensor sums are separable exact integer sums; densification
 //! computes each patch's vertical sample weights once per row, and a block of rows is
-//! densified as soon as the search stripes it reads are done (`search_and_densify`), which
-//! fills the wait for the slowest stripe (4% on 2 threads at 1280x720). The final upsampling writes
+//! densified once the search stripes it reads are done (`search_and_densify`: the workers
+//! claim the stripes first, then the ready blocks), which fills the wait for the slowest
+//! stripe (about 8% on 2 threads at 1280x720). The final upsampling writes
 //! straight into the field, vectorised. Planes come from a process-wide pool (`Scratch`) so that
 //! repeated calls do not pay page faults or zeroing for fresh memory. The whole computation
 //! runs inside rayon's pool (see `in_pool`): called from outside, each of its few hundred small
@@ -73,7 +74,7 @@
 //! Hessians for the next pair; its output equals [`DenseFlow::compute`].
 
 use datasets::{FlowField, GrayImage};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Mutex, OnceLock, PoisonError};
 
 use rayon::prelude::*;
@@ -1287,12 +1288,13 @@ impl SearchKernel {
 }
 
 /// OpenCV's `PatchInverseSearch_ParBody` (sparse flow per patch, stripes in parallel) followed
-/// by its `Densification_ParBody`, as one task graph: a block of output rows is densified as
-/// soon as the stripes holding its covering patches are done, not after the last stripe. The
-/// stripes' costs differ (a patch's descent stops when its SSD stops falling), so with a
+/// by its `Densification_ParBody`, as one task graph: a block of output rows can be densified
+/// as soon as the stripes holding its covering patches are done, not after the last stripe.
+/// The stripes' costs differ (a patch's descent stops when its SSD stops falling), so with a
 /// barrier between the two steps one thread waited for the other's last stripe; now it
-/// densifies meanwhile. Each row reads only finished stripes, so the values are those of
-/// the two steps one after the other (a test checks it).
+/// densifies meanwhile. One worker per pool thread claims the stripes in order, then the
+/// ready blocks. Each row reads only finished stripes, so the values are those of the two
+/// steps one after the other (a test checks it, on 1 to 3 threads).
 #[inline(never)] // a phase of its own in profiles
 fn search_and_densify(
     p: &DisParams,
@@ -1340,17 +1342,33 @@ fn search_and_densify(
             densify.row(b * rows + r, &patch_row, ru, rv, &mut buffers);
         }
     };
-    rayon::scope(|scope| {
-        for (k, sv) in patches.chunks_mut(stripe_rows * ws).enumerate() {
-            scope.spawn(move |scope| {
-                let first_row = k * stripe_rows;
+    // Each worker claims stripes in order while any is left, then densifies the blocks they
+    // made ready: the stripes (long, of uneven cost) start as early as possible and the
+    // blocks (short) fill the end, so the workers finish within about a block of each other.
+    let stripes: Vec<Mutex<Option<&mut [[f32; 2]]>>> = patches
+        .chunks_mut(stripe_rows * ws)
+        .map(|stripe| Mutex::new(Some(stripe)))
+        .collect();
+    let (next_stripe, densified) = (AtomicUsize::new(0), AtomicUsize::new(0));
+    let ready = Mutex::new(Vec::with_capacity(needs.len()));
+    // Set if a worker panics, so that the others stop waiting for what it held (the scope
+    // then passes the panic on).
+    let failed = AtomicBool::new(false);
+    let work = || {
+        let _flag = FlagOnPanic(&failed);
+        loop {
+            let k = next_stripe.fetch_add(1, Ordering::Relaxed);
+            let claimed = stripes
+                .get(k)
+                .and_then(|stripe| stripe.lock().unwrap_or_else(PoisonError::into_inner).take());
+            if let Some(sv) = claimed {
                 kernel.run(SearchStripe {
                     p,
                     l0,
                     l1,
                     ux,
                     uy,
-                    first_row,
+                    first_row: k * stripe_rows,
                     sv: &mut *sv,
                 });
                 let _ = finished[k].set(sv);
@@ -1359,15 +1377,49 @@ fn search_and_densify(
                     .enumerate()
                     .filter(|(_, (a, z))| (*a..=*z).contains(&k))
                 {
-                    // The block's last stripe to finish hands it on.
+                    // The block's last stripe to finish makes it ready.
                     if pending[b].fetch_sub(1, Ordering::AcqRel) == 1 {
-                        scope.spawn(move |_| densify_block(b));
+                        ready.lock().unwrap_or_else(PoisonError::into_inner).push(b);
                     }
                 }
-            });
+                continue;
+            }
+            let block = ready.lock().unwrap_or_else(PoisonError::into_inner).pop();
+            match block {
+                Some(b) => {
+                    densify_block(b);
+                    densified.fetch_add(1, Ordering::AcqRel);
+                }
+                None if densified.load(Ordering::Acquire) == needs.len()
+                    || failed.load(Ordering::Acquire) =>
+                {
+                    return;
+                }
+                // All that is left is a stripe another worker is running, or the blocks it
+                // will make ready.
+                None => std::hint::spin_loop(),
+            }
         }
+    };
+    let work = &work;
+    rayon::scope(|scope| {
+        for _ in 1..rayon::current_num_threads().min(stripes.len()) {
+            scope.spawn(move |_| work());
+        }
+        work();
     });
     (u, v)
+}
+
+/// Sets its flag when dropped during a panic.
+struct FlagOnPanic<'a>(&'a AtomicBool);
+
+impl Drop for FlagOnPanic<'_> {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            self.0.store(true, Ordering::Release);
+        }
+    }
 }
 
 /// A block of output rows of u and v in [`search_and_densify`], taken once by the task that
@@ -3675,7 +3727,7 @@ mod tests {
                 let uy: Vec<f32> = (0..n).map(|k| ((k * 5) % 11) as f32 * -0.15 + 0.5).collect();
                 let (sx, sy) = inverse_search_with(&p, &l0, &l1, &ux, &uy, true);
                 let want = densify_reference(&p, &l0, &l1, &sx, &sy);
-                for threads in [1, 2] {
+                for threads in [1, 2, 3] {
                     let pool = rayon::ThreadPoolBuilder::new()
                         .num_threads(threads)
                         .build()
