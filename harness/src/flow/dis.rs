@@ -1396,8 +1396,12 @@ fn search_and_densify(
                     return;
                 }
                 // All that is left is a stripe another worker is running, or the blocks it
-                // will make ready.
-                None => std::hint::spin_loop(),
+                // will make ready (a pause between polls leaves it the lock's cache line).
+                None => {
+                    for _ in 0..16 {
+                        std::hint::spin_loop();
+                    }
+                }
             }
         }
     };
