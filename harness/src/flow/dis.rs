@@ -1764,7 +1764,7 @@ fn densify(p: &DisParams, l0: &DisLevel, l1: &DisLevel, sx: &[f32], sy: &[f32]) 
     (u, v)
 }
 
-/// Pixels densified together by [`densify`] where their covering patches agree.
+/// Pixels densified together by [`Densify::row`] where their covering patches agree.
 const DENSIFY_LANES: usize = 4;
 
 /// The densified flow of the `N` pixels `j..j + N` of one row: per covering patch `k` (rows
