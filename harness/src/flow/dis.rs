@@ -64,9 +64,10 @@
 //! runs inside rayon's pool (see `in_pool`): called from outside, each of its few hundred small
 //! parallel steps would otherwise hand its work to a pool thread and wait. For a frame pair
 //! (`compute`) the coarse levels' flow, whose small passes leave the second thread mostly
-//! idle, runs alongside the finest level's frame data, which does not depend on it (at
-//! 1280x720 `fast` on 2 threads, about 1.7x rather than 1.5x faster than on one). Each
-//! optimised step keeps a test against a plain reference version of itself.
+//! idle, runs alongside the finest level's frame data, which does not depend on it (this took
+//! 1280x720 `fast` on 2 threads from 1.5x to 1.7x faster than on one; with the densification
+//! overlapping the search and the workers kept awake, it is about 1.9x). Each optimised step
+//! keeps a test against a plain reference version of itself.
 //!
 //! Conventions: flow from the first frame to the second, pixels, x right, y down. Every step
 //! runs on rayon over stripes or rows with order-preserving writes, so output is the same for
