@@ -8,11 +8,15 @@ Lucas-Kanade corners included, as the OpenCV side times goodFeaturesToTrack +
 calcOpticalFlowPyrLK) with RAYON_NUM_THREADS=1 and 2, interleaving the three round by round so
 that a shared machine's load drifts hit all three alike, and taking medians over --repeat
 rounds. Within a round each side is timed warm: OpenCV after one untimed call, in this one
-long-lived process; uavflow, a fresh process per round, after --warmup untimed calls (default 3,
-in the same process as its --inner timed calls): a process's first calls pay for the thread
-pool's start and for filling the buffer pools with fresh memory (on the VM measured here a first
-touch of memory costs up to 6 ms per 2 MB, against 0.3 ms for recently used pages), and on 2
-threads the pools take a few calls to hold every plane. Prints one line per method and size:
+long-lived process; uavflow, a fresh process per round, after untimed calls in the same process
+as its --inner timed calls: at least --warmup of them (default 3) and at least --warmup-s seconds'
+worth (default 1, from a calibration run of each method, size and thread count). A process's
+first calls pay for the thread pool's start and for filling the buffer pools with fresh memory
+(on the VM measured here a first touch of memory costs up to 6 ms per 2 MB, against 0.3 ms for
+recently used pages), and on 2 threads the pools take a few calls to hold every plane. On that
+VM a 2-thread process also ran its first half second or so slow in about a third of the
+processes (Farneback at 1280x720: 40-55 ms a call, then 36 ms), which three calls did not cover.
+Prints one line per method and size:
 
     method size opencv_ms ours_1t_ms ours_2t_ms ours/opencv(1t) speedup(2t/1t)
 
@@ -20,11 +24,13 @@ With --stat min, each round's figure is the fastest of its --inner calls instead
 on both sides (for a machine shared with bursts of other load).
 
 Run from the repository root after `cargo build --release`:
-    python3 tools/compare_opencv.py [--repeat 7] [--inner 11] [--warmup 3] [--sizes 640x480,1280x720] [--stat min]
+    python3 tools/compare_opencv.py [--repeat 7] [--inner 11] [--warmup 3] [--warmup-s 1]
+        [--sizes 640x480,1280x720] [--stat min]
 """
 
 import argparse
 import json
+import math
 import os
 import statistics
 import subprocess
@@ -88,7 +94,10 @@ def main():
     ap.add_argument("--binary", default="target/release/uavflow")
     ap.add_argument("--repeat", type=int, default=7, help="rounds; the medians are over these")
     ap.add_argument("--inner", type=int, default=11, help="warm calls per round and side")
-    ap.add_argument("--warmup", type=int, default=3, help="uavflow's untimed calls per round (its --warmup)")
+    ap.add_argument("--warmup", type=int, default=3,
+                    help="uavflow's untimed calls per round (its --warmup), at least")
+    ap.add_argument("--warmup-s", type=float, default=1.0,
+                    help="uavflow's untimed calls per round last at least this long (seconds)")
     ap.add_argument("--sizes", default="640x480,1280x720")
     ap.add_argument("--scene", default="forest")
     ap.add_argument("--methods", default="farneback,lucas-kanade,dis")
@@ -99,7 +108,8 @@ def main():
     cv2.setNumThreads(1)
     wanted = set(args.methods.split(","))
     print(f"OpenCV {cv2.__version__}; median over {args.repeat} rounds of each round's {args.stat} of "
-          f"{args.inner} calls; scene {args.scene}")
+          f"{args.inner} calls; uavflow warmed up for at least {args.warmup} calls and {args.warmup_s:g} s "
+          f"a round; scene {args.scene}")
     print(f"{'method':<14} {'size':<10} {'opencv_ms':>10} {'ours_1t':>9} {'ours_2t':>9} {'ours/cv':>8} {'2t/1t':>6}")
     with tempfile.TemporaryDirectory() as tmp:
         for size in args.sizes.split(","):
@@ -114,11 +124,17 @@ def main():
                 # Interleave the three timings round by round so that a busy machine's load
                 # drifts affect them alike; each round's figure is its own median (or min).
                 out = os.path.join(tmp, "out.flo")
+                warmup = {}
+                for threads in (1, 2):
+                    # A call's time from a short run, for the warm-up count.
+                    ms, _ = time_ours(args.binary, name, extra, prev, nxt, 3, threads, out, "min", 1)
+                    count = math.ceil(args.warmup_s * 1e3 / ms) if ms else 0
+                    warmup[threads] = min(max(args.warmup, count), 1000)
                 cv_t, one_t, two_t, err = [], [], [], None
                 for _ in range(args.repeat):
                     cv_t.append(time_opencv(fn, a, b, args.inner, args.stat))
-                    one, err = time_ours(args.binary, name, extra, prev, nxt, args.inner, 1, out, args.stat, args.warmup)
-                    two, _ = time_ours(args.binary, name, extra, prev, nxt, args.inner, 2, out, args.stat, args.warmup)
+                    one, err = time_ours(args.binary, name, extra, prev, nxt, args.inner, 1, out, args.stat, warmup[1])
+                    two, _ = time_ours(args.binary, name, extra, prev, nxt, args.inner, 2, out, args.stat, warmup[2])
                     if one is None or two is None:
                         break
                     one_t.append(one)
