@@ -14,7 +14,8 @@ worth (default 1, from a calibration run of each method, size and thread count).
 first calls pay for the thread pool's start and for filling the buffer pools with fresh memory
 (on the VM measured here a first touch of memory costs up to 6 ms per 2 MB, against 0.3 ms for
 recently used pages), and on 2 threads the pools take a few calls to hold every plane. On that
-VM two of six 2-thread processes timed also ran their first half second or so slow (Farneback at 1280x720: 40-55 ms a call, then 36 ms), which three calls did not cover.
+VM two of six 2-thread processes timed also ran their first half second or so slow (Farneback
+at 1280x720: 40-55 ms a call, then 36 ms), which three calls did not cover.
 Prints one line per method and size:
 
     method size opencv_ms ours_1t_ms ours_2t_ms ours/opencv(1t) speedup(2t/1t)
