@@ -61,8 +61,10 @@
 //! stripe (about 8% on 2 threads at 1280x720). The final upsampling writes
 //! straight into the field, vectorised. Planes come from a process-wide pool (`Scratch`) so that
 //! repeated calls do not pay page faults or zeroing for fresh memory. The whole computation
-//! runs inside rayon's pool (see `in_pool`): called from outside, each of its few hundred small
-//! parallel steps would otherwise hand its work to a pool thread and wait. For a frame pair
+//! runs inside rayon's pool, with the other workers kept awake (`with_workers_awake`): called
+//! from outside, each of its few hundred small parallel steps (rows of small pyramid levels,
+//! SOR sweeps) would otherwise hand its work to a pool thread and wait for it (two context
+//! switches, about as long as the work itself at these sizes). For a frame pair
 //! (`compute`) the coarse levels' flow, whose small passes leave the second thread mostly
 //! idle, runs alongside the finest level's frame data, which does not depend on it (this took
 //! 1280x720 `fast` on 2 threads from 1.5x to 1.7x faster than on one; with the densification
@@ -96,12 +98,12 @@ const BORDER: usize = 16;
 /// Rows per rayon task for a `w x h` plane: about 4k pixels, in an even number of near-equal
 /// tasks when there is more than one, so that two threads get about equal halves (160x90 in
 /// tasks of 26 rows gave them 52 and 38 rows; 23 rows give 46 and 44; rounding can leave a
-/// count odd for some sizes). Small enough that the two finest
-/// levels split (at 1280x720 and `finest_scale` 2 they are 320x180 and 160x90, 94% of the
-/// per-level work), large enough that the many small per-row loops of the coarsest levels run
-/// as one task each. (The whole computation runs inside the pool, see [`in_pool`], so a task
-/// costs a deque push, not a thread hand-over.) Tasks only share out rows whose values do not
-/// depend on one another, so the split never changes a result.
+/// count odd for some sizes). Small enough that the two finest levels split (at 1280x720 and
+/// `finest_scale` 2 they are 320x180 and 160x90, 94% of the per-level work), large enough that
+/// the many small per-row loops of the coarsest levels run as one task each. (The whole
+/// computation runs inside the pool, see [`with_workers_awake`], so a task costs a deque push,
+/// not a thread hand-over.) Tasks only share out rows whose values do not depend on one
+/// another, so the split never changes a result.
 fn rows_per_task(w: usize, h: usize) -> usize {
     let rows = (1usize << 12).div_ceil(w.max(1));
     let tasks = h.div_ceil(rows);
@@ -109,15 +111,6 @@ fn rows_per_task(w: usize, h: usize) -> usize {
         return rows;
     }
     h.div_ceil(tasks + tasks % 2)
-}
-
-/// Runs `f` on a thread of rayon's pool with the other workers kept awake
-/// ([`with_workers_awake`]). DIS makes a few hundred small parallel calls per frame pair (rows
-/// of small pyramid levels, SOR sweeps); called from outside the pool, each of them would hand
-/// its work to a pool thread and wait for it (two context switches, about as long as the work
-/// itself at these sizes), while inside the pool they run on the spot.
-fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
-    with_workers_awake(f)
 }
 
 /// f32 planes reused across calls: a frame pair allocates dozens of planes (about 5 MB at
@@ -3471,7 +3464,7 @@ impl DenseFlow for Dis {
         // The same steps as `frame_data` and `flow_between`, reordered: the coarse levels' flow
         // (small levels, many short and partly serial passes) runs alongside the finest level's
         // frame data (independent of it), which fills the second thread's gaps there.
-        in_pool(|| {
+        with_workers_awake(|| {
             let (a, b) = rayon::join(|| self.pyramid_images(prev), || self.pyramid_images(next));
             let (a, b) = (a?, b?);
             let (ca, cb) = rayon::join(|| self.levels_of(&a[1..]), || self.levels_of(&b[1..]));
@@ -3511,7 +3504,7 @@ impl DenseFlowStream for DisStream<'_> {
         }
         let method = self.method;
         let previous = self.previous.as_ref();
-        let (data, out) = in_pool(|| {
+        let (data, out) = with_workers_awake(|| {
             let Some(prev) = previous else {
                 return Ok((method.frame_data(frame)?, None));
             };
